@@ -1,0 +1,71 @@
+//! Loading a `SalonConfig` from TOML. Every section is optional and falls back
+//! to its documented default; an unknown key is an error that names the key and
+//! its line.
+
+use anyhow::{Context, Result};
+use salon_core::SalonConfig;
+use std::path::Path;
+
+pub fn parse(text: &str, origin: &str) -> Result<SalonConfig> {
+    let config: SalonConfig = toml::from_str(text).map_err(|e| anyhow::anyhow!("{origin}: {e}"))?;
+    config.validate().with_context(|| format!("{origin}: invalid configuration"))?;
+    Ok(config)
+}
+
+pub fn load(path: Option<&Path>) -> Result<SalonConfig> {
+    match path {
+        None => Ok(SalonConfig::default()),
+        Some(p) => {
+            let text =
+                std::fs::read_to_string(p).with_context(|| format!("cannot read configuration {}", p.display()))?;
+            parse(&text, &p.display().to_string())
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn unknown_keys_are_refused_with_their_name_and_line() {
+        let err = parse("[roughness]\nwindow_s = 1.0\nwidnow = 2\n", "test.toml").unwrap_err().to_string();
+        assert!(err.contains("widnow") && err.contains("line 3"), "{err}");
+        let err = parse("[rougness]\n", "test.toml").unwrap_err().to_string();
+        assert!(err.contains("rougness"), "{err}");
+    }
+
+    #[test]
+    fn sections_default_and_values_apply() {
+        let c = parse("[buffer]\ncapacity = 12\n", "t").unwrap();
+        assert_eq!(c.buffer.capacity, 12);
+        assert_eq!(c.map, SalonConfig::default().map);
+        let err = parse("[map]\nresolution_m = -1.0\n", "t").unwrap_err();
+        assert!(format!("{err:#}").contains("map.resolution_m"), "{err:#}");
+    }
+
+    #[test]
+    fn the_bundled_profiles_parse() {
+        let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/../../profiles");
+        let mut n = 0;
+        for entry in walk(Path::new(dir)) {
+            let text = std::fs::read_to_string(&entry).unwrap();
+            parse(&text, &entry.display().to_string()).unwrap();
+            n += 1;
+        }
+        assert!(n >= 1);
+    }
+
+    fn walk(dir: &Path) -> Vec<std::path::PathBuf> {
+        let mut out = vec![];
+        for e in std::fs::read_dir(dir).unwrap() {
+            let p = e.unwrap().path();
+            if p.is_dir() {
+                out.extend(walk(&p));
+            } else if p.extension().is_some_and(|x| x == "toml") {
+                out.push(p);
+            }
+        }
+        out
+    }
+}

@@ -1,0 +1,40 @@
+//! `salon`: the command-line front end. Each command lives in its own module;
+//! this file only parses arguments and reports errors.
+
+mod config_file;
+mod imu_csv;
+mod roughness_cmd;
+
+use clap::{Parser, Subcommand};
+use std::process::ExitCode;
+
+#[derive(Parser)]
+#[command(
+    name = "salon",
+    version,
+    about = "SALON: self-supervised adaptive traversability learning for off-road robots"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Roughness from IMU (and shock) recordings, and fitting its parameters to annotations.
+    Roughness(roughness_cmd::RoughnessCommand),
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Roughness(cmd) => roughness_cmd::run(cmd),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}

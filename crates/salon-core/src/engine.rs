@@ -1,0 +1,359 @@
+//! The `Salon` engine: feed it time-stamped descriptors-on-points, IMU, shock
+//! and odometry; `update()` returns the costmap, speedmap, OOD mask and known
+//! mask.
+//!
+//! Each roughness window `[start, end]` is paired with the BEV cells under the
+//! tyres at several poses *during* that window (interpolated from a bounded
+//! odometry history), and the mean descriptor of those cells, the mean speed
+//! and the roughness become one experience sample.
+
+use crate::bev::BevMap;
+use crate::buffer::{Admission, ExperienceBuffer};
+use crate::config::{RoughnessSource, SalonConfig};
+use crate::error::{check_finite, CoreError, Result};
+use crate::maps::{predict_maps, Maps, TraversabilityModel};
+use crate::pose::{Odometry, PoseHistory};
+use crate::risk::AlphaAdapter;
+use crate::roughness::{RoughnessModel, RoughnessSample, Sample, SampleHistory, Signal, WindowSkip};
+
+/// One IMU reading: specific force (m/s²) and angular rate (rad/s) in the IMU frame.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ImuSample {
+    pub stamp_ns: i64,
+    pub accel_mps2: [f64; 3],
+    pub gyro_rps: [f64; 3],
+}
+
+/// A one-shot label: a descriptor (from a click) and the cost to associate with it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Label {
+    pub name: String,
+    pub descriptor: Vec<f32>,
+    pub cost: f64,
+}
+
+/// What happened to the experience during one `update()`.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct UpdateStats {
+    /// Roughness windows paired with cells and offered to the buffer.
+    pub windows_offered: usize,
+    /// Of those, how many the buffer admitted.
+    pub windows_admitted: usize,
+    /// Windows skipped for a gap in the IMU or shock stream.
+    pub windows_with_gaps: usize,
+    /// Windows with no odometry covering them.
+    pub windows_without_pose: usize,
+    /// Windows whose tyre cells were all unknown in the map.
+    pub windows_over_unknown_cells: usize,
+    /// Whether the GPs were refitted.
+    pub refitted: bool,
+}
+
+#[derive(Debug, Clone)]
+pub struct MapUpdate {
+    pub maps: Maps,
+    pub stats: UpdateStats,
+    /// Data rows and label rows in the buffer after this update.
+    pub buffer_rows: usize,
+    pub label_rows: usize,
+    /// The roughness values computed during this update.
+    pub roughness: Vec<RoughnessSample>,
+}
+
+pub struct Salon {
+    config: SalonConfig,
+    bev: BevMap,
+    buffer: ExperienceBuffer,
+    roughness: Option<RoughnessModel>,
+    samples: SampleHistory,
+    external: Vec<RoughnessSample>,
+    poses: PoseHistory,
+    model: Option<TraversabilityModel>,
+    alpha: AlphaAdapter,
+    updates: u64,
+    next_window_end_ns: Option<i64>,
+    /// Set when a buffer change happened since the last refit.
+    buffer_changed: bool,
+}
+
+impl Salon {
+    /// A fresh engine for descriptors of length `k`.
+    pub fn new(config: SalonConfig, k: usize) -> Result<Salon> {
+        config.validate()?;
+        let bev = BevMap::new(&config.map, &config.fusion, k, [0.0, 0.0])?;
+        let buffer = ExperienceBuffer::new(config.buffer.clone(), k)?;
+        let roughness = match config.roughness_source {
+            RoughnessSource::Imu => Some(RoughnessModel::new(config.roughness.clone())?),
+            RoughnessSource::External => None,
+        };
+        Ok(Salon {
+            samples: SampleHistory::new(&config.roughness),
+            poses: PoseHistory::new(config.engine.pose_history_s, config.engine.max_pose_gap_s)?,
+            alpha: AlphaAdapter::new(config.alpha.clone())?,
+            bev,
+            buffer,
+            roughness,
+            external: vec![],
+            model: None,
+            updates: 0,
+            next_window_end_ns: None,
+            buffer_changed: false,
+            config,
+        })
+    }
+
+    pub fn config(&self) -> &SalonConfig {
+        &self.config
+    }
+    pub fn buffer(&self) -> &ExperienceBuffer {
+        &self.buffer
+    }
+    pub fn bev(&self) -> &BevMap {
+        &self.bev
+    }
+    pub fn alpha_s(&self) -> f64 {
+        self.alpha.alpha
+    }
+    pub fn model(&self) -> Option<&TraversabilityModel> {
+        self.model.as_ref()
+    }
+    pub fn latest_pose(&self) -> Option<&Odometry> {
+        self.poses.latest()
+    }
+
+    /// Replaces the experience buffer (for example one loaded from disk). Its
+    /// descriptor length must match the engine's.
+    pub fn replace_buffer(&mut self, buffer: ExperienceBuffer) -> Result<()> {
+        if buffer.descriptor_len() != self.bev.descriptor_len() {
+            return Err(CoreError::Dimension {
+                what: "loaded buffer descriptor".into(),
+                expected: self.bev.descriptor_len(),
+                got: buffer.descriptor_len(),
+            });
+        }
+        self.buffer = buffer;
+        self.buffer_changed = true;
+        self.model = None;
+        Ok(())
+    }
+
+    pub fn push_odometry(&mut self, odom: Odometry) -> Result<()> {
+        self.poses.push(odom)?;
+        self.alpha.observe_speed(odom.speed_mps());
+        Ok(())
+    }
+
+    pub fn push_imu(&mut self, imu: ImuSample) -> Result<()> {
+        check_finite("IMU sample", imu.accel_mps2.iter().chain(&imu.gyro_rps).copied())?;
+        if let Some(last) = self.samples.latest_stamp_ns(Signal::Az) {
+            if imu.stamp_ns < last {
+                return Err(CoreError::TimeBackwards { what: "IMU".into(), previous_ns: last, stamp_ns: imu.stamp_ns });
+            }
+        }
+        let values = [
+            (Signal::Ax, imu.accel_mps2[0]),
+            (Signal::Ay, imu.accel_mps2[1]),
+            (Signal::Az, imu.accel_mps2[2]),
+            (Signal::Wx, imu.gyro_rps[0]),
+            (Signal::Wy, imu.gyro_rps[1]),
+            (Signal::Wz, imu.gyro_rps[2]),
+        ];
+        for (s, v) in values {
+            self.samples.push(s, Sample { stamp_ns: imu.stamp_ns, value: v })?;
+        }
+        Ok(())
+    }
+
+    pub fn push_shock(&mut self, stamp_ns: i64, travel: f64) -> Result<()> {
+        self.samples.push(Signal::Shock, Sample { stamp_ns, value: travel })
+    }
+
+    /// An externally computed roughness for the window `[start_ns, end_ns]`
+    /// (used when `roughness_source = "external"`).
+    pub fn push_roughness(&mut self, sample: RoughnessSample) -> Result<()> {
+        check_finite("external roughness", [sample.roughness])?;
+        if sample.end_ns < sample.start_ns {
+            return Err(CoreError::TimeBackwards {
+                what: "roughness window".into(),
+                previous_ns: sample.start_ns,
+                stamp_ns: sample.end_ns,
+            });
+        }
+        self.external.push(sample);
+        Ok(())
+    }
+
+    /// Fuses one scan of points in the world frame with their descriptors (`n × k`).
+    /// The map first re-centres on the latest pose.
+    pub fn push_points(&mut self, stamp_ns: i64, points_in_world: &[[f64; 3]], descriptors: &[f32]) -> Result<usize> {
+        let base_z = match self.poses.latest() {
+            Some(p) => {
+                self.bev.move_to([p.position_m[0], p.position_m[1]])?;
+                p.position_m[2]
+            }
+            None => 0.0,
+        };
+        self.bev.fuse(stamp_ns as f64 * 1e-9, points_in_world, descriptors, base_z)
+    }
+
+    /// Adds a one-shot label as protected buffer rows, replicated across speeds.
+    pub fn add_label(&mut self, label: &Label) -> Result<()> {
+        let k = self.bev.descriptor_len();
+        if label.descriptor.len() != k {
+            return Err(CoreError::Dimension {
+                what: format!("label `{}` descriptor", label.name),
+                expected: k,
+                got: label.descriptor.len(),
+            });
+        }
+        check_finite(
+            &format!("label `{}`", label.name),
+            label.descriptor.iter().map(|&x| x as f64).chain([label.cost]),
+        )?;
+        for i in 0..self.config.labels.copies {
+            self.buffer.add_label(&label.descriptor, i as f64 * self.config.labels.speed_spacing_mps, label.cost)?;
+        }
+        self.buffer_changed = true;
+        Ok(())
+    }
+
+    /// Roughness windows that have completed up to `now_ns`.
+    fn completed_windows(&mut self, now_ns: i64, stats: &mut UpdateStats) -> Result<Vec<RoughnessSample>> {
+        let Some(model) = &self.roughness else {
+            let (ready, pending): (Vec<_>, Vec<_>) = self.external.drain(..).partition(|s| s.end_ns <= now_ns);
+            self.external = pending;
+            return Ok(ready);
+        };
+        let config = model.config();
+        let signals = config.signals();
+        let available = signals.iter().map(|&s| self.samples.latest_stamp_ns(s)).collect::<Option<Vec<_>>>();
+        let Some(available) = available else { return Ok(vec![]) };
+        let latest = available.into_iter().min().unwrap_or(i64::MIN).min(now_ns);
+        let hop_ns = ((config.hop_s * 1e9).round() as i64).max(1);
+        let window_ns = (config.window_s * 1e9).round() as i64;
+        let mut end = match self.next_window_end_ns {
+            Some(e) => e,
+            None => crate::roughness::align_up(latest, hop_ns),
+        };
+        let mut out = vec![];
+        while end <= latest {
+            match self.samples.window(config, end) {
+                Ok(w) => out.push(RoughnessSample {
+                    start_ns: end - window_ns,
+                    end_ns: end,
+                    roughness: model.roughness(&w)?,
+                }),
+                Err(WindowSkip::Gap { .. }) => stats.windows_with_gaps += 1,
+                Err(WindowSkip::Filling) => {}
+            }
+            end += hop_ns;
+        }
+        self.next_window_end_ns = Some(end);
+        Ok(out)
+    }
+
+    /// Mean descriptor and mean speed under the tyres across a window, if any tyre cell is known.
+    fn experience_during(&self, start_ns: i64, end_ns: i64) -> std::result::Result<(Vec<f32>, f64), bool> {
+        let n = self.config.engine.tyre_samples_per_window;
+        let k = self.bev.descriptor_len();
+        let mut sum = vec![0.0f64; k];
+        let mut cells = 0usize;
+        let mut speed = 0.0;
+        let mut poses = 0usize;
+        for i in 0..n {
+            let t = start_ns + ((end_ns - start_ns) as f64 * (i as f64 + 0.5) / n as f64) as i64;
+            let Some(pose) = self.poses.at(t) else { continue };
+            poses += 1;
+            speed += pose.speed_mps();
+            for &tyre in &self.config.robot.tyre_points_m {
+                let p = pose.transform(tyre);
+                let Some(cell) = self.bev.grid().cell_of([p[0], p[1]]) else { continue };
+                if let Some(d) = self.bev.descriptor_at(cell) {
+                    sum.iter_mut().zip(&d).for_each(|(s, &v)| *s += v as f64);
+                    cells += 1;
+                }
+            }
+        }
+        if poses == 0 {
+            return Err(false);
+        }
+        if cells == 0 {
+            return Err(true);
+        }
+        Ok((sum.iter().map(|s| (s / cells as f64) as f32).collect(), speed / poses as f64))
+    }
+
+    /// Learns from the experience gathered up to `now_ns` and predicts the maps.
+    pub fn update(&mut self, now_ns: i64) -> Result<MapUpdate> {
+        let mut stats = UpdateStats::default();
+        let windows = self.completed_windows(now_ns, &mut stats)?;
+        for w in &windows {
+            self.alpha.observe_roughness(w.roughness);
+            match self.experience_during(w.start_ns, w.end_ns) {
+                Ok((descriptor, speed)) => {
+                    stats.windows_offered += 1;
+                    let admission = self.buffer.offer(&descriptor, speed, w.roughness)?;
+                    if matches!(admission, Admission::Added | Admission::Replaced(_)) {
+                        stats.windows_admitted += 1;
+                        self.buffer_changed = true;
+                    }
+                }
+                Err(false) => stats.windows_without_pose += 1,
+                Err(true) => stats.windows_over_unknown_cells += 1,
+            }
+        }
+        self.updates += 1;
+        let due = self.updates % self.config.engine.refit_every_updates == 0;
+        if (self.model.is_none() && self.buffer_changed) || (due && self.buffer_changed) {
+            self.model =
+                TraversabilityModel::fit(&self.buffer, &self.config.cost_gp, &self.config.speed_gp, &self.config.maps)?;
+            self.buffer_changed = false;
+            stats.refitted = true;
+        }
+        let pose = self.poses.latest().copied();
+        if let Some(p) = pose {
+            self.bev.move_to([p.position_m[0], p.position_m[1]])?;
+        }
+        let speed_now = pose.map_or(0.0, |p| p.speed_mps());
+        let maps = predict_maps(
+            &self.bev,
+            self.model.as_ref(),
+            speed_now,
+            self.alpha.alpha,
+            &self.config.maps,
+            &self.config.ood,
+        )?;
+        self.adapt_alpha(&maps, pose.as_ref());
+        Ok(MapUpdate {
+            maps,
+            stats,
+            buffer_rows: self.buffer.data_count(),
+            label_rows: self.buffer.label_count(),
+            roughness: windows,
+        })
+    }
+
+    /// α_S rule (reference §5.4) on the speedmap under the tyres now; reset during warm-up.
+    fn adapt_alpha(&mut self, maps: &Maps, pose: Option<&Odometry>) {
+        if !self.model.as_ref().is_some_and(|m| m.has_speed_model()) {
+            self.alpha.reset_alpha();
+            return;
+        }
+        let Some(pose) = pose else { return };
+        let mut sum = 0.0;
+        let mut n = 0;
+        for &tyre in &self.config.robot.tyre_points_m {
+            let p = pose.transform(tyre);
+            if let Some(cell) = maps.cell_of([p[0], p[1]]) {
+                let idx = maps.index(cell);
+                if maps.known[idx] {
+                    sum += maps.speed_mps[idx] as f64;
+                    n += 1;
+                }
+            }
+        }
+        if n > 0 {
+            self.alpha.update(sum / n as f64, self.config.maps.r_max);
+        }
+    }
+}

@@ -1,0 +1,431 @@
+//! Exact Gaussian-process regression: constant mean, ARD RBF kernel
+//! (`s² · exp(−½ Σ ((aᵢ − bᵢ)/ℓᵢ)²)`) and Gaussian noise, solved by a Cholesky
+//! factorisation with jitter escalation. Everything is f64; the reference runs
+//! gpytorch in f32 on a GPU.
+//!
+//! Prediction is parallel over test points with rayon; each point is computed
+//! independently in a fixed order, so results are bit-identical at any thread
+//! count.
+
+use crate::error::{CoreError, Result};
+use crate::optimise::nelder_mead_restarts;
+use crate::vecmath::dot_f64;
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct GpConfig {
+    /// ARD lengthscales in z-scored units; one value is broadcast to every input.
+    pub lengthscales: Vec<f64>,
+    /// Kernel output scale s².
+    pub signal_variance: f64,
+    /// Observation noise variance σₙ².
+    pub noise_variance: f64,
+    /// The constant mean (z-scored units).
+    pub mean: f64,
+    /// Maximise the log marginal likelihood over lengthscales, s² and σₙ² at each refit
+    /// (off by default, as in the reference).
+    pub fit_hyperparameters: bool,
+    /// Nelder–Mead evaluations per start when fitting.
+    pub fit_evaluations: usize,
+    /// Random restarts when fitting.
+    pub fit_restarts: usize,
+    /// First jitter tried when the factorisation fails, relative to the mean kernel diagonal.
+    pub jitter_start: f64,
+    /// Largest relative jitter before giving up (×10 per step).
+    pub jitter_max: f64,
+    /// Predictive variance includes the noise σₙ² (gpytorch's `likelihood(model(x))`, as the reference uses).
+    pub include_noise_in_variance: bool,
+}
+
+impl Default for GpConfig {
+    fn default() -> Self {
+        GpConfig {
+            lengthscales: vec![3.0],
+            signal_variance: 1.0,
+            noise_variance: 0.05,
+            mean: 0.0,
+            fit_hyperparameters: false,
+            fit_evaluations: 400,
+            fit_restarts: 2,
+            jitter_start: 1e-8,
+            jitter_max: 1e-2,
+            include_noise_in_variance: true,
+        }
+    }
+}
+
+impl GpConfig {
+    pub fn validate(&self, field: &str) -> Result<()> {
+        if self.lengthscales.is_empty() || self.lengthscales.iter().any(|&l| !(l > 0.0 && l.is_finite())) {
+            return Err(CoreError::config(&format!("{field}.lengthscales"), "need one or more positive lengthscales"));
+        }
+        crate::error::check_positive(&format!("{field}.signal_variance"), self.signal_variance)?;
+        if !(self.noise_variance >= 0.0 && self.noise_variance.is_finite()) {
+            return Err(CoreError::config(&format!("{field}.noise_variance"), "must be ≥ 0"));
+        }
+        if !self.mean.is_finite() {
+            return Err(CoreError::config(&format!("{field}.mean"), "must be finite"));
+        }
+        if !(self.jitter_start > 0.0 && self.jitter_max >= self.jitter_start) {
+            return Err(CoreError::config(&format!("{field}.jitter_start"), "need 0 < jitter_start ≤ jitter_max"));
+        }
+        Ok(())
+    }
+}
+
+/// Kernel and likelihood parameters for a given input dimension.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Hyperparameters {
+    pub lengthscales: Vec<f64>,
+    pub signal_variance: f64,
+    pub noise_variance: f64,
+    pub mean: f64,
+}
+
+impl Hyperparameters {
+    pub fn from_config(config: &GpConfig, dim: usize) -> Result<Hyperparameters> {
+        let lengthscales = match config.lengthscales.len() {
+            1 => vec![config.lengthscales[0]; dim],
+            n if n == dim => config.lengthscales.clone(),
+            n => return Err(CoreError::Dimension { what: "GP lengthscales".into(), expected: dim, got: n }),
+        };
+        Ok(Hyperparameters {
+            lengthscales,
+            signal_variance: config.signal_variance,
+            noise_variance: config.noise_variance,
+            mean: config.mean,
+        })
+    }
+}
+
+/// In-place lower Cholesky factor of a symmetric `n × n` row-major matrix
+/// (only the lower triangle is read). Returns false if not positive definite.
+pub fn cholesky_in_place(a: &mut [f64], n: usize) -> bool {
+    for i in 0..n {
+        for j in 0..=i {
+            let (row_i, row_j) = (i * n, j * n);
+            let s = dot_f64(&a[row_i..row_i + j], &a[row_j..row_j + j]);
+            let v = a[row_i + j] - s;
+            if i == j {
+                if !(v > 0.0) || !v.is_finite() {
+                    return false;
+                }
+                a[row_i + i] = v.sqrt();
+            } else {
+                a[row_i + j] = v / a[row_j + j];
+            }
+        }
+        for j in i + 1..n {
+            a[i * n + j] = 0.0;
+        }
+    }
+    true
+}
+
+/// Solves `L x = b` for lower-triangular row-major `L`.
+fn forward_substitute(l: &[f64], n: usize, b: &mut [f64]) {
+    for i in 0..n {
+        let s = dot_f64(&l[i * n..i * n + i], &b[..i]);
+        b[i] = (b[i] - s) / l[i * n + i];
+    }
+}
+
+/// Solves `Lᵀ x = b`.
+fn backward_substitute(l: &[f64], n: usize, b: &mut [f64]) {
+    for i in (0..n).rev() {
+        let mut s = 0.0;
+        for j in i + 1..n {
+            s += l[j * n + i] * b[j];
+        }
+        b[i] = (b[i] - s) / l[i * n + i];
+    }
+}
+
+/// A GP conditioned on training data.
+#[derive(Debug, Clone)]
+pub struct ExactGp {
+    dim: usize,
+    n: usize,
+    /// Training inputs divided by the lengthscales (`n × dim`).
+    scaled_x: Vec<f64>,
+    chol: Vec<f64>,
+    alpha: Vec<f64>,
+    hyper: Hyperparameters,
+    jitter: f64,
+    include_noise: bool,
+}
+
+fn squared_distance(a: &[f64], b: &[f64]) -> f64 {
+    let mut s = 0.0;
+    for (x, y) in a.iter().zip(b) {
+        s += (x - y) * (x - y);
+    }
+    s
+}
+
+impl ExactGp {
+    /// Conditions on `x` (`n × dim`, row-major) and targets `y`.
+    pub fn fit(x: &[f64], y: &[f64], dim: usize, hyper: Hyperparameters, config: &GpConfig) -> Result<ExactGp> {
+        let n = y.len();
+        if n == 0 {
+            return Err(CoreError::Empty("GP needs at least one training point".into()));
+        }
+        if dim == 0 || x.len() != n * dim {
+            return Err(CoreError::Dimension {
+                what: "GP training inputs (n × dim)".into(),
+                expected: n * dim,
+                got: x.len(),
+            });
+        }
+        if hyper.lengthscales.len() != dim {
+            return Err(CoreError::Dimension {
+                what: "GP lengthscales".into(),
+                expected: dim,
+                got: hyper.lengthscales.len(),
+            });
+        }
+        crate::error::check_finite("GP training inputs", x.iter().copied())?;
+        crate::error::check_finite("GP training targets", y.iter().copied())?;
+        let scaled_x: Vec<f64> =
+            x.chunks_exact(dim).flat_map(|r| r.iter().zip(&hyper.lengthscales).map(|(v, l)| v / l)).collect();
+        let mut k = vec![0.0; n * n];
+        for i in 0..n {
+            for j in 0..=i {
+                let v = hyper.signal_variance
+                    * (-0.5 * squared_distance(&scaled_x[i * dim..(i + 1) * dim], &scaled_x[j * dim..(j + 1) * dim]))
+                        .exp();
+                k[i * n + j] = v;
+            }
+            k[i * n + i] += hyper.noise_variance;
+        }
+        let mean_diag = (hyper.signal_variance + hyper.noise_variance).max(f64::MIN_POSITIVE);
+        let mut jitter = 0.0;
+        let mut next = config.jitter_start;
+        let chol = loop {
+            let mut a = k.clone();
+            for i in 0..n {
+                a[i * n + i] += jitter * mean_diag;
+            }
+            if cholesky_in_place(&mut a, n) {
+                break a;
+            }
+            if next > config.jitter_max * (1.0 + 1e-12) {
+                return Err(CoreError::SingularKernel { size: n, jitter: jitter * mean_diag });
+            }
+            jitter = next;
+            next *= 10.0;
+        };
+        let mut alpha: Vec<f64> = y.iter().map(|v| v - hyper.mean).collect();
+        forward_substitute(&chol, n, &mut alpha);
+        backward_substitute(&chol, n, &mut alpha);
+        Ok(ExactGp {
+            dim,
+            n,
+            scaled_x,
+            chol,
+            alpha,
+            hyper,
+            jitter: jitter * mean_diag,
+            include_noise: config.include_noise_in_variance,
+        })
+    }
+
+    pub fn dim(&self) -> usize {
+        self.dim
+    }
+    pub fn len(&self) -> usize {
+        self.n
+    }
+    pub fn is_empty(&self) -> bool {
+        self.n == 0
+    }
+    /// The absolute jitter that was added to the diagonal (0 if none was needed).
+    pub fn jitter(&self) -> f64 {
+        self.jitter
+    }
+    pub fn hyperparameters(&self) -> &Hyperparameters {
+        &self.hyper
+    }
+
+    fn predict_one(&self, x: &[f64], scratch: &mut Vec<f64>) -> (f64, f64) {
+        let scaled: Vec<f64> = x.iter().zip(&self.hyper.lengthscales).map(|(v, l)| v / l).collect();
+        scratch.clear();
+        scratch.extend(
+            self.scaled_x
+                .chunks_exact(self.dim)
+                .map(|t| self.hyper.signal_variance * (-0.5 * squared_distance(&scaled, t)).exp()),
+        );
+        let mean = self.hyper.mean + dot_f64(scratch, &self.alpha);
+        forward_substitute(&self.chol, self.n, scratch);
+        let mut var = (self.hyper.signal_variance - dot_f64(scratch, scratch)).max(0.0);
+        if self.include_noise {
+            var += self.hyper.noise_variance;
+        }
+        (mean, var)
+    }
+
+    /// Predictive means and variances at `x` (`m × dim`).
+    pub fn predict(&self, x: &[f64]) -> Result<(Vec<f64>, Vec<f64>)> {
+        if x.len() % self.dim != 0 {
+            return Err(CoreError::Dimension {
+                what: "GP test inputs (multiple of dim)".into(),
+                expected: self.dim,
+                got: x.len(),
+            });
+        }
+        crate::error::check_finite("GP test inputs", x.iter().copied())?;
+        let pairs: Vec<(f64, f64)> = x
+            .par_chunks(self.dim * 64)
+            .flat_map_iter(|block| {
+                let mut scratch = Vec::with_capacity(self.n);
+                block.chunks_exact(self.dim).map(|p| self.predict_one(p, &mut scratch)).collect::<Vec<_>>()
+            })
+            .collect();
+        Ok(pairs.into_iter().unzip())
+    }
+
+    /// `log p(y | X, θ)` of the training data.
+    pub fn log_marginal_likelihood(&self, y: &[f64]) -> f64 {
+        let centred: f64 = y.iter().zip(&self.alpha).map(|(v, a)| (v - self.hyper.mean) * a).sum();
+        let log_det: f64 = (0..self.n).map(|i| self.chol[i * self.n + i].ln()).sum();
+        -0.5 * centred - log_det - 0.5 * self.n as f64 * (std::f64::consts::TAU).ln()
+    }
+
+    /// Maximises the log marginal likelihood over log lengthscales, log s² and
+    /// log σₙ² (each within [1e-3, 1e3]; σₙ² ≥ 1e-6) by Nelder–Mead, from the
+    /// given hyperparameters. The mean stays fixed.
+    pub fn fit_hyperparameters(
+        x: &[f64],
+        y: &[f64],
+        dim: usize,
+        start: Hyperparameters,
+        config: &GpConfig,
+    ) -> Result<ExactGp> {
+        let mut theta: Vec<f64> = start.lengthscales.iter().map(|l| l.ln()).collect();
+        theta.push(start.signal_variance.ln());
+        theta.push(start.noise_variance.max(1e-6).ln());
+        let mut lower = vec![(1e-3f64).ln(); theta.len()];
+        let upper = vec![(1e3f64).ln(); theta.len()];
+        let last = theta.len() - 1;
+        lower[last] = (1e-6f64).ln();
+        let decode = |t: &[f64]| Hyperparameters {
+            lengthscales: t[..dim].iter().map(|v| v.exp()).collect(),
+            signal_variance: t[dim].exp(),
+            noise_variance: t[dim + 1].exp(),
+            mean: start.mean,
+        };
+        let mut objective = |t: &[f64]| match ExactGp::fit(x, y, dim, decode(t), config) {
+            Ok(gp) => -gp.log_marginal_likelihood(y),
+            Err(_) => f64::INFINITY,
+        };
+        let m = nelder_mead_restarts(
+            &mut objective,
+            &theta,
+            &lower,
+            &upper,
+            config.fit_restarts,
+            config.fit_evaluations,
+            0,
+        );
+        ExactGp::fit(x, y, dim, decode(&m.x), config)
+    }
+}
+
+/// Column means and standard deviations for z-scoring.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ZScore {
+    pub mean: Vec<f64>,
+    pub std: Vec<f64>,
+}
+
+impl ZScore {
+    /// Statistics of the columns of `rows` (`n × d`); the unbiased std, plus
+    /// `epsilon` so that a constant column does not divide by zero.
+    pub fn of_columns(rows: &[f64], d: usize, epsilon: f64) -> ZScore {
+        let n = (rows.len() / d.max(1)) as f64;
+        let mut mean = vec![0.0; d];
+        for r in rows.chunks_exact(d) {
+            for (m, v) in mean.iter_mut().zip(r) {
+                *m += v;
+            }
+        }
+        mean.iter_mut().for_each(|m| *m /= n.max(1.0));
+        let mut var = vec![0.0; d];
+        for r in rows.chunks_exact(d) {
+            for ((s, v), m) in var.iter_mut().zip(r).zip(&mean) {
+                *s += (v - m).powi(2);
+            }
+        }
+        let std = var.iter().map(|s| (s / (n - 1.0).max(1.0)).sqrt() + epsilon).collect();
+        ZScore { mean, std }
+    }
+    pub fn apply(&self, column: usize, v: f64) -> f64 {
+        (v - self.mean[column]) / self.std[column]
+    }
+    pub fn invert(&self, column: usize, z: f64) -> f64 {
+        z * self.std[column] + self.mean[column]
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn cholesky_reconstructs_the_matrix() {
+        let a = [4.0, 2.0, 0.4, 2.0, 5.0, 1.0, 0.4, 1.0, 3.0];
+        let mut l = a;
+        assert!(cholesky_in_place(&mut l, 3));
+        for i in 0..3 {
+            for j in 0..3 {
+                let v: f64 = (0..3).map(|k| l[i * 3 + k] * l[j * 3 + k]).sum();
+                assert!((v - a[i * 3 + j]).abs() < 1e-12);
+            }
+        }
+        let mut singular = [1.0, 1.0, 1.0, 1.0];
+        assert!(!cholesky_in_place(&mut singular, 2));
+    }
+
+    #[test]
+    fn noise_free_gp_interpolates_and_is_certain_at_training_points() {
+        let x = [0.0, 1.0, 2.5];
+        let y = [1.0, -1.0, 0.5];
+        let cfg = GpConfig { noise_variance: 0.0, include_noise_in_variance: false, ..Default::default() };
+        let h = Hyperparameters { lengthscales: vec![1.0], signal_variance: 1.0, noise_variance: 0.0, mean: 0.0 };
+        let gp = ExactGp::fit(&x, &y, 1, h, &cfg).unwrap();
+        let (m, v) = gp.predict(&x).unwrap();
+        for i in 0..3 {
+            assert!((m[i] - y[i]).abs() < 1e-6 && v[i] < 1e-6, "{m:?} {v:?}");
+        }
+        // Far away: the prior.
+        let (m, v) = gp.predict(&[100.0]).unwrap();
+        assert!(m[0].abs() < 1e-12 && (v[0] - 1.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn duplicate_points_need_jitter_and_get_it() {
+        let x = [0.5, 0.5, 0.5];
+        let y = [1.0, 1.0, 1.0];
+        let cfg = GpConfig { noise_variance: 0.0, ..Default::default() };
+        let h = Hyperparameters::from_config(&cfg, 1).unwrap();
+        let h = Hyperparameters { noise_variance: 0.0, ..h };
+        let gp = ExactGp::fit(&x, &y, 1, h.clone(), &cfg).unwrap();
+        assert!(gp.jitter() > 0.0);
+        let strict = GpConfig { jitter_start: 1e-30, jitter_max: 1e-30, ..cfg };
+        assert!(matches!(ExactGp::fit(&x, &y, 1, h, &strict), Err(CoreError::SingularKernel { .. })));
+    }
+
+    #[test]
+    fn bad_inputs_are_refused() {
+        let cfg = GpConfig::default();
+        let h = Hyperparameters::from_config(&cfg, 2).unwrap();
+        assert!(ExactGp::fit(&[], &[], 2, h.clone(), &cfg).is_err());
+        assert!(ExactGp::fit(&[1.0, 2.0, 3.0], &[1.0], 2, h.clone(), &cfg).is_err());
+        assert!(ExactGp::fit(&[1.0, f64::NAN], &[1.0], 2, h.clone(), &cfg).is_err());
+        let gp = ExactGp::fit(&[1.0, 2.0], &[1.0], 2, h, &cfg).unwrap();
+        assert!(gp.predict(&[1.0, 2.0, 3.0]).is_err());
+        assert!(Hyperparameters::from_config(&GpConfig { lengthscales: vec![1.0, 2.0, 3.0], ..cfg }, 2).is_err());
+    }
+}

@@ -1,0 +1,30 @@
+//! # salon-core
+//!
+//! Everything SALON learns and predicts, in pure Rust with no I/O: the
+//! codebook that turns per-pixel features into k distances to k-means centres,
+//! the circular-buffer grid map and BEV fusion, the roughness signal from IMU
+//! band power, the experience buffer, Gaussian-process regression, and the
+//! risk-aware costmap and speedmap. [`engine::Salon`] ties them together.
+
+pub mod bev;
+pub mod buffer;
+mod bytes;
+pub mod codebook;
+pub mod config;
+pub mod engine;
+pub mod error;
+pub mod gp;
+pub mod grid_map;
+pub mod maps;
+pub mod optimise;
+pub mod pose;
+pub mod risk;
+pub mod rng;
+pub mod roughness;
+pub mod vecmath;
+
+pub use config::SalonConfig;
+pub use engine::{ImuSample, Label, MapUpdate, Salon};
+pub use error::{CoreError, Result};
+pub use maps::Maps;
+pub use pose::Odometry;
