@@ -23,9 +23,33 @@ pub fn load(path: Option<&Path>) -> Result<SalonConfig> {
     }
 }
 
+/// The default configuration as TOML.
+pub fn default_toml() -> Result<String> {
+    Ok(toml::to_string(&SalonConfig::default())?)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_default_configuration_round_trips_through_toml() {
+        let text = default_toml().unwrap();
+        assert_eq!(parse(&text, "defaults").unwrap(), SalonConfig::default());
+    }
+
+    #[test]
+    fn docs_configuration_shows_the_current_defaults() {
+        // docs/configuration.md embeds `salon config`; keep it from going stale.
+        let doc = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../../docs/configuration.md")).unwrap();
+        let start = doc.find("```toml\n").expect("a toml block") + 8;
+        let end = start + doc[start..].find("```").unwrap();
+        assert_eq!(
+            parse(&doc[start..end], "docs/configuration.md").unwrap(),
+            SalonConfig::default(),
+            "regenerate with `salon config`"
+        );
+    }
 
     #[test]
     fn unknown_keys_are_refused_with_their_name_and_line() {

@@ -23,12 +23,15 @@ struct Cli {
 enum Command {
     /// Roughness from IMU (and shock) recordings, and fitting its parameters to annotations.
     Roughness(roughness_cmd::RoughnessCommand),
+    /// Print the full default configuration as TOML (every constant, with its default).
+    Config,
 }
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Roughness(cmd) => roughness_cmd::run(cmd),
+        Command::Config => config_file::default_toml().map(|text| print!("{text}")),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

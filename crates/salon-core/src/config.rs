@@ -19,8 +19,11 @@ use serde::{Deserialize, Serialize};
 pub enum RoughnessSource {
     /// Band power of IMU (and shock) samples pushed with `push_imu` / `push_shock`.
     Imu,
-    /// Values pushed with `push_roughness` (the legged velocity-tracking cost, or any other).
+    /// Values pushed with `push_roughness` (any externally computed cost, such as WVN's).
     External,
+    /// The legged robots' velocity-tracking-error cost from `push_velocity_tracking`
+    /// (reference §3.3); one value per `roughness.hop_s`, for the window of `roughness.window_s` before it.
+    VelocityTracking,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

@@ -14,6 +14,7 @@ use crate::error::{check_finite, CoreError, Result};
 use crate::maps::{predict_maps, Maps, TraversabilityModel};
 use crate::pose::{Odometry, PoseHistory};
 use crate::risk::AlphaAdapter;
+use crate::roughness::legged::VelocityTrackingCost;
 use crate::roughness::{RoughnessModel, RoughnessSample, Sample, SampleHistory, Signal, WindowSkip};
 
 /// One IMU reading: specific force (m/s²) and angular rate (rad/s) in the IMU frame.
@@ -67,6 +68,8 @@ pub struct Salon {
     roughness: Option<RoughnessModel>,
     samples: SampleHistory,
     external: Vec<RoughnessSample>,
+    tracking: Option<VelocityTrackingCost>,
+    last_tracking_emit_ns: Option<i64>,
     poses: PoseHistory,
     model: Option<TraversabilityModel>,
     alpha: AlphaAdapter,
@@ -84,7 +87,11 @@ impl Salon {
         let buffer = ExperienceBuffer::new(config.buffer.clone(), k)?;
         let roughness = match config.roughness_source {
             RoughnessSource::Imu => Some(RoughnessModel::new(config.roughness.clone())?),
-            RoughnessSource::External => None,
+            RoughnessSource::External | RoughnessSource::VelocityTracking => None,
+        };
+        let tracking = match config.roughness_source {
+            RoughnessSource::VelocityTracking => Some(VelocityTrackingCost::new(config.velocity_tracking.clone())?),
+            _ => None,
         };
         Ok(Salon {
             samples: SampleHistory::new(&config.roughness),
@@ -94,6 +101,8 @@ impl Salon {
             buffer,
             roughness,
             external: vec![],
+            tracking,
+            last_tracking_emit_ns: None,
             model: None,
             updates: 0,
             next_window_end_ns: None,
@@ -180,6 +189,31 @@ impl Salon {
             });
         }
         self.external.push(sample);
+        Ok(())
+    }
+
+    /// One commanded and one measured twist `[vx, vy, vz, wx, wy, wz]` (used when
+    /// `roughness_source = "velocity_tracking"`). Updates the filtered tracking
+    /// error on every call and emits a roughness value every `roughness.hop_s`.
+    pub fn push_velocity_tracking(&mut self, stamp_ns: i64, commanded: &[f64; 6], measured: &[f64; 6]) -> Result<()> {
+        let Some(tracking) = &mut self.tracking else {
+            return Err(CoreError::config(
+                "roughness_source",
+                "push_velocity_tracking needs roughness_source = \"velocity_tracking\"",
+            ));
+        };
+        if let Some(last) = self.last_tracking_emit_ns {
+            if stamp_ns < last {
+                return Err(CoreError::TimeBackwards { what: "velocity tracking".into(), previous_ns: last, stamp_ns });
+            }
+        }
+        let cost = tracking.update(commanded, measured)?;
+        let hop_ns = (self.config.roughness.hop_s * 1e9).round() as i64;
+        if self.last_tracking_emit_ns.is_none_or(|last| stamp_ns - last >= hop_ns) {
+            let window_ns = (self.config.roughness.window_s * 1e9).round() as i64;
+            self.external.push(RoughnessSample { start_ns: stamp_ns - window_ns, end_ns: stamp_ns, roughness: cost });
+            self.last_tracking_emit_ns = Some(stamp_ns);
+        }
         Ok(())
     }
 

@@ -249,21 +249,60 @@ impl ExactGp {
         &self.hyper
     }
 
-    fn predict_one(&self, x: &[f64], scratch: &mut Vec<f64>) -> (f64, f64) {
-        let scaled: Vec<f64> = x.iter().zip(&self.hyper.lengthscales).map(|(v, l)| v / l).collect();
-        scratch.clear();
-        scratch.extend(
-            self.scaled_x
-                .chunks_exact(self.dim)
-                .map(|t| self.hyper.signal_variance * (-0.5 * squared_distance(&scaled, t)).exp()),
-        );
-        let mean = self.hyper.mean + dot_f64(scratch, &self.alpha);
-        forward_substitute(&self.chol, self.n, scratch);
-        let mut var = (self.hyper.signal_variance - dot_f64(scratch, scratch)).max(0.0);
-        if self.include_noise {
-            var += self.hyper.noise_variance;
+    /// Means and variances of one block of test points. The variance needs
+    /// `v = L⁻¹ k*` per point; solving for the whole block at once turns the
+    /// forward substitution into row updates over contiguous block-wide rows,
+    /// which vectorise. Each point's arithmetic is the same whatever block it
+    /// is in (the sums run over the training index in a fixed order), so the
+    /// result does not depend on blocking or threads.
+    fn predict_block(&self, block: &[f64], out: &mut [(f64, f64)]) {
+        let b = out.len();
+        let n = self.n;
+        let scaled: Vec<f64> = block
+            .chunks_exact(self.dim)
+            .flat_map(|x| x.iter().zip(&self.hyper.lengthscales).map(|(v, l)| v / l))
+            .collect();
+        // v[i * b + c] = k(x_c, t_i), then overwritten in place by L⁻¹ k.
+        let mut v = vec![0.0f64; n * b];
+        for (i, t) in self.scaled_x.chunks_exact(self.dim).enumerate() {
+            for c in 0..b {
+                v[i * b + c] = self.hyper.signal_variance
+                    * (-0.5 * squared_distance(&scaled[c * self.dim..(c + 1) * self.dim], t)).exp();
+            }
         }
-        (mean, var)
+        for (c, o) in out.iter_mut().enumerate() {
+            let mut mean = 0.0;
+            for i in 0..n {
+                mean += v[i * b + c] * self.alpha[i];
+            }
+            o.0 = self.hyper.mean + mean;
+        }
+        let mut acc = vec![0.0f64; b];
+        for i in 0..n {
+            acc.copy_from_slice(&v[i * b..(i + 1) * b]);
+            let row = &self.chol[i * n..i * n + i];
+            for (j, &lij) in row.iter().enumerate() {
+                let vj = &v[j * b..(j + 1) * b];
+                for (a, &x) in acc.iter_mut().zip(vj) {
+                    *a -= lij * x;
+                }
+            }
+            let inv = 1.0 / self.chol[i * n + i];
+            for (dst, &a) in v[i * b..(i + 1) * b].iter_mut().zip(&acc) {
+                *dst = a * inv;
+            }
+        }
+        for (c, o) in out.iter_mut().enumerate() {
+            let mut ss = 0.0;
+            for i in 0..n {
+                ss += v[i * b + c] * v[i * b + c];
+            }
+            let mut var = (self.hyper.signal_variance - ss).max(0.0);
+            if self.include_noise {
+                var += self.hyper.noise_variance;
+            }
+            o.1 = var;
+        }
     }
 
     /// Predictive means and variances at `x` (`m × dim`).
@@ -276,13 +315,13 @@ impl ExactGp {
             });
         }
         crate::error::check_finite("GP test inputs", x.iter().copied())?;
-        let pairs: Vec<(f64, f64)> = x
-            .par_chunks(self.dim * 64)
-            .flat_map_iter(|block| {
-                let mut scratch = Vec::with_capacity(self.n);
-                block.chunks_exact(self.dim).map(|p| self.predict_one(p, &mut scratch)).collect::<Vec<_>>()
-            })
-            .collect();
+        const BLOCK: usize = 64;
+        let m = x.len() / self.dim;
+        let mut pairs = vec![(0.0, 0.0); m];
+        pairs
+            .par_chunks_mut(BLOCK)
+            .zip(x.par_chunks(BLOCK * self.dim))
+            .for_each(|(out, block)| self.predict_block(block, out));
         Ok(pairs.into_iter().unzip())
     }
 

@@ -215,3 +215,45 @@ fn bad_input_is_refused_and_nothing_stored_is_lost() {
     assert_eq!(salon.buffer().rows(), &rows_before[..]);
     assert!(Salon::new(SalonConfig { map: MapConfig { resolution_m: -1.0, length_m: 10.0 }, ..config() }, 3).is_err());
 }
+
+#[test]
+fn a_legged_robot_learns_from_its_velocity_tracking_error() {
+    // Stalls (measured speed far below the command) on "rough" cells, good tracking on "smooth" ones.
+    let mut cfg = config();
+    cfg.roughness_source = RoughnessSource::VelocityTracking;
+    cfg.buffer.min_speed_mps = 0.0;
+    let mut salon = Salon::new(cfg, 3).unwrap();
+    assert!(salon.push_imu(ImuSample { stamp_ns: 0, accel_mps2: [0.0; 3], gyro_rps: [0.0; 3] }).is_ok());
+    scan(&mut salon, 0);
+    let mut x = -5.0;
+    let mut last = None;
+    for step in 0..3000 {
+        let t = step as f64 * 0.02;
+        let stamp_ns = (t * 1e9) as i64;
+        x += 0.02 * 1.0;
+        if x > 25.0 {
+            x = -5.0;
+        }
+        let measured = if terrain(x, 0.0) == ROUGH { 0.2 } else { 0.95 };
+        salon
+            .push_odometry(Odometry {
+                stamp_ns,
+                position_m: [x, 0.0, 0.0],
+                orientation: [1.0, 0.0, 0.0, 0.0],
+                linear_velocity_mps: [1.0, 0.0, 0.0],
+                angular_velocity_rps: [0.0; 3],
+            })
+            .unwrap();
+        salon
+            .push_velocity_tracking(stamp_ns, &[1.0, 0.0, 0.0, 0.0, 0.0, 0.0], &[measured, 0.0, 0.0, 0.0, 0.0, 0.0])
+            .unwrap();
+        if step % 25 == 0 {
+            last = Some(salon.update(stamp_ns).unwrap().maps);
+        }
+    }
+    let m = last.unwrap();
+    let (smooth, rough) = (m.cost[at(&m, 2.0, -3.0)], m.cost[at(&m, 20.0, -3.0)]);
+    assert!(rough > smooth + 0.3, "rough {rough} vs smooth {smooth}");
+    let mut imu_engine = Salon::new(config(), 3).unwrap();
+    assert!(imu_engine.push_velocity_tracking(0, &[0.0; 6], &[0.0; 6]).is_err());
+}
