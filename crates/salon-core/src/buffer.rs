@@ -171,16 +171,7 @@ impl ExperienceBuffer {
 
     /// Inserts a data row without admission rules, evicting if full.
     pub fn insert(&mut self, descriptor: &[f32], speed_mps: f64, roughness: f64) -> Result<Admission> {
-        self.check(descriptor, speed_mps, roughness)?;
-        let row = BufferRow {
-            descriptor: descriptor.to_vec(),
-            speed_mps: speed_mps as f32,
-            roughness: roughness as f32,
-            is_label: false,
-            class: argmin(descriptor) as u32,
-            sequence: self.next_sequence,
-        };
-        self.next_sequence += 1;
+        let row = self.new_row(descriptor, speed_mps, roughness, false)?;
         if self.data_count() < self.config.capacity {
             self.rows.push(row);
             return Ok(Admission::Added);
@@ -193,17 +184,24 @@ impl ExperienceBuffer {
     /// Adds a protected label row (a one-shot click): it never counts against
     /// the capacity and is never evicted.
     pub fn add_label(&mut self, descriptor: &[f32], speed_mps: f64, roughness: f64) -> Result<()> {
+        let row = self.new_row(descriptor, speed_mps, roughness, true)?;
+        self.rows.push(row);
+        Ok(())
+    }
+
+    /// A checked row with the next sequence number.
+    fn new_row(&mut self, descriptor: &[f32], speed_mps: f64, roughness: f64, is_label: bool) -> Result<BufferRow> {
         self.check(descriptor, speed_mps, roughness)?;
-        self.rows.push(BufferRow {
+        let row = BufferRow {
             descriptor: descriptor.to_vec(),
             speed_mps: speed_mps as f32,
             roughness: roughness as f32,
-            is_label: true,
+            is_label,
             class: argmin(descriptor) as u32,
             sequence: self.next_sequence,
-        });
+        };
         self.next_sequence += 1;
-        Ok(())
+        Ok(row)
     }
 
     fn speed_bin(&self, speed: f32) -> usize {
