@@ -1,0 +1,543 @@
+//! Procedural 2.5-D worlds: a height field, a terrain class per cell, objects,
+//! and each class's appearance, surface profile and lethal flag.
+//!
+//! Two heights per cell: `ground_m`, what the wheels roll on, and `surface_m`,
+//! what the sensors see (ground + vegetation + objects). Tall vegetation is
+//! therefore an obstacle to geometry but soft to drive through; rough gravel is
+//! flat to geometry but rough to drive on.
+
+use crate::course;
+use crate::error::{config_error, positive, Result};
+use crate::noise;
+use crate::profile::{IsoClass, ProfileTable};
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TerrainClass {
+    pub name: String,
+    pub lethal: bool,
+    /// ISO 8608 class letter of the surface profile (A smoothest … H).
+    pub iso_class: String,
+    /// Height the sensors see above the ground (vegetation), metres.
+    #[serde(default)]
+    pub visual_height_m: f64,
+    /// Base colour, linear RGB in [0, 1].
+    pub colour: [f64; 3],
+    /// Relative brightness variation of the texture.
+    pub texture_contrast: f64,
+    /// Feature size of the coarsest texture octave, metres.
+    pub texture_scale_m: f64,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ObjectShape {
+    /// A vertical cylinder (tree trunk and crown, post, rock).
+    Cylinder,
+    /// An axis-aligned box (car, wall, crate).
+    Box,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ObjectKind {
+    /// The terrain class whose appearance and lethal flag the object takes.
+    pub class: String,
+    pub shape: ObjectShape,
+    /// Objects per 100 m² away from the course.
+    pub density_per_100m2: f64,
+    /// Objects placed on the course itself (the robot must go round them).
+    #[serde(default)]
+    pub on_course: usize,
+    pub size_m: [f64; 2],
+    pub height_m: [f64; 2],
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct GroundPatch {
+    pub class: String,
+    /// Share of the ground away from the trail.
+    pub weight: f64,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct WorldConfig {
+    pub size_m: f64,
+    pub resolution_m: f64,
+    pub hill_amplitude_m: f64,
+    pub hill_scale_m: f64,
+    /// Feature size of the ground-class patches.
+    pub patch_scale_m: f64,
+    pub classes: Vec<TerrainClass>,
+    pub ground: Vec<GroundPatch>,
+    /// The class laid along the course, and its width.
+    pub trail_class: String,
+    pub trail_width_m: f64,
+    /// Objects keep this far from the course centre line (except `on_course` ones).
+    pub course_clearance_m: f64,
+    pub objects: Vec<ObjectKind>,
+    /// Loop radius of the figure-8 course.
+    pub course_radius_m: f64,
+    /// Albedo texture resolution (metres per texel).
+    pub texture_resolution_m: f64,
+}
+
+fn class(name: &str, lethal: bool, iso: &str, visual_height_m: f64, colour: [f64; 3], contrast: f64, scale: f64) -> TerrainClass {
+    TerrainClass { name: name.into(), lethal, iso_class: iso.into(), visual_height_m, colour, texture_contrast: contrast, texture_scale_m: scale }
+}
+
+fn patch(class: &str, weight: f64) -> GroundPatch {
+    GroundPatch { class: class.into(), weight }
+}
+
+fn objects(class: &str, shape: ObjectShape, density: f64, on_course: usize, size: [f64; 2], height: [f64; 2]) -> ObjectKind {
+    ObjectKind { class: class.into(), shape, density_per_100m2: density, on_course, size_m: size, height_m: height }
+}
+
+impl WorldConfig {
+    /// The ATV's world: trail, grass, tall vegetation, rough gravel, mud; trees, rocks, foreign objects.
+    pub fn offroad() -> WorldConfig {
+        WorldConfig {
+            size_m: 200.0,
+            resolution_m: 0.25,
+            hill_amplitude_m: 2.0,
+            hill_scale_m: 80.0,
+            patch_scale_m: 25.0,
+            classes: vec![
+                class("trail", false, "B", 0.0, [0.55, 0.45, 0.33], 0.15, 2.0),
+                class("short_grass", false, "C", 0.05, [0.30, 0.50, 0.20], 0.25, 1.0),
+                class("tall_vegetation", false, "C", 1.2, [0.45, 0.55, 0.18], 0.45, 0.6),
+                class("rough_gravel", false, "F", 0.0, [0.55, 0.55, 0.52], 0.55, 0.15),
+                class("mud", false, "E", 0.0, [0.30, 0.22, 0.15], 0.30, 1.5),
+                class("tree", true, "A", 0.0, [0.12, 0.28, 0.10], 0.35, 0.3),
+                class("rock", true, "A", 0.0, [0.40, 0.40, 0.42], 0.30, 0.4),
+                class("foreign", true, "A", 0.0, [0.85, 0.10, 0.75], 0.05, 1.0),
+            ],
+            ground: vec![patch("short_grass", 0.4), patch("tall_vegetation", 0.2), patch("rough_gravel", 0.25), patch("mud", 0.15)],
+            trail_class: "trail".into(),
+            trail_width_m: 5.0,
+            course_clearance_m: 6.0,
+            objects: vec![
+                objects("tree", ObjectShape::Cylinder, 0.6, 0, [0.6, 1.4], [5.0, 10.0]),
+                objects("rock", ObjectShape::Cylinder, 0.2, 0, [0.6, 1.6], [0.6, 1.4]),
+                objects("foreign", ObjectShape::Box, 0.02, 2, [1.0, 1.8], [0.8, 1.5]),
+            ],
+            course_radius_m: 35.0,
+            texture_resolution_m: 0.1,
+        }
+    }
+
+    /// The wheelchair's world: sidewalk, cobblestone, grass; cars and walls.
+    pub fn urban() -> WorldConfig {
+        WorldConfig {
+            hill_amplitude_m: 0.3,
+            patch_scale_m: 15.0,
+            classes: vec![
+                class("sidewalk", false, "A", 0.0, [0.62, 0.62, 0.60], 0.08, 1.5),
+                class("cobblestone", false, "D", 0.0, [0.45, 0.40, 0.38], 0.50, 0.12),
+                class("grass", false, "C", 0.05, [0.30, 0.52, 0.22], 0.25, 1.0),
+                class("car", true, "A", 0.0, [0.15, 0.20, 0.60], 0.10, 2.0),
+                class("wall", true, "A", 0.0, [0.70, 0.55, 0.45], 0.15, 0.5),
+                class("foreign", true, "A", 0.0, [0.95, 0.85, 0.05], 0.05, 1.0),
+            ],
+            ground: vec![patch("cobblestone", 0.4), patch("grass", 0.6)],
+            trail_class: "sidewalk".into(),
+            trail_width_m: 3.0,
+            course_clearance_m: 4.0,
+            objects: vec![
+                objects("car", ObjectShape::Box, 0.1, 0, [1.8, 4.5], [1.4, 1.6]),
+                objects("wall", ObjectShape::Box, 0.05, 0, [0.3, 8.0], [1.5, 2.5]),
+                objects("foreign", ObjectShape::Box, 0.01, 1, [0.6, 1.0], [0.5, 1.0]),
+            ],
+            course_radius_m: 25.0,
+            ..WorldConfig::offroad()
+        }
+    }
+
+    /// The quadruped's world: pavement, grass, trees, walls.
+    pub fn park() -> WorldConfig {
+        WorldConfig {
+            hill_amplitude_m: 1.0,
+            classes: vec![
+                class("pavement", false, "A", 0.0, [0.50, 0.50, 0.50], 0.10, 2.0),
+                class("grass", false, "C", 0.08, [0.28, 0.55, 0.20], 0.25, 1.0),
+                class("tree", true, "A", 0.0, [0.12, 0.30, 0.10], 0.35, 0.3),
+                class("wall", true, "A", 0.0, [0.65, 0.50, 0.40], 0.15, 0.5),
+            ],
+            ground: vec![patch("grass", 1.0)],
+            trail_class: "pavement".into(),
+            trail_width_m: 3.0,
+            course_clearance_m: 4.0,
+            objects: vec![objects("tree", ObjectShape::Cylinder, 0.4, 0, [0.6, 1.2], [5.0, 9.0]), objects("wall", ObjectShape::Box, 0.03, 0, [0.3, 6.0], [1.5, 2.0])],
+            course_radius_m: 25.0,
+            ..WorldConfig::offroad()
+        }
+    }
+
+    pub fn preset(name: &str) -> Result<WorldConfig> {
+        match name {
+            "offroad" => Ok(WorldConfig::offroad()),
+            "urban" => Ok(WorldConfig::urban()),
+            "park" => Ok(WorldConfig::park()),
+            other => Err(config_error("world", format!("unknown preset `{other}` (known: offroad, urban, park)"))),
+        }
+    }
+
+    pub fn class_index(&self, name: &str) -> Option<usize> {
+        self.classes.iter().position(|c| c.name == name)
+    }
+
+    fn class_of(&self, field: &str, name: &str) -> Result<usize> {
+        self.class_index(name).ok_or_else(|| config_error(field, format!("unknown class `{name}`")))
+    }
+
+    pub fn validate(&self) -> Result<()> {
+        positive("world.size_m", self.size_m)?;
+        positive("world.resolution_m", self.resolution_m)?;
+        positive("world.hill_scale_m", self.hill_scale_m)?;
+        positive("world.patch_scale_m", self.patch_scale_m)?;
+        positive("world.texture_resolution_m", self.texture_resolution_m)?;
+        positive("world.course_radius_m", self.course_radius_m)?;
+        if self.size_m / self.resolution_m > 8192.0 || self.size_m / self.texture_resolution_m > 8192.0 {
+            return Err(config_error("world.resolution_m", "more than 8192 cells a side"));
+        }
+        if !(self.hill_amplitude_m >= 0.0) || !(self.trail_width_m >= 0.0) || !(self.course_clearance_m >= 0.0) {
+            return Err(config_error("world", "hill_amplitude_m, trail_width_m and course_clearance_m must be ≥ 0"));
+        }
+        if 4.0 * self.course_radius_m + 2.0 * self.course_clearance_m > self.size_m {
+            return Err(config_error("world.course_radius_m", "the figure-8 does not fit in the world"));
+        }
+        if self.classes.is_empty() {
+            return Err(config_error("world.classes", "at least one class is needed"));
+        }
+        for (i, c) in self.classes.iter().enumerate() {
+            if IsoClass::from_letter(&c.iso_class).is_none() {
+                return Err(config_error(&format!("world.classes[{i}].iso_class"), format!("`{}` is not an ISO 8608 class A–H", c.iso_class)));
+            }
+            positive(&format!("world.classes[{i}].texture_scale_m"), c.texture_scale_m)?;
+            if c.colour.iter().any(|v| !(0.0..=1.0).contains(v)) {
+                return Err(config_error(&format!("world.classes[{i}].colour"), "components must lie in [0, 1]"));
+            }
+            if !(c.visual_height_m >= 0.0) {
+                return Err(config_error(&format!("world.classes[{i}].visual_height_m"), "must be ≥ 0"));
+            }
+        }
+        self.class_of("world.trail_class", &self.trail_class)?;
+        if self.ground.is_empty() || self.ground.iter().any(|g| !(g.weight > 0.0)) {
+            return Err(config_error("world.ground", "need at least one patch, each with a positive weight"));
+        }
+        for (i, g) in self.ground.iter().enumerate() {
+            self.class_of(&format!("world.ground[{i}].class"), &g.class)?;
+        }
+        for (i, o) in self.objects.iter().enumerate() {
+            let f = format!("world.objects[{i}]");
+            self.class_of(&format!("{f}.class"), &o.class)?;
+            if !(o.density_per_100m2 >= 0.0) {
+                return Err(config_error(&format!("{f}.density_per_100m2"), "must be ≥ 0"));
+            }
+            for (name, r) in [("size_m", o.size_m), ("height_m", o.height_m)] {
+                if !(r[0] > 0.0 && r[1] >= r[0]) {
+                    return Err(config_error(&format!("{f}.{name}"), format!("need 0 < min ≤ max, got {r:?}")));
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct Object {
+    pub class: usize,
+    pub shape: ObjectShape,
+    pub centre_m: [f64; 2],
+    /// Cylinder: diameter twice; box: x and y extents.
+    pub size_m: [f64; 2],
+    pub height_m: f64,
+}
+
+/// A generated world. Cell (i, j) covers `[i·res, (i+1)·res) × [j·res, (j+1)·res)`.
+#[derive(Debug, Clone)]
+pub struct World {
+    pub config: WorldConfig,
+    pub seed: u64,
+    pub cells: usize,
+    pub ground_m: Vec<f32>,
+    pub surface_m: Vec<f32>,
+    pub class: Vec<u8>,
+    pub objects: Vec<Object>,
+    pub course: Vec<[f64; 2]>,
+    /// RGB albedo at `texture_resolution_m`, u8 per channel.
+    pub albedo: Vec<[u8; 3]>,
+    pub texels: usize,
+    /// One surface profile per class and wheel track.
+    pub profiles: Vec<Vec<ProfileTable>>,
+}
+
+/// Wheel tracks with independent profiles (left and right, front and back share a track).
+pub const TRACKS: usize = 4;
+
+impl World {
+    pub fn generate(config: WorldConfig, seed: u64) -> Result<World> {
+        config.validate()?;
+        let cells = (config.size_m / config.resolution_m).round() as usize;
+        let centre = [config.size_m / 2.0, config.size_m / 2.0];
+        let course = course::figure_eight(centre, config.course_radius_m, 50.0);
+        let dense_course = course::figure_eight(centre, config.course_radius_m, 1.0);
+        let trail = config.class_index(&config.trail_class).unwrap_or(0);
+        let ground_classes: Vec<(usize, f64)> = config.ground.iter().map(|g| (config.class_index(&g.class).unwrap_or(0), g.weight)).collect();
+        let total_weight: f64 = ground_classes.iter().map(|g| g.1).sum();
+        let mut ground_m = vec![0.0f32; cells * cells];
+        let mut surface_m = vec![0.0f32; cells * cells];
+        let mut class = vec![0u8; cells * cells];
+        // Ground: hills, class patches, the trail along the course.
+        let course_distance: Vec<f32> = (0..cells * cells)
+            .into_par_iter()
+            .map(|idx| {
+                let (i, j) = (idx % cells, idx / cells);
+                let p = [(i as f64 + 0.5) * config.resolution_m, (j as f64 + 0.5) * config.resolution_m];
+                // Cheap reject far from the course box before the exact distance.
+                let dx = (p[0] - centre[0]).abs() - 2.0 * config.course_radius_m;
+                let dy = (p[1] - centre[1]).abs() - config.course_radius_m;
+                if dx > 20.0 || dy > 20.0 {
+                    f32::INFINITY
+                } else {
+                    course::distance_to_closed(&dense_course, p) as f32
+                }
+            })
+            .collect();
+        for idx in 0..cells * cells {
+            let (i, j) = (idx % cells, idx / cells);
+            let (x, y) = ((i as f64 + 0.5) * config.resolution_m, (j as f64 + 0.5) * config.resolution_m);
+            let h = config.hill_amplitude_m * 2.0 * (noise::fractal(seed, x, y, config.hill_scale_m, 4) - 0.5);
+            ground_m[idx] = h as f32;
+            let c = if (course_distance[idx] as f64) < config.trail_width_m / 2.0 {
+                trail
+            } else {
+                // Rank the cell by a patch noise and pick the class whose cumulative weight covers it.
+                let u = noise::fractal(seed ^ 0xA5A5, x, y, config.patch_scale_m, 3);
+                let u = ((u - 0.5) * 2.2 + 0.5).clamp(0.0, 0.999_999) * total_weight;
+                let mut acc = 0.0;
+                let mut chosen = ground_classes[0].0;
+                for &(c, w) in &ground_classes {
+                    acc += w;
+                    chosen = c;
+                    if u < acc {
+                        break;
+                    }
+                }
+                chosen
+            };
+            class[idx] = c as u8;
+            surface_m[idx] = (h + config.classes[c].visual_height_m) as f32;
+        }
+        // Objects.
+        let mut rng = salon_core::rng::SeededRng::new(seed ^ 0x0B1E_C75);
+        let mut objects = vec![];
+        let area_100m2 = config.size_m * config.size_m / 100.0;
+        for kind in &config.objects {
+            let c = config.class_index(&kind.class).unwrap_or(0);
+            let mut place = |centre_m: [f64; 2], rng: &mut salon_core::rng::SeededRng| {
+                let size = kind.size_m[0] + rng.uniform() * (kind.size_m[1] - kind.size_m[0]);
+                let other = kind.size_m[0] + rng.uniform() * (kind.size_m[1] - kind.size_m[0]);
+                let height_m = kind.height_m[0] + rng.uniform() * (kind.height_m[1] - kind.height_m[0]);
+                let size_m = match kind.shape {
+                    ObjectShape::Cylinder => [size, size],
+                    ObjectShape::Box => {
+                        if rng.uniform() < 0.5 {
+                            [size, other]
+                        } else {
+                            [other, size]
+                        }
+                    }
+                };
+                Object { class: c, shape: kind.shape, centre_m, size_m, height_m }
+            };
+            let count = (kind.density_per_100m2 * area_100m2).round() as usize;
+            let mut tries = 0;
+            let mut placed = 0;
+            while placed < count && tries < count * 20 {
+                tries += 1;
+                let p = [rng.uniform() * config.size_m, rng.uniform() * config.size_m];
+                if course::distance_to_closed(&dense_course, p) < config.course_clearance_m + kind.size_m[1] {
+                    continue;
+                }
+                objects.push(place(p, &mut rng));
+                placed += 1;
+            }
+            for k in 0..kind.on_course {
+                // Spread along the course, avoiding the crossing at the centre.
+                let t = (k as f64 + 0.5 + 0.3 * rng.uniform()) / kind.on_course as f64;
+                let p = dense_course[((t * dense_course.len() as f64) as usize + dense_course.len() / 8) % dense_course.len()];
+                objects.push(place(p, &mut rng));
+            }
+        }
+        for o in &objects {
+            let half = [o.size_m[0] / 2.0, o.size_m[1] / 2.0];
+            let (i0, i1) = (((o.centre_m[0] - half[0]) / config.resolution_m).floor().max(0.0) as usize, (((o.centre_m[0] + half[0]) / config.resolution_m).ceil() as usize).min(cells));
+            let (j0, j1) = (((o.centre_m[1] - half[1]) / config.resolution_m).floor().max(0.0) as usize, (((o.centre_m[1] + half[1]) / config.resolution_m).ceil() as usize).min(cells));
+            for j in j0..j1 {
+                for i in i0..i1 {
+                    let p = [(i as f64 + 0.5) * config.resolution_m, (j as f64 + 0.5) * config.resolution_m];
+                    let inside = match o.shape {
+                        ObjectShape::Cylinder => course::distance(p, o.centre_m) <= half[0],
+                        ObjectShape::Box => (p[0] - o.centre_m[0]).abs() <= half[0] && (p[1] - o.centre_m[1]).abs() <= half[1],
+                    };
+                    if inside {
+                        let idx = j * cells + i;
+                        class[idx] = o.class as u8;
+                        surface_m[idx] = ground_m[idx] + o.height_m as f32;
+                    }
+                }
+            }
+        }
+        // Appearance: base colours and texture scales varied per world.
+        let mut look = salon_core::rng::SeededRng::new(seed ^ 0x00C0_104E);
+        let looks: Vec<([f64; 3], f64)> = config
+            .classes
+            .iter()
+            .map(|c| {
+                let tint: [f64; 3] = std::array::from_fn(|k| (c.colour[k] * (0.9 + 0.2 * look.uniform())).clamp(0.0, 1.0));
+                (tint, c.texture_scale_m * (0.7 + 0.7 * look.uniform()))
+            })
+            .collect();
+        let texels = (config.size_m / config.texture_resolution_m).round() as usize;
+        let ratio = config.texture_resolution_m / config.resolution_m;
+        let albedo: Vec<[u8; 3]> = (0..texels * texels)
+            .into_par_iter()
+            .map(|t| {
+                let (ti, tj) = (t % texels, t / texels);
+                let (x, y) = ((ti as f64 + 0.5) * config.texture_resolution_m, (tj as f64 + 0.5) * config.texture_resolution_m);
+                let (ci, cj) = (((ti as f64 * ratio) as usize).min(cells - 1), ((tj as f64 * ratio) as usize).min(cells - 1));
+                let c = class[cj * cells + ci] as usize;
+                let (tint, scale) = looks[c];
+                let contrast = config.classes[c].texture_contrast;
+                let n = noise::fractal(seed ^ (0x7E57 + c as u64), x, y, scale, 3) - 0.5;
+                let fine = noise::value(seed ^ (0x9E57 + c as u64), x, y, config.texture_resolution_m * 1.5) - 0.5;
+                let shade = 1.0 + 2.0 * contrast * n + 0.5 * contrast * fine;
+                std::array::from_fn(|k| ((tint[k] * shade).clamp(0.0, 1.0) * 255.0).round() as u8)
+            })
+            .collect();
+        let mut profiles = vec![];
+        for (ci, c) in config.classes.iter().enumerate() {
+            let gd = IsoClass::from_letter(&c.iso_class).map_or(0.0, |k| k.gd_n0());
+            let mut per_track = vec![];
+            for track in 0..TRACKS {
+                per_track.push(ProfileTable::iso(gd, 0.05, 10.0, 500.0, 0.01, seed ^ ((ci as u64) << 8) ^ track as u64)?);
+            }
+            profiles.push(per_track);
+        }
+        Ok(World { config, seed, cells, ground_m, surface_m, class, objects, course, albedo, texels, profiles })
+    }
+
+    fn cell_index(&self, x: f64, y: f64) -> Option<usize> {
+        let r = self.config.resolution_m;
+        let (i, j) = ((x / r).floor(), (y / r).floor());
+        if i < 0.0 || j < 0.0 || i >= self.cells as f64 || j >= self.cells as f64 {
+            None
+        } else {
+            Some(j as usize * self.cells + i as usize)
+        }
+    }
+
+    /// Terrain class at a point (the trail class outside the world).
+    pub fn class_at(&self, x: f64, y: f64) -> usize {
+        self.cell_index(x, y).map_or(0, |i| self.class[i] as usize)
+    }
+
+    pub fn is_lethal_at(&self, x: f64, y: f64) -> bool {
+        self.config.classes[self.class_at(x, y)].lethal
+    }
+
+    fn bilinear(&self, layer: &[f32], x: f64, y: f64) -> f64 {
+        let r = self.config.resolution_m;
+        let (u, v) = (x / r - 0.5, y / r - 0.5);
+        let max = (self.cells - 1) as f64;
+        let (u, v) = (u.clamp(0.0, max), v.clamp(0.0, max));
+        let (i, j) = (u.floor() as usize, v.floor() as usize);
+        let (i1, j1) = ((i + 1).min(self.cells - 1), (j + 1).min(self.cells - 1));
+        let (fu, fv) = (u - i as f64, v - j as f64);
+        let at = |i: usize, j: usize| layer[j * self.cells + i] as f64;
+        let a = at(i, j) + (at(i1, j) - at(i, j)) * fu;
+        let b = at(i, j1) + (at(i1, j1) - at(i, j1)) * fu;
+        a + (b - a) * fv
+    }
+
+    /// Ground height under the wheels (bilinear).
+    pub fn ground_height(&self, x: f64, y: f64) -> f64 {
+        self.bilinear(&self.ground_m, x, y)
+    }
+
+    /// Height the sensors see (nearest cell: objects keep sharp edges).
+    pub fn surface_height(&self, x: f64, y: f64) -> f64 {
+        match self.cell_index(x, y) {
+            Some(i) => self.surface_m[i] as f64,
+            None => self.ground_height(x, y),
+        }
+    }
+
+    pub fn albedo_at(&self, x: f64, y: f64) -> [u8; 3] {
+        let r = self.config.texture_resolution_m;
+        let (i, j) = ((x / r).floor(), (y / r).floor());
+        if i < 0.0 || j < 0.0 || i >= self.texels as f64 || j >= self.texels as f64 {
+            return [90, 90, 90];
+        }
+        self.albedo[j as usize * self.texels + i as usize]
+    }
+
+    /// Surface profile height of a class on a wheel track at arc length s.
+    pub fn profile_height(&self, class: usize, track: usize, s: f64) -> f64 {
+        self.profiles[class][track % TRACKS].height(s)
+    }
+
+    pub fn max_surface_height(&self) -> f64 {
+        self.surface_m.iter().fold(f32::NEG_INFINITY, |a, &b| a.max(b)) as f64
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn presets_generate_deterministically_with_all_their_classes() {
+        for name in ["offroad", "urban", "park"] {
+            let mut cfg = WorldConfig::preset(name).unwrap();
+            cfg.size_m = 120.0;
+            cfg.course_radius_m = 20.0;
+            cfg.texture_resolution_m = 0.2;
+            let a = World::generate(cfg.clone(), 7).unwrap();
+            let b = World::generate(cfg.clone(), 7).unwrap();
+            let c = World::generate(cfg.clone(), 8).unwrap();
+            assert_eq!(a.surface_m, b.surface_m);
+            assert_eq!(a.albedo, b.albedo);
+            assert_ne!(a.albedo, c.albedo, "{name}: two seeds look alike");
+            // The course is drivable: no lethal cell along it except the objects placed on purpose.
+            let on_course: usize = cfg.objects.iter().map(|o| o.on_course).sum();
+            let lethal_on_course = a.course.iter().filter(|p| a.is_lethal_at(p[0], p[1])).count();
+            assert!(lethal_on_course <= on_course, "{name}: {lethal_on_course} lethal waypoints");
+            let trail = cfg.class_index(&cfg.trail_class).unwrap();
+            assert_eq!(a.class_at(a.course[0][0], a.course[0][1]), trail);
+        }
+    }
+
+    #[test]
+    fn impossible_configurations_are_refused_naming_the_field() {
+        let bad = |f: &dyn Fn(&mut WorldConfig), field: &str| {
+            let mut c = WorldConfig::offroad();
+            f(&mut c);
+            let e = World::generate(c, 0).unwrap_err().to_string();
+            assert!(e.contains(field), "{e} does not name {field}");
+        };
+        bad(&|c| c.size_m = -5.0, "world.size_m");
+        bad(&|c| c.ground[0].class = "lava".into(), "world.ground[0].class");
+        bad(&|c| c.objects[0].class = "unicorn".into(), "world.objects[0].class");
+        bad(&|c| c.classes[0].iso_class = "Z".into(), "world.classes[0].iso_class");
+        bad(&|c| c.objects[1].size_m = [2.0, 1.0], "world.objects[1].size_m");
+        bad(&|c| c.course_radius_m = 80.0, "world.course_radius_m");
+        assert!(WorldConfig::preset("moon").is_err());
+    }
+}
