@@ -1,9 +1,12 @@
 //! `salon`: the command-line front end. Each command lives in its own module;
 //! this file only parses arguments and reports errors.
 
+mod bench_cmd;
 mod config_file;
 mod imu_csv;
+mod picture;
 mod roughness_cmd;
+mod sim_cmd;
 
 use clap::{Parser, Subcommand};
 use std::process::ExitCode;
@@ -23,6 +26,10 @@ struct Cli {
 enum Command {
     /// Roughness from IMU (and shock) recordings, and fitting its parameters to annotations.
     Roughness(roughness_cmd::RoughnessCommand),
+    /// Drive a course in a simulated world and write camera frames, lidar scans, IMU and odometry.
+    Sim(sim_cmd::SimArgs),
+    /// Measured performance (Markdown tables).
+    Bench(bench_cmd::BenchArgs),
     /// Print the full default configuration as TOML (every constant, with its default).
     Config,
 }
@@ -31,6 +38,8 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Roughness(cmd) => roughness_cmd::run(cmd),
+        Command::Sim(args) => sim_cmd::run(args),
+        Command::Bench(args) => bench_cmd::run(args),
         Command::Config => config_file::default_toml().map(|text| print!("{text}")),
     };
     match result {

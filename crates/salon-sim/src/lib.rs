@@ -1,9 +1,14 @@
 //! # salon-sim
 //!
 //! A world to drive in without a robot.
+pub mod camera;
+pub mod course;
 pub mod error;
+pub mod frame;
+pub mod lidar;
 pub mod noise;
 pub mod profile;
+pub mod sim;
 pub mod suspension;
-pub mod course;
+pub mod vehicle;
 pub mod world;

@@ -26,7 +26,13 @@ pub struct QuarterCarConfig {
 impl Default for QuarterCarConfig {
     /// One corner of an ATV (about 600 kg in all).
     fn default() -> Self {
-        QuarterCarConfig { sprung_mass_kg: 150.0, unsprung_mass_kg: 20.0, spring_n_per_m: 15_000.0, damper_ns_per_m: 1_200.0, tyre_n_per_m: 150_000.0 }
+        QuarterCarConfig {
+            sprung_mass_kg: 150.0,
+            unsprung_mass_kg: 20.0,
+            spring_n_per_m: 15_000.0,
+            damper_ns_per_m: 1_200.0,
+            tyre_n_per_m: 150_000.0,
+        }
     }
 }
 
@@ -43,7 +49,8 @@ impl QuarterCarConfig {
     pub fn acceleration_gain(&self, omega: f64) -> f64 {
         // Complex numbers as (re, im).
         let mul = |a: (f64, f64), b: (f64, f64)| (a.0 * b.0 - a.1 * b.1, a.0 * b.1 + a.1 * b.0);
-        let (ms, mu, k, c, kt) = (self.sprung_mass_kg, self.unsprung_mass_kg, self.spring_n_per_m, self.damper_ns_per_m, self.tyre_n_per_m);
+        let (ms, mu, k, c, kt) =
+            (self.sprung_mass_kg, self.unsprung_mass_kg, self.spring_n_per_m, self.damper_ns_per_m, self.tyre_n_per_m);
         let coupling = (k, omega * c);
         let a = (k - omega * omega * ms, omega * c);
         let b = (k + kt - omega * omega * mu, omega * c);
@@ -79,7 +86,8 @@ impl QuarterCar {
     pub fn step(&mut self, config: &QuarterCarConfig, road_start: f64, road_end: f64, dt: f64) {
         let s = [self.sprung, self.sprung_velocity, self.unsprung, self.unsprung_velocity];
         let mid = 0.5 * (road_start + road_end);
-        let add = |a: [f64; 4], b: [f64; 4], h: f64| [a[0] + h * b[0], a[1] + h * b[1], a[2] + h * b[2], a[3] + h * b[3]];
+        let add =
+            |a: [f64; 4], b: [f64; 4], h: f64| [a[0] + h * b[0], a[1] + h * b[1], a[2] + h * b[2], a[3] + h * b[3]];
         let k1 = Self::derivative(config, s, road_start);
         let k2 = Self::derivative(config, add(s, k1, 0.5 * dt), mid);
         let k3 = Self::derivative(config, add(s, k2, 0.5 * dt), mid);

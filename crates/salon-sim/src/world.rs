@@ -86,15 +86,38 @@ pub struct WorldConfig {
     pub texture_resolution_m: f64,
 }
 
-fn class(name: &str, lethal: bool, iso: &str, visual_height_m: f64, colour: [f64; 3], contrast: f64, scale: f64) -> TerrainClass {
-    TerrainClass { name: name.into(), lethal, iso_class: iso.into(), visual_height_m, colour, texture_contrast: contrast, texture_scale_m: scale }
+fn class(
+    name: &str,
+    lethal: bool,
+    iso: &str,
+    visual_height_m: f64,
+    colour: [f64; 3],
+    contrast: f64,
+    scale: f64,
+) -> TerrainClass {
+    TerrainClass {
+        name: name.into(),
+        lethal,
+        iso_class: iso.into(),
+        visual_height_m,
+        colour,
+        texture_contrast: contrast,
+        texture_scale_m: scale,
+    }
 }
 
 fn patch(class: &str, weight: f64) -> GroundPatch {
     GroundPatch { class: class.into(), weight }
 }
 
-fn objects(class: &str, shape: ObjectShape, density: f64, on_course: usize, size: [f64; 2], height: [f64; 2]) -> ObjectKind {
+fn objects(
+    class: &str,
+    shape: ObjectShape,
+    density: f64,
+    on_course: usize,
+    size: [f64; 2],
+    height: [f64; 2],
+) -> ObjectKind {
     ObjectKind { class: class.into(), shape, density_per_100m2: density, on_course, size_m: size, height_m: height }
 }
 
@@ -117,7 +140,12 @@ impl WorldConfig {
                 class("rock", true, "A", 0.0, [0.40, 0.40, 0.42], 0.30, 0.4),
                 class("foreign", true, "A", 0.0, [0.85, 0.10, 0.75], 0.05, 1.0),
             ],
-            ground: vec![patch("short_grass", 0.4), patch("tall_vegetation", 0.2), patch("rough_gravel", 0.25), patch("mud", 0.15)],
+            ground: vec![
+                patch("short_grass", 0.4),
+                patch("tall_vegetation", 0.2),
+                patch("rough_gravel", 0.25),
+                patch("mud", 0.15),
+            ],
             trail_class: "trail".into(),
             trail_width_m: 5.0,
             course_clearance_m: 6.0,
@@ -172,7 +200,10 @@ impl WorldConfig {
             trail_class: "pavement".into(),
             trail_width_m: 3.0,
             course_clearance_m: 4.0,
-            objects: vec![objects("tree", ObjectShape::Cylinder, 0.4, 0, [0.6, 1.2], [5.0, 9.0]), objects("wall", ObjectShape::Box, 0.03, 0, [0.3, 6.0], [1.5, 2.0])],
+            objects: vec![
+                objects("tree", ObjectShape::Cylinder, 0.4, 0, [0.6, 1.2], [5.0, 9.0]),
+                objects("wall", ObjectShape::Box, 0.03, 0, [0.3, 6.0], [1.5, 2.0]),
+            ],
             course_radius_m: 25.0,
             ..WorldConfig::offroad()
         }
@@ -216,7 +247,10 @@ impl WorldConfig {
         }
         for (i, c) in self.classes.iter().enumerate() {
             if IsoClass::from_letter(&c.iso_class).is_none() {
-                return Err(config_error(&format!("world.classes[{i}].iso_class"), format!("`{}` is not an ISO 8608 class A–H", c.iso_class)));
+                return Err(config_error(
+                    &format!("world.classes[{i}].iso_class"),
+                    format!("`{}` is not an ISO 8608 class A–H", c.iso_class),
+                ));
             }
             positive(&format!("world.classes[{i}].texture_scale_m"), c.texture_scale_m)?;
             if c.colour.iter().any(|v| !(0.0..=1.0).contains(v)) {
@@ -275,7 +309,15 @@ pub struct World {
     pub texels: usize,
     /// One surface profile per class and wheel track.
     pub profiles: Vec<Vec<ProfileTable>>,
+    /// Per class: this world's tint and texture scale.
+    looks: Vec<([f64; 3], f64)>,
+    /// Per level: the highest surface in each block of `LEVELS[l]` × `LEVELS[l]` cells and its
+    /// 8 neighbours, and the blocks per side. A ray above it can step one block without missing anything.
+    block_max: Vec<(Vec<f32>, usize)>,
 }
+
+/// Cells per side of the blocks of each `block_max` level, finest first.
+pub const LEVELS: [usize; 3] = [2, 8, 32];
 
 /// Wheel tracks with independent profiles (left and right, front and back share a track).
 pub const TRACKS: usize = 4;
@@ -288,7 +330,8 @@ impl World {
         let course = course::figure_eight(centre, config.course_radius_m, 50.0);
         let dense_course = course::figure_eight(centre, config.course_radius_m, 1.0);
         let trail = config.class_index(&config.trail_class).unwrap_or(0);
-        let ground_classes: Vec<(usize, f64)> = config.ground.iter().map(|g| (config.class_index(&g.class).unwrap_or(0), g.weight)).collect();
+        let ground_classes: Vec<(usize, f64)> =
+            config.ground.iter().map(|g| (config.class_index(&g.class).unwrap_or(0), g.weight)).collect();
         let total_weight: f64 = ground_classes.iter().map(|g| g.1).sum();
         let mut ground_m = vec![0.0f32; cells * cells];
         let mut surface_m = vec![0.0f32; cells * cells];
@@ -340,7 +383,7 @@ impl World {
         let area_100m2 = config.size_m * config.size_m / 100.0;
         for kind in &config.objects {
             let c = config.class_index(&kind.class).unwrap_or(0);
-            let mut place = |centre_m: [f64; 2], rng: &mut salon_core::rng::SeededRng| {
+            let place = |centre_m: [f64; 2], rng: &mut salon_core::rng::SeededRng| {
                 let size = kind.size_m[0] + rng.uniform() * (kind.size_m[1] - kind.size_m[0]);
                 let other = kind.size_m[0] + rng.uniform() * (kind.size_m[1] - kind.size_m[0]);
                 let height_m = kind.height_m[0] + rng.uniform() * (kind.height_m[1] - kind.height_m[0]);
@@ -371,20 +414,156 @@ impl World {
             for k in 0..kind.on_course {
                 // Spread along the course, avoiding the crossing at the centre.
                 let t = (k as f64 + 0.5 + 0.3 * rng.uniform()) / kind.on_course as f64;
-                let p = dense_course[((t * dense_course.len() as f64) as usize + dense_course.len() / 8) % dense_course.len()];
+                let p = dense_course
+                    [((t * dense_course.len() as f64) as usize + dense_course.len() / 8) % dense_course.len()];
                 objects.push(place(p, &mut rng));
             }
         }
-        for o in &objects {
+        // Appearance: base colours and texture scales varied per world.
+        let mut look = salon_core::rng::SeededRng::new(seed ^ 0x00C0_104E);
+        let looks: Vec<([f64; 3], f64)> = config
+            .classes
+            .iter()
+            .map(|c| {
+                let tint: [f64; 3] =
+                    std::array::from_fn(|k| (c.colour[k] * (0.9 + 0.2 * look.uniform())).clamp(0.0, 1.0));
+                (tint, c.texture_scale_m * (0.7 + 0.7 * look.uniform()))
+            })
+            .collect();
+        let texels = (config.size_m / config.texture_resolution_m).round() as usize;
+        let mut profiles = vec![];
+        for (ci, c) in config.classes.iter().enumerate() {
+            let gd = IsoClass::from_letter(&c.iso_class).map_or(0.0, |k| k.gd_n0());
+            let mut per_track = vec![];
+            for track in 0..TRACKS {
+                per_track.push(ProfileTable::iso(
+                    gd,
+                    0.05,
+                    10.0,
+                    500.0,
+                    0.01,
+                    seed ^ ((ci as u64) << 8) ^ track as u64,
+                )?);
+            }
+            profiles.push(per_track);
+        }
+        let mut world = World {
+            config,
+            seed,
+            cells,
+            ground_m,
+            surface_m,
+            class,
+            objects: vec![],
+            course,
+            albedo: vec![[0; 3]; texels * texels],
+            texels,
+            profiles,
+            looks,
+            block_max: vec![],
+        };
+        for o in objects {
+            world.stamp_object(&o);
+            world.objects.push(o);
+        }
+        world.paint(0, texels, 0, texels);
+        world.update_block_max();
+        Ok(world)
+    }
+
+    fn update_block_max(&mut self) {
+        let n = self.cells;
+        self.block_max = LEVELS
+            .iter()
+            .map(|&size| {
+                let b = n.div_ceil(size);
+                let mut raw = vec![f32::NEG_INFINITY; b * b];
+                for j in 0..n {
+                    for i in 0..n {
+                        let k = (j / size) * b + i / size;
+                        raw[k] = raw[k].max(self.surface_m[j * n + i]);
+                    }
+                }
+                let dilated = (0..b * b)
+                    .map(|k| {
+                        let (bi, bj) = ((k % b) as i64, (k / b) as i64);
+                        let mut m = f32::NEG_INFINITY;
+                        for dj in -1..=1 {
+                            for di in -1..=1 {
+                                let (x, y) = (bi + di, bj + dj);
+                                if x >= 0 && y >= 0 && (x as usize) < b && (y as usize) < b {
+                                    m = m.max(raw[y as usize * b + x as usize]);
+                                }
+                            }
+                        }
+                        m
+                    })
+                    .collect();
+                (dilated, b)
+            })
+            .collect();
+    }
+
+    /// A safe step along a ray from `p` in direction `dir`: the longest distance
+    /// over which the ray provably stays above the surface, by the coarsest
+    /// level of `block_max` that is below the ray for the whole step; 0 if none.
+    pub fn free_step(&self, p: [f64; 3], dir: [f64; 3]) -> f64 {
+        let mut best = 0.0;
+        for (level, &size) in LEVELS.iter().enumerate() {
+            let edge = self.config.resolution_m * size as f64;
+            let (data, b) = &self.block_max[level];
+            let (i, j) = ((p[0] / edge).floor(), (p[1] / edge).floor());
+            if i < 0.0 || j < 0.0 || i >= *b as f64 || j >= *b as f64 {
+                break;
+            }
+            let top = data[j as usize * b + i as usize] as f64;
+            if p[2] <= top {
+                break;
+            }
+            // Within one block horizontally the neighbourhood bound holds; a descending ray must also stay above it.
+            let descent_limit = if dir[2] < 0.0 { (p[2] - top) / -dir[2] } else { f64::INFINITY };
+            best = edge.min(descent_limit);
+            if descent_limit < edge {
+                break;
+            }
+        }
+        best
+    }
+
+    /// Adds an object after generation (for tests and scripted scenes) and repaints under it.
+    pub fn add_object(&mut self, o: Object) {
+        self.stamp_object(&o);
+        let r = self.config.texture_resolution_m;
+        let reach = 0.5 * o.size_m[0].max(o.size_m[1]) + r;
+        let lo = |c: f64| ((c - reach) / r).floor().max(0.0) as usize;
+        let hi = |c: f64| (((c + reach) / r).ceil() as usize).min(self.texels);
+        self.paint(lo(o.centre_m[0]), hi(o.centre_m[0]), lo(o.centre_m[1]), hi(o.centre_m[1]));
+        self.objects.push(o);
+        self.update_block_max();
+    }
+
+    /// Writes an object's class and height into the cells it covers.
+    fn stamp_object(&mut self, o: &Object) {
+        let (config, cells) = (&self.config, self.cells);
+        let (class, surface_m, ground_m) = (&mut self.class, &mut self.surface_m, &self.ground_m);
+        {
             let half = [o.size_m[0] / 2.0, o.size_m[1] / 2.0];
-            let (i0, i1) = (((o.centre_m[0] - half[0]) / config.resolution_m).floor().max(0.0) as usize, (((o.centre_m[0] + half[0]) / config.resolution_m).ceil() as usize).min(cells));
-            let (j0, j1) = (((o.centre_m[1] - half[1]) / config.resolution_m).floor().max(0.0) as usize, (((o.centre_m[1] + half[1]) / config.resolution_m).ceil() as usize).min(cells));
+            let (i0, i1) = (
+                ((o.centre_m[0] - half[0]) / config.resolution_m).floor().max(0.0) as usize,
+                (((o.centre_m[0] + half[0]) / config.resolution_m).ceil() as usize).min(cells),
+            );
+            let (j0, j1) = (
+                ((o.centre_m[1] - half[1]) / config.resolution_m).floor().max(0.0) as usize,
+                (((o.centre_m[1] + half[1]) / config.resolution_m).ceil() as usize).min(cells),
+            );
             for j in j0..j1 {
                 for i in i0..i1 {
                     let p = [(i as f64 + 0.5) * config.resolution_m, (j as f64 + 0.5) * config.resolution_m];
                     let inside = match o.shape {
                         ObjectShape::Cylinder => course::distance(p, o.centre_m) <= half[0],
-                        ObjectShape::Box => (p[0] - o.centre_m[0]).abs() <= half[0] && (p[1] - o.centre_m[1]).abs() <= half[1],
+                        ObjectShape::Box => {
+                            (p[0] - o.centre_m[0]).abs() <= half[0] && (p[1] - o.centre_m[1]).abs() <= half[1]
+                        }
                     };
                     if inside {
                         let idx = j * cells + i;
@@ -394,24 +573,23 @@ impl World {
                 }
             }
         }
-        // Appearance: base colours and texture scales varied per world.
-        let mut look = salon_core::rng::SeededRng::new(seed ^ 0x00C0_104E);
-        let looks: Vec<([f64; 3], f64)> = config
-            .classes
-            .iter()
-            .map(|c| {
-                let tint: [f64; 3] = std::array::from_fn(|k| (c.colour[k] * (0.9 + 0.2 * look.uniform())).clamp(0.0, 1.0));
-                (tint, c.texture_scale_m * (0.7 + 0.7 * look.uniform()))
-            })
-            .collect();
-        let texels = (config.size_m / config.texture_resolution_m).round() as usize;
+    }
+
+    /// Computes the albedo of texels `[ti0, ti1) × [tj0, tj1)` from the class map and the world's looks.
+    fn paint(&mut self, ti0: usize, ti1: usize, tj0: usize, tj1: usize) {
+        let config = &self.config;
+        let (cells, texels, seed) = (self.cells, self.texels, self.seed);
         let ratio = config.texture_resolution_m / config.resolution_m;
-        let albedo: Vec<[u8; 3]> = (0..texels * texels)
+        let (class, looks) = (&self.class, &self.looks);
+        let width = ti1.saturating_sub(ti0);
+        let painted: Vec<[u8; 3]> = (0..width * tj1.saturating_sub(tj0))
             .into_par_iter()
-            .map(|t| {
-                let (ti, tj) = (t % texels, t / texels);
-                let (x, y) = ((ti as f64 + 0.5) * config.texture_resolution_m, (tj as f64 + 0.5) * config.texture_resolution_m);
-                let (ci, cj) = (((ti as f64 * ratio) as usize).min(cells - 1), ((tj as f64 * ratio) as usize).min(cells - 1));
+            .map(|k| {
+                let (ti, tj) = (ti0 + k % width, tj0 + k / width);
+                let (x, y) =
+                    ((ti as f64 + 0.5) * config.texture_resolution_m, (tj as f64 + 0.5) * config.texture_resolution_m);
+                let (ci, cj) =
+                    (((ti as f64 * ratio) as usize).min(cells - 1), ((tj as f64 * ratio) as usize).min(cells - 1));
                 let c = class[cj * cells + ci] as usize;
                 let (tint, scale) = looks[c];
                 let contrast = config.classes[c].texture_contrast;
@@ -421,16 +599,10 @@ impl World {
                 std::array::from_fn(|k| ((tint[k] * shade).clamp(0.0, 1.0) * 255.0).round() as u8)
             })
             .collect();
-        let mut profiles = vec![];
-        for (ci, c) in config.classes.iter().enumerate() {
-            let gd = IsoClass::from_letter(&c.iso_class).map_or(0.0, |k| k.gd_n0());
-            let mut per_track = vec![];
-            for track in 0..TRACKS {
-                per_track.push(ProfileTable::iso(gd, 0.05, 10.0, 500.0, 0.01, seed ^ ((ci as u64) << 8) ^ track as u64)?);
-            }
-            profiles.push(per_track);
+        for (k, v) in painted.into_iter().enumerate() {
+            let (ti, tj) = (ti0 + k % width, tj0 + k / width);
+            self.albedo[tj * texels + ti] = v;
         }
-        Ok(World { config, seed, cells, ground_m, surface_m, class, objects, course, albedo, texels, profiles })
     }
 
     fn cell_index(&self, x: f64, y: f64) -> Option<usize> {

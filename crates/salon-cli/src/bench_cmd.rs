@@ -1,0 +1,101 @@
+//! `salon bench`: measured performance, printed as Markdown.
+
+use anyhow::Result;
+use clap::{Args, Subcommand};
+use salon_sim::sim::{SensorEvent, Simulator, WaypointFollower};
+use std::time::{Duration, Instant};
+
+#[derive(Args)]
+pub struct BenchArgs {
+    #[command(subcommand)]
+    what: BenchWhat,
+}
+
+#[derive(Subcommand)]
+enum BenchWhat {
+    /// The simulator alone (no files written): every camera frame rendered, every scan taken.
+    Sim {
+        #[arg(long, default_value = "offroad")]
+        world: String,
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        #[arg(long, default_value_t = 30.0)]
+        duration: f64,
+    },
+}
+
+pub fn run(args: BenchArgs) -> Result<()> {
+    match args.what {
+        BenchWhat::Sim { world, seed, duration } => bench_sim(&world, seed, duration),
+    }
+}
+
+fn bench_sim(world_name: &str, seed: u64, duration: f64) -> Result<()> {
+    let t = Instant::now();
+    let (world, vehicle, sensors) = crate::sim_cmd::scenario(world_name, None, seed)?;
+    let generation = t.elapsed();
+    let speed = 0.4 * vehicle.max_speed_mps;
+    let course = salon_sim::course::figure_eight([world.config.size_m / 2.0; 2], world.config.course_radius_m, 2.0);
+    let start = salon_sim::vehicle::VehicleState::at(
+        course[0][0],
+        course[0][1],
+        (course[1][1] - course[0][1]).atan2(course[1][0] - course[0][0]),
+    );
+    let mut follower = WaypointFollower::new(course, 3.0 * speed, speed)?;
+    let mut sim = Simulator::new(world, vehicle, sensors, start, seed)?;
+    let steps = (duration * sim.sensors.imu_rate_hz).round() as usize;
+    let (mut physics, mut camera, mut range) = (Duration::ZERO, Duration::ZERO, Duration::ZERO);
+    let (mut frames, mut scans, mut points) = (0, 0, 0);
+    let total = Instant::now();
+    for _ in 0..steps {
+        let t = Instant::now();
+        let command = follower.command(&sim.state, &sim.vehicle);
+        let events = sim.advance(&command);
+        physics += t.elapsed();
+        for e in events {
+            match e {
+                SensorEvent::CameraDue { .. } => {
+                    let t = Instant::now();
+                    std::hint::black_box(sim.render_camera());
+                    camera += t.elapsed();
+                    frames += 1;
+                }
+                SensorEvent::RangeDue { .. } => {
+                    let t = Instant::now();
+                    points += std::hint::black_box(sim.range_scan()).0.len();
+                    range += t.elapsed();
+                    scans += 1;
+                }
+                _ => {}
+            }
+        }
+    }
+    let wall = total.elapsed().as_secs_f64();
+    let c = &sim.sensors.camera;
+    println!("## salon bench sim --world {world_name} --seed {seed} --duration {duration}\n");
+    println!("threads: {}; world generation {:.2} s\n", rayon::current_num_threads(), generation.as_secs_f64());
+    println!("| part | wall time | per call |");
+    println!("|---|---|---|");
+    println!(
+        "| physics + IMU + odometry ({} steps at {} Hz) | {:.2} s | {:.1} µs |",
+        steps,
+        sim.sensors.imu_rate_hz,
+        physics.as_secs_f64(),
+        physics.as_secs_f64() * 1e6 / steps as f64
+    );
+    println!(
+        "| camera {}×{} ({frames} frames) | {:.2} s | {:.2} ms |",
+        c.width,
+        c.height,
+        camera.as_secs_f64(),
+        camera.as_secs_f64() * 1e3 / frames.max(1) as f64
+    );
+    println!(
+        "| range sensor ({scans} scans, {:.0} points each) | {:.2} s | {:.2} ms |",
+        points as f64 / scans.max(1) as f64,
+        range.as_secs_f64(),
+        range.as_secs_f64() * 1e3 / scans.max(1) as f64
+    );
+    println!("| **total** | **{wall:.2} s** | **{:.1}× real time** |", duration / wall);
+    Ok(())
+}

@@ -1,0 +1,47 @@
+//! PNG output: camera frames and the top-down world picture with the path.
+
+use anyhow::{Context, Result};
+use std::path::Path;
+
+pub fn write_rgb_png(path: &Path, width: usize, height: usize, rgb: &[u8]) -> Result<()> {
+    let file = std::fs::File::create(path).with_context(|| format!("cannot create {}", path.display()))?;
+    let mut encoder = png::Encoder::new(std::io::BufWriter::new(file), width as u32, height as u32);
+    encoder.set_color(png::ColorType::Rgb);
+    encoder.set_depth(png::BitDepth::Eight);
+    let mut writer = encoder.write_header().with_context(|| format!("cannot write {}", path.display()))?;
+    writer.write_image_data(rgb).with_context(|| format!("cannot write {}", path.display()))?;
+    Ok(())
+}
+
+/// An RGB canvas with y pointing up in world terms (row 0 is the top of the picture).
+pub struct Canvas {
+    pub width: usize,
+    pub height: usize,
+    pub rgb: Vec<u8>,
+}
+
+impl Canvas {
+    pub fn new(width: usize, height: usize) -> Canvas {
+        Canvas { width, height, rgb: vec![0; width * height * 3] }
+    }
+    pub fn set(&mut self, x: i64, y: i64, c: [u8; 3]) {
+        if x >= 0 && y >= 0 && (x as usize) < self.width && (y as usize) < self.height {
+            let i = (y as usize * self.width + x as usize) * 3;
+            self.rgb[i..i + 3].copy_from_slice(&c);
+        }
+    }
+    /// A filled disc of radius `r` pixels.
+    pub fn dot(&mut self, x: f64, y: f64, r: f64, c: [u8; 3]) {
+        let ri = r.ceil() as i64;
+        for dy in -ri..=ri {
+            for dx in -ri..=ri {
+                if ((dx * dx + dy * dy) as f64) <= r * r {
+                    self.set(x.round() as i64 + dx, y.round() as i64 + dy, c);
+                }
+            }
+        }
+    }
+    pub fn save(&self, path: &Path) -> Result<()> {
+        write_rgb_png(path, self.width, self.height, &self.rgb)
+    }
+}

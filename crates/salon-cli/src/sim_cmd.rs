@@ -1,0 +1,252 @@
+//! `salon sim`: drive a course in a simulated world and write what the sensors saw.
+//!
+//! Output (documented in docs/formats.md): `camera/*.png` + `camera.csv`, `lidar/*.bin` (float32 x, y, z
+//! in the range sensor's frame) + `lidar.csv`, `imu.csv` (with the shock column), `odometry.csv`,
+//! `world.png` (top-down, path coloured by speed), `truth.csv`, `meta.toml`.
+
+use crate::picture::{write_rgb_png, Canvas};
+use anyhow::{Context, Result};
+use clap::Args;
+use salon_sim::frame::Frame;
+use salon_sim::sim::{expected_band_power, RangeSensor, SensorConfig, SensorEvent, Simulator, WaypointFollower};
+use salon_sim::vehicle::{VehicleConfig, VehicleState};
+use salon_sim::world::{World, WorldConfig};
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+#[derive(Args)]
+pub struct SimArgs {
+    /// World preset: offroad (ATV), urban (wheelchair), park (quadruped).
+    #[arg(long, default_value = "offroad")]
+    world: String,
+    /// Vehicle preset: atv, wheelchair, quadruped (default: the world's robot).
+    #[arg(long)]
+    vehicle: Option<String>,
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Simulated seconds.
+    #[arg(long, default_value_t = 60.0)]
+    duration: f64,
+    /// Follower speed (m/s); default 40 % of the vehicle's top speed.
+    #[arg(long)]
+    speed: Option<f64>,
+    /// Write every n-th camera frame as PNG (the camera runs at 10 Hz).
+    #[arg(long, default_value_t = 10)]
+    camera_every: usize,
+    #[arg(long)]
+    out: PathBuf,
+}
+
+/// The world, vehicle and sensors of a preset, as `salon sim` and `salon bench sim` use them.
+pub fn scenario(world: &str, vehicle: Option<&str>, seed: u64) -> Result<(World, VehicleConfig, SensorConfig)> {
+    let world_cfg = WorldConfig::preset(world)?;
+    let vehicle_name = vehicle.unwrap_or(match world {
+        "urban" => "wheelchair",
+        "park" => "quadruped",
+        _ => "atv",
+    });
+    let vehicle = VehicleConfig::preset(vehicle_name)?;
+    let mut sensors = SensorConfig::default();
+    match vehicle_name {
+        "wheelchair" => {
+            sensors.range_sensor = RangeSensor::Depth;
+            sensors.camera.position_m = [0.3, 0.0, 1.0];
+            sensors.camera.max_range_m = 40.0;
+        }
+        "quadruped" => {
+            sensors.camera.position_m = [0.4, 0.0, 0.6];
+            sensors.lidar.position_m = [0.2, 0.0, 0.7];
+            sensors.camera.max_range_m = 40.0;
+        }
+        _ => {}
+    }
+    let world = World::generate(world_cfg, seed)?;
+    Ok((world, vehicle, sensors))
+}
+
+fn start_state(world: &World) -> VehicleState {
+    let (a, b) = (world.course[0], world.course[1]);
+    VehicleState::at(a[0], a[1], (b[1] - a[1]).atan2(b[0] - a[0]))
+}
+
+fn matrix_toml(name: &str, f: &Frame) -> String {
+    let r = &f.r;
+    format!(
+        "[{name}]\nrotation = [[{}, {}, {}], [{}, {}, {}], [{}, {}, {}]]\ntranslation_m = [{}, {}, {}]\n\n",
+        r[0][0], r[0][1], r[0][2], r[1][0], r[1][1], r[1][2], r[2][0], r[2][1], r[2][2], f.t[0], f.t[1], f.t[2]
+    )
+}
+
+pub fn run(args: SimArgs) -> Result<()> {
+    anyhow::ensure!(
+        args.duration > 0.0 && args.duration.is_finite(),
+        "--duration must be a positive number of seconds"
+    );
+    anyhow::ensure!(args.camera_every > 0, "--camera-every must be at least 1");
+    let (world, vehicle, sensors) = scenario(&args.world, args.vehicle.as_deref(), args.seed)?;
+    let speed = args.speed.unwrap_or(0.4 * vehicle.max_speed_mps);
+    for dir in ["camera", "lidar"] {
+        std::fs::create_dir_all(args.out.join(dir))
+            .with_context(|| format!("cannot create {}", args.out.join(dir).display()))?;
+    }
+    let lookahead = (2.0 * vehicle.wheelbase_m).max(3.0 * speed.max(1.0) * 0.8);
+    let mut follower = WaypointFollower::new(
+        salon_sim::course::figure_eight([world.config.size_m / 2.0; 2], world.config.course_radius_m, 2.0),
+        lookahead,
+        speed,
+    )?;
+    let start = start_state(&world);
+    let mut sim = Simulator::new(world, vehicle, sensors, start, args.seed)?;
+    let steps = (args.duration * sim.sensors.imu_rate_hz).round() as usize;
+    let (mut imu, mut odom, mut cam, mut lidar) = (
+        String::from("time,ax,ay,az,wx,wy,wz,shock\n"),
+        String::from("time,x,y,z,qw,qx,qy,qz,vx,vy,vz,wx,wy,wz\n"),
+        String::from("time,file\n"),
+        String::from("time,file,points\n"),
+    );
+    let mut path = vec![];
+    let (mut frames, mut scans) = (0usize, 0usize);
+    let t0 = Instant::now();
+    for step in 0..steps {
+        let command = follower.command(&sim.state, &sim.vehicle);
+        let events = sim.advance(&command);
+        let mut shock = None;
+        for e in &events {
+            match e {
+                SensorEvent::Shock { travel_m, .. } => shock = Some(*travel_m),
+                SensorEvent::Odometry(o) => {
+                    let _ = writeln!(
+                        odom,
+                        "{:.6},{},{},{},{},{},{},{},{},{},{},{},{},{}",
+                        o.stamp_ns as f64 * 1e-9,
+                        o.position_m[0],
+                        o.position_m[1],
+                        o.position_m[2],
+                        o.orientation[0],
+                        o.orientation[1],
+                        o.orientation[2],
+                        o.orientation[3],
+                        o.linear_velocity_mps[0],
+                        o.linear_velocity_mps[1],
+                        o.linear_velocity_mps[2],
+                        o.angular_velocity_rps[0],
+                        o.angular_velocity_rps[1],
+                        o.angular_velocity_rps[2]
+                    );
+                    path.push((o.position_m[0], o.position_m[1], o.speed_mps()));
+                }
+                SensorEvent::CameraDue { stamp_ns } => {
+                    if frames % args.camera_every == 0 {
+                        let image = sim.render_camera();
+                        let name = format!("camera/{frames:06}.png");
+                        write_rgb_png(&args.out.join(&name), image.width, image.height, &image.rgb)?;
+                        let _ = writeln!(cam, "{:.6},{name}", *stamp_ns as f64 * 1e-9);
+                    }
+                    frames += 1;
+                }
+                SensorEvent::RangeDue { stamp_ns } => {
+                    let (points, _) = sim.range_scan();
+                    let name = format!("lidar/{scans:06}.bin");
+                    let bytes: Vec<u8> = points.iter().flat_map(|p| p.iter().flat_map(|v| v.to_le_bytes())).collect();
+                    std::fs::write(args.out.join(&name), bytes).with_context(|| format!("cannot write {name}"))?;
+                    let _ = writeln!(lidar, "{:.6},{name},{}", *stamp_ns as f64 * 1e-9, points.len());
+                    scans += 1;
+                }
+                SensorEvent::Imu(_) => {}
+            }
+        }
+        if let Some(SensorEvent::Imu(s)) = events.first() {
+            let shock = shock.map_or(String::new(), |v| v.to_string());
+            let _ = writeln!(
+                imu,
+                "{:.6},{},{},{},{},{},{},{shock}",
+                s.stamp_ns as f64 * 1e-9,
+                s.accel_mps2[0],
+                s.accel_mps2[1],
+                s.accel_mps2[2],
+                s.gyro_rps[0],
+                s.gyro_rps[1],
+                s.gyro_rps[2]
+            );
+        }
+        if step % (10 * sim.sensors.imu_rate_hz as usize) == 0 {
+            eprint!("\rsimulated {:>6.1} s of {:.1} s", step as f64 / sim.sensors.imu_rate_hz, args.duration);
+        }
+    }
+    let wall = t0.elapsed().as_secs_f64();
+    eprintln!(
+        "\rsimulated {:.1} s in {:.1} s wall ({:.1}× real time, writing included)",
+        args.duration,
+        wall,
+        args.duration / wall
+    );
+    for (name, text) in [("imu.csv", &imu), ("odometry.csv", &odom), ("camera.csv", &cam), ("lidar.csv", &lidar)] {
+        std::fs::write(args.out.join(name), text).with_context(|| format!("cannot write {name}"))?;
+    }
+    write_truth(&args.out, &sim)?;
+    write_meta(&args, &sim, speed)?;
+    world_picture(&sim.world, &path, speed.max(0.1))?.save(&args.out.join("world.png"))?;
+    println!(
+        "wrote {} ({} camera frames, {} scans, {} IMU samples)",
+        args.out.display(),
+        frames.div_ceil(args.camera_every),
+        scans,
+        steps
+    );
+    Ok(())
+}
+
+fn write_truth(out: &Path, sim: &Simulator) -> Result<()> {
+    let mut text = String::from("class,lethal,speed_mps,az_band_power_2_30hz\n");
+    for (ci, c) in sim.world.config.classes.iter().enumerate() {
+        for s in 1..=10 {
+            let v = s as f64;
+            let _ = writeln!(
+                text,
+                "{},{},{v},{}",
+                c.name,
+                c.lethal,
+                expected_band_power(&sim.world, &sim.vehicle, ci, v, 2.0, 30.0)
+            );
+        }
+    }
+    std::fs::write(out.join("truth.csv"), text).context("cannot write truth.csv")
+}
+
+fn write_meta(args: &SimArgs, sim: &Simulator, speed: f64) -> Result<()> {
+    let k = sim.sensors.camera.intrinsics();
+    let range_frame = match sim.sensors.range_sensor {
+        RangeSensor::Lidar => Frame { t: sim.sensors.lidar.position_m, ..Frame::IDENTITY },
+        RangeSensor::Depth => sim.sensors.camera.robot_from_camera(),
+    };
+    let mut text = format!(
+        "# salon sim output\nworld = \"{}\"\nseed = {}\nduration_s = {}\nspeed_mps = {speed}\nrange_sensor = \"{:?}\"\n\n[camera]\nwidth = {}\nheight = {}\nfx = {}\nfy = {}\ncx = {}\ncy = {}\nrate_hz = {}\n\n",
+        args.world, args.seed, args.duration, sim.sensors.range_sensor, k.width, k.height, k.fx, k.fy, k.cx, k.cy, sim.sensors.camera.rate_hz
+    );
+    text += &matrix_toml("robot_from_camera", &sim.sensors.camera.robot_from_camera());
+    text += &matrix_toml("robot_from_range_sensor", &range_frame);
+    std::fs::write(args.out.join("meta.toml"), text).context("cannot write meta.toml")
+}
+
+/// Top-down albedo with the driven path coloured from blue (slow) to red (fast).
+pub fn world_picture(world: &World, path: &[(f64, f64, f64)], max_speed: f64) -> Result<Canvas> {
+    let side = world.texels.min(1000);
+    let step = world.config.size_m / side as f64;
+    let mut canvas = Canvas::new(side, side);
+    for y in 0..side {
+        for x in 0..side {
+            let (wx, wy) = ((x as f64 + 0.5) * step, world.config.size_m - (y as f64 + 0.5) * step);
+            let mut c = world.albedo_at(wx, wy);
+            if world.is_lethal_at(wx, wy) {
+                c = [c[0] / 2, c[1] / 2, c[2] / 2];
+            }
+            canvas.set(x as i64, y as i64, c);
+        }
+    }
+    for &(x, y, v) in path {
+        let t = (v / max_speed).clamp(0.0, 1.0);
+        canvas.dot(x / step, (world.config.size_m - y) / step, 1.5, [(255.0 * t) as u8, 40, (255.0 * (1.0 - t)) as u8]);
+    }
+    Ok(canvas)
+}

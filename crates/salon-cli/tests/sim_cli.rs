@@ -1,0 +1,94 @@
+//! `salon sim` end to end: the files it writes, and that `salon roughness` reads its IMU stream.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn salon(args: &[&str]) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_salon"))
+        .args(args)
+        .current_dir(Path::new(env!("CARGO_MANIFEST_DIR")).join("../.."))
+        .output()
+        .expect("salon runs")
+}
+
+fn temp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("salon-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+#[test]
+fn sim_writes_the_streams_and_its_imu_feeds_roughness() {
+    let out = temp("sim");
+    let o = salon(&[
+        "sim",
+        "--world",
+        "offroad",
+        "--seed",
+        "3",
+        "--duration",
+        "4",
+        "--camera-every",
+        "20",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    for f in [
+        "imu.csv",
+        "odometry.csv",
+        "camera.csv",
+        "lidar.csv",
+        "truth.csv",
+        "meta.toml",
+        "world.png",
+        "camera/000000.png",
+        "lidar/000000.bin",
+    ] {
+        assert!(out.join(f).exists(), "{f} missing");
+    }
+    let imu = std::fs::read_to_string(out.join("imu.csv")).unwrap();
+    assert_eq!(imu.lines().count(), 1 + 400, "4 s of 100 Hz IMU");
+    let lidar = std::fs::read_to_string(out.join("lidar.csv")).unwrap();
+    let first: Vec<&str> = lidar.lines().nth(1).unwrap().split(',').collect();
+    let points: usize = first[2].parse().unwrap();
+    assert_eq!(std::fs::metadata(out.join(first[1])).unwrap().len() as usize, points * 12);
+    // The simulated IMU (with its 50 Hz shock column) goes straight into `salon roughness`.
+    let cfg = out.join("sim_roughness.toml");
+    std::fs::write(&cfg, "[roughness]\nnormalise = {}\npost_clip_terms = []\noffset = 0.0\nscale = 1.0\n[[roughness.terms]]\nsignal = \"az\"\nweight = 1.0\nf_min_hz = 2.0\nf_max_hz = 30.0\n").unwrap();
+    let r = salon(&["roughness", "--imu", out.join("imu.csv").to_str().unwrap(), "--config", cfg.to_str().unwrap()]);
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    assert!(String::from_utf8(r.stdout).unwrap().lines().count() > 20);
+    // Same seed, same bytes.
+    let again = temp("sim-again");
+    assert!(salon(&[
+        "sim",
+        "--world",
+        "offroad",
+        "--seed",
+        "3",
+        "--duration",
+        "4",
+        "--camera-every",
+        "20",
+        "--out",
+        again.to_str().unwrap()
+    ])
+    .status
+    .success());
+    for f in ["imu.csv", "odometry.csv", "lidar/000003.bin", "camera/000000.png"] {
+        assert_eq!(
+            std::fs::read(out.join(f)).unwrap(),
+            std::fs::read(again.join(f)).unwrap(),
+            "{f} differs between runs"
+        );
+    }
+}
+
+#[test]
+fn sim_refuses_unknown_worlds_and_vehicles() {
+    let o = salon(&["sim", "--world", "moon", "--out", temp("moon").to_str().unwrap()]);
+    assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("moon"));
+    let o = salon(&["sim", "--vehicle", "tank", "--out", temp("tank").to_str().unwrap()]);
+    assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("tank"));
+}

@@ -1,0 +1,331 @@
+//! The RGB pinhole camera, rendered by rasterising the world's surface as
+//! flat-topped columns (one per cell, coarser with distance) with a z-buffer,
+//! textured from the world's albedo. Optical frame: x right, y down, z forward.
+
+use crate::error::{positive, Result};
+use crate::frame::{Frame, Vec3};
+use crate::world::World;
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CameraConfig {
+    pub width: usize,
+    pub height: usize,
+    /// Horizontal field of view (degrees); fx = fy from it.
+    pub hfov_deg: f64,
+    /// Mounting position in the robot frame (m) and downward tilt (degrees).
+    pub position_m: Vec3,
+    pub pitch_down_deg: f64,
+    pub rate_hz: f64,
+    /// Farthest rendered distance (m).
+    pub max_range_m: f64,
+    /// Standard deviation of per-pixel noise (0–255 scale).
+    pub noise: f64,
+}
+
+impl Default for CameraConfig {
+    fn default() -> Self {
+        CameraConfig {
+            width: 320,
+            height: 240,
+            hfov_deg: 90.0,
+            position_m: [1.0, 0.0, 1.6],
+            pitch_down_deg: 12.0,
+            rate_hz: 10.0,
+            max_range_m: 80.0,
+            noise: 2.0,
+        }
+    }
+}
+
+/// Intrinsics in pixels.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Intrinsics {
+    pub fx: f64,
+    pub fy: f64,
+    pub cx: f64,
+    pub cy: f64,
+    pub width: usize,
+    pub height: usize,
+}
+
+impl Intrinsics {
+    /// Pixel coordinates of a point in the optical frame, if in front of the camera.
+    pub fn project(&self, p: Vec3) -> Option<[f64; 2]> {
+        (p[2] > 1e-6).then(|| [self.fx * p[0] / p[2] + self.cx, self.fy * p[1] / p[2] + self.cy])
+    }
+}
+
+impl CameraConfig {
+    pub fn validate(&self) -> Result<()> {
+        if self.width == 0 || self.height == 0 || self.width > 4096 || self.height > 4096 {
+            return Err(crate::error::config_error("camera.width", "image sides must lie in 1..=4096"));
+        }
+        if !(self.hfov_deg > 1.0 && self.hfov_deg < 170.0) {
+            return Err(crate::error::config_error("camera.hfov_deg", "must lie in (1, 170)"));
+        }
+        positive("camera.rate_hz", self.rate_hz)?;
+        positive("camera.max_range_m", self.max_range_m)
+    }
+
+    pub fn intrinsics(&self) -> Intrinsics {
+        let fx = (self.width as f64 / 2.0) / (self.hfov_deg.to_radians() / 2.0).tan();
+        Intrinsics {
+            fx,
+            fy: fx,
+            cx: self.width as f64 / 2.0,
+            cy: self.height as f64 / 2.0,
+            width: self.width,
+            height: self.height,
+        }
+    }
+
+    /// `robot_from_camera`: optical axes expressed in the robot frame.
+    pub fn robot_from_camera(&self) -> Frame {
+        let p = self.pitch_down_deg.to_radians();
+        let (s, c) = p.sin_cos();
+        // Columns: camera x (right), y (down), z (forward) in robot coordinates.
+        let x = [0.0, -1.0, 0.0];
+        let y = [-s, 0.0, -c];
+        let z = [c, 0.0, -s];
+        Frame { r: [[x[0], y[0], z[0]], [x[1], y[1], z[1]], [x[2], y[2], z[2]]], t: self.position_m }
+    }
+}
+
+/// An 8-bit RGB image, row-major.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Image {
+    pub width: usize,
+    pub height: usize,
+    pub rgb: Vec<u8>,
+}
+
+const SKY_TOP: [f64; 3] = [120.0, 160.0, 220.0];
+const SKY_HORIZON: [f64; 3] = [200.0, 215.0, 230.0];
+
+/// One horizontal band of the image: rows `[row0, row0 + height)`.
+struct Raster<'a> {
+    width: usize,
+    row0: usize,
+    height: usize,
+    depth: Vec<f32>,
+    rgb: &'a mut [u8],
+}
+
+type Triangle = ([Vertex; 3], f64);
+
+#[derive(Clone, Copy)]
+struct Vertex {
+    px: [f64; 2],
+    z: f64,
+    world: [f64; 2],
+}
+
+impl Raster<'_> {
+    /// Draws one triangle with perspective-correct world coordinates; `shade` scales the albedo.
+    fn triangle(&mut self, world: &World, v: &[Vertex; 3], shade: f64) {
+        let (x0, x1) = (
+            v.iter().map(|p| p.px[0]).fold(f64::INFINITY, f64::min),
+            v.iter().map(|p| p.px[0]).fold(f64::NEG_INFINITY, f64::max),
+        );
+        let (y0, y1) = (
+            v.iter().map(|p| p.px[1]).fold(f64::INFINITY, f64::min),
+            v.iter().map(|p| p.px[1]).fold(f64::NEG_INFINITY, f64::max),
+        );
+        let (top, bottom) = (self.row0 as f64, (self.row0 + self.height) as f64);
+        if x1 < 0.0 || y1 < top || x0 >= self.width as f64 || y0 >= bottom {
+            return;
+        }
+        let area = (v[1].px[0] - v[0].px[0]) * (v[2].px[1] - v[0].px[1])
+            - (v[2].px[0] - v[0].px[0]) * (v[1].px[1] - v[0].px[1]);
+        if area.abs() < 1e-9 {
+            return;
+        }
+        let (ix0, ix1) = (x0.max(0.0).floor() as usize, (x1.ceil() as usize).min(self.width - 1));
+        let (iy0, iy1) = (y0.max(top).floor() as usize, (y1.ceil() as usize).min(self.row0 + self.height - 1));
+        let inv_z = [1.0 / v[0].z, 1.0 / v[1].z, 1.0 / v[2].z];
+        // Each barycentric weight is linear along a row: w = c0 + c1 · x. Solve for the span of
+        // x where all three are ≥ 0, so only covered pixels are visited.
+        const EPS: f64 = 1e-6;
+        let edges = [(1, 2), (2, 0), (0, 1)];
+        for py in iy0..=iy1 {
+            let sy = py as f64 + 0.5;
+            let mut c = [(0.0f64, 0.0f64); 3];
+            let (mut lo, mut hi) = (ix0 as f64 + 0.5, ix1 as f64 + 0.5);
+            for (e, &(a, b)) in edges.iter().enumerate() {
+                let (a, b) = (&v[a], &v[b]);
+                let c1 = -(b.px[1] - a.px[1]) / area;
+                let c0 = ((b.px[0] - a.px[0]) * (sy - a.px[1]) + (b.px[1] - a.px[1]) * a.px[0]) / area;
+                c[e] = (c0, c1);
+                if c1 > 0.0 {
+                    lo = lo.max((-EPS - c0) / c1);
+                } else if c1 < 0.0 {
+                    hi = hi.min((-EPS - c0) / c1);
+                } else if c0 < -EPS {
+                    hi = lo - 1.0;
+                }
+            }
+            if hi < lo {
+                continue;
+            }
+            let start = ((lo - 0.5).ceil().max(ix0 as f64)) as usize;
+            let end = ((hi - 0.5).floor().min(ix1 as f64)) as i64;
+            if end < start as i64 {
+                continue;
+            }
+            for px in start..=end as usize {
+                let sx = px as f64 + 0.5;
+                let (w0, w1, w2) = (c[0].0 + c[0].1 * sx, c[1].0 + c[1].1 * sx, c[2].0 + c[2].1 * sx);
+                let iz = w0 * inv_z[0] + w1 * inv_z[1] + w2 * inv_z[2];
+                let z = 1.0 / iz;
+                let idx = (py - self.row0) * self.width + px;
+                if z as f32 >= self.depth[idx] {
+                    continue;
+                }
+                self.depth[idx] = z as f32;
+                let wx =
+                    (w0 * v[0].world[0] * inv_z[0] + w1 * v[1].world[0] * inv_z[1] + w2 * v[2].world[0] * inv_z[2]) * z;
+                let wy =
+                    (w0 * v[0].world[1] * inv_z[0] + w1 * v[1].world[1] * inv_z[1] + w2 * v[2].world[1] * inv_z[2]) * z;
+                let a = world.albedo_at(wx, wy);
+                for k in 0..3 {
+                    self.rgb[idx * 3 + k] = (a[k] as f64 * shade).min(255.0) as u8;
+                }
+            }
+        }
+    }
+}
+
+/// Renders the view of a camera at `world_from_camera`.
+pub fn render(world: &World, config: &CameraConfig, world_from_camera: &Frame, noise_seed: u64) -> Image {
+    let k = config.intrinsics();
+    let (w, h) = (k.width, k.height);
+    let triangles = visible_triangles(world, config, world_from_camera);
+    let mut rgb = vec![0u8; w * h * 3];
+    let mut depth_known = vec![false; w * h];
+    // Bands of rows rasterised in parallel; each sees every triangle and draws its own rows.
+    const BAND: usize = 16;
+    rgb.par_chunks_mut(BAND * w * 3).zip(depth_known.par_chunks_mut(BAND * w)).enumerate().for_each(
+        |(b, (band_rgb, band_known))| {
+            let rows = band_known.len() / w;
+            let mut raster =
+                Raster { width: w, row0: b * BAND, height: rows, depth: vec![f32::INFINITY; rows * w], rgb: band_rgb };
+            for (v, shade) in &triangles {
+                raster.triangle(world, v, *shade);
+            }
+            for (known, d) in band_known.iter_mut().zip(&raster.depth) {
+                *known = d.is_finite();
+            }
+        },
+    );
+    // Sky where nothing was drawn, then sensor noise: per row, a seeded stream of
+    // Irwin–Hall(4) draws (unit variance, much cheaper than Box–Muller).
+    rgb.par_chunks_mut(w * 3).zip(depth_known.par_chunks(w)).enumerate().for_each(|(py, (row, known))| {
+        let t = (py as f64 / h as f64).min(1.0);
+        let mut rng = salon_core::rng::SeededRng::new(noise_seed ^ (py as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15));
+        for (px, is_known) in known.iter().enumerate() {
+            for c in 0..3 {
+                let mut v =
+                    if *is_known { row[px * 3 + c] as f64 } else { SKY_TOP[c] + (SKY_HORIZON[c] - SKY_TOP[c]) * t };
+                if config.noise > 0.0 {
+                    let bits = rng.next_u64();
+                    let sum: f64 = (0..4).map(|k| ((bits >> (16 * k)) & 0xFFFF) as f64 / 65536.0).sum();
+                    v += config.noise * (sum - 2.0) * 3f64.sqrt();
+                }
+                row[px * 3 + c] = v.round().clamp(0.0, 255.0) as u8;
+            }
+        }
+    });
+    Image { width: w, height: h, rgb }
+}
+
+/// The surface as triangles in view: one flat-topped column per cell, cells
+/// coarser with distance, side walls only towards the camera.
+fn visible_triangles(world: &World, config: &CameraConfig, world_from_camera: &Frame) -> Vec<Triangle> {
+    let k = config.intrinsics();
+    let camera_from_world = world_from_camera.inverse();
+    let origin = world_from_camera.t;
+    let forward = world_from_camera.rotate([0.0, 0.0, 1.0]);
+    let heading = forward[1].atan2(forward[0]);
+    let half_fov = (config.hfov_deg.to_radians() / 2.0) + 0.35;
+    let project = |p: Vec3| -> Option<Vertex> {
+        let c = camera_from_world.apply(p);
+        if c[2] < 0.05 {
+            return None;
+        }
+        k.project(c).map(|px| Vertex { px, z: c[2], world: [p[0], p[1]] })
+    };
+    // Rings of coarser cells farther out: (cell size, from, to).
+    let rings = [(0.25, 0.0, 8.0), (0.5, 8.0, 16.0), (1.0, 16.0, 32.0), (2.0, 32.0, 64.0), (4.0, 64.0, f64::INFINITY)];
+    let mut rows = vec![];
+    for &(cell, r0, r1) in &rings {
+        if r0 >= config.max_range_m {
+            continue;
+        }
+        let r1 = r1.min(config.max_range_m);
+        let (j0, j1) = (((origin[1] - r1) / cell).floor() as i64, ((origin[1] + r1) / cell).ceil() as i64);
+        rows.extend((j0..j1).map(|j| (cell, r0, r1, j)));
+    }
+    rows.par_iter()
+        .flat_map_iter(|&(cell, r0, r1, j)| {
+            let mut out: Vec<Triangle> = vec![];
+            let (i0, i1) = (((origin[0] - r1) / cell).floor() as i64, ((origin[0] + r1) / cell).ceil() as i64);
+            for i in i0..i1 {
+                let (x, y) = ((i as f64 + 0.5) * cell, (j as f64 + 0.5) * cell);
+                let d = (x - origin[0]).hypot(y - origin[1]);
+                if d < r0 || d >= r1 {
+                    continue;
+                }
+                let bearing = ((y - origin[1]).atan2(x - origin[0]) - heading + std::f64::consts::PI)
+                    .rem_euclid(std::f64::consts::TAU)
+                    - std::f64::consts::PI;
+                if bearing.abs() > half_fov && d > 2.0 * cell {
+                    continue;
+                }
+                let top = world.surface_height(x, y);
+                let (xa, xb, ya, yb) = (i as f64 * cell, (i + 1) as f64 * cell, j as f64 * cell, (j + 1) as f64 * cell);
+                // `inset` moves the texture lookup off the cell border into the cell, so a wall takes
+                // its own column's colour rather than its neighbour's.
+                let mut quad = |corners: [[f64; 3]; 4], shade: f64, inset: [f64; 2]| {
+                    if let (Some(mut a), Some(mut b), Some(mut c), Some(mut e)) =
+                        (project(corners[0]), project(corners[1]), project(corners[2]), project(corners[3]))
+                    {
+                        for vertex in [&mut a, &mut b, &mut c, &mut e] {
+                            vertex.world = [vertex.world[0] + inset[0], vertex.world[1] + inset[1]];
+                        }
+                        out.push(([a, b, c], shade));
+                        out.push(([a, c, e], shade));
+                    }
+                };
+                quad([[xa, ya, top], [xb, ya, top], [xb, yb, top], [xa, yb, top]], 1.0, [0.0, 0.0]);
+                // Side walls down to lower neighbours, facing the camera.
+                let neighbours = [
+                    ([xa, ya], [xa, yb], [-cell, 0.0]),
+                    ([xb, ya], [xb, yb], [cell, 0.0]),
+                    ([xa, ya], [xb, ya], [0.0, -cell]),
+                    ([xa, yb], [xb, yb], [0.0, cell]),
+                ];
+                for (p, q, offset) in neighbours {
+                    let toward = (origin[0] - x) * offset[0] + (origin[1] - y) * offset[1];
+                    if toward <= 0.0 {
+                        continue;
+                    }
+                    let below = world.surface_height(x + offset[0], y + offset[1]);
+                    if top - below < 0.05 {
+                        continue;
+                    }
+                    let shade = if offset[0] != 0.0 { 0.75 } else { 0.85 };
+                    let inset = [-0.02 * offset[0], -0.02 * offset[1]];
+                    quad(
+                        [[p[0], p[1], top], [q[0], q[1], top], [q[0], q[1], below], [p[0], p[1], below]],
+                        shade,
+                        inset,
+                    );
+                }
+            }
+            out
+        })
+        .collect()
+}

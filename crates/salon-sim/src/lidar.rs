@@ -1,0 +1,165 @@
+//! Range sensors: a spinning lidar, and for the wheelchair a depth image whose
+//! noise grows with range like stereo. Both ray-march the sensors' surface
+//! height with steps that shrink near the surface.
+
+use crate::camera::CameraConfig;
+use crate::error::{config_error, positive, Result};
+use crate::frame::{Frame, Vec3};
+use crate::world::World;
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LidarConfig {
+    pub beams: usize,
+    pub min_elevation_deg: f64,
+    pub max_elevation_deg: f64,
+    pub azimuth_steps: usize,
+    pub max_range_m: f64,
+    pub range_noise_m: f64,
+    pub position_m: Vec3,
+    pub rate_hz: f64,
+}
+
+impl Default for LidarConfig {
+    fn default() -> Self {
+        LidarConfig {
+            beams: 32,
+            min_elevation_deg: -25.0,
+            max_elevation_deg: 10.0,
+            azimuth_steps: 360,
+            max_range_m: 50.0,
+            range_noise_m: 0.02,
+            position_m: [1.0, 0.0, 1.8],
+            rate_hz: 10.0,
+        }
+    }
+}
+
+impl LidarConfig {
+    pub fn validate(&self) -> Result<()> {
+        if self.beams == 0 || self.azimuth_steps == 0 {
+            return Err(config_error("lidar.beams", "beams and azimuth_steps must be at least 1"));
+        }
+        if !(self.min_elevation_deg <= self.max_elevation_deg) {
+            return Err(config_error("lidar.min_elevation_deg", "must not exceed max_elevation_deg"));
+        }
+        positive("lidar.max_range_m", self.max_range_m)?;
+        positive("lidar.rate_hz", self.rate_hz)?;
+        if !(self.range_noise_m >= 0.0) {
+            return Err(config_error("lidar.range_noise_m", "must be ≥ 0"));
+        }
+        Ok(())
+    }
+}
+
+/// Distance along `dir` (unit) from `origin` to the first surface hit, if within `max_range`.
+pub fn ray_cast(world: &World, origin: Vec3, dir: Vec3, max_range: f64, ceiling: f64) -> Option<f64> {
+    let mut t = 0.0;
+    let mut previous = 0.0;
+    while t < max_range {
+        let p = [origin[0] + t * dir[0], origin[1] + t * dir[1], origin[2] + t * dir[2]];
+        if p[2] > ceiling && dir[2] >= 0.0 {
+            return None;
+        }
+        let clearance = p[2] - world.surface_height(p[0], p[1]);
+        if clearance <= 0.0 {
+            // Refine between the last free point and this one.
+            let (mut lo, mut hi) = (previous, t);
+            for _ in 0..4 {
+                let mid = 0.5 * (lo + hi);
+                let q = [origin[0] + mid * dir[0], origin[1] + mid * dir[1], origin[2] + mid * dir[2]];
+                if q[2] - world.surface_height(q[0], q[1]) <= 0.0 {
+                    hi = mid;
+                } else {
+                    lo = mid;
+                }
+            }
+            return Some(hi);
+        }
+        previous = t;
+        // Skip empty space with the world's block maxima; near the surface, small steps
+        // capped at a cell (objects have sharp edges).
+        let free = world.free_step(p, dir);
+        // Near the surface: 90 % of the distance at which the ray would meet a flat surface at this
+        // clearance, never more than a cell (a rise within a cell is caught by the next sample).
+        let approach = 0.9 * clearance / (-dir[2]).max(0.02);
+        t += if free > world.config.resolution_m { free } else { approach.clamp(0.02, world.config.resolution_m) };
+    }
+    None
+}
+
+fn hash_noise(seed: u64, i: usize) -> f64 {
+    let mut r = salon_core::rng::SeededRng::new(seed ^ (i as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15));
+    r.normal()
+}
+
+/// One lidar scan: points in the lidar frame (x forward, z up).
+pub fn scan(world: &World, config: &LidarConfig, world_from_lidar: &Frame, noise_seed: u64) -> Vec<[f32; 3]> {
+    let ceiling = world.max_surface_height() + 0.5;
+    let rays: Vec<(f64, f64)> = (0..config.beams)
+        .flat_map(|b| {
+            let el = if config.beams == 1 {
+                config.min_elevation_deg
+            } else {
+                config.min_elevation_deg
+                    + (config.max_elevation_deg - config.min_elevation_deg) * b as f64 / (config.beams - 1) as f64
+            };
+            (0..config.azimuth_steps)
+                .map(move |a| (el.to_radians(), std::f64::consts::TAU * a as f64 / config.azimuth_steps as f64))
+        })
+        .collect();
+    rays.par_iter()
+        .enumerate()
+        .filter_map(|(i, &(el, az))| {
+            let local = [el.cos() * az.cos(), el.cos() * az.sin(), el.sin()];
+            let dir = world_from_lidar.rotate(local);
+            let range = ray_cast(world, world_from_lidar.t, dir, config.max_range_m, ceiling)?;
+            let r = range + config.range_noise_m * hash_noise(noise_seed, i);
+            Some([(r * local[0]) as f32, (r * local[1]) as f32, (r * local[2]) as f32])
+        })
+        .collect()
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DepthConfig {
+    pub width: usize,
+    pub height: usize,
+    pub max_range_m: f64,
+    /// Range noise σ = `noise_per_m2 · range²` (stereo-like).
+    pub noise_per_m2: f64,
+}
+
+impl Default for DepthConfig {
+    fn default() -> Self {
+        DepthConfig { width: 96, height: 72, max_range_m: 15.0, noise_per_m2: 0.004 }
+    }
+}
+
+/// A depth image from the camera's viewpoint, returned as points in the camera's optical frame.
+pub fn depth_points(
+    world: &World,
+    camera: &CameraConfig,
+    depth: &DepthConfig,
+    world_from_camera: &Frame,
+    noise_seed: u64,
+) -> Vec<[f32; 3]> {
+    let k = camera.intrinsics();
+    let ceiling = world.max_surface_height() + 0.5;
+    let (sx, sy) = (k.width as f64 / depth.width as f64, k.height as f64 / depth.height as f64);
+    (0..depth.width * depth.height)
+        .into_par_iter()
+        .filter_map(|i| {
+            let (u, v) = (((i % depth.width) as f64 + 0.5) * sx, ((i / depth.width) as f64 + 0.5) * sy);
+            let ray = [(u - k.cx) / k.fx, (v - k.cy) / k.fy, 1.0];
+            let n = (ray[0] * ray[0] + ray[1] * ray[1] + 1.0).sqrt();
+            let local = [ray[0] / n, ray[1] / n, ray[2] / n];
+            let range =
+                ray_cast(world, world_from_camera.t, world_from_camera.rotate(local), depth.max_range_m, ceiling)?;
+            let r = range + depth.noise_per_m2 * range * range * hash_noise(noise_seed, i);
+            Some([(r * local[0]) as f32, (r * local[1]) as f32, (r * local[2]) as f32])
+        })
+        .collect()
+}

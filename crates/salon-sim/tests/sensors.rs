@@ -1,0 +1,160 @@
+//! The simulator's sensors against what physics and geometry say they must read.
+
+use salon_core::roughness::spectral::{Detrend, Integration, Welch};
+use salon_sim::camera::CameraConfig;
+use salon_sim::frame::Frame;
+use salon_sim::lidar::{scan, LidarConfig};
+use salon_sim::sim::{expected_band_power, SensorConfig, SensorEvent, Simulator};
+use salon_sim::vehicle::{Command, VehicleConfig, VehicleState};
+use salon_sim::world::{Object, ObjectShape, World, WorldConfig};
+
+/// A flat world made of one class, without objects.
+fn uniform(class: &str, seed: u64) -> World {
+    let mut c = WorldConfig::offroad();
+    c.size_m = 100.0;
+    c.course_radius_m = 20.0;
+    c.texture_resolution_m = 0.2;
+    c.hill_amplitude_m = 0.0;
+    c.ground = vec![salon_sim::world::GroundPatch { class: class.into(), weight: 1.0 }];
+    c.trail_class = class.into();
+    c.objects.clear();
+    World::generate(c, seed).unwrap()
+}
+
+fn sensors_without_noise() -> SensorConfig {
+    SensorConfig { accel_noise_mps2: 0.0, gyro_noise_rps: 0.0, shock_noise_m: 0.0, ..SensorConfig::default() }
+}
+
+#[test]
+fn a_known_object_appears_where_the_pinhole_model_projects_it() {
+    let mut world = uniform("short_grass", 1);
+    let foreign = world.config.class_index("foreign").unwrap();
+    world.add_object(Object {
+        class: foreign,
+        shape: ObjectShape::Box,
+        centre_m: [60.0, 52.0],
+        size_m: [2.0, 2.0],
+        height_m: 1.5,
+    });
+    let cam = CameraConfig { noise: 0.0, ..CameraConfig::default() };
+    let robot = Frame::from_ypr(0.0, 0.0, 0.0, [50.0, 50.0, 0.6]);
+    let world_from_camera = robot.compose(&cam.robot_from_camera());
+    let image = salon_sim::camera::render(&world, &cam, &world_from_camera, 0);
+    let k = cam.intrinsics();
+    // The centre of the box's front face, in the optical frame, projected by hand.
+    let p = world_from_camera.inverse().apply([59.0, 52.0, 0.75]);
+    let (u, v) = (k.fx * p[0] / p[2] + k.cx, k.fy * p[1] / p[2] + k.cy);
+    assert_eq!(k.project(p), Some([u, v]));
+    assert!(u > 0.0 && u < 320.0 && v > 0.0 && v < 240.0, "projection ({u}, {v}) outside the image");
+    let px = |u: f64, v: f64| {
+        let i = (v as usize * image.width + u as usize) * 3;
+        [image.rgb[i], image.rgb[i + 1], image.rgb[i + 2]]
+    };
+    let c = px(u, v);
+    assert!(c[0] > 120 && c[1] < 90 && c[2] > 100, "pixel at the projected object is {c:?}, not the foreign magenta");
+    // The object is to the left of the image centre (positive y is left), and grass is green below it.
+    assert!(u < k.cx);
+    let below = px(u, (v + 60.0).min(239.0));
+    assert!(below[1] > below[0], "ground below the object is {below:?}");
+    // Sky at the top.
+    let sky = px(160.0, 2.0);
+    assert!(sky[2] > 200 && sky[2] > sky[0], "sky is {sky:?}");
+}
+
+#[test]
+fn lidar_ranges_on_flat_ground_follow_the_beam_geometry() {
+    let world = uniform("trail", 2);
+    let cfg = LidarConfig {
+        beams: 4,
+        min_elevation_deg: -30.0,
+        max_elevation_deg: -15.0,
+        azimuth_steps: 8,
+        range_noise_m: 0.0,
+        ..LidarConfig::default()
+    };
+    let ground = world.ground_height(50.0, 50.0);
+    let height = 1.8;
+    let pose = Frame::from_ypr(0.3, 0.0, 0.0, [50.0, 50.0, ground + height]);
+    let points = scan(&world, &cfg, &pose, 0);
+    assert_eq!(points.len(), 32);
+    for p in points {
+        let r = ((p[0] * p[0] + p[1] * p[1] + p[2] * p[2]) as f64).sqrt();
+        let el = (p[2] as f64 / r).asin();
+        let expected = height / (-el).sin();
+        assert!((r - expected).abs() < 0.02, "range {r} at elevation {}° vs {expected}", el.to_degrees());
+    }
+}
+
+fn drive_straight(world: World, speed: f64, seconds: f64, seed: u64) -> Vec<SensorEvent> {
+    let start = VehicleState { speed_actuator: speed, vx: speed, ..VehicleState::at(20.0, 50.0, 0.0) };
+    let mut sim = Simulator::new(world, VehicleConfig::atv(), sensors_without_noise(), start, seed).unwrap();
+    let cmd = Command { speed_mps: speed, steer: 0.0, lateral_mps: 0.0 };
+    (0..(seconds * 100.0) as usize).flat_map(|_| sim.advance(&cmd)).collect()
+}
+
+fn az(events: &[SensorEvent]) -> Vec<f64> {
+    events.iter().filter_map(|e| if let SensorEvent::Imu(i) = e { Some(i.accel_mps2[2]) } else { None }).collect()
+}
+
+#[test]
+fn vertical_vibration_matches_the_suspension_response_to_the_iso_profile() {
+    for (class, speed) in [("rough_gravel", 3.0), ("rough_gravel", 6.0), ("mud", 5.0)] {
+        let world = uniform(class, 3);
+        let ci = world.config.class_index(class).unwrap();
+        let expected = expected_band_power(&world, &VehicleConfig::atv(), ci, speed, 2.0, 30.0);
+        let a = az(&drive_straight(world, speed, 12.0, 4));
+        let w = Welch::new(100, 50, Detrend::Constant).unwrap();
+        let s = w.psd(&a[100..], 100.0).unwrap();
+        let measured = s.band_power(2.0, 30.0, Integration::Trapezoid);
+        let ratio = measured / expected;
+        assert!((0.6..1.5).contains(&ratio), "{class} at {speed} m/s: measured {measured}, expected {expected}");
+    }
+}
+
+#[test]
+fn rough_terrain_and_speed_shake_more() {
+    let bp = |class: &str, speed: f64| {
+        let a = az(&drive_straight(uniform(class, 5), speed, 6.0, 6));
+        Welch::new(100, 50, Detrend::Constant).unwrap().psd(&a[100..], 100.0).unwrap().band_power(
+            2.0,
+            30.0,
+            Integration::Trapezoid,
+        )
+    };
+    let (trail, gravel_slow, gravel_fast) = (bp("trail", 4.0), bp("rough_gravel", 2.0), bp("rough_gravel", 6.0));
+    assert!(gravel_slow > 5.0 * trail, "gravel {gravel_slow} vs trail {trail}");
+    assert!(gravel_fast > 2.0 * gravel_slow, "gravel fast {gravel_fast} vs slow {gravel_slow}");
+}
+
+#[test]
+fn the_same_seed_gives_the_same_streams_bit_for_bit() {
+    let run = || {
+        let mut world_cfg = WorldConfig::offroad();
+        world_cfg.size_m = 120.0;
+        world_cfg.course_radius_m = 20.0;
+        world_cfg.texture_resolution_m = 0.2;
+        let world = World::generate(world_cfg, 9).unwrap();
+        let c = world.course[0];
+        let mut sim =
+            Simulator::new(world, VehicleConfig::atv(), SensorConfig::default(), VehicleState::at(c[0], c[1], 0.0), 9)
+                .unwrap();
+        let mut log = vec![];
+        let mut images = vec![];
+        let mut scans = vec![];
+        for _ in 0..150 {
+            for e in sim.advance(&Command { speed_mps: 3.0, steer: 0.1, lateral_mps: 0.0 }) {
+                match e {
+                    SensorEvent::CameraDue { .. } => images.push(sim.render_camera().rgb),
+                    SensorEvent::RangeDue { .. } => {
+                        scans.push(sim.range_scan().0.iter().flat_map(|p| p.map(f32::to_bits)).collect::<Vec<_>>())
+                    }
+                    other => log.push(format!("{other:?}")),
+                }
+            }
+        }
+        (log, images, scans)
+    };
+    let (a, b) = (run(), run());
+    assert!(!a.0.is_empty() && !a.1.is_empty() && !a.2.is_empty());
+    assert_eq!(a, b);
+}
