@@ -220,6 +220,7 @@ pub fn render(world: &World, config: &CameraConfig, world_from_camera: &Frame, n
             }
         },
     );
+    fill_cracks(&mut rgb, &mut depth_known, w, h);
     // Sky where nothing was drawn, then sensor noise: per row, a seeded stream of
     // Irwin–Hall(4) draws (unit variance, much cheaper than Box–Muller).
     rgb.par_chunks_mut(w * 3).zip(depth_known.par_chunks(w)).enumerate().for_each(|(py, (row, known))| {
@@ -239,6 +240,34 @@ pub fn render(world: &World, config: &CameraConfig, world_from_camera: &Frame, n
         }
     });
     Image { width: w, height: h, rgb }
+}
+
+/// Column tops at slightly different heights can leave single-pixel cracks
+/// where the sky shows through; a pixel with drawn neighbours on both sides
+/// (horizontally or vertically) takes their mean colour.
+fn fill_cracks(rgb: &mut [u8], known: &mut [bool], w: usize, h: usize) {
+    let snapshot = known.to_vec();
+    for y in 1..h.saturating_sub(1) {
+        for x in 1..w.saturating_sub(1) {
+            let i = y * w + x;
+            if snapshot[i] {
+                continue;
+            }
+            let pair = if snapshot[i - 1] && snapshot[i + 1] {
+                Some((i - 1, i + 1))
+            } else if snapshot[i - w] && snapshot[i + w] {
+                Some((i - w, i + w))
+            } else {
+                None
+            };
+            if let Some((a, b)) = pair {
+                for c in 0..3 {
+                    rgb[i * 3 + c] = ((rgb[a * 3 + c] as u16 + rgb[b * 3 + c] as u16) / 2) as u8;
+                }
+                known[i] = true;
+            }
+        }
+    }
 }
 
 /// The surface as triangles in view: one flat-topped column per cell, cells
@@ -265,17 +294,20 @@ fn visible_triangles(world: &World, config: &CameraConfig, world_from_camera: &F
             continue;
         }
         let r1 = r1.min(config.max_range_m);
-        let (j0, j1) = (((origin[1] - r1) / cell).floor() as i64, ((origin[1] + r1) / cell).ceil() as i64);
+        let reach = r1 + 2.0 * cell;
+        let (j0, j1) = (((origin[1] - reach) / cell).floor() as i64, ((origin[1] + reach) / cell).ceil() as i64);
         rows.extend((j0..j1).map(|j| (cell, r0, r1, j)));
     }
     rows.par_iter()
         .flat_map_iter(|&(cell, r0, r1, j)| {
             let mut out: Vec<Triangle> = vec![];
-            let (i0, i1) = (((origin[0] - r1) / cell).floor() as i64, ((origin[0] + r1) / cell).ceil() as i64);
+            let reach = r1 + 2.0 * cell;
+            let (i0, i1) = (((origin[0] - reach) / cell).floor() as i64, ((origin[0] + reach) / cell).ceil() as i64);
             for i in i0..i1 {
                 let (x, y) = ((i as f64 + 0.5) * cell, (j as f64 + 0.5) * cell);
                 let d = (x - origin[0]).hypot(y - origin[1]);
-                if d < r0 || d >= r1 {
+                // Rings overlap by a coarse cell, so their jagged borders leave no holes.
+                if d < r0 - cell || d >= r1 + 2.0 * cell {
                     continue;
                 }
                 let bearing = ((y - origin[1]).atan2(x - origin[0]) - heading + std::f64::consts::PI)
@@ -313,7 +345,7 @@ fn visible_triangles(world: &World, config: &CameraConfig, world_from_camera: &F
                         continue;
                     }
                     let below = world.surface_height(x + offset[0], y + offset[1]);
-                    if top - below < 0.05 {
+                    if top - below < 1e-3 {
                         continue;
                     }
                     let shade = if offset[0] != 0.0 { 0.75 } else { 0.85 };
