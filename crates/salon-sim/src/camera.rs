@@ -205,35 +205,55 @@ pub fn render(world: &World, config: &CameraConfig, world_from_camera: &Frame, n
     let triangles = visible_triangles(world, config, world_from_camera);
     let mut rgb = vec![0u8; w * h * 3];
     let mut depth_known = vec![false; w * h];
-    // Bands of rows rasterised in parallel; each sees every triangle and draws its own rows.
+    // Bands of rows rasterised in parallel; each draws the triangles binned to it, in the
+    // order they were generated (so the z-buffer's ties resolve the same way every time).
     const BAND: usize = 16;
-    rgb.par_chunks_mut(BAND * w * 3).zip(depth_known.par_chunks_mut(BAND * w)).enumerate().for_each(
-        |(b, (band_rgb, band_known))| {
+    let bands = h.div_ceil(BAND);
+    let mut binned: Vec<Vec<u32>> = vec![vec![]; bands];
+    for (t, (v, _)) in triangles.iter().enumerate() {
+        let (y0, y1) =
+            v.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), p| (lo.min(p.px[1]), hi.max(p.px[1])));
+        let (x0, x1) =
+            v.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), p| (lo.min(p.px[0]), hi.max(p.px[0])));
+        if y1 < 0.0 || y0 >= h as f64 || x1 < 0.0 || x0 >= w as f64 {
+            continue;
+        }
+        let (b0, b1) = ((y0.max(0.0) as usize) / BAND, ((y1.min(h as f64 - 1.0)) as usize) / BAND);
+        for bin in &mut binned[b0..=b1.min(bands - 1)] {
+            bin.push(t as u32);
+        }
+    }
+    rgb.par_chunks_mut(BAND * w * 3)
+        .zip(depth_known.par_chunks_mut(BAND * w))
+        .zip(binned.par_iter())
+        .enumerate()
+        .for_each(|(b, ((band_rgb, band_known), bin))| {
             let rows = band_known.len() / w;
             let mut raster =
                 Raster { width: w, row0: b * BAND, height: rows, depth: vec![f32::INFINITY; rows * w], rgb: band_rgb };
-            for (v, shade) in &triangles {
+            for &t in bin {
+                let (v, shade) = &triangles[t as usize];
                 raster.triangle(world, v, *shade);
             }
             for (known, d) in band_known.iter_mut().zip(&raster.depth) {
                 *known = d.is_finite();
             }
-        },
-    );
+        });
     fill_cracks(&mut rgb, &mut depth_known, w, h);
-    // Sky where nothing was drawn, then sensor noise: per row, a seeded stream of
-    // Irwin–Hall(4) draws (unit variance, much cheaper than Box–Muller).
+    // Sky where nothing was drawn, then sensor noise: per row a seeded stream, one 64-bit draw
+    // per pixel giving each channel the sum of two 10-bit uniforms (a triangular distribution
+    // scaled to unit variance; far cheaper than Box–Muller).
     rgb.par_chunks_mut(w * 3).zip(depth_known.par_chunks(w)).enumerate().for_each(|(py, (row, known))| {
         let t = (py as f64 / h as f64).min(1.0);
         let mut rng = salon_core::rng::SeededRng::new(noise_seed ^ (py as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15));
+        let sky: [f64; 3] = std::array::from_fn(|c| SKY_TOP[c] + (SKY_HORIZON[c] - SKY_TOP[c]) * t);
         for (px, is_known) in known.iter().enumerate() {
+            let bits = if config.noise > 0.0 { rng.next_u64() } else { 0 };
             for c in 0..3 {
-                let mut v =
-                    if *is_known { row[px * 3 + c] as f64 } else { SKY_TOP[c] + (SKY_HORIZON[c] - SKY_TOP[c]) * t };
+                let mut v = if *is_known { row[px * 3 + c] as f64 } else { sky[c] };
                 if config.noise > 0.0 {
-                    let bits = rng.next_u64();
-                    let sum: f64 = (0..4).map(|k| ((bits >> (16 * k)) & 0xFFFF) as f64 / 65536.0).sum();
-                    v += config.noise * (sum - 2.0) * 3f64.sqrt();
+                    let u = |k: usize| ((bits >> (10 * k)) & 0x3FF) as f64 / 1024.0;
+                    v += config.noise * (u(2 * c) + u(2 * c + 1) - 1.0) * 6f64.sqrt();
                 }
                 row[px * 3 + c] = v.round().clamp(0.0, 255.0) as u8;
             }
@@ -317,6 +337,7 @@ fn visible_triangles(world: &World, config: &CameraConfig, world_from_camera: &F
                     continue;
                 }
                 let top = world.surface_height(x, y);
+                let min_wall_m = (0.5 * d / k.fy).max(1e-3);
                 let (xa, xb, ya, yb) = (i as f64 * cell, (i + 1) as f64 * cell, j as f64 * cell, (j + 1) as f64 * cell);
                 // `inset` moves the texture lookup off the cell border into the cell, so a wall takes
                 // its own column's colour rather than its neighbour's.
@@ -345,7 +366,8 @@ fn visible_triangles(world: &World, config: &CameraConfig, world_from_camera: &F
                         continue;
                     }
                     let below = world.surface_height(x + offset[0], y + offset[1]);
-                    if top - below < 1e-3 {
+                    // Walls thinner than about half a pixel are left out; fill_cracks closes what they leave.
+                    if top - below < min_wall_m {
                         continue;
                     }
                     let shade = if offset[0] != 0.0 { 0.75 } else { 0.85 };

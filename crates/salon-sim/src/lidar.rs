@@ -58,6 +58,8 @@ impl LidarConfig {
 pub fn ray_cast(world: &World, origin: Vec3, dir: Vec3, max_range: f64, ceiling: f64) -> Option<f64> {
     let mut t = 0.0;
     let mut previous = 0.0;
+    let inv = [1.0 / dir[0], 1.0 / dir[1]];
+    let inv_down = 1.0 / (-dir[2]).max(0.02);
     while t < max_range {
         let p = [origin[0] + t * dir[0], origin[1] + t * dir[1], origin[2] + t * dir[2]];
         if p[2] > ceiling && dir[2] >= 0.0 {
@@ -81,40 +83,64 @@ pub fn ray_cast(world: &World, origin: Vec3, dir: Vec3, max_range: f64, ceiling:
         previous = t;
         // Skip empty space with the world's block maxima; near the surface, small steps
         // capped at a cell (objects have sharp edges).
-        let free = world.free_step(p, dir);
+        let free = world.free_step_inv(p, dir, inv);
         // Near the surface: 90 % of the distance at which the ray would meet a flat surface at this
         // clearance, never more than a cell (a rise within a cell is caught by the next sample).
-        let approach = 0.9 * clearance / (-dir[2]).max(0.02);
+        let approach = 0.9 * clearance * inv_down;
         t += if free > world.config.resolution_m { free } else { approach.clamp(0.02, world.config.resolution_m) };
     }
     None
 }
 
+/// A cheap unit-variance noise draw for ray `i`: a hash of (seed, i) split into two
+/// uniforms whose sum is scaled to unit variance (triangular distribution).
 fn hash_noise(seed: u64, i: usize) -> f64 {
-    let mut r = salon_core::rng::SeededRng::new(seed ^ (i as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15));
-    r.normal()
+    let mut z = seed ^ (i as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^= z >> 31;
+    let u = |k: u32| ((z >> k) & 0xFFFF_FFFF) as f64 / 4_294_967_296.0;
+    (u(0) + u(32) - 1.0) * 6f64.sqrt()
 }
 
-/// One lidar scan: points in the lidar frame (x forward, z up).
-pub fn scan(world: &World, config: &LidarConfig, world_from_lidar: &Frame, noise_seed: u64) -> Vec<[f32; 3]> {
-    let ceiling = world.max_surface_height() + 0.5;
-    let rays: Vec<(f64, f64)> = (0..config.beams)
+/// Unit ray directions of a lidar in its own frame, beam-major.
+pub fn beam_directions(config: &LidarConfig) -> Vec<Vec3> {
+    (0..config.beams)
         .flat_map(|b| {
             let el = if config.beams == 1 {
                 config.min_elevation_deg
             } else {
                 config.min_elevation_deg
                     + (config.max_elevation_deg - config.min_elevation_deg) * b as f64 / (config.beams - 1) as f64
-            };
-            (0..config.azimuth_steps)
-                .map(move |a| (el.to_radians(), std::f64::consts::TAU * a as f64 / config.azimuth_steps as f64))
+            }
+            .to_radians();
+            (0..config.azimuth_steps).map(move |a| {
+                let az = std::f64::consts::TAU * a as f64 / config.azimuth_steps as f64;
+                [el.cos() * az.cos(), el.cos() * az.sin(), el.sin()]
+            })
         })
-        .collect();
-    rays.par_iter()
+        .collect()
+}
+
+/// One lidar scan: points in the lidar frame (x forward, z up).
+pub fn scan(world: &World, config: &LidarConfig, world_from_lidar: &Frame, noise_seed: u64) -> Vec<[f32; 3]> {
+    scan_directions(world, config, &beam_directions(config), world_from_lidar, noise_seed)
+}
+
+/// A scan over precomputed `directions` (see [`beam_directions`]).
+pub fn scan_directions(
+    world: &World,
+    config: &LidarConfig,
+    directions: &[Vec3],
+    world_from_lidar: &Frame,
+    noise_seed: u64,
+) -> Vec<[f32; 3]> {
+    let ceiling = world.max_surface_height() + 0.5;
+    directions
+        .par_iter()
         .enumerate()
-        .filter_map(|(i, &(el, az))| {
-            let local = [el.cos() * az.cos(), el.cos() * az.sin(), el.sin()];
-            let dir = world_from_lidar.rotate(local);
+        .filter_map(|(i, local)| {
+            let dir = world_from_lidar.rotate(*local);
             let range = ray_cast(world, world_from_lidar.t, dir, config.max_range_m, ceiling)?;
             let r = range + config.range_noise_m * hash_noise(noise_seed, i);
             Some([(r * local[0]) as f32, (r * local[1]) as f32, (r * local[2]) as f32])

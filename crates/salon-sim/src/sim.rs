@@ -5,7 +5,7 @@
 use crate::camera::{render, CameraConfig, Image};
 use crate::error::{config_error, positive, Result};
 use crate::frame::Frame;
-use crate::lidar::{depth_points, scan, DepthConfig, LidarConfig};
+use crate::lidar::{beam_directions, depth_points, scan_directions, DepthConfig, LidarConfig};
 use crate::profile::IsoClass;
 use crate::suspension::QuarterCar;
 use crate::vehicle::{Command, VehicleConfig, VehicleState};
@@ -123,6 +123,7 @@ pub struct Simulator {
     previous_pitch: f64,
     previous_roll: f64,
     height: f64,
+    lidar_directions: Vec<[f64; 3]>,
 }
 
 fn due(step: u64, imu_rate: f64, rate: f64) -> bool {
@@ -157,7 +158,9 @@ impl Simulator {
             previous_pitch: 0.0,
             previous_roll: 0.0,
             height: 0.0,
+            lidar_directions: vec![],
         };
+        sim.lidar_directions = beam_directions(&sim.sensors.lidar);
         sim.update_attitude();
         sim.previous_pitch = sim.pitch;
         sim.previous_roll = sim.roll;
@@ -337,9 +340,10 @@ impl Simulator {
             RangeSensor::Lidar => {
                 let robot_from_lidar = Frame { t: self.sensors.lidar.position_m, ..Frame::IDENTITY };
                 (
-                    scan(
+                    scan_directions(
                         &self.world,
                         &self.sensors.lidar,
+                        &self.lidar_directions,
                         &self.world_from_robot().compose(&robot_from_lidar),
                         self.seed ^ self.step.rotate_left(17),
                     ),

@@ -311,9 +311,18 @@ pub struct World {
     pub profiles: Vec<Vec<ProfileTable>>,
     /// Per class: this world's tint and texture scale.
     looks: Vec<([f64; 3], f64)>,
-    /// Per level: the highest surface in each block of `LEVELS[l]` × `LEVELS[l]` cells and its
-    /// 8 neighbours, and the blocks per side. A ray above it can step one block without missing anything.
-    block_max: Vec<(Vec<f32>, usize)>,
+    /// Per level of `LEVELS`: the highest surface in each block. A ray that stays above
+    /// it until it leaves the block can skip the block.
+    block_max: Vec<BlockLevel>,
+    inv_resolution: f64,
+}
+
+#[derive(Debug, Clone)]
+struct BlockLevel {
+    edge_m: f64,
+    inv_edge: f64,
+    blocks: usize,
+    max: Vec<f32>,
 }
 
 /// Cells per side of the blocks of each `block_max` level, finest first.
@@ -447,6 +456,7 @@ impl World {
             }
             profiles.push(per_track);
         }
+        let config_resolution = config.resolution_m;
         let mut world = World {
             config,
             seed,
@@ -461,6 +471,7 @@ impl World {
             profiles,
             looks,
             block_max: vec![],
+            inv_resolution: 1.0 / config_resolution,
         };
         for o in objects {
             world.stamp_object(&o);
@@ -484,48 +495,50 @@ impl World {
                         raw[k] = raw[k].max(self.surface_m[j * n + i]);
                     }
                 }
-                let dilated = (0..b * b)
-                    .map(|k| {
-                        let (bi, bj) = ((k % b) as i64, (k / b) as i64);
-                        let mut m = f32::NEG_INFINITY;
-                        for dj in -1..=1 {
-                            for di in -1..=1 {
-                                let (x, y) = (bi + di, bj + dj);
-                                if x >= 0 && y >= 0 && (x as usize) < b && (y as usize) < b {
-                                    m = m.max(raw[y as usize * b + x as usize]);
-                                }
-                            }
-                        }
-                        m
-                    })
-                    .collect();
-                (dilated, b)
+                let edge_m = self.config.resolution_m * size as f64;
+                BlockLevel { edge_m, inv_edge: 1.0 / edge_m, blocks: b, max: raw }
             })
             .collect();
     }
 
-    /// A safe step along a ray from `p` in direction `dir`: the longest distance
-    /// over which the ray provably stays above the surface, by the coarsest
-    /// level of `block_max` that is below the ray for the whole step; 0 if none.
+    /// A safe step along a ray from `p` in direction `dir` (unit): the distance to the
+    /// exit of the coarsest block (of `LEVELS`) that contains `p` and whose highest
+    /// surface the ray stays above until it leaves it; 0 if even the finest fails.
     pub fn free_step(&self, p: [f64; 3], dir: [f64; 3]) -> f64 {
+        let inv = [1.0 / dir[0], 1.0 / dir[1]];
+        self.free_step_inv(p, dir, inv)
+    }
+
+    /// [`free_step`](Self::free_step) with the reciprocals of `dir`'s x and y precomputed (per ray).
+    pub fn free_step_inv(&self, p: [f64; 3], dir: [f64; 3], inv: [f64; 2]) -> f64 {
+        if p[0] < 0.0 || p[1] < 0.0 {
+            return 0.0;
+        }
         let mut best = 0.0;
-        for (level, &size) in LEVELS.iter().enumerate() {
-            let edge = self.config.resolution_m * size as f64;
-            let (data, b) = &self.block_max[level];
-            let (i, j) = ((p[0] / edge).floor(), (p[1] / edge).floor());
-            if i < 0.0 || j < 0.0 || i >= *b as f64 || j >= *b as f64 {
+        for level in &self.block_max {
+            let (i, j) = ((p[0] * level.inv_edge) as usize, (p[1] * level.inv_edge) as usize);
+            if i >= level.blocks || j >= level.blocks {
                 break;
             }
-            let top = data[j as usize * b + i as usize] as f64;
+            let top = level.max[j * level.blocks + i] as f64;
             if p[2] <= top {
                 break;
             }
-            // Within one block horizontally the neighbourhood bound holds; a descending ray must also stay above it.
-            let descent_limit = if dir[2] < 0.0 { (p[2] - top) / -dir[2] } else { f64::INFINITY };
-            best = edge.min(descent_limit);
-            if descent_limit < edge {
+            // Distance along the ray to the block's boundary in x and in y.
+            let exit = |x: f64, d: f64, inv_d: f64, cell: usize| -> f64 {
+                if d > 1e-12 {
+                    ((cell + 1) as f64 * level.edge_m - x) * inv_d
+                } else if d < -1e-12 {
+                    (cell as f64 * level.edge_m - x) * inv_d
+                } else {
+                    f64::INFINITY
+                }
+            };
+            let t_exit = exit(p[0], dir[0], inv[0], i).min(exit(p[1], dir[1], inv[1], j));
+            if dir[2] < 0.0 && p[2] + t_exit * dir[2] <= top {
                 break;
             }
+            best = t_exit + 1e-6;
         }
         best
     }
@@ -606,8 +619,8 @@ impl World {
     }
 
     fn cell_index(&self, x: f64, y: f64) -> Option<usize> {
-        let r = self.config.resolution_m;
-        let (i, j) = ((x / r).floor(), (y / r).floor());
+        let inv = self.inv_resolution;
+        let (i, j) = ((x * inv).floor(), (y * inv).floor());
         if i < 0.0 || j < 0.0 || i >= self.cells as f64 || j >= self.cells as f64 {
             None
         } else {
@@ -666,7 +679,8 @@ impl World {
     }
 
     pub fn max_surface_height(&self) -> f64 {
-        self.surface_m.iter().fold(f32::NEG_INFINITY, |a, &b| a.max(b)) as f64
+        // The coarsest level's maxima cover every cell.
+        self.block_max.last().map_or(f64::INFINITY, |l| l.max.iter().fold(f32::NEG_INFINITY, |a, &b| a.max(b)) as f64)
     }
 }
 
