@@ -22,11 +22,17 @@ enum BenchWhat {
         #[arg(long, default_value_t = 30.0)]
         duration: f64,
     },
+    /// The built-in backbone on simulated 320 × 240 frames.
+    Backbone {
+        #[arg(long, default_value_t = 50)]
+        frames: usize,
+    },
 }
 
 pub fn run(args: BenchArgs) -> Result<()> {
     match args.what {
         BenchWhat::Sim { world, seed, duration } => bench_sim(&world, seed, duration),
+        BenchWhat::Backbone { frames } => bench_backbone(frames),
     }
 }
 
@@ -97,5 +103,43 @@ fn bench_sim(world_name: &str, seed: u64, duration: f64) -> Result<()> {
         range.as_secs_f64() * 1e3 / scans.max(1) as f64
     );
     println!("| **total** | **{wall:.2} s** | **{:.1}× real time** |", duration / wall);
+    Ok(())
+}
+
+fn bench_backbone(frames: usize) -> Result<()> {
+    use salon_vision::backbone::Backbone;
+    let (world, vehicle, sensors) = crate::sim_cmd::scenario("offroad", None, 0)?;
+    let course = world.course.clone();
+    let sim = Simulator::new(
+        world,
+        vehicle,
+        sensors,
+        salon_sim::vehicle::VehicleState::at(course[0][0], course[0][1], 0.5),
+        0,
+    )?;
+    let image = sim.render_camera();
+    let rgb = salon_vision::image::RgbImage::new(image.width, image.height, image.rgb)?;
+    let backbone = salon_vision::backbone::BuiltinBackbone::new(Default::default())?;
+    let t = Instant::now();
+    let mut size = (0, 0, 0);
+    for _ in 0..frames.max(1) {
+        let f = std::hint::black_box(backbone.features(&rgb)?);
+        size = (f.channels, f.width, f.height);
+    }
+    let per = t.elapsed().as_secs_f64() / frames.max(1) as f64;
+    println!("## salon bench backbone --frames {frames}\n");
+    println!("| backbone | input | features | per frame | frames/s |");
+    println!("|---|---|---|---|---|");
+    println!(
+        "| `{}` | {}×{} | {}×{}×{} | {:.2} ms | {:.0} |",
+        backbone.id(),
+        rgb.width,
+        rgb.height,
+        size.0,
+        size.2,
+        size.1,
+        per * 1e3,
+        1.0 / per
+    );
     Ok(())
 }

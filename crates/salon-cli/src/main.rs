@@ -7,6 +7,7 @@ mod imu_csv;
 mod picture;
 mod roughness_cmd;
 mod sim_cmd;
+mod vision_cmd;
 
 use clap::{Parser, Subcommand};
 use std::process::ExitCode;
@@ -28,6 +29,10 @@ enum Command {
     Roughness(roughness_cmd::RoughnessCommand),
     /// Drive a course in a simulated world and write camera frames, lidar scans, IMU and odometry.
     Sim(sim_cmd::SimArgs),
+    /// Codebooks: k-means centres of backbone features.
+    Codebook(vision_cmd::CodebookArgs),
+    /// One click on an image: the descriptor under a pixel, saved as a label (a lethal terrain, say).
+    Label(vision_cmd::LabelArgs),
     /// Measured performance (Markdown tables).
     Bench(bench_cmd::BenchArgs),
     /// Print the full default configuration as TOML (every constant, with its default).
@@ -40,6 +45,8 @@ fn main() -> ExitCode {
         Command::Roughness(cmd) => roughness_cmd::run(cmd),
         Command::Sim(args) => sim_cmd::run(args),
         Command::Bench(args) => bench_cmd::run(args),
+        Command::Codebook(args) => vision_cmd::run_codebook(args),
+        Command::Label(args) => vision_cmd::run_label(args),
         Command::Config => config_file::default_toml().map(|text| print!("{text}")),
     };
     match result {

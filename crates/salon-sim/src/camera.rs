@@ -112,6 +112,8 @@ struct Raster<'a> {
     height: usize,
     depth: Vec<f32>,
     rgb: &'a mut [u8],
+    /// Terrain class per pixel, when asked for (ground truth for vision tests).
+    classes: Option<&'a mut [u8]>,
 }
 
 type Triangle = ([Vertex; 3], f64);
@@ -193,6 +195,9 @@ impl Raster<'_> {
                 for k in 0..3 {
                     self.rgb[idx * 3 + k] = (a[k] as f64 * shade).min(255.0) as u8;
                 }
+                if let Some(classes) = self.classes.as_deref_mut() {
+                    classes[idx] = world.class_at(wx, wy) as u8;
+                }
             }
         }
     }
@@ -200,6 +205,31 @@ impl Raster<'_> {
 
 /// Renders the view of a camera at `world_from_camera`.
 pub fn render(world: &World, config: &CameraConfig, world_from_camera: &Frame, noise_seed: u64) -> Image {
+    render_inner(world, config, world_from_camera, noise_seed, None)
+}
+
+/// Class of sky pixels in [`render_with_classes`].
+pub const SKY_CLASS: u8 = 255;
+
+/// Renders and also returns the terrain class seen at each pixel (`SKY_CLASS` for the sky).
+pub fn render_with_classes(
+    world: &World,
+    config: &CameraConfig,
+    world_from_camera: &Frame,
+    noise_seed: u64,
+) -> (Image, Vec<u8>) {
+    let mut classes = vec![SKY_CLASS; config.width * config.height];
+    let image = render_inner(world, config, world_from_camera, noise_seed, Some(&mut classes));
+    (image, classes)
+}
+
+fn render_inner(
+    world: &World,
+    config: &CameraConfig,
+    world_from_camera: &Frame,
+    noise_seed: u64,
+    classes: Option<&mut [u8]>,
+) -> Image {
     let k = config.intrinsics();
     let (w, h) = (k.width, k.height);
     let triangles = visible_triangles(world, config, world_from_camera);
@@ -223,14 +253,25 @@ pub fn render(world: &World, config: &CameraConfig, world_from_camera: &Frame, n
             bin.push(t as u32);
         }
     }
+    let class_bands: Vec<Option<&mut [u8]>> = match classes {
+        Some(c) => c.chunks_mut(BAND * w).map(Some).collect(),
+        None => (0..bands).map(|_| None).collect(),
+    };
     rgb.par_chunks_mut(BAND * w * 3)
         .zip(depth_known.par_chunks_mut(BAND * w))
         .zip(binned.par_iter())
+        .zip(class_bands.into_par_iter())
         .enumerate()
-        .for_each(|(b, ((band_rgb, band_known), bin))| {
+        .for_each(|(b, (((band_rgb, band_known), bin), band_classes))| {
             let rows = band_known.len() / w;
-            let mut raster =
-                Raster { width: w, row0: b * BAND, height: rows, depth: vec![f32::INFINITY; rows * w], rgb: band_rgb };
+            let mut raster = Raster {
+                width: w,
+                row0: b * BAND,
+                height: rows,
+                depth: vec![f32::INFINITY; rows * w],
+                rgb: band_rgb,
+                classes: band_classes,
+            };
             for &t in bin {
                 let (v, shade) = &triangles[t as usize];
                 raster.triangle(world, v, *shade);

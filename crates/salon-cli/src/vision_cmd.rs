@@ -1,0 +1,148 @@
+//! `salon codebook fit` and `salon label`: codebooks from images, and one-click labels.
+
+use anyhow::{bail, Context, Result};
+use clap::{Args, Subcommand};
+use salon_core::codebook::{Codebook, KMeansConfig, KMeansMetric};
+use salon_vision::backbone::{Backbone, BuiltinBackbone, BuiltinConfig};
+use salon_vision::image::read_png;
+use salon_vision::labels::{click_descriptor, fit_codebook, LabelEntry, LabelFile};
+use std::path::PathBuf;
+
+/// The backbone a name stands for.
+pub fn backbone(name: &str) -> Result<Box<dyn Backbone>> {
+    match name {
+        "builtin" => Ok(Box::new(BuiltinBackbone::new(BuiltinConfig::default())?)),
+        "dinov2" => bail!("the DINOv2 backbone is not built yet (open issue); use --backbone builtin"),
+        other => bail!("unknown backbone `{other}` (known: builtin)"),
+    }
+}
+
+#[derive(Args)]
+pub struct CodebookArgs {
+    #[command(subcommand)]
+    action: CodebookAction,
+}
+
+#[derive(Subcommand)]
+enum CodebookAction {
+    /// Fit k-means centres on feature pixels sampled from the PNG images in a folder.
+    Fit {
+        #[arg(long)]
+        images: PathBuf,
+        #[arg(long, default_value_t = 8)]
+        k: usize,
+        #[arg(long, default_value = "builtin")]
+        backbone: String,
+        /// Feature pixels sampled per image.
+        #[arg(long, default_value_t = 5000)]
+        samples: usize,
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// L2-normalise features (cosine k-means, as the reference does for DINOv2).
+        #[arg(long)]
+        cosine: bool,
+        #[arg(long)]
+        out: PathBuf,
+    },
+}
+
+pub fn run_codebook(args: CodebookArgs) -> Result<()> {
+    let CodebookAction::Fit { images, k, backbone: name, samples, seed, cosine, out } = args.action;
+    let backbone = backbone(&name)?;
+    let mut paths: Vec<PathBuf> = std::fs::read_dir(&images)
+        .with_context(|| format!("cannot list {}", images.display()))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.extension().is_some_and(|x| x.eq_ignore_ascii_case("png")))
+        .collect();
+    paths.sort();
+    if paths.is_empty() {
+        bail!("no .png image in {}", images.display());
+    }
+    let loaded = paths.iter().map(|p| read_png(p)).collect::<std::result::Result<Vec<_>, _>>()?;
+    let kmeans = KMeansConfig {
+        k,
+        seed,
+        metric: if cosine { KMeansMetric::Cosine } else { KMeansMetric::Euclidean },
+        normalise_features: cosine,
+        ..KMeansConfig::default()
+    };
+    let codebook = fit_codebook(&loaded, backbone.as_ref(), samples, &kmeans)?;
+    std::fs::write(&out, codebook.to_bytes()).with_context(|| format!("cannot write {}", out.display()))?;
+    println!(
+        "fitted {k} centres on {} images ({} channels, backbone `{}`): inertia {:.4}, {} iterations → {}",
+        loaded.len(),
+        codebook.dim,
+        codebook.metadata,
+        codebook.inertia,
+        codebook.iterations,
+        out.display()
+    );
+    Ok(())
+}
+
+#[derive(Args)]
+pub struct LabelArgs {
+    #[arg(long)]
+    image: PathBuf,
+    /// The clicked pixel, `X,Y` (column, row).
+    #[arg(long)]
+    pixel: String,
+    /// The cost the clicked terrain stands for (1.0: lethal, like a tree).
+    #[arg(long, default_value_t = 1.0)]
+    cost: f64,
+    #[arg(long)]
+    codebook: PathBuf,
+    #[arg(long, default_value = "builtin")]
+    backbone: String,
+    #[arg(long, default_value = "label")]
+    name: String,
+    /// Radius of the patch averaged around the pixel (input pixels).
+    #[arg(long, default_value_t = 6)]
+    radius: usize,
+    /// The label file; an existing one keeps its labels and gains this one.
+    #[arg(long)]
+    out: PathBuf,
+}
+
+pub fn run_label(args: LabelArgs) -> Result<()> {
+    let parts: Vec<&str> = args.pixel.split(',').collect();
+    let [x, y] = parts[..] else { bail!("--pixel must be X,Y (got {:?})", args.pixel) };
+    let pixel = [
+        x.trim().parse().with_context(|| format!("--pixel: bad X {x:?}"))?,
+        y.trim().parse().with_context(|| format!("--pixel: bad Y {y:?}"))?,
+    ];
+    if !args.cost.is_finite() {
+        bail!("--cost must be a finite number");
+    }
+    let backbone = backbone(&args.backbone)?;
+    let bytes =
+        std::fs::read(&args.codebook).with_context(|| format!("cannot read codebook {}", args.codebook.display()))?;
+    let codebook = Codebook::from_bytes(&bytes).with_context(|| format!("codebook {}", args.codebook.display()))?;
+    let image = read_png(&args.image)?;
+    let descriptor = click_descriptor(&image, backbone.as_ref(), &codebook, pixel, args.radius)?;
+    let mut file = if args.out.exists() {
+        let text = std::fs::read_to_string(&args.out).with_context(|| format!("cannot read {}", args.out.display()))?;
+        toml::from_str::<LabelFile>(&text).map_err(|e| anyhow::anyhow!("{}: {e}", args.out.display()))?
+    } else {
+        LabelFile::default()
+    };
+    file.labels.push(LabelEntry {
+        name: args.name.clone(),
+        cost: args.cost,
+        descriptor: descriptor.clone(),
+        backbone: backbone.id(),
+        source: format!("{} pixel {},{}", args.image.display(), pixel[0], pixel[1]),
+    });
+    std::fs::write(&args.out, toml::to_string(&file)?)
+        .with_context(|| format!("cannot write {}", args.out.display()))?;
+    println!(
+        "label `{}` (cost {}) at pixel {:?}: descriptor {:?} → {} ({} labels)",
+        args.name,
+        args.cost,
+        pixel,
+        descriptor,
+        args.out.display(),
+        file.labels.len()
+    );
+    Ok(())
+}
