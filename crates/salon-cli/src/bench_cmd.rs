@@ -22,6 +22,12 @@ enum BenchWhat {
         #[arg(long, default_value_t = 30.0)]
         duration: f64,
     },
+    /// One forward pass of random-weight ViT-S/14 at 224 × 224 and ViT-B/14 at 686 × 364 (feature `dinov2`).
+    #[cfg(feature = "dinov2")]
+    Dinov2 {
+        #[arg(long, default_value_t = 3)]
+        repeats: usize,
+    },
     /// The built-in backbone on simulated 320 × 240 frames.
     Backbone {
         #[arg(long, default_value_t = 50)]
@@ -33,6 +39,8 @@ pub fn run(args: BenchArgs) -> Result<()> {
     match args.what {
         BenchWhat::Sim { world, seed, duration } => bench_sim(&world, seed, duration),
         BenchWhat::Backbone { frames } => bench_backbone(frames),
+        #[cfg(feature = "dinov2")]
+        BenchWhat::Dinov2 { repeats } => bench_dinov2(repeats),
     }
 }
 
@@ -141,5 +149,39 @@ fn bench_backbone(frames: usize) -> Result<()> {
         per * 1e3,
         1.0 / per
     );
+    Ok(())
+}
+
+#[cfg(feature = "dinov2")]
+fn bench_dinov2(repeats: usize) -> Result<()> {
+    use salon_vision::dinov2::{Dinov2, Dinov2Config};
+    println!("## salon bench dinov2 --repeats {repeats}\n");
+    println!("threads: {}\n", rayon::current_num_threads());
+    println!("| model | input | tokens | first pass | best of {repeats} |");
+    println!("|---|---|---|---|---|");
+    for (name, dim, heads, w, h) in [("ViT-S/14", 384, 6, 224, 224), ("ViT-B/14", 768, 12, 686, 364)] {
+        let config = Dinov2Config { input_width: w, input_height: h, ..Dinov2Config::default() };
+        let model = Dinov2::random(dim, 12, heads, 0, config, 0)?;
+        let pixels = salon_vision::dinov2::candle_core::Tensor::zeros(
+            (3, h, w),
+            salon_vision::dinov2::candle_core::DType::F32,
+            &salon_vision::dinov2::candle_core::Device::Cpu,
+        )?;
+        let t = Instant::now();
+        let (tokens, gh, gw) = model.patch_tokens(&pixels)?;
+        let first = t.elapsed().as_secs_f64();
+        let mut best = f64::INFINITY;
+        for _ in 0..repeats.max(1) {
+            let t = Instant::now();
+            std::hint::black_box(model.patch_tokens(&pixels)?);
+            best = best.min(t.elapsed().as_secs_f64());
+        }
+        println!(
+            "| {name} (random weights) | {w}×{h} | {gw}×{gh} (+1 CLS), {} dims | {:.0} ms | {:.0} ms |",
+            tokens.dims()[1],
+            first * 1e3,
+            best * 1e3
+        );
+    }
     Ok(())
 }

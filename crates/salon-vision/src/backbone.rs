@@ -15,8 +15,8 @@ pub struct FeatureImage {
     pub channels: usize,
     pub height: usize,
     pub width: usize,
-    /// Input pixels per feature pixel.
-    pub stride: usize,
+    /// Input pixels per feature pixel along x and y (a resizing backbone need not be integral or square).
+    pub stride: [f64; 2],
     pub data: Vec<f32>,
 }
 
@@ -217,6 +217,6 @@ impl Backbone for BuiltinBackbone {
                 data[c * fh * fw + i] = x;
             }
         }
-        Ok(FeatureImage { channels, height: fh, width: fw, stride, data })
+        Ok(FeatureImage { channels, height: fh, width: fw, stride: [stride as f64; 2], data })
     }
 }

@@ -155,7 +155,7 @@ mod tests {
 
     fn flat(w: usize, h: usize, value: impl Fn(usize, usize) -> f32) -> FeatureImage {
         let data = (0..h).flat_map(|y| (0..w).map(move |x| (x, y))).map(|(x, y)| value(x, y)).collect();
-        FeatureImage { channels: 1, height: h, width: w, stride: 1, data }
+        FeatureImage { channels: 1, height: h, width: w, stride: [1.0, 1.0], data }
     }
 
     const IDENTITY: Transform =

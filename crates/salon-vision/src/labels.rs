@@ -68,9 +68,9 @@ pub fn click_descriptor(
         ));
     }
     let f = backbone.features(image)?;
-    let s = f.stride as f64;
-    let (cx, cy) = (pixel[0] as f64 / s, pixel[1] as f64 / s);
-    let r = (radius_px as f64 / s).max(0.5);
+    let [sx, sy] = f.stride;
+    let (cx, cy) = (pixel[0] as f64 / sx, pixel[1] as f64 / sy);
+    let r = (radius_px as f64 / sx.max(sy)).max(0.5);
     let mut sum = vec![0.0f64; codebook.k];
     let mut n = 0;
     let mut d = vec![0.0f32; codebook.k];

@@ -3,10 +3,12 @@
 //! Pixels to features: the [`backbone::Backbone`] trait and the built-in
 //! colour-and-texture backbone, the pinhole camera and projection of points
 //! into feature images, and helpers for codebooks and one-click labels.
-//! DINOv2 (feature `dinov2`) is not written yet.
+//! DINOv2 on candle is behind the cargo feature `dinov2`.
 
 pub mod backbone;
 pub mod camera;
+#[cfg(feature = "dinov2")]
+pub mod dinov2;
 pub mod error;
 pub mod image;
 pub mod labels;

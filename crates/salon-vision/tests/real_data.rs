@@ -84,7 +84,7 @@ fn builtin_features_separate_the_freiburg_forest_classes() {
     let backbone = BuiltinBackbone::new(BuiltinConfig::default()).unwrap();
     let f = backbone.features(&image).unwrap();
     assert_eq!((f.width, f.height, f.channels), (192, 96, 27));
-    let s = f.stride;
+    let s = f.stride[0] as usize;
     let (accuracy, n) =
         separability(&f, |x, y| palette.iter().position(|p| *p == labels.pixel(x * s + s / 2, y * s + s / 2)), 4);
     eprintln!("Freiburg forest2: 5-NN accuracy {accuracy:.3} on {n} feature pixels");
@@ -111,7 +111,7 @@ fn builtin_features_separate_the_simulator_terrain_classes() {
         let (image, class) = render_with_classes(&world, &cam, &pose, i as u64);
         let rgb = RgbImage::new(image.width, image.height, image.rgb).unwrap();
         let f = backbone.features(&rgb).unwrap();
-        let s = f.stride;
+        let s = f.stride[0] as usize;
         // Only ground within ~25 m (rows in the lower half), where cells are larger than a feature pixel.
         let (acc, n) = separability(
             &f,

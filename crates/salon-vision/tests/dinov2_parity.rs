@@ -1,0 +1,127 @@
+//! DINOv2 on candle against Hugging Face transformers, on tiny random models
+//! made by `tools/golden/make_dinov2_fixture.py` (committed under tests/fixtures/dinov2).
+#![cfg(feature = "dinov2")]
+
+use candle_core::{Device, Tensor};
+use salon_vision::backbone::Backbone;
+use salon_vision::dinov2::{Dinov2, Dinov2Config, Facet};
+use std::collections::HashMap;
+use std::path::PathBuf;
+
+fn fixture(kind: &str) -> (PathBuf, serde_json::Value) {
+    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../tests/fixtures/dinov2").join(kind);
+    let outputs = serde_json::from_str(&std::fs::read_to_string(dir.join("outputs.json")).unwrap()).unwrap();
+    (dir.join("model.safetensors"), outputs)
+}
+
+fn floats(v: &serde_json::Value) -> Vec<f32> {
+    v.as_array().unwrap().iter().map(|x| x.as_f64().unwrap() as f32).collect()
+}
+
+fn pixels(out: &serde_json::Value) -> Tensor {
+    let shape: Vec<usize> =
+        out["pixels_shape"].as_array().unwrap().iter().map(|x| x.as_u64().unwrap() as usize).collect();
+    Tensor::from_vec(floats(&out["pixels"]), (shape[1], shape[2], shape[3]), &Device::Cpu).unwrap()
+}
+
+fn close(got: &Tensor, want: &[f32], what: &str) {
+    let got: Vec<f32> = got.flatten_all().unwrap().to_vec1().unwrap();
+    assert_eq!(got.len(), want.len(), "{what}: length");
+    let worst = got.iter().zip(want).map(|(a, b)| (a - b).abs() / (1.0 + b.abs())).fold(0.0f32, f32::max);
+    assert!(worst < 1e-4, "{what}: worst relative error {worst}");
+}
+
+fn config(weights: PathBuf) -> Dinov2Config {
+    Dinov2Config { weights, input_width: 56, input_height: 42, num_heads: Some(4), ..Dinov2Config::default() }
+}
+
+#[test]
+fn hidden_states_match_hugging_face_with_and_without_registers() {
+    for kind in ["plain", "registers"] {
+        let (weights, out) = fixture(kind);
+        let model = Dinov2::load(config(weights)).unwrap();
+        assert_eq!(model.register_count() as u64, out["num_register_tokens"].as_u64().unwrap());
+        let (states, last, values) = model.trace(&pixels(&out)).unwrap();
+        let want: Vec<Vec<f32>> = out["hidden_states"].as_array().unwrap().iter().map(floats).collect();
+        assert_eq!(states.len(), want.len());
+        for (i, (s, w)) in states.iter().zip(&want).enumerate() {
+            close(s, w, &format!("{kind}: hidden state {i}"));
+        }
+        close(&last, &floats(&out["last_hidden_state"]), &format!("{kind}: last hidden state"));
+        close(&values[1], &floats(&out["value_block_1"]), &format!("{kind}: value facet of block 1"));
+    }
+}
+
+#[test]
+fn official_checkpoint_names_load_to_the_same_model() {
+    let (weights, out) = fixture("registers");
+    let hf = candle_core::safetensors::load(&weights, &Device::Cpu).unwrap();
+    let mut official: HashMap<String, Tensor> = HashMap::new();
+    for (k, v) in &hf {
+        let name = k
+            .replace("embeddings.cls_token", "cls_token")
+            .replace("embeddings.mask_token", "mask_token")
+            .replace("embeddings.position_embeddings", "pos_embed")
+            .replace("embeddings.register_tokens", "register_tokens")
+            .replace("embeddings.patch_embeddings.projection", "patch_embed.proj")
+            .replace("encoder.layer.", "blocks.")
+            .replace("attention.output.dense", "attn.proj")
+            .replace("layer_scale1.lambda1", "ls1.gamma")
+            .replace("layer_scale2.lambda1", "ls2.gamma")
+            .replace("layernorm", "norm");
+        if name.contains("attention.attention") {
+            continue;
+        }
+        official.insert(name, v.clone());
+    }
+    for i in 0..3 {
+        let part = |p: &str, s: &str| hf[&format!("encoder.layer.{i}.attention.attention.{p}.{s}")].clone();
+        for s in ["weight", "bias"] {
+            let fused = Tensor::cat(&[&part("query", s), &part("key", s), &part("value", s)], 0).unwrap();
+            official.insert(format!("blocks.{i}.attn.qkv.{s}"), fused);
+        }
+    }
+    let a = Dinov2::load(config(weights.clone())).unwrap();
+    let b = Dinov2::from_tensors(official, config(weights), Device::Cpu).unwrap();
+    let p = pixels(&out);
+    let (ta, _, _) = a.patch_tokens(&p).unwrap();
+    let (tb, _, _) = b.patch_tokens(&p).unwrap();
+    close(&tb, &ta.flatten_all().unwrap().to_vec1::<f32>().unwrap(), "official names");
+}
+
+#[test]
+fn facets_blocks_and_features_follow_the_configuration() {
+    let (weights, out) = fixture("plain");
+    let p = pixels(&out);
+    // The value facet of block 1, patch tokens only (CLS dropped).
+    let value = Dinov2::load(Dinov2Config { block: Some(1), facet: Facet::Value, ..config(weights.clone()) }).unwrap();
+    let (tokens, h, w) = value.patch_tokens(&p).unwrap();
+    assert_eq!((h, w), (3, 4));
+    let all = floats(&out["value_block_1"]);
+    close(&tokens, &all[32..], "value facet, patches");
+    // A feature image from an RGB image: resized, L2-normalised patches.
+    let model = Dinov2::load(config(weights.clone())).unwrap();
+    let image =
+        salon_vision::image::RgbImage::new(112, 84, (0..112 * 84 * 3).map(|i| (i * 7 % 251) as u8).collect()).unwrap();
+    let f = model.features(&image).unwrap();
+    assert_eq!((f.channels, f.height, f.width), (32, 3, 4));
+    assert_eq!(f.stride, [28.0, 28.0]);
+    let v = f.at(1, 2);
+    assert!((v.iter().map(|x| x * x).sum::<f32>() - 1.0).abs() < 1e-5);
+    assert_ne!(model.id(), value.id());
+}
+
+#[test]
+fn bad_weights_are_refused_naming_the_tensor() {
+    let (weights, _) = fixture("plain");
+    let mut map = candle_core::safetensors::load(&weights, &Device::Cpu).unwrap();
+    map.remove("encoder.layer.1.mlp.fc2.bias");
+    let e = Dinov2::from_tensors(map.clone(), config(weights.clone()), Device::Cpu).err().unwrap().to_string();
+    assert!(e.contains("encoder.layer.1.mlp.fc2.bias"), "{e}");
+    map.insert("encoder.layer.1.mlp.fc2.bias".into(), Tensor::zeros(7, candle_core::DType::F32, &Device::Cpu).unwrap());
+    let e = Dinov2::from_tensors(map, config(weights.clone()), Device::Cpu).err().unwrap().to_string();
+    assert!(e.contains("encoder.layer.1.mlp.fc2.bias") && e.contains("shape"), "{e}");
+    assert!(Dinov2::load(Dinov2Config { input_width: 50, ..config(weights.clone()) }).is_err());
+    assert!(Dinov2::load(Dinov2Config { block: Some(9), ..config(weights) }).is_err());
+    assert!(Dinov2::load(config(PathBuf::from("/no/such/model.safetensors"))).is_err());
+}
