@@ -226,7 +226,29 @@ fn write_meta(args: &SimArgs, sim: &Simulator, speed: f64) -> Result<()> {
     );
     text += &matrix_toml("robot_from_camera", &sim.sensors.camera.robot_from_camera());
     text += &matrix_toml("robot_from_range_sensor", &range_frame);
-    std::fs::write(args.out.join("meta.toml"), text).context("cannot write meta.toml")
+    std::fs::write(args.out.join("meta.toml"), text).context("cannot write meta.toml")?;
+    // The calibration `salon codebook fit --points` reads: range-sensor points into the camera.
+    let camera_from_sensor = sim.sensors.camera.robot_from_camera().inverse().compose(&range_frame);
+    let r = &camera_from_sensor.r;
+    let t = camera_from_sensor.t;
+    let calib = salon_vision::labels::PointCalibration {
+        camera: salon_vision::camera::Pinhole {
+            fx: k.fx,
+            fy: k.fy,
+            cx: k.cx - 0.5,
+            cy: k.cy - 0.5,
+            width: k.width,
+            height: k.height,
+        },
+        camera_from_sensor: [
+            [r[0][0], r[0][1], r[0][2], t[0]],
+            [r[1][0], r[1][1], r[1][2], t[1]],
+            [r[2][0], r[2][1], r[2][2], t[2]],
+            [0.0, 0.0, 0.0, 1.0],
+        ],
+        floats_per_point: 3,
+    };
+    std::fs::write(args.out.join("calib.toml"), toml::to_string(&calib)?).context("cannot write calib.toml")
 }
 
 /// Top-down albedo with the driven path coloured from blue (slow) to red (fast).

@@ -4,8 +4,12 @@ use anyhow::{bail, Context, Result};
 use clap::{Args, Subcommand};
 use salon_core::codebook::{Codebook, KMeansConfig, KMeansMetric};
 use salon_vision::backbone::{Backbone, BuiltinBackbone, BuiltinConfig};
+use salon_vision::camera::{project_points, Pinhole, ProjectionConfig};
 use salon_vision::image::read_png;
-use salon_vision::labels::{click_descriptor, fit_codebook, LabelEntry, LabelFile};
+use salon_vision::labels::{
+    click_descriptor, fit_codebook, fit_codebook_masked, hit_mask, parse_points, LabelEntry, LabelFile,
+    PointCalibration,
+};
 use std::path::PathBuf;
 
 /// The backbone a name stands for. `dinov2` needs the cargo feature `dinov2` and `--weights`
@@ -66,13 +70,21 @@ enum CodebookAction {
         /// L2-normalise features (cosine k-means, as the reference does for DINOv2).
         #[arg(long)]
         cosine: bool,
+        /// A folder of point clouds (`STEM.bin`, float32 records) beside the images (`STEM.png`):
+        /// only feature pixels hit by points are sampled. Needs --calib.
+        #[arg(long)]
+        points: Option<PathBuf>,
+        /// TOML with `floats_per_point`, `camera_from_sensor` (4 × 4 rows) and `[camera]` fx, fy, cx, cy, width, height.
+        #[arg(long)]
+        calib: Option<PathBuf>,
         #[arg(long)]
         out: PathBuf,
     },
 }
 
 pub fn run_codebook(args: CodebookArgs) -> Result<()> {
-    let CodebookAction::Fit { images, k, backbone: name, weights, samples, seed, cosine, out } = args.action;
+    let CodebookAction::Fit { images, k, backbone: name, weights, samples, seed, cosine, points, calib, out } =
+        args.action;
     let backbone = backbone(&name, weights.as_deref())?;
     let mut paths: Vec<PathBuf> = std::fs::read_dir(&images)
         .with_context(|| format!("cannot list {}", images.display()))?
@@ -91,7 +103,38 @@ pub fn run_codebook(args: CodebookArgs) -> Result<()> {
         normalise_features: cosine,
         ..KMeansConfig::default()
     };
-    let codebook = fit_codebook(&loaded, backbone.as_ref(), samples, &kmeans)?;
+    let codebook = match (&points, &calib) {
+        (None, None) => fit_codebook(&loaded, backbone.as_ref(), samples, &kmeans)?,
+        (Some(dir), Some(calib)) => {
+            let text = std::fs::read_to_string(calib).with_context(|| format!("cannot read {}", calib.display()))?;
+            let cal: PointCalibration =
+                toml::from_str(&text).map_err(|e| anyhow::anyhow!("{}: {e}", calib.display()))?;
+            let mut masked = vec![];
+            let mut hits = 0;
+            for (path, image) in paths.iter().zip(&loaded) {
+                let stem = path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+                let cloud = dir.join(format!("{stem}.bin"));
+                let mask = if cloud.exists() {
+                    let bytes = std::fs::read(&cloud).with_context(|| format!("cannot read {}", cloud.display()))?;
+                    let pts = parse_points(&bytes, cal.floats_per_point, &cloud.display().to_string())?;
+                    let camera = Pinhole { width: image.width, height: image.height, ..cal.camera };
+                    let (features, k) = backbone.features_with_intrinsics(image, &camera)?;
+                    let projected =
+                        project_points(&pts, &cal.camera_from_sensor, &k, &features, &ProjectionConfig::default())?;
+                    let m = hit_mask(&projected, features.width, features.height);
+                    hits += m.iter().filter(|&&b| b).count();
+                    Some(m)
+                } else {
+                    eprintln!("note: no {}; sampling all of {}", cloud.display(), path.display());
+                    None
+                };
+                masked.push((image, mask));
+            }
+            println!("{hits} feature pixels hit by points");
+            fit_codebook_masked(&masked, backbone.as_ref(), samples, &kmeans)?
+        }
+        _ => bail!("--points and --calib go together"),
+    };
     std::fs::write(&out, codebook.to_bytes()).with_context(|| format!("cannot write {}", out.display()))?;
     println!(
         "fitted {k} centres on {} images ({} channels, backbone `{}`): inertia {:.4}, {} iterations → {}",

@@ -27,6 +27,38 @@ fn codebook_from_frames_then_a_click_label() {
     let codebook = dir.join("codebook.bin");
     let o = salon(&["codebook", "fit", "--images", &s(&sim.join("camera")), "--k", "6", "--out", &s(&codebook)]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    // Only pixels hit by lidar points: the simulator's calib.toml maps its scans into its camera.
+    let on_points = dir.join("codebook_points.bin");
+    let o = salon(&[
+        "codebook",
+        "fit",
+        "--images",
+        &s(&sim.join("camera")),
+        "--k",
+        "6",
+        "--points",
+        &s(&sim.join("lidar")),
+        "--calib",
+        &s(&sim.join("calib.toml")),
+        "--out",
+        &s(&on_points),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let report = String::from_utf8_lossy(&o.stdout).to_string();
+    let hits: usize = report.split_whitespace().next().unwrap().parse().unwrap();
+    assert!(hits > 200 && hits < 3 * 4800, "{report}");
+    assert_ne!(std::fs::read(&on_points).unwrap(), std::fs::read(&codebook).unwrap());
+    let o = salon(&[
+        "codebook",
+        "fit",
+        "--images",
+        &s(&sim.join("camera")),
+        "--points",
+        &s(&sim.join("lidar")),
+        "--out",
+        &s(&on_points),
+    ]);
+    assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("--calib"));
     let labels = dir.join("labels.toml");
     let frame = sim.join("camera/000000.png");
     for (name, pixel) in [("trail", "160,230"), ("sky", "160,5")] {

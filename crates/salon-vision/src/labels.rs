@@ -33,22 +33,82 @@ pub fn fit_codebook(
     samples_per_image: usize,
     kmeans: &KMeansConfig,
 ) -> Result<Codebook> {
+    let all: Vec<(&RgbImage, Option<Vec<bool>>)> = images.iter().map(|i| (i, None)).collect();
+    fit_codebook_masked(&all, backbone, samples_per_image, kmeans)
+}
+
+/// As [`fit_codebook`], but where an image comes with a mask (one flag per feature pixel,
+/// row-major), only flagged pixels are sampled: the pixels hit by lidar points, as the
+/// reference fits its centres on patches that points fall on.
+pub fn fit_codebook_masked(
+    images: &[(&RgbImage, Option<Vec<bool>>)],
+    backbone: &dyn Backbone,
+    samples_per_image: usize,
+    kmeans: &KMeansConfig,
+) -> Result<Codebook> {
     if images.is_empty() {
         return Err(invalid("images", "no image to fit a codebook on"));
     }
     let mut rng = SeededRng::new(kmeans.seed ^ 0x5A3F);
     let c = backbone.channels();
     let mut points = vec![];
-    for image in images {
+    for (image, mask) in images {
         let f = backbone.features(image)?;
         let pixels = f.pixels();
         let n = f.width * f.height;
-        for _ in 0..samples_per_image.min(n) {
-            let i = rng.below(n);
+        let allowed: Vec<usize> = match mask {
+            Some(m) if m.len() == n => (0..n).filter(|&i| m[i]).collect(),
+            Some(m) => return Err(invalid("pixel mask", format!("{} flags for {n} feature pixels", m.len()))),
+            None => (0..n).collect(),
+        };
+        if allowed.is_empty() {
+            continue;
+        }
+        for _ in 0..samples_per_image.min(allowed.len()) {
+            let i = allowed[rng.below(allowed.len())];
             points.extend_from_slice(&pixels[i * c..(i + 1) * c]);
         }
     }
     Ok(Codebook::fit(&points, c, kmeans, &backbone.id())?)
+}
+
+/// Feature pixels hit by at least one projected point (see [`crate::camera::project_points`]).
+pub fn hit_mask(projected: &crate::camera::ProjectedPoints, width: usize, height: usize) -> Vec<bool> {
+    let mut mask = vec![false; width * height];
+    for uv in &projected.pixels {
+        let (x, y) =
+            ((uv[0].round().max(0.0) as usize).min(width - 1), (uv[1].round().max(0.0) as usize).min(height - 1));
+        mask[y * width + x] = true;
+    }
+    mask
+}
+
+/// The calibration `salon codebook fit --points` reads: intrinsics of the full-size image and
+/// `camera_from_sensor` (row-major 4 × 4), and how many float32 values each point record holds.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PointCalibration {
+    pub camera: crate::camera::Pinhole,
+    pub camera_from_sensor: [[f64; 4]; 4],
+    /// 3 for x, y, z; 4 for KITTI's x, y, z, reflectance.
+    pub floats_per_point: usize,
+}
+
+/// Reads float32 little-endian point records, keeping x, y, z.
+pub fn parse_points(bytes: &[u8], floats_per_point: usize, what: &str) -> Result<Vec<[f64; 3]>> {
+    if floats_per_point < 3 {
+        return Err(invalid("floats_per_point", "need at least x, y and z"));
+    }
+    let record = 4 * floats_per_point;
+    if bytes.len() % record != 0 {
+        return Err(invalid(what, format!("{} bytes are not a whole number of {record}-byte points", bytes.len())));
+    }
+    Ok(bytes
+        .chunks_exact(record)
+        .map(|c| {
+            std::array::from_fn(|k| f32::from_le_bytes([c[4 * k], c[4 * k + 1], c[4 * k + 2], c[4 * k + 3]]) as f64)
+        })
+        .collect())
 }
 
 /// The descriptor under input pixel `(x, y)`, averaged over the feature pixels

@@ -137,12 +137,7 @@ fn kitti_points_project_where_the_calibration_says_and_lift_into_a_bev_grid() {
     let lidar2cam = matrix(&calib, "CAM2_lidar2cam");
     let lidar2img = matrix(&calib, "CAM2_lidar2img");
     let bytes = std::fs::read(dir.join("000008.bin")).unwrap();
-    let points: Vec<[f64; 3]> = bytes
-        .chunks_exact(16)
-        .map(|c| {
-            std::array::from_fn(|k| f32::from_le_bytes([c[4 * k], c[4 * k + 1], c[4 * k + 2], c[4 * k + 3]]) as f64)
-        })
-        .collect();
+    let points = salon_vision::labels::parse_points(&bytes, 4, "000008.bin").unwrap();
     assert_eq!(points.len(), 17_238);
     let image = read_png(&dir.join("000008.png")).unwrap();
     // P2 = K [I | t]: fold t = K⁻¹ · p₄ into the extrinsics so that the pinhole model is exact.
