@@ -17,12 +17,16 @@ use std::time::Instant;
 
 #[derive(Args)]
 pub struct SimArgs {
-    /// World preset: offroad (ATV), urban (wheelchair), park (quadruped).
+    /// World preset (offroad for the ATV, urban for the wheelchair, park for the quadruped),
+    /// or a TOML file of a world configuration (see --print-config).
     #[arg(long, default_value = "offroad")]
     world: String,
-    /// Vehicle preset: atv, wheelchair, quadruped (default: the world's robot).
+    /// Vehicle preset (atv, wheelchair, quadruped; default: the world's robot), or a TOML file.
     #[arg(long)]
     vehicle: Option<String>,
+    /// Print the world and vehicle configurations as TOML (to edit and pass back) and exit.
+    #[arg(long)]
+    print_config: bool,
     #[arg(long, default_value_t = 0)]
     seed: u64,
     /// Simulated seconds.
@@ -35,20 +39,23 @@ pub struct SimArgs {
     #[arg(long, default_value_t = 10)]
     camera_every: usize,
     #[arg(long)]
-    out: PathBuf,
+    out: Option<PathBuf>,
+}
+
+fn is_file(name: &str) -> bool {
+    name.ends_with(".toml")
+}
+
+fn load_toml<T: serde::de::DeserializeOwned>(path: &str) -> Result<T> {
+    let text = std::fs::read_to_string(path).with_context(|| format!("cannot read {path}"))?;
+    toml::from_str(&text).map_err(|e| anyhow::anyhow!("{path}: {e}"))
 }
 
 /// The world, vehicle and sensors of a preset, as `salon sim` and `salon bench sim` use them.
 pub fn scenario(world: &str, vehicle: Option<&str>, seed: u64) -> Result<(World, VehicleConfig, SensorConfig)> {
-    let world_cfg = WorldConfig::preset(world)?;
-    let vehicle_name = vehicle.unwrap_or(match world {
-        "urban" => "wheelchair",
-        "park" => "quadruped",
-        _ => "atv",
-    });
-    let vehicle = VehicleConfig::preset(vehicle_name)?;
+    let (world_cfg, vehicle, vehicle_name) = configs(world, vehicle)?;
     let mut sensors = SensorConfig::default();
-    match vehicle_name {
+    match vehicle_name.as_str() {
         "wheelchair" => {
             sensors.range_sensor = RangeSensor::Depth;
             sensors.camera.position_m = [0.3, 0.0, 1.0];
@@ -65,6 +72,27 @@ pub fn scenario(world: &str, vehicle: Option<&str>, seed: u64) -> Result<(World,
     Ok((world, vehicle, sensors))
 }
 
+/// The world and vehicle configurations named by presets or TOML files, and the vehicle's preset name
+/// (which decides the sensor mounting).
+fn configs(world: &str, vehicle: Option<&str>) -> Result<(WorldConfig, VehicleConfig, String)> {
+    let world_cfg: WorldConfig = if is_file(world) { load_toml(world)? } else { WorldConfig::preset(world)? };
+    world_cfg.validate().with_context(|| format!("world `{world}`"))?;
+    let default_vehicle = match world {
+        "urban" => "wheelchair",
+        "park" => "quadruped",
+        _ => "atv",
+    };
+    let name = vehicle.unwrap_or(default_vehicle);
+    let vehicle: VehicleConfig = if is_file(name) { load_toml(name)? } else { VehicleConfig::preset(name)? };
+    vehicle.validate().with_context(|| format!("vehicle `{name}`"))?;
+    let kind = match vehicle.kind {
+        salon_sim::vehicle::VehicleKind::Ackermann => "atv",
+        salon_sim::vehicle::VehicleKind::SkidSteer => "wheelchair",
+        salon_sim::vehicle::VehicleKind::Legged => "quadruped",
+    };
+    Ok((world_cfg, vehicle, kind.to_string()))
+}
+
 fn start_state(world: &World) -> VehicleState {
     let (a, b) = (world.course[0], world.course[1]);
     VehicleState::at(a[0], a[1], (b[1] - a[1]).atan2(b[0] - a[0]))
@@ -79,6 +107,13 @@ fn matrix_toml(name: &str, f: &Frame) -> String {
 }
 
 pub fn run(args: SimArgs) -> Result<()> {
+    if args.print_config {
+        let (world, vehicle, _) = configs(&args.world, args.vehicle.as_deref())?;
+        println!("# world (save as world.toml, pass with --world world.toml)\n{}", toml::to_string(&world)?);
+        println!("# vehicle (save as vehicle.toml, pass with --vehicle vehicle.toml)\n{}", toml::to_string(&vehicle)?);
+        return Ok(());
+    }
+    let Some(out) = args.out.clone() else { anyhow::bail!("`salon sim` needs --out DIR (or --print-config)") };
     anyhow::ensure!(
         args.duration > 0.0 && args.duration.is_finite(),
         "--duration must be a positive number of seconds"
@@ -87,8 +122,7 @@ pub fn run(args: SimArgs) -> Result<()> {
     let (world, vehicle, sensors) = scenario(&args.world, args.vehicle.as_deref(), args.seed)?;
     let speed = args.speed.unwrap_or(0.4 * vehicle.max_speed_mps);
     for dir in ["camera", "lidar"] {
-        std::fs::create_dir_all(args.out.join(dir))
-            .with_context(|| format!("cannot create {}", args.out.join(dir).display()))?;
+        std::fs::create_dir_all(out.join(dir)).with_context(|| format!("cannot create {}", out.join(dir).display()))?;
     }
     let lookahead = (2.0 * vehicle.wheelbase_m).max(3.0 * speed.max(1.0) * 0.8);
     let mut follower = WaypointFollower::new(
@@ -140,7 +174,7 @@ pub fn run(args: SimArgs) -> Result<()> {
                     if frames % args.camera_every == 0 {
                         let image = sim.render_camera();
                         let name = format!("camera/{frames:06}.png");
-                        write_rgb_png(&args.out.join(&name), image.width, image.height, &image.rgb)?;
+                        write_rgb_png(&out.join(&name), image.width, image.height, &image.rgb)?;
                         let _ = writeln!(cam, "{:.6},{name}", *stamp_ns as f64 * 1e-9);
                     }
                     frames += 1;
@@ -149,7 +183,7 @@ pub fn run(args: SimArgs) -> Result<()> {
                     let (points, _) = sim.range_scan();
                     let name = format!("lidar/{scans:06}.bin");
                     let bytes: Vec<u8> = points.iter().flat_map(|p| p.iter().flat_map(|v| v.to_le_bytes())).collect();
-                    std::fs::write(args.out.join(&name), bytes).with_context(|| format!("cannot write {name}"))?;
+                    std::fs::write(out.join(&name), bytes).with_context(|| format!("cannot write {name}"))?;
                     let _ = writeln!(lidar, "{:.6},{name},{}", *stamp_ns as f64 * 1e-9, points.len());
                     scans += 1;
                 }
@@ -182,14 +216,14 @@ pub fn run(args: SimArgs) -> Result<()> {
         args.duration / wall
     );
     for (name, text) in [("imu.csv", &imu), ("odometry.csv", &odom), ("camera.csv", &cam), ("lidar.csv", &lidar)] {
-        std::fs::write(args.out.join(name), text).with_context(|| format!("cannot write {name}"))?;
+        std::fs::write(out.join(name), text).with_context(|| format!("cannot write {name}"))?;
     }
-    write_truth(&args.out, &sim)?;
-    write_meta(&args, &sim, speed)?;
-    world_picture(&sim.world, &path, speed.max(0.1))?.save(&args.out.join("world.png"))?;
+    write_truth(&out, &sim)?;
+    write_meta(&args, &out, &sim, speed)?;
+    world_picture(&sim.world, &path, speed.max(0.1))?.save(&out.join("world.png"))?;
     println!(
         "wrote {} ({} camera frames, {} scans, {} IMU samples)",
-        args.out.display(),
+        out.display(),
         frames.div_ceil(args.camera_every),
         scans,
         steps
@@ -214,7 +248,7 @@ fn write_truth(out: &Path, sim: &Simulator) -> Result<()> {
     std::fs::write(out.join("truth.csv"), text).context("cannot write truth.csv")
 }
 
-fn write_meta(args: &SimArgs, sim: &Simulator, speed: f64) -> Result<()> {
+fn write_meta(args: &SimArgs, out: &Path, sim: &Simulator, speed: f64) -> Result<()> {
     let k = sim.sensors.camera.intrinsics();
     let range_frame = match sim.sensors.range_sensor {
         RangeSensor::Lidar => Frame { t: sim.sensors.lidar.position_m, ..Frame::IDENTITY },
@@ -226,7 +260,7 @@ fn write_meta(args: &SimArgs, sim: &Simulator, speed: f64) -> Result<()> {
     );
     text += &matrix_toml("robot_from_camera", &sim.sensors.camera.robot_from_camera());
     text += &matrix_toml("robot_from_range_sensor", &range_frame);
-    std::fs::write(args.out.join("meta.toml"), text).context("cannot write meta.toml")?;
+    std::fs::write(out.join("meta.toml"), text).context("cannot write meta.toml")?;
     // The calibration `salon codebook fit --points` reads: range-sensor points into the camera.
     let camera_from_sensor = sim.sensors.camera.robot_from_camera().inverse().compose(&range_frame);
     let r = &camera_from_sensor.r;
@@ -248,7 +282,7 @@ fn write_meta(args: &SimArgs, sim: &Simulator, speed: f64) -> Result<()> {
         ],
         floats_per_point: 3,
     };
-    std::fs::write(args.out.join("calib.toml"), toml::to_string(&calib)?).context("cannot write calib.toml")
+    std::fs::write(out.join("calib.toml"), toml::to_string(&calib)?).context("cannot write calib.toml")
 }
 
 /// Top-down albedo with the driven path coloured from blue (slow) to red (fast).

@@ -92,3 +92,62 @@ fn sim_refuses_unknown_worlds_and_vehicles() {
     let o = salon(&["sim", "--vehicle", "tank", "--out", temp("tank").to_str().unwrap()]);
     assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("tank"));
 }
+
+#[test]
+fn worlds_and_vehicles_from_toml_are_checked_field_by_field() {
+    let dir = temp("toml");
+    std::fs::create_dir_all(&dir).unwrap();
+    let printed = salon(&["sim", "--print-config"]);
+    assert!(printed.status.success());
+    let text = String::from_utf8(printed.stdout).unwrap();
+    let split = text.find("# vehicle").unwrap();
+    let (world, vehicle) = (&text[..split], &text[split..]);
+    let (w, v) = (dir.join("world.toml"), dir.join("vehicle.toml"));
+    // A smaller world from the printed preset runs.
+    std::fs::write(
+        &w,
+        world.replace("size_m = 200.0", "size_m = 120.0").replace("course_radius_m = 35.0", "course_radius_m = 20.0"),
+    )
+    .unwrap();
+    std::fs::write(&v, vehicle).unwrap();
+    let out = dir.join("out");
+    let o = salon(&[
+        "sim",
+        "--world",
+        w.to_str().unwrap(),
+        "--vehicle",
+        v.to_str().unwrap(),
+        "--duration",
+        "1",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    // Impossible ones are refused with the field's name.
+    for (file, text, field) in [
+        (&w, world.replace("size_m = 200.0", "size_m = -5.0"), "world.size_m"),
+        (&w, world.replacen("class = \"short_grass\"", "class = \"lava\"", 1), "lava"),
+        (
+            &v,
+            vehicle.replacen("contact_points_m = [[2.0, 0.65]", "contact_points_m = [[9.0, 0.65]", 1),
+            "vehicle.contact_points_m[0]",
+        ),
+    ] {
+        std::fs::write(file, &text).unwrap();
+        let o = salon(&[
+            "sim",
+            "--world",
+            w.to_str().unwrap(),
+            "--vehicle",
+            v.to_str().unwrap(),
+            "--duration",
+            "1",
+            "--out",
+            out.to_str().unwrap(),
+        ]);
+        let err = String::from_utf8_lossy(&o.stderr).to_string();
+        assert!(!o.status.success() && err.contains(field), "expected an error naming {field}: {err}");
+        std::fs::write(&w, world).unwrap();
+        std::fs::write(&v, vehicle).unwrap();
+    }
+}
