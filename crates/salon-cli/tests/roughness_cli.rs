@@ -1,15 +1,9 @@
 //! `salon roughness` end to end: real BorealTC data, fitting, and bad input.
 
-use std::path::{Path, PathBuf};
-use std::process::Command;
+mod common;
 
-fn repo() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
-}
-
-fn salon(args: &[&str]) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_salon")).args(args).current_dir(repo()).output().expect("salon runs")
-}
+use common::{repo, salon};
+use std::path::PathBuf;
 
 fn roughness_values(csv: &str) -> Vec<f64> {
     csv.lines().skip(1).map(|l| l.split(',').nth(1).unwrap().parse().unwrap()).collect()

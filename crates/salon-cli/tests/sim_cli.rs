@@ -1,21 +1,8 @@
 //! `salon sim` end to end: the files it writes, and that `salon roughness` reads its IMU stream.
 
-use std::path::{Path, PathBuf};
-use std::process::Command;
+mod common;
 
-fn salon(args: &[&str]) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_salon"))
-        .args(args)
-        .current_dir(Path::new(env!("CARGO_MANIFEST_DIR")).join("../.."))
-        .output()
-        .expect("salon runs")
-}
-
-fn temp(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("salon-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    d
-}
+use common::{salon, temp};
 
 #[test]
 fn sim_writes_the_streams_and_its_imu_feeds_roughness() {

@@ -1,22 +1,9 @@
 //! `salon codebook fit` and `salon label` end to end on simulator frames.
 
-use std::path::{Path, PathBuf};
-use std::process::Command;
+mod common;
 
-fn salon(args: &[&str]) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_salon"))
-        .args(args)
-        .current_dir(Path::new(env!("CARGO_MANIFEST_DIR")).join("../.."))
-        .output()
-        .expect("salon runs")
-}
-
-fn temp(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("salon-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
+use common::{salon, temp};
+use std::path::Path;
 
 #[test]
 fn codebook_from_frames_then_a_click_label() {
