@@ -3,6 +3,7 @@
 
 mod bench_cmd;
 mod config_file;
+mod drive_cmd;
 mod imu_csv;
 mod picture;
 mod roughness_cmd;
@@ -33,6 +34,9 @@ enum Command {
     Codebook(vision_cmd::CodebookArgs),
     /// One click on an image: the descriptor under a pixel, saved as a label (a lethal terrain, say).
     Label(vision_cmd::LabelArgs),
+    /// Learn while driving the simulator (open loop): costmap and speedmap pictures, and the learned
+    /// costs against the ground truth.
+    Drive(drive_cmd::DriveArgs),
     /// Measured performance (Markdown tables).
     Bench(bench_cmd::BenchArgs),
     /// Print the full default configuration as TOML (every constant, with its default).
@@ -45,6 +49,7 @@ fn main() -> ExitCode {
         Command::Roughness(cmd) => roughness_cmd::run(cmd),
         Command::Sim(args) => sim_cmd::run(args),
         Command::Bench(args) => bench_cmd::run(args),
+        Command::Drive(args) => drive_cmd::run(args),
         Command::Codebook(args) => vision_cmd::run_codebook(args),
         Command::Label(args) => vision_cmd::run_label(args),
         Command::Config => config_file::default_toml().map(|text| print!("{text}")),

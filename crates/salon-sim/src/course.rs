@@ -41,13 +41,24 @@ pub fn distance(a: [f64; 2], b: [f64; 2]) -> f64 {
 
 /// Distance from `p` to the closed polyline.
 pub fn distance_to_closed(points: &[[f64; 2]], p: [f64; 2]) -> f64 {
-    let mut best = f64::INFINITY;
+    nearest_on_closed(points, p).0
+}
+
+/// Distance from `p` to the closed polyline, and where along it (0 to 1 of its length) the nearest point lies.
+pub fn nearest_on_closed(points: &[[f64; 2]], p: [f64; 2]) -> (f64, f64) {
+    let total = closed_length(points).max(1e-12);
+    let mut best = (f64::INFINITY, 0.0);
+    let mut along = 0.0;
     for i in 0..points.len() {
         let (a, b) = (points[i], points[(i + 1) % points.len()]);
         let ab = [b[0] - a[0], b[1] - a[1]];
         let len2 = ab[0] * ab[0] + ab[1] * ab[1];
         let t = if len2 > 0.0 { (((p[0] - a[0]) * ab[0] + (p[1] - a[1]) * ab[1]) / len2).clamp(0.0, 1.0) } else { 0.0 };
-        best = best.min(distance(p, [a[0] + t * ab[0], a[1] + t * ab[1]]));
+        let d = distance(p, [a[0] + t * ab[0], a[1] + t * ab[1]]);
+        if d < best.0 {
+            best = (d, (along + t * len2.sqrt()) / total);
+        }
+        along += len2.sqrt();
     }
     best
 }

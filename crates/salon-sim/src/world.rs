@@ -77,6 +77,10 @@ pub struct WorldConfig {
     /// The class laid along the course, and its width.
     pub trail_class: String,
     pub trail_width_m: f64,
+    /// Share of the course laid with trail, in `trail_segments` stretches starting at the first
+    /// waypoint; the rest crosses the ground classes, so that the robot meets other terrain.
+    pub trail_fraction: f64,
+    pub trail_segments: usize,
     /// Objects keep this far from the course centre line (except `on_course` ones).
     pub course_clearance_m: f64,
     pub objects: Vec<ObjectKind>,
@@ -148,6 +152,8 @@ impl WorldConfig {
             ],
             trail_class: "trail".into(),
             trail_width_m: 5.0,
+            trail_fraction: 0.5,
+            trail_segments: 4,
             course_clearance_m: 6.0,
             objects: vec![
                 objects("tree", ObjectShape::Cylinder, 0.6, 0, [0.6, 1.4], [5.0, 10.0]),
@@ -175,6 +181,7 @@ impl WorldConfig {
             ground: vec![patch("cobblestone", 0.4), patch("grass", 0.6)],
             trail_class: "sidewalk".into(),
             trail_width_m: 3.0,
+            trail_fraction: 0.6,
             course_clearance_m: 4.0,
             objects: vec![
                 objects("car", ObjectShape::Box, 0.1, 0, [1.8, 4.5], [1.4, 1.6]),
@@ -199,6 +206,7 @@ impl WorldConfig {
             ground: vec![patch("grass", 1.0)],
             trail_class: "pavement".into(),
             trail_width_m: 3.0,
+            trail_fraction: 0.6,
             course_clearance_m: 4.0,
             objects: vec![
                 objects("tree", ObjectShape::Cylinder, 0.4, 0, [0.6, 1.2], [5.0, 9.0]),
@@ -238,6 +246,12 @@ impl WorldConfig {
         }
         if !(self.hill_amplitude_m >= 0.0) || !(self.trail_width_m >= 0.0) || !(self.course_clearance_m >= 0.0) {
             return Err(config_error("world", "hill_amplitude_m, trail_width_m and course_clearance_m must be ≥ 0"));
+        }
+        if !(0.0..=1.0).contains(&self.trail_fraction) {
+            return Err(config_error("world.trail_fraction", "must lie in [0, 1]"));
+        }
+        if self.trail_segments == 0 {
+            return Err(config_error("world.trail_segments", "must be at least 1"));
         }
         if 4.0 * self.course_radius_m + 2.0 * self.course_clearance_m > self.size_m {
             return Err(config_error("world.course_radius_m", "the figure-8 does not fit in the world"));
@@ -346,7 +360,7 @@ impl World {
         let mut surface_m = vec![0.0f32; cells * cells];
         let mut class = vec![0u8; cells * cells];
         // Ground: hills, class patches, the trail along the course.
-        let course_distance: Vec<f32> = (0..cells * cells)
+        let course_distance: Vec<(f32, f32)> = (0..cells * cells)
             .into_par_iter()
             .map(|idx| {
                 let (i, j) = (idx % cells, idx / cells);
@@ -355,9 +369,10 @@ impl World {
                 let dx = (p[0] - centre[0]).abs() - 2.0 * config.course_radius_m;
                 let dy = (p[1] - centre[1]).abs() - config.course_radius_m;
                 if dx > 20.0 || dy > 20.0 {
-                    f32::INFINITY
+                    (f32::INFINITY, 0.0)
                 } else {
-                    course::distance_to_closed(&dense_course, p) as f32
+                    let (d, along) = course::nearest_on_closed(&dense_course, p);
+                    (d as f32, along as f32)
                 }
             })
             .collect();
@@ -366,7 +381,9 @@ impl World {
             let (x, y) = ((i as f64 + 0.5) * config.resolution_m, (j as f64 + 0.5) * config.resolution_m);
             let h = config.hill_amplitude_m * 2.0 * (noise::fractal(seed, x, y, config.hill_scale_m, 4) - 0.5);
             ground_m[idx] = h as f32;
-            let c = if (course_distance[idx] as f64) < config.trail_width_m / 2.0 {
+            let (distance, along) = course_distance[idx];
+            let on_trail_stretch = (along as f64 * config.trail_segments as f64).fract() < config.trail_fraction;
+            let c = if (distance as f64) < config.trail_width_m / 2.0 && on_trail_stretch {
                 trail
             } else {
                 // Rank the cell by a patch noise and pick the class whose cumulative weight covers it.

@@ -1,0 +1,302 @@
+//! `salon drive`: the whole learning pipeline on the simulator, open loop. A
+//! waypoint follower drives the figure-8 while the engine learns: camera →
+//! built-in backbone → codebook descriptors → lidar points → BEV map; IMU →
+//! roughness → experience buffer → GPs → costmap and speedmap. One click-label
+//! on a tree. At the end the learned costs are compared with the ground truth.
+//!
+//! The closed loop (MPPI driving on the maps) and `salon demo` build on this.
+
+use crate::picture::Canvas;
+use anyhow::{Context, Result};
+use clap::Args;
+use salon_core::bev::MapConfig;
+use salon_core::codebook::{Codebook, KMeansConfig};
+use salon_core::roughness::{RoughnessConfig, Term};
+use salon_core::{ImuSample, Label, Maps, Salon, SalonConfig};
+use salon_sim::camera::render_with_classes;
+use salon_sim::frame::Frame;
+use salon_sim::sim::{SensorEvent, Simulator, WaypointFollower};
+use salon_sim::vehicle::VehicleState;
+use salon_vision::backbone::{Backbone, BuiltinBackbone};
+use salon_vision::camera::{project_points, Pinhole, ProjectionConfig};
+use salon_vision::image::RgbImage;
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+#[derive(Args)]
+pub struct DriveArgs {
+    #[arg(long, default_value = "offroad")]
+    world: String,
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Simulated seconds.
+    #[arg(long, default_value_t = 60.0)]
+    duration: f64,
+    /// Follower speed (m/s); default 40 % of the vehicle's top speed.
+    #[arg(long)]
+    speed: Option<f64>,
+    /// Codebook size.
+    #[arg(long, default_value_t = 8)]
+    k: usize,
+    /// Write costmap and speedmap pictures every this many seconds.
+    #[arg(long, default_value_t = 10.0)]
+    maps_every: f64,
+    #[arg(long)]
+    out: PathBuf,
+}
+
+fn to_rgb(image: salon_sim::camera::Image) -> Result<RgbImage> {
+    Ok(RgbImage::new(image.width, image.height, image.rgb)?)
+}
+
+fn frame_rows(f: &Frame) -> [[f64; 4]; 4] {
+    let r = &f.r;
+    [
+        [r[0][0], r[0][1], r[0][2], f.t[0]],
+        [r[1][0], r[1][1], r[1][2], f.t[1]],
+        [r[2][0], r[2][1], r[2][2], f.t[2]],
+        [0.0, 0.0, 0.0, 1.0],
+    ]
+}
+
+/// A codebook from frames of *another* world (prior data, as the paper's clusters come from other
+/// runs), with the OOD normaliser set from the fitting data: the 99.5th percentile of the smallest
+/// descriptor entry, so that OOD means "farther from every centre than almost all training pixels".
+fn prior_codebook(world_name: &str, seed: u64, backbone: &BuiltinBackbone, k: usize) -> Result<(Codebook, f64)> {
+    let (world, vehicle, sensors) = crate::sim_cmd::scenario(world_name, None, seed.wrapping_add(1000))?;
+    let course = world.course.clone();
+    let mut frames = vec![];
+    let sim = Simulator::new(world, vehicle, sensors, VehicleState::default(), 0)?;
+    for (i, w) in course.iter().enumerate() {
+        let next = course[(i + 1) % course.len()];
+        let yaw = (next[1] - w[1]).atan2(next[0] - w[0]);
+        let g = sim.world.ground_height(w[0], w[1]);
+        let pose = Frame::from_ypr(yaw, 0.0, 0.0, [w[0], w[1], g + sim.vehicle.base_height_m])
+            .compose(&sim.sensors.camera.robot_from_camera());
+        frames.push(to_rgb(salon_sim::camera::render(&sim.world, &sim.sensors.camera, &pose, i as u64))?);
+    }
+    let codebook = salon_vision::labels::fit_codebook(
+        &frames,
+        backbone,
+        3000,
+        &KMeansConfig { k, seed, ..KMeansConfig::default() },
+    )?;
+    let mut minima = vec![];
+    for f in &frames {
+        let features = backbone.features(f)?;
+        let d = codebook.descriptors(&features.pixels())?;
+        minima.extend(d.chunks_exact(k).map(|r| r.iter().fold(f32::INFINITY, |a, &b| a.min(b)) as f64));
+    }
+    minima.sort_by(f64::total_cmp);
+    let p995 = minima[((minima.len() as f64 * 0.995) as usize).min(minima.len() - 1)];
+    Ok((codebook, p995))
+}
+
+/// The descriptor of the first "tree" pixel seen in the camera: the one click.
+fn click_tree(sim: &Simulator, backbone: &BuiltinBackbone, codebook: &Codebook) -> Result<Option<Label>> {
+    let Some(tree) = sim.world.config.class_index("tree") else { return Ok(None) };
+    let (image, classes) = render_with_classes(&sim.world, &sim.sensors.camera, &sim.world_from_camera(), 0);
+    let w = image.width;
+    let Some(at) = classes.iter().position(|&c| c as usize == tree) else { return Ok(None) };
+    let rgb = to_rgb(image)?;
+    let descriptor = salon_vision::labels::click_descriptor(&rgb, backbone, codebook, [at % w, at / w], 2)?;
+    Ok(Some(Label { name: "tree".into(), descriptor, cost: 1.0 }))
+}
+
+fn colour(t: f64, cold: [f64; 3], hot: [f64; 3]) -> [u8; 3] {
+    let t = t.clamp(0.0, 1.0);
+    std::array::from_fn(|k| (255.0 * (cold[k] + (hot[k] - cold[k]) * t)) as u8)
+}
+
+/// A map layer as a picture (north up), unknown cells grey, OOD cells magenta.
+fn map_picture(maps: &Maps, values: &[f32], max: f64, cold: [f64; 3], hot: [f64; 3]) -> Canvas {
+    let [nx, ny] = maps.size;
+    let scale = (400 / nx.max(ny)).max(1);
+    let mut canvas = Canvas::new(nx * scale, ny * scale);
+    for j in 0..ny {
+        for i in 0..nx {
+            let idx = j * nx + i;
+            let c = if !maps.known[idx] {
+                [90, 90, 90]
+            } else if maps.ood[idx] {
+                [255, 0, 255]
+            } else {
+                colour(values[idx] as f64 / max, cold, hot)
+            };
+            for dy in 0..scale {
+                for dx in 0..scale {
+                    canvas.set((i * scale + dx) as i64, ((ny - 1 - j) * scale + dy) as i64, c);
+                }
+            }
+        }
+    }
+    canvas
+}
+
+pub struct DriveReport {
+    /// The Markdown summary (also written to `summary.md`).
+    pub text: String,
+}
+
+pub fn drive(
+    world_name: &str,
+    seed: u64,
+    duration: f64,
+    speed: Option<f64>,
+    k: usize,
+    maps_every: f64,
+    out: Option<&Path>,
+) -> Result<DriveReport> {
+    let backbone = BuiltinBackbone::new(Default::default())?;
+    let (codebook, residual_max) = prior_codebook(world_name, seed, &backbone, k)?;
+    let (world, vehicle, sensors) = crate::sim_cmd::scenario(world_name, None, seed)?;
+    let speed = speed.unwrap_or(0.4 * vehicle.max_speed_mps);
+    let mut config = SalonConfig::default();
+    config.map = MapConfig { resolution_m: 0.5, length_m: 50.0 };
+    // Vertical vibration, 2–30 Hz, scaled so that rough gravel at 4 m/s is near 1 (see truth.csv).
+    config.roughness = RoughnessConfig {
+        terms: vec![Term::band(salon_core::roughness::Signal::Az, 1.0, 2.0, 30.0)],
+        ..RoughnessConfig::vertical_only(2.0, 30.0, 15.0)
+    };
+    config.robot.tyre_points_m =
+        vehicle.contact_points_m.iter().map(|p| [p[0], p[1], -vehicle.base_height_m]).collect();
+    config.ood.residual_max = residual_max;
+    config.ood.threshold = 1.0;
+    config.maps.max_velocity_mps = vehicle.max_speed_mps;
+    config.maps.r_max = 0.3;
+    config.engine.refit_every_updates = 2;
+    let mut salon = Salon::new(config, k)?;
+    let course = salon_sim::course::figure_eight([world.config.size_m / 2.0; 2], world.config.course_radius_m, 2.0);
+    let start =
+        VehicleState::at(course[0][0], course[0][1], (course[1][1] - course[0][1]).atan2(course[1][0] - course[0][0]));
+    let mut follower = WaypointFollower::new(course, 3.0 * speed.max(1.0), speed)?;
+    let mut sim = Simulator::new(world, vehicle, sensors, start, seed)?;
+    let k_cam = sim.sensors.camera.intrinsics();
+    let camera = Pinhole {
+        fx: k_cam.fx,
+        fy: k_cam.fy,
+        cx: k_cam.cx - 0.5,
+        cy: k_cam.cy - 0.5,
+        width: k_cam.width,
+        height: k_cam.height,
+    };
+    if let Some(label) = click_tree(&sim, &backbone, &codebook)? {
+        salon.add_label(&label)?;
+    }
+    let steps = (duration * sim.sensors.imu_rate_hz).round() as usize;
+    let mut next_picture = maps_every;
+    let mut last = None;
+    let mut scans = 0usize;
+    for _ in 0..steps {
+        let command = follower.command(&sim.state, &sim.vehicle);
+        for e in sim.advance(&command) {
+            match e {
+                SensorEvent::Imu(imu) => salon.push_imu(ImuSample {
+                    stamp_ns: imu.stamp_ns,
+                    accel_mps2: imu.accel_mps2,
+                    gyro_rps: imu.gyro_rps,
+                })?,
+                SensorEvent::Odometry(o) => salon.push_odometry(o)?,
+                SensorEvent::RangeDue { stamp_ns } => {
+                    let image = to_rgb(sim.render_camera())?;
+                    let (features, k_feat) = backbone.features_with_intrinsics(&image, &camera)?;
+                    let (points, robot_from_sensor) = sim.range_scan();
+                    let points: Vec<[f64; 3]> =
+                        points.iter().map(|p| [p[0] as f64, p[1] as f64, p[2] as f64]).collect();
+                    let camera_from_sensor =
+                        sim.sensors.camera.robot_from_camera().inverse().compose(&robot_from_sensor);
+                    let projected = project_points(
+                        &points,
+                        &frame_rows(&camera_from_sensor),
+                        &k_feat,
+                        &features,
+                        &ProjectionConfig::default(),
+                    )?;
+                    let descriptors = codebook.descriptors(&projected.features)?;
+                    let world_from_sensor = sim.world_from_robot().compose(&robot_from_sensor);
+                    let in_world: Vec<[f64; 3]> =
+                        projected.indices.iter().map(|&i| world_from_sensor.apply(points[i])).collect();
+                    salon.push_points(stamp_ns, &in_world, &descriptors)?;
+                    scans += 1;
+                    // Maps at 2 Hz.
+                    if scans % 5 == 0 {
+                        let update = salon.update(stamp_ns)?;
+                        let t = stamp_ns as f64 * 1e-9;
+                        if let Some(dir) = out {
+                            if t + 1e-9 >= next_picture {
+                                map_picture(&update.maps, &update.maps.cost, 1.0, [0.05, 0.05, 0.2], [1.0, 0.9, 0.1])
+                                    .save(&dir.join(format!("costmap_{:03}s.png", t.round() as u64)))?;
+                                map_picture(
+                                    &update.maps,
+                                    &update.maps.speed_mps,
+                                    salon.config().maps.max_velocity_mps,
+                                    [0.8, 0.1, 0.1],
+                                    [0.1, 0.8, 0.2],
+                                )
+                                .save(&dir.join(format!("speedmap_{:03}s.png", t.round() as u64)))?;
+                                next_picture += maps_every;
+                            }
+                        }
+                        last = Some(update);
+                    }
+                }
+                _ => {}
+            }
+        }
+    }
+    let update = last.context("the drive was too short for a single map update")?;
+    let maps = &update.maps;
+    // Compare with the ground truth: mean learned cost per true class over known, non-OOD cells.
+    let classes = &sim.world.config.classes;
+    let mut sum = vec![0.0; classes.len()];
+    let mut count = vec![0usize; classes.len()];
+    let (mut ood_lethal, mut ood_flagged) = (0, 0);
+    for j in 0..maps.size[1] {
+        for i in 0..maps.size[0] {
+            let idx = j * maps.size[0] + i;
+            if !maps.known[idx] {
+                continue;
+            }
+            let p = [
+                maps.origin_m[0] + (i as f64 + 0.5) * maps.resolution_m,
+                maps.origin_m[1] + (j as f64 + 0.5) * maps.resolution_m,
+            ];
+            let c = sim.world.class_at(p[0], p[1]);
+            if maps.ood[idx] {
+                ood_flagged += 1;
+                ood_lethal += classes[c].lethal as usize;
+                continue;
+            }
+            sum[c] += maps.cost[idx] as f64;
+            count[c] += 1;
+        }
+    }
+    let mut text = String::new();
+    let _ = writeln!(text, "# salon drive --world {world_name} --seed {seed} --duration {duration}\n");
+    let _ = writeln!(
+        text,
+        "{} experience rows ({} labels), α_S = {:.3}, costmap at {:.1} m/s\n",
+        update.buffer_rows, update.label_rows, maps.alpha_s, maps.cost_speed_mps
+    );
+    let _ = writeln!(text, "| true class | known cells | mean learned cost | true 2–30 Hz band power at this speed |");
+    let _ = writeln!(text, "|---|---|---|---|");
+    for (c, class) in classes.iter().enumerate() {
+        if count[c] == 0 {
+            continue;
+        }
+        let truth =
+            salon_sim::sim::expected_band_power(&sim.world, &sim.vehicle, c, maps.cost_speed_mps.max(0.1), 2.0, 30.0);
+        let mean = sum[c] / count[c] as f64;
+        let _ = writeln!(text, "| {} | {} | {:.3} | {:.3} |", class.name, count[c], mean, truth);
+    }
+    let _ = writeln!(text, "\nOOD cells: {ood_flagged}, of which {ood_lethal} truly lethal.");
+    Ok(DriveReport { text })
+}
+
+pub fn run(args: DriveArgs) -> Result<()> {
+    std::fs::create_dir_all(&args.out).with_context(|| format!("cannot create {}", args.out.display()))?;
+    let report = drive(&args.world, args.seed, args.duration, args.speed, args.k, args.maps_every, Some(&args.out))?;
+    std::fs::write(args.out.join("summary.md"), &report.text).context("cannot write summary.md")?;
+    print!("{}", report.text);
+    Ok(())
+}
