@@ -293,7 +293,7 @@ impl Dinov2 {
         })?;
         let positions = pos_t.dims().get(1).copied().unwrap_or(0);
         let grid = ((positions.saturating_sub(1)) as f64).sqrt().round() as usize;
-        if grid * grid + 1 != positions || pos_t.dims() != [1, positions, dim] {
+        if grid == 0 || grid * grid + 1 != positions || pos_t.dims() != [1, positions, dim] {
             return Err(invalid(
                 "DINOv2 weights",
                 format!("position embeddings of shape {:?} are not (1, 1 + G², {dim})", pos_t.dims()),
