@@ -2,7 +2,7 @@
 
 use anyhow::Result;
 use clap::{Args, Subcommand};
-use salon_sim::sim::{SensorEvent, Simulator, WaypointFollower};
+use salon_sim::sim::{SensorEvent, Simulator};
 use std::time::{Duration, Instant};
 
 #[derive(Args)]
@@ -49,13 +49,7 @@ fn bench_sim(world_name: &str, seed: u64, duration: f64) -> Result<()> {
     let (world, vehicle, sensors) = crate::sim_cmd::scenario(world_name, None, seed)?;
     let generation = t.elapsed();
     let speed = 0.4 * vehicle.max_speed_mps;
-    let course = salon_sim::course::figure_eight([world.config.size_m / 2.0; 2], world.config.course_radius_m, 2.0);
-    let start = salon_sim::vehicle::VehicleState::at(
-        course[0][0],
-        course[0][1],
-        (course[1][1] - course[0][1]).atan2(course[1][0] - course[0][0]),
-    );
-    let mut follower = WaypointFollower::new(course, 3.0 * speed, speed)?;
+    let (start, mut follower) = crate::sim_cmd::figure_eight_follower(&world, 3.0 * speed, speed)?;
     let mut sim = Simulator::new(world, vehicle, sensors, start, seed)?;
     let steps = (duration * sim.sensors.imu_rate_hz).round() as usize;
     let (mut physics, mut camera, mut range) = (Duration::ZERO, Duration::ZERO, Duration::ZERO);

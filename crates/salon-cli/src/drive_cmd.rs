@@ -15,10 +15,10 @@ use salon_core::roughness::{RoughnessConfig, Term};
 use salon_core::{ImuSample, Label, Maps, Salon, SalonConfig};
 use salon_sim::camera::render_with_classes;
 use salon_sim::frame::Frame;
-use salon_sim::sim::{SensorEvent, Simulator, WaypointFollower};
+use salon_sim::sim::{SensorEvent, Simulator};
 use salon_sim::vehicle::VehicleState;
 use salon_vision::backbone::{Backbone, BuiltinBackbone};
-use salon_vision::camera::{project_points, Pinhole, ProjectionConfig};
+use salon_vision::camera::{project_points, ProjectionConfig};
 use salon_vision::image::RgbImage;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -47,16 +47,6 @@ pub struct DriveArgs {
 
 fn to_rgb(image: salon_sim::camera::Image) -> Result<RgbImage> {
     Ok(RgbImage::new(image.width, image.height, image.rgb)?)
-}
-
-fn frame_rows(f: &Frame) -> [[f64; 4]; 4] {
-    let r = &f.r;
-    [
-        [r[0][0], r[0][1], r[0][2], f.t[0]],
-        [r[1][0], r[1][1], r[1][2], f.t[1]],
-        [r[2][0], r[2][1], r[2][2], f.t[2]],
-        [0.0, 0.0, 0.0, 1.0],
-    ]
 }
 
 /// A codebook from frames of *another* world (prior data, as the paper's clusters come from other
@@ -166,20 +156,9 @@ pub fn drive(
     config.maps.r_max = 0.3;
     config.engine.refit_every_updates = 2;
     let mut salon = Salon::new(config, k)?;
-    let course = salon_sim::course::figure_eight([world.config.size_m / 2.0; 2], world.config.course_radius_m, 2.0);
-    let start =
-        VehicleState::at(course[0][0], course[0][1], (course[1][1] - course[0][1]).atan2(course[1][0] - course[0][0]));
-    let mut follower = WaypointFollower::new(course, 3.0 * speed.max(1.0), speed)?;
+    let (start, mut follower) = crate::sim_cmd::figure_eight_follower(&world, 3.0 * speed.max(1.0), speed)?;
     let mut sim = Simulator::new(world, vehicle, sensors, start, seed)?;
-    let k_cam = sim.sensors.camera.intrinsics();
-    let camera = Pinhole {
-        fx: k_cam.fx,
-        fy: k_cam.fy,
-        cx: k_cam.cx - 0.5,
-        cy: k_cam.cy - 0.5,
-        width: k_cam.width,
-        height: k_cam.height,
-    };
+    let camera = crate::sim_cmd::vision_pinhole(&sim.sensors.camera.intrinsics());
     if let Some(label) = click_tree(&sim, &backbone, &codebook)? {
         salon.add_label(&label)?;
     }
@@ -207,7 +186,7 @@ pub fn drive(
                         sim.sensors.camera.robot_from_camera().inverse().compose(&robot_from_sensor);
                     let projected = project_points(
                         &points,
-                        &frame_rows(&camera_from_sensor),
+                        &camera_from_sensor.to_rows(),
                         &k_feat,
                         &features,
                         &ProjectionConfig::default(),

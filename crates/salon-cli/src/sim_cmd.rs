@@ -93,6 +93,32 @@ fn configs(world: &str, vehicle: Option<&str>) -> Result<(WorldConfig, VehicleCo
     Ok((world_cfg, vehicle, kind.to_string()))
 }
 
+/// The simulator's camera as salon-vision's pinhole: the rasteriser puts pixel corners at integers,
+/// salon-vision pixel centres, so the principal point moves by half a pixel.
+pub fn vision_pinhole(k: &salon_sim::camera::Intrinsics) -> salon_vision::camera::Pinhole {
+    salon_vision::camera::Pinhole {
+        fx: k.fx,
+        fy: k.fy,
+        cx: k.cx - 0.5,
+        cy: k.cy - 0.5,
+        width: k.width,
+        height: k.height,
+    }
+}
+
+/// A start on the densified figure-8 (2 m between waypoints), facing along it, and a pure-pursuit
+/// follower on it.
+pub fn figure_eight_follower(
+    world: &World,
+    lookahead_m: f64,
+    speed_mps: f64,
+) -> Result<(VehicleState, WaypointFollower)> {
+    let course = salon_sim::course::figure_eight([world.config.size_m / 2.0; 2], world.config.course_radius_m, 2.0);
+    let start =
+        VehicleState::at(course[0][0], course[0][1], (course[1][1] - course[0][1]).atan2(course[1][0] - course[0][0]));
+    Ok((start, WaypointFollower::new(course, lookahead_m, speed_mps)?))
+}
+
 fn start_state(world: &World) -> VehicleState {
     let (a, b) = (world.course[0], world.course[1]);
     VehicleState::at(a[0], a[1], (b[1] - a[1]).atan2(b[0] - a[0]))
@@ -263,23 +289,9 @@ fn write_meta(args: &SimArgs, out: &Path, sim: &Simulator, speed: f64) -> Result
     std::fs::write(out.join("meta.toml"), text).context("cannot write meta.toml")?;
     // The calibration `salon codebook fit --points` reads: range-sensor points into the camera.
     let camera_from_sensor = sim.sensors.camera.robot_from_camera().inverse().compose(&range_frame);
-    let r = &camera_from_sensor.r;
-    let t = camera_from_sensor.t;
     let calib = salon_vision::labels::PointCalibration {
-        camera: salon_vision::camera::Pinhole {
-            fx: k.fx,
-            fy: k.fy,
-            cx: k.cx - 0.5,
-            cy: k.cy - 0.5,
-            width: k.width,
-            height: k.height,
-        },
-        camera_from_sensor: [
-            [r[0][0], r[0][1], r[0][2], t[0]],
-            [r[1][0], r[1][1], r[1][2], t[1]],
-            [r[2][0], r[2][1], r[2][2], t[2]],
-            [0.0, 0.0, 0.0, 1.0],
-        ],
+        camera: vision_pinhole(&k),
+        camera_from_sensor: camera_from_sensor.to_rows(),
         floats_per_point: 3,
     };
     std::fs::write(out.join("calib.toml"), toml::to_string(&calib)?).context("cannot write calib.toml")

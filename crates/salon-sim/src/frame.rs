@@ -68,6 +68,17 @@ impl Frame {
         Frame { r, t: self.apply(other.t) }
     }
 
+    /// The row-major 4 × 4 homogeneous matrix.
+    pub fn to_rows(&self) -> [[f64; 4]; 4] {
+        let (r, t) = (&self.r, self.t);
+        [
+            [r[0][0], r[0][1], r[0][2], t[0]],
+            [r[1][0], r[1][1], r[1][2], t[1]],
+            [r[2][0], r[2][1], r[2][2], t[2]],
+            [0.0, 0.0, 0.0, 1.0],
+        ]
+    }
+
     /// Unit quaternion `[w, x, y, z]` of the rotation.
     pub fn quaternion(&self) -> [f64; 4] {
         let m = &self.r;
