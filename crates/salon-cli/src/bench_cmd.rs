@@ -28,6 +28,12 @@ enum BenchWhat {
         #[arg(long, default_value_t = 3)]
         repeats: usize,
     },
+    /// One MPPI iteration at 4,096 × 75 with the footprint cost, and at 2,048 × 50 with a point cost
+    /// (compare with `python3 tools/bench/mppi_numpy.py`).
+    Mppi {
+        #[arg(long, default_value_t = 20)]
+        iterations: usize,
+    },
     /// The built-in backbone on simulated 320 × 240 frames.
     Backbone {
         #[arg(long, default_value_t = 50)]
@@ -39,6 +45,7 @@ pub fn run(args: BenchArgs) -> Result<()> {
     match args.what {
         BenchWhat::Sim { world, seed, duration } => bench_sim(&world, seed, duration),
         BenchWhat::Backbone { frames } => bench_backbone(frames),
+        BenchWhat::Mppi { iterations } => crate::bench_mppi::bench_mppi(iterations),
         #[cfg(feature = "dinov2")]
         BenchWhat::Dinov2 { repeats } => bench_dinov2(repeats),
     }

@@ -2,6 +2,7 @@
 //! this file only parses arguments and reports errors.
 
 mod bench_cmd;
+mod bench_mppi;
 mod config_file;
 mod drive_cmd;
 mod imu_csv;
