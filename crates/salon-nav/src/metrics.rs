@@ -1,1 +1,478 @@
+//! What a navigation run is judged by (paper Table III), against a ground
+//! truth the caller provides:
+//!
+//! * **intervention**: the safety driver's check, run every control step: if the
+//!   footprint, swept straight ahead along the current heading for
+//!   `max(min_lookahead_m, speed · time_to_collision_s)`, touches a truly lethal
+//!   point, the driver stops the vehicle and sets it back on the course past the
+//!   obstacle ([`Course::clear_pose_after`]);
+//! * **undesirable behaviour**: more than `min_duration_s` in a row during which
+//!   the true roughness under the robot at its speed exceeds `roughness_threshold`
+//!   while a non-lethal point at most `lateral_search_m` to the side (at the same
+//!   speed) is less than half as rough. Each such episode counts once;
+//! * per lap: average speed, and average *measured* roughness (the roughness
+//!   signal of the vehicle's own IMU, the same signal SALON learns from).
 
+use crate::error::{config_error, positive, Result};
+use serde::{Deserialize, Serialize};
+
+/// What the judge knows of the world.
+pub trait GroundTruth {
+    /// Whether a world point is lethal (a tree, a rock, a foreign object).
+    fn is_lethal(&self, x: f64, y: f64) -> bool;
+    /// The true roughness of driving over a world point at `speed_mps`.
+    fn roughness(&self, x: f64, y: f64, speed_mps: f64) -> f64;
+}
+
+/// A closed course: a polyline with its arc lengths.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Course {
+    points: Vec<[f64; 2]>,
+    /// Arc length at each point; `length` closes the loop.
+    arc: Vec<f64>,
+    length: f64,
+}
+
+impl Course {
+    pub fn new(points: Vec<[f64; 2]>) -> Result<Course> {
+        if points.len() < 3 {
+            return Err(config_error("course", "need at least three waypoints"));
+        }
+        let mut arc = Vec::with_capacity(points.len());
+        let mut s = 0.0;
+        for i in 0..points.len() {
+            arc.push(s);
+            let (a, b) = (points[i], points[(i + 1) % points.len()]);
+            s += (b[0] - a[0]).hypot(b[1] - a[1]);
+        }
+        positive("course length", s)?;
+        Ok(Course { points, arc, length: s })
+    }
+
+    pub fn length_m(&self) -> f64 {
+        self.length
+    }
+
+    pub fn points(&self) -> &[[f64; 2]] {
+        &self.points
+    }
+
+    /// Position and heading at arc length `s` (taken modulo the length).
+    pub fn pose_at(&self, s: f64) -> ([f64; 2], f64) {
+        let s = s.rem_euclid(self.length);
+        let i = match self.arc.binary_search_by(|a| a.total_cmp(&s)) {
+            Ok(i) => i,
+            Err(i) => i - 1,
+        };
+        let (a, b) = (self.points[i], self.points[(i + 1) % self.points.len()]);
+        let seg = (b[0] - a[0]).hypot(b[1] - a[1]).max(1e-12);
+        let t = ((s - self.arc[i]) / seg).clamp(0.0, 1.0);
+        ([a[0] + t * (b[0] - a[0]), a[1] + t * (b[1] - a[1])], (b[1] - a[1]).atan2(b[0] - a[0]))
+    }
+
+    /// Arc length of the course point nearest to `p` within `[near − behind, near + ahead]`
+    /// (a local search, so the figure-8's crossing does not make it jump to the other branch),
+    /// and the distance to it. Returned arc lengths are unwrapped: continuous with `near`.
+    pub fn project_near(&self, p: [f64; 2], near: f64, behind: f64, ahead: f64) -> (f64, f64) {
+        let step = (self.length / self.points.len() as f64 / 4.0).max(0.05);
+        let mut best = (near, f64::INFINITY);
+        let mut s = near - behind;
+        while s <= near + ahead {
+            let (q, _) = self.pose_at(s);
+            let d = (q[0] - p[0]).hypot(q[1] - p[1]);
+            if d < best.1 {
+                best = (s, d);
+            }
+            s += step;
+        }
+        best
+    }
+
+    /// The first pose on the course, at or after arc length `from`, from which the footprint is
+    /// clear of lethal ground for `clearance_m` of course ahead: where a safety driver puts the
+    /// vehicle back. `None` when no such pose exists within one lap.
+    pub fn clear_pose_after(
+        &self,
+        truth: &dyn GroundTruth,
+        from: f64,
+        footprint_m: [f64; 4],
+        clearance_m: f64,
+    ) -> Option<(f64, [f64; 2], f64)> {
+        let step = 0.5;
+        let mut s = from;
+        let mut clear_since: Option<f64> = None;
+        while s < from + self.length {
+            let (p, yaw) = self.pose_at(s);
+            if footprint_hits(truth, p, yaw, footprint_m) {
+                clear_since = None;
+            } else {
+                let start = *clear_since.get_or_insert(s);
+                if s - start >= clearance_m {
+                    let (q, q_yaw) = self.pose_at(start);
+                    return Some((start, q, q_yaw));
+                }
+            }
+            s += step;
+        }
+        None
+    }
+}
+
+/// Whether a footprint rectangle at a pose covers a lethal point (sampled every 0.25 m).
+pub fn footprint_hits(truth: &dyn GroundTruth, p: [f64; 2], yaw: f64, footprint_m: [f64; 4]) -> bool {
+    let [x0, x1, y0, y1] = footprint_m;
+    let (sn, cs) = yaw.sin_cos();
+    let nx = ((x1 - x0) / 0.25).ceil().max(1.0) as usize;
+    let ny = ((y1 - y0) / 0.25).ceil().max(1.0) as usize;
+    for a in 0..=nx {
+        for b in 0..=ny {
+            let (fx, fy) = (x0 + (x1 - x0) * a as f64 / nx as f64, y0 + (y1 - y0) * b as f64 / ny as f64);
+            if truth.is_lethal(p[0] + cs * fx - sn * fy, p[1] + sn * fx + cs * fy) {
+                return true;
+            }
+        }
+    }
+    false
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct JudgeConfig {
+    /// The safety driver looks this many seconds ahead at the current speed ...
+    pub time_to_collision_s: f64,
+    /// ... and never less than this far (m).
+    pub min_lookahead_m: f64,
+    /// After an intervention the vehicle restarts where this much course ahead is clear (m).
+    pub restart_clearance_m: f64,
+    /// Undesirable behaviour: true roughness above this ...
+    pub roughness_threshold: f64,
+    /// ... for longer than this (s) ...
+    pub min_duration_s: f64,
+    /// ... while a point at most this far to the side (m) ...
+    pub lateral_search_m: f64,
+    /// ... searched at this spacing (m), is less than half as rough.
+    pub lateral_step_m: f64,
+}
+
+impl Default for JudgeConfig {
+    fn default() -> Self {
+        JudgeConfig {
+            time_to_collision_s: 1.0,
+            min_lookahead_m: 1.0,
+            restart_clearance_m: 4.0,
+            roughness_threshold: 0.5,
+            min_duration_s: 1.0,
+            lateral_search_m: 4.0,
+            lateral_step_m: 0.5,
+        }
+    }
+}
+
+impl JudgeConfig {
+    pub fn validate(&self) -> Result<()> {
+        positive("judge.time_to_collision_s", self.time_to_collision_s)?;
+        positive("judge.min_lookahead_m", self.min_lookahead_m)?;
+        positive("judge.restart_clearance_m", self.restart_clearance_m)?;
+        positive("judge.roughness_threshold", self.roughness_threshold)?;
+        positive("judge.min_duration_s", self.min_duration_s)?;
+        positive("judge.lateral_search_m", self.lateral_search_m)?;
+        positive("judge.lateral_step_m", self.lateral_step_m)?;
+        Ok(())
+    }
+}
+
+/// The metrics of one lap.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct LapStats {
+    pub interventions: usize,
+    pub undesirable: usize,
+    pub duration_s: f64,
+    pub distance_m: f64,
+    /// Distance over time, interventions' set-backs excluded.
+    pub mean_speed_mps: f64,
+    /// Mean of the measured roughness samples during the lap.
+    pub mean_roughness: f64,
+    pub roughness_samples: usize,
+}
+
+/// What the judge tells the driving loop after a step.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Verdict {
+    Continue,
+    /// The safety driver took over: put the vehicle at this pose, stopped.
+    Intervene { position: [f64; 2], yaw: f64 },
+}
+
+/// Counts laps, interventions and undesirable behaviours along a course.
+pub struct Judge {
+    config: JudgeConfig,
+    course: Course,
+    footprint_m: [f64; 4],
+    /// Unwrapped arc length of the vehicle's course position.
+    progress: f64,
+    start_progress: f64,
+    last_time_s: Option<f64>,
+    last_position: Option<[f64; 2]>,
+    rough_since: Option<f64>,
+    counted_this_episode: bool,
+    current: LapStats,
+    roughness_sum: f64,
+    laps: Vec<LapStats>,
+}
+
+impl Judge {
+    pub fn new(config: JudgeConfig, course: Course, footprint_m: [f64; 4], start: [f64; 2]) -> Result<Judge> {
+        config.validate()?;
+        let (progress, _) = course.project_near(start, 0.0, 0.0, course.length_m());
+        Ok(Judge {
+            config,
+            course,
+            footprint_m,
+            progress,
+            start_progress: progress,
+            last_time_s: None,
+            last_position: None,
+            rough_since: None,
+            counted_this_episode: false,
+            current: LapStats::default(),
+            roughness_sum: 0.0,
+            laps: vec![],
+        })
+    }
+
+    pub fn course(&self) -> &Course {
+        &self.course
+    }
+
+    /// Completed laps.
+    pub fn laps(&self) -> &[LapStats] {
+        &self.laps
+    }
+
+    /// Unwrapped arc length driven along the course since the start.
+    pub fn progress_m(&self) -> f64 {
+        self.progress - self.start_progress
+    }
+
+    /// A target on the course `lookahead_m` ahead of the vehicle's course position.
+    pub fn target(&self, lookahead_m: f64) -> [f64; 2] {
+        self.course.pose_at(self.progress + lookahead_m).0
+    }
+
+    /// A measured roughness sample (from the vehicle's own IMU) for the lap's average.
+    pub fn record_roughness(&mut self, roughness: f64) {
+        if roughness.is_finite() {
+            self.roughness_sum += roughness;
+            self.current.roughness_samples += 1;
+        }
+    }
+
+    /// One control step: the vehicle is at `position` with heading `yaw` and speed `speed_mps`
+    /// at `time_s`.
+    pub fn step(
+        &mut self,
+        truth: &dyn GroundTruth,
+        time_s: f64,
+        position: [f64; 2],
+        yaw: f64,
+        speed_mps: f64,
+    ) -> Verdict {
+        let dt = self.last_time_s.map_or(0.0, |t| (time_s - t).max(0.0));
+        self.last_time_s = Some(time_s);
+        self.current.duration_s += dt;
+        if let Some(last) = self.last_position {
+            self.current.distance_m += (position[0] - last[0]).hypot(position[1] - last[1]);
+        }
+        self.last_position = Some(position);
+        let (s, _) = self.course.project_near(position, self.progress, 5.0, 20.0);
+        self.progress = s.max(self.progress);
+        self.undesirable(truth, time_s, position, yaw, speed_mps);
+        let verdict = self.safety_driver(truth, position, yaw, speed_mps);
+        if self.progress - self.start_progress >= self.course.length_m() * (self.laps.len() + 1) as f64 {
+            self.close_lap();
+        }
+        verdict
+    }
+
+    fn close_lap(&mut self) {
+        let mut lap = self.current;
+        lap.mean_speed_mps = if lap.duration_s > 0.0 { lap.distance_m / lap.duration_s } else { 0.0 };
+        lap.mean_roughness =
+            if lap.roughness_samples > 0 { self.roughness_sum / lap.roughness_samples as f64 } else { f64::NAN };
+        self.laps.push(lap);
+        self.current = LapStats::default();
+        self.roughness_sum = 0.0;
+    }
+
+    fn undesirable(&mut self, truth: &dyn GroundTruth, time_s: f64, p: [f64; 2], yaw: f64, speed: f64) {
+        let c = &self.config;
+        let here = truth.roughness(p[0], p[1], speed);
+        let mut better_aside = false;
+        if here > c.roughness_threshold {
+            let (nx, ny) = (-yaw.sin(), yaw.cos());
+            let mut d = c.lateral_step_m;
+            'search: while d <= c.lateral_search_m + 1e-9 {
+                for side in [1.0, -1.0] {
+                    let q = [p[0] + side * d * nx, p[1] + side * d * ny];
+                    if !truth.is_lethal(q[0], q[1]) && truth.roughness(q[0], q[1], speed) < 0.5 * here {
+                        better_aside = true;
+                        break 'search;
+                    }
+                }
+                d += c.lateral_step_m;
+            }
+        }
+        if better_aside {
+            let since = *self.rough_since.get_or_insert(time_s);
+            if time_s - since > c.min_duration_s && !self.counted_this_episode {
+                self.current.undesirable += 1;
+                self.counted_this_episode = true;
+            }
+        } else {
+            self.rough_since = None;
+            self.counted_this_episode = false;
+        }
+    }
+
+    fn safety_driver(&mut self, truth: &dyn GroundTruth, p: [f64; 2], yaw: f64, speed: f64) -> Verdict {
+        let c = &self.config;
+        let reach = (speed.abs() * c.time_to_collision_s).max(c.min_lookahead_m);
+        let [x0, x1, y0, y1] = self.footprint_m;
+        // The footprint swept straight ahead over `reach`.
+        if !footprint_hits(truth, p, yaw, [x0, x1 + reach, y0, y1]) {
+            return Verdict::Continue;
+        }
+        self.current.interventions += 1;
+        self.rough_since = None;
+        self.counted_this_episode = false;
+        match self.course.clear_pose_after(truth, self.progress + 1.0, self.footprint_m, c.restart_clearance_m) {
+            Some((s, position, yaw)) => {
+                // The set-back is not driving: it adds course progress but neither time nor distance.
+                self.progress = s;
+                self.last_position = Some(position);
+                Verdict::Intervene { position, yaw }
+            }
+            None => Verdict::Intervene { position: p, yaw },
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A world with a lethal disc at (20, 0) and a rough strip y ∈ [−1, 1] for x ∈ [40, 60].
+    struct Toy;
+    impl GroundTruth for Toy {
+        fn is_lethal(&self, x: f64, y: f64) -> bool {
+            (x - 20.0).hypot(y) < 1.0
+        }
+        fn roughness(&self, x: f64, y: f64, speed: f64) -> f64 {
+            if (40.0..60.0).contains(&x) && y.abs() <= 1.0 {
+                0.2 * speed
+            } else {
+                0.05 * speed
+            }
+        }
+    }
+
+    fn square() -> Course {
+        // 100 m × 20 m rectangle, counter-clockwise from the origin along +x.
+        let mut pts = vec![];
+        for i in 0..100 {
+            pts.push([i as f64, 0.0]);
+        }
+        for j in 0..20 {
+            pts.push([100.0, j as f64]);
+        }
+        for i in (1..=100).rev() {
+            pts.push([i as f64, 20.0]);
+        }
+        for j in (1..=20).rev() {
+            pts.push([0.0, j as f64]);
+        }
+        Course::new(pts).unwrap()
+    }
+
+    #[test]
+    fn course_poses_and_local_projection() {
+        let c = square();
+        assert!((c.length_m() - 240.0).abs() < 1e-9);
+        let (p, yaw) = c.pose_at(105.0);
+        assert!((p[0] - 100.0).abs() < 1e-9 && (p[1] - 5.0).abs() < 1e-9 && (yaw - std::f64::consts::FRAC_PI_2).abs() < 1e-9);
+        let (s, d) = c.project_near([50.0, 1.0], 45.0, 5.0, 20.0);
+        assert!((s - 50.0).abs() < 0.3 && (d - 1.0).abs() < 0.05, "{s} {d}");
+    }
+
+    #[test]
+    fn the_safety_driver_stops_before_the_disc_and_restarts_past_it() {
+        let mut judge = Judge::new(JudgeConfig::default(), square(), [-0.5, 1.5, -0.5, 0.5], [0.0, 0.0]).unwrap();
+        let mut verdicts = vec![];
+        for k in 0..40 {
+            let x = k as f64 * 0.5;
+            match judge.step(&Toy, k as f64 * 0.1, [x, 0.0], 0.0, 5.0) {
+                Verdict::Continue => {}
+                v => {
+                    verdicts.push((x, v));
+                    break;
+                }
+            }
+        }
+        // Front at x + 1.5 + 5 m/s · 1 s reaches the disc (x ≥ 19 − 6.5).
+        let (x, v) = verdicts[0];
+        assert!((12.5..=13.0).contains(&x), "intervened at x = {x}");
+        let Verdict::Intervene { position, .. } = v else { unreachable!() };
+        // Restart with the footprint behind at least 0.5 m past the disc's edge at 21, plus 4 m clear.
+        assert!(position[0] >= 21.5 && position[0] < 23.0, "restarted at {position:?}");
+        assert_eq!(judge.laps().len(), 0);
+    }
+
+    #[test]
+    fn rough_driving_with_a_smooth_side_counts_once_per_episode() {
+        let mut judge = Judge::new(JudgeConfig::default(), square(), [-0.5, 1.5, -0.5, 0.5], [30.0, 0.0]).unwrap();
+        // 4 m/s along the strip: roughness 0.8 > 0.5, while 0.2 lies 1.5 m aside; 20 m take 5 s.
+        let mut t = 0.0;
+        for k in 0..=100 {
+            judge.step(&Toy, t, [30.0 + k as f64 * 0.4, 0.0], 0.0, 4.0);
+            t += 0.1;
+        }
+        // Slowly over the same strip (0.2 · 2 = 0.4 < 0.5): nothing.
+        for k in 0..=100 {
+            judge.step(&Toy, t, [40.0 + k as f64 * 0.2, 0.0], 0.0, 2.0);
+            t += 0.1;
+        }
+        assert_eq!(judge.current.undesirable, 1);
+    }
+
+    #[test]
+    fn laps_close_with_their_averages() {
+        let course = square();
+        let mut judge = Judge::new(JudgeConfig::default(), course.clone(), [-0.5, 0.5, -0.5, 0.5], [50.0, 10.0]).unwrap();
+        let mut t = 0.0;
+        let mut s = 60.0;
+        // Two laps along the course at 2 m/s in 0.1 s steps.
+        while judge.laps().len() < 2 && t < 400.0 {
+            let (p, yaw) = course.pose_at(s);
+            judge.record_roughness(0.3);
+            let _ = judge.step(&NoLethal, t, p, yaw, 2.0);
+            s += 0.2;
+            t += 0.1;
+        }
+        assert_eq!(judge.laps().len(), 2);
+        let lap = judge.laps()[1];
+        assert!((lap.mean_speed_mps - 2.0).abs() < 0.05, "{}", lap.mean_speed_mps);
+        assert!((lap.duration_s - 120.0).abs() < 1.0, "{}", lap.duration_s);
+        assert!((lap.mean_roughness - 0.3).abs() < 1e-12);
+        assert_eq!(lap.interventions, 0);
+    }
+
+    struct NoLethal;
+    impl GroundTruth for NoLethal {
+        fn is_lethal(&self, _: f64, _: f64) -> bool {
+            false
+        }
+        fn roughness(&self, _: f64, _: f64, _: f64) -> f64 {
+            0.1
+        }
+    }
+}
