@@ -53,11 +53,20 @@ pub struct EngineConfig {
     pub max_pose_gap_s: f64,
     /// Poses sampled across each roughness window to find the cells under the tyres.
     pub tyre_samples_per_window: usize,
+    /// Learn online. When false, the buffer and the GPs stay as they are (a model trained
+    /// beforehand, then frozen) and α_S keeps its initial value; the maps still follow the robot.
+    pub learn: bool,
 }
 
 impl Default for EngineConfig {
     fn default() -> Self {
-        EngineConfig { refit_every_updates: 10, pose_history_s: 10.0, max_pose_gap_s: 0.5, tyre_samples_per_window: 5 }
+        EngineConfig {
+            refit_every_updates: 10,
+            pose_history_s: 10.0,
+            max_pose_gap_s: 0.5,
+            tyre_samples_per_window: 5,
+            learn: true,
+        }
     }
 }
 

@@ -317,11 +317,20 @@ impl Salon {
         Ok((sum.iter().map(|s| (s / cells as f64) as f32).collect(), speed / poses as f64))
     }
 
-    /// Learns from the experience gathered up to `now_ns` and predicts the maps.
+    /// Learns from the experience gathered up to `now_ns` and predicts the maps, the costmap at
+    /// the robot's current speed.
     pub fn update(&mut self, now_ns: i64) -> Result<MapUpdate> {
+        self.update_at(now_ns, None)
+    }
+
+    /// As [`Salon::update`], with the costmap at `cost_speed_mps` instead of the current speed.
+    pub fn update_at(&mut self, now_ns: i64, cost_speed_mps: Option<f64>) -> Result<MapUpdate> {
+        if let Some(s) = cost_speed_mps {
+            check_finite("cost speed", [s])?;
+        }
         let mut stats = UpdateStats::default();
         let windows = self.completed_windows(now_ns, &mut stats)?;
-        for w in &windows {
+        for w in windows.iter().filter(|_| self.config.engine.learn) {
             self.alpha.observe_roughness(w.roughness);
             match self.experience_during(w.start_ns, w.end_ns) {
                 Ok((descriptor, speed)) => {
@@ -352,12 +361,14 @@ impl Salon {
         let maps = predict_maps(
             &self.bev,
             self.model.as_ref(),
-            speed_now,
+            cost_speed_mps.unwrap_or(speed_now),
             self.alpha.alpha,
             &self.config.maps,
             &self.config.ood,
         )?;
-        self.adapt_alpha(&maps, pose.as_ref());
+        if self.config.engine.learn {
+            self.adapt_alpha(&maps, pose.as_ref());
+        }
         Ok(MapUpdate {
             maps,
             stats,
@@ -365,6 +376,31 @@ impl Salon {
             label_rows: self.buffer.label_count(),
             roughness: windows,
         })
+    }
+
+    /// The costmap of the last [`Salon::update`]'s cells, at another speed: known cells from the
+    /// cost GP (CVaR at α_C, scaled), unknown cells at `unknown_cost`, OOD cells lethal. The
+    /// planner blends two of these to cost each sampled speed.
+    pub fn cost_at_speed(&self, maps: &Maps, speed_mps: f64) -> Result<Vec<f32>> {
+        check_finite("cost speed", [speed_mps])?;
+        let m = &self.config.maps;
+        let mut cost = vec![m.unknown_cost as f32; maps.cost.len()];
+        if let Some(model) = &self.model {
+            let (cells, descriptors) = self.bev.known_cells();
+            let predicted = model.cost(&descriptors, speed_mps, m.cost_alpha, m.cvar_form)?;
+            for (cell, c) in cells.iter().zip(&predicted) {
+                let v = m.cost_scale * c;
+                if let Some(slot) = cost.get_mut(maps.index(*cell)) {
+                    *slot = if v.is_finite() { v as f32 } else { m.unknown_cost as f32 };
+                }
+            }
+        }
+        for (c, &ood) in cost.iter_mut().zip(&maps.ood) {
+            if ood {
+                *c = m.lethal_cost as f32;
+            }
+        }
+        Ok(cost)
     }
 
     /// α_S rule (reference §5.4) on the speedmap under the tyres now; reset during warm-up.

@@ -257,3 +257,26 @@ fn a_legged_robot_learns_from_its_velocity_tracking_error() {
     let mut imu_engine = Salon::new(config(), 3).unwrap();
     assert!(imu_engine.push_velocity_tracking(0, &[0.0; 6], &[0.0; 6]).is_err());
 }
+
+#[test]
+fn the_costmap_at_another_speed_agrees_with_the_update_at_its_own_speed() {
+    let (salon, maps) = run();
+    let last = maps.last().unwrap();
+    let again = salon.cost_at_speed(last, last.cost_speed_mps).unwrap();
+    assert_eq!(again, last.cost, "the same speed must give the same costmap, bit for bit");
+    // Rough terrain costs more at a higher speed (the buffer holds speeds 0.5–3 m/s).
+    let slow = salon.cost_at_speed(last, 0.5).unwrap();
+    let fast = salon.cost_at_speed(last, 3.0).unwrap();
+    let rough = at(last, 20.0, -3.0);
+    assert!(fast[rough] > slow[rough], "rough cell: {} at 3 m/s vs {} at 0.5 m/s", fast[rough], slow[rough]);
+    assert!(salon.cost_at_speed(last, f64::NAN).is_err());
+    // A frozen copy of the learned model: the buffer no longer changes while driving.
+    let rows = salon.buffer().len();
+    let mut cfg = salon.config().clone();
+    cfg.engine.learn = false;
+    let mut frozen = Salon::new(cfg, 3).unwrap();
+    frozen.replace_buffer(salon.buffer().clone()).unwrap();
+    drive(&mut frozen, 10.0);
+    assert_eq!(frozen.buffer().len(), rows);
+    assert_eq!(frozen.alpha_s(), frozen.config().alpha.initial);
+}
