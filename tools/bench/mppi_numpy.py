@@ -57,7 +57,7 @@ class Mppi:
         self.correlation = np.float32(0.8)
         self.lo = np.array([0.0, -0.5], dtype=np.float32)
         self.hi = np.array([10.0, 0.5], dtype=np.float32)
-        self.w = dict(terrain=20.0, limit=10.0, progress=1.0, terminal=5.0, lethal=1e4, smooth=(0.5, 5.0))
+        self.w = dict(terrain=30.0, limit=10.0, progress=1.0, terminal=5.0, lethal=1e4, smooth=(0.5, 5.0))
 
     def lookup(self, px, py):
         i = np.floor((px + 50.0) * 2.0).astype(np.int64)
@@ -107,7 +107,7 @@ class Mppi:
             excess = np.maximum(v - limit, 0.0)
             dist = np.hypot(x - target[0], y - target[1])
             du = ut - prev
-            cost += (w["terrain"] * terrain + w["limit"] * excess**2 + w["progress"] * dist
+            cost += (w["terrain"] * terrain * np.abs(v) * self.dt + w["limit"] * excess**2 + w["progress"] * dist
                      + w["smooth"][0] * du[:, 0] ** 2 + w["smooth"][1] * du[:, 1] ** 2)
             prev = ut
         cost += w["terminal"] * np.hypot(x - target[0], y - target[1]) + w["lethal"] * lethal

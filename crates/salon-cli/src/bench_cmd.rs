@@ -34,6 +34,32 @@ enum BenchWhat {
         #[arg(long, default_value_t = 20)]
         iterations: usize,
     },
+    /// The paper's Table III: laps of the figure-8 per method, judged by a safety driver.
+    Nav {
+        #[arg(long, default_value = "offroad")]
+        world: String,
+        /// Vehicle preset or TOML (default: the world's own).
+        #[arg(long)]
+        vehicle: Option<String>,
+        /// `1..5` or `1,2,7`.
+        #[arg(long, default_value = "1..5")]
+        seeds: String,
+        #[arg(long, default_value_t = 5)]
+        laps: usize,
+        /// `all` or a list of salon, geometry, semantic, offline, oracle.
+        #[arg(long, default_value = "all")]
+        methods: String,
+        /// Training of `offline`: this many other worlds, driven this many seconds each.
+        #[arg(long, default_value_t = 4)]
+        offline_worlds: usize,
+        #[arg(long, default_value_t = 150.0)]
+        offline_seconds: f64,
+        /// The tolerated roughness of the speedmaps.
+        #[arg(long, default_value_t = 0.3)]
+        r_max: f64,
+        #[arg(long, default_value = "bench-nav")]
+        out: std::path::PathBuf,
+    },
     /// The built-in backbone on simulated 320 × 240 frames.
     Backbone {
         #[arg(long, default_value_t = 50)]
@@ -46,6 +72,21 @@ pub fn run(args: BenchArgs) -> Result<()> {
         BenchWhat::Sim { world, seed, duration } => bench_sim(&world, seed, duration),
         BenchWhat::Backbone { frames } => bench_backbone(frames),
         BenchWhat::Mppi { iterations } => crate::bench_mppi::bench_mppi(iterations),
+        BenchWhat::Nav { world, vehicle, seeds, laps, methods, offline_worlds, offline_seconds, r_max, out } => {
+            let text = crate::nav_bench::run(crate::nav_bench::NavBenchArgs {
+                world: &world,
+                vehicle: vehicle.as_deref(),
+                seeds: crate::nav_bench::parse_seeds(&seeds)?,
+                laps,
+                methods: crate::closed_loop::Method::parse_list(&methods)?,
+                offline_worlds,
+                offline_seconds,
+                r_max,
+                out: &out,
+            })?;
+            print!("{text}");
+            Ok(())
+        }
         #[cfg(feature = "dinov2")]
         BenchWhat::Dinov2 { repeats } => bench_dinov2(repeats),
     }

@@ -40,6 +40,7 @@ pub fn atv_model() -> MotionModel {
         max_steer_rad: 0.5,
         max_yaw_rate_rps: 1.5,
         max_speed_mps: 10.0,
+        max_reverse_mps: 0.0,
         max_lateral_mps: 0.0,
         max_accel_mps2: 3.0,
         speed_lag_s: 0.5,
@@ -50,7 +51,14 @@ pub fn atv_model() -> MotionModel {
 /// Median and minimum wall time (ms) of `iterations` planning iterations after 3 warm-up ones.
 fn time_iterations(samples: usize, horizon: usize, points: [usize; 2], iterations: usize) -> Result<(f64, f64)> {
     let map = synthetic_map()?;
-    let config = MppiConfig { samples, horizon_steps: horizon, footprint_points: points, ..MppiConfig::default() };
+    // No motion-primitive samples: the numpy twin has none.
+    let config = MppiConfig {
+        samples,
+        horizon_steps: horizon,
+        footprint_points: points,
+        primitive_samples: 0,
+        ..MppiConfig::default()
+    };
     let mut mppi = Mppi::new(config, atv_model())?;
     let state = PlannerState { speed: 3.0, ..PlannerState::default() };
     let mut times = vec![];

@@ -9,17 +9,8 @@
 use crate::picture::Canvas;
 use anyhow::{Context, Result};
 use clap::Args;
-use salon_core::bev::MapConfig;
-use salon_core::codebook::{Codebook, KMeansConfig};
-use salon_core::roughness::{RoughnessConfig, Term};
-use salon_core::{ImuSample, Label, Maps, Salon, SalonConfig};
-use salon_sim::camera::render_with_classes;
-use salon_sim::frame::Frame;
+use salon_core::{ImuSample, Maps, Salon};
 use salon_sim::sim::{SensorEvent, Simulator};
-use salon_sim::vehicle::VehicleState;
-use salon_vision::backbone::{Backbone, BuiltinBackbone};
-use salon_vision::camera::{project_points, ProjectionConfig};
-use salon_vision::image::RgbImage;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
@@ -43,54 +34,6 @@ pub struct DriveArgs {
     maps_every: f64,
     #[arg(long)]
     out: PathBuf,
-}
-
-fn to_rgb(image: salon_sim::camera::Image) -> Result<RgbImage> {
-    Ok(RgbImage::new(image.width, image.height, image.rgb)?)
-}
-
-/// A codebook from frames of *another* world (prior data, as the paper's clusters come from other
-/// runs), with the OOD normaliser set from the fitting data: the 99.5th percentile of the smallest
-/// descriptor entry, so that OOD means "farther from every centre than almost all training pixels".
-fn prior_codebook(world_name: &str, seed: u64, backbone: &BuiltinBackbone, k: usize) -> Result<(Codebook, f64)> {
-    let (world, vehicle, sensors) = crate::sim_cmd::scenario(world_name, None, seed.wrapping_add(1000))?;
-    let course = world.course.clone();
-    let mut frames = vec![];
-    let sim = Simulator::new(world, vehicle, sensors, VehicleState::default(), 0)?;
-    for (i, w) in course.iter().enumerate() {
-        let next = course[(i + 1) % course.len()];
-        let yaw = (next[1] - w[1]).atan2(next[0] - w[0]);
-        let g = sim.world.ground_height(w[0], w[1]);
-        let pose = Frame::from_ypr(yaw, 0.0, 0.0, [w[0], w[1], g + sim.vehicle.base_height_m])
-            .compose(&sim.sensors.camera.robot_from_camera());
-        frames.push(to_rgb(salon_sim::camera::render(&sim.world, &sim.sensors.camera, &pose, i as u64))?);
-    }
-    let codebook = salon_vision::labels::fit_codebook(
-        &frames,
-        backbone,
-        3000,
-        &KMeansConfig { k, seed, ..KMeansConfig::default() },
-    )?;
-    let mut minima = vec![];
-    for f in &frames {
-        let features = backbone.features(f)?;
-        let d = codebook.descriptors(&features.pixels())?;
-        minima.extend(d.chunks_exact(k).map(|r| r.iter().fold(f32::INFINITY, |a, &b| a.min(b)) as f64));
-    }
-    minima.sort_by(f64::total_cmp);
-    let p995 = minima[((minima.len() as f64 * 0.995) as usize).min(minima.len() - 1)];
-    Ok((codebook, p995))
-}
-
-/// The descriptor of the first "tree" pixel seen in the camera: the one click.
-fn click_tree(sim: &Simulator, backbone: &BuiltinBackbone, codebook: &Codebook) -> Result<Option<Label>> {
-    let Some(tree) = sim.world.config.class_index("tree") else { return Ok(None) };
-    let (image, classes) = render_with_classes(&sim.world, &sim.sensors.camera, &sim.world_from_camera(), 0);
-    let w = image.width;
-    let Some(at) = classes.iter().position(|&c| c as usize == tree) else { return Ok(None) };
-    let rgb = to_rgb(image)?;
-    let descriptor = salon_vision::labels::click_descriptor(&rgb, backbone, codebook, [at % w, at / w], 2)?;
-    Ok(Some(Label { name: "tree".into(), descriptor, cost: 1.0 }))
 }
 
 fn colour(t: f64, cold: [f64; 3], hot: [f64; 3]) -> [u8; 3] {
@@ -137,29 +80,15 @@ pub fn drive(
     maps_every: f64,
     out: Option<&Path>,
 ) -> Result<DriveReport> {
-    let backbone = BuiltinBackbone::new(Default::default())?;
-    let (codebook, residual_max) = prior_codebook(world_name, seed, &backbone, k)?;
+    let vision = crate::pipeline::Vision::prior(world_name, seed.wrapping_add(1000), k)?;
     let (world, vehicle, sensors) = crate::sim_cmd::scenario(world_name, None, seed)?;
     let speed = speed.unwrap_or(0.4 * vehicle.max_speed_mps);
-    let mut config = SalonConfig::default();
-    config.map = MapConfig { resolution_m: 0.5, length_m: 50.0 };
-    // Vertical vibration, 2–30 Hz, scaled so that rough gravel at 4 m/s is near 1 (see truth.csv).
-    config.roughness = RoughnessConfig {
-        terms: vec![Term::band(salon_core::roughness::Signal::Az, 1.0, 2.0, 30.0)],
-        ..RoughnessConfig::vertical_only(2.0, 30.0, 15.0)
-    };
-    config.robot.tyre_points_m =
-        vehicle.contact_points_m.iter().map(|p| [p[0], p[1], -vehicle.base_height_m]).collect();
-    config.ood.residual_max = residual_max;
-    config.ood.threshold = 1.0;
-    config.maps.max_velocity_mps = vehicle.max_speed_mps;
-    config.maps.r_max = 0.3;
-    config.engine.refit_every_updates = 2;
+    let config = crate::pipeline::learning_config(&vehicle, vision.residual_max, 0.3);
     let mut salon = Salon::new(config, k)?;
     let (start, mut follower) = crate::sim_cmd::figure_eight_follower(&world, 3.0 * speed.max(1.0), speed)?;
     let mut sim = Simulator::new(world, vehicle, sensors, start, seed)?;
     let camera = crate::sim_cmd::vision_pinhole(&sim.sensors.camera.intrinsics());
-    if let Some(label) = click_tree(&sim, &backbone, &codebook)? {
+    if let Some(label) = vision.click_tree(&sim)? {
         salon.add_label(&label)?;
     }
     let steps = (duration * sim.sensors.imu_rate_hz).round() as usize;
@@ -177,24 +106,7 @@ pub fn drive(
                 })?,
                 SensorEvent::Odometry(o) => salon.push_odometry(o)?,
                 SensorEvent::RangeDue { stamp_ns } => {
-                    let image = to_rgb(sim.render_camera())?;
-                    let (features, k_feat) = backbone.features_with_intrinsics(&image, &camera)?;
-                    let (points, robot_from_sensor) = sim.range_scan();
-                    let points: Vec<[f64; 3]> =
-                        points.iter().map(|p| [p[0] as f64, p[1] as f64, p[2] as f64]).collect();
-                    let camera_from_sensor =
-                        sim.sensors.camera.robot_from_camera().inverse().compose(&robot_from_sensor);
-                    let projected = project_points(
-                        &points,
-                        &camera_from_sensor.to_rows(),
-                        &k_feat,
-                        &features,
-                        &ProjectionConfig::default(),
-                    )?;
-                    let descriptors = codebook.descriptors(&projected.features)?;
-                    let world_from_sensor = sim.world_from_robot().compose(&robot_from_sensor);
-                    let in_world: Vec<[f64; 3]> =
-                        projected.indices.iter().map(|&i| world_from_sensor.apply(points[i])).collect();
+                    let (in_world, descriptors) = vision.described_scan(&sim, &camera)?;
                     salon.push_points(stamp_ns, &in_world, &descriptors)?;
                     scans += 1;
                     // Maps at 2 Hz.

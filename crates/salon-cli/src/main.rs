@@ -3,10 +3,13 @@
 
 mod bench_cmd;
 mod bench_mppi;
+mod closed_loop;
 mod config_file;
 mod drive_cmd;
 mod imu_csv;
+mod nav_bench;
 mod picture;
+mod pipeline;
 mod roughness_cmd;
 mod sim_cmd;
 mod vision_cmd;

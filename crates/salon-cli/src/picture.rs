@@ -41,6 +41,14 @@ impl Canvas {
             }
         }
     }
+    /// A circle outline of radius `r` pixels.
+    pub fn ring(&mut self, x: f64, y: f64, r: f64, c: [u8; 3]) {
+        let steps = (r * 8.0).ceil() as usize;
+        for k in 0..steps {
+            let a = std::f64::consts::TAU * k as f64 / steps as f64;
+            self.set((x + r * a.cos()).round() as i64, (y + r * a.sin()).round() as i64, c);
+        }
+    }
     pub fn save(&self, path: &Path) -> Result<()> {
         write_rgb_png(path, self.width, self.height, &self.rgb)
     }

@@ -39,12 +39,12 @@ impl Default for GeometryConfig {
             neighbourhood_cells: 1,
             slope_scale_rad: 0.35,
             slope_weight: 0.4,
-            step_scale_m: 0.5,
+            step_scale_m: 1.0,
             step_weight: 0.4,
             residual_scale_m: 0.1,
             residual_weight: 0.2,
-            lethal_step_m: 0.6,
-            lethal_slope_rad: 0.5,
+            lethal_step_m: 1.5,
+            lethal_slope_rad: 1.0,
             max_speed_mps: 6.0,
             min_speed_mps: 1.0,
             unknown_cost: 0.1,
@@ -188,6 +188,11 @@ impl HeightMap {
         Some([a.hypot(b).atan(), top - bottom, residual])
     }
 
+    /// World position of a cell's centre.
+    pub fn centre(&self, cell: [usize; 2]) -> [f64; 2] {
+        self.grid.cell_centre(cell)
+    }
+
     /// What the geometric baseline makes of one cell.
     pub fn cell_value(&self, cell: [usize; 2]) -> CellValue {
         let c = &self.config;
@@ -264,6 +269,7 @@ mod tests {
 
     #[test]
     fn a_post_is_lethal_and_flat_ground_is_cheap_and_fast() {
+        // A 2 m post: a step of 2 m, above the 1.5 m lethal step.
         let m = surface(|x, y| if x.hypot(y) < 0.3 { 2.0 } else { 0.0 });
         assert!(m.cell_value([20, 20]).lethal);
         let far = m.cell_value([5, 5]);
@@ -272,5 +278,35 @@ mod tests {
         let empty = HeightMap::new(0.5, 10, GeometryConfig::default()).unwrap();
         assert_eq!(empty.cell_value([3, 3]).cost_low, 0.1);
         assert!(empty.nav_map([1.0, 2.0]).is_ok());
+    }
+}
+
+#[cfg(test)]
+mod moving_tests {
+    use super::*;
+
+    #[test]
+    fn flat_ground_stays_flat_while_the_map_scrolls() {
+        let mut m = HeightMap::new(0.5, 40, GeometryConfig::default()).unwrap();
+        for k in 0..60 {
+            let c = [0.37 * k as f64, 0.29 * k as f64];
+            m.move_to(c).unwrap();
+            let mut pts = vec![];
+            for a in -40..40 {
+                for b in -40..40 {
+                    pts.push([c[0] + a as f64 * 0.23, c[1] + b as f64 * 0.23, 0.0]);
+                }
+            }
+            m.add_points(&pts);
+        }
+        let mut worst = 0.0f64;
+        for j in 0..40 {
+            for i in 0..40 {
+                if let Some([_, step, _]) = m.features([i, j]) {
+                    worst = worst.max(step);
+                }
+            }
+        }
+        assert!(worst < 1e-6, "a flat plane shows a step of {worst} m");
     }
 }

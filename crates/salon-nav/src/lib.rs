@@ -15,7 +15,7 @@
 //! let map = NavMap::new([100, 100], 0.5, [-25.0, -25.0], [1.0, 5.0], free, free).unwrap();
 //! let model = MotionModel {
 //!     kind: MotionKind::SkidSteer, wheelbase_m: 0.5, max_steer_rad: 0.0, max_yaw_rate_rps: 1.0,
-//!     max_speed_mps: 2.0, max_lateral_mps: 0.0, max_accel_mps2: 1.0, speed_lag_s: 0.3, steer_lag_s: 0.2,
+//!     max_speed_mps: 2.0, max_reverse_mps: 0.0, max_lateral_mps: 0.0, max_accel_mps2: 1.0, speed_lag_s: 0.3, steer_lag_s: 0.2,
 //! };
 //! let config = MppiConfig { samples: 128, horizon_steps: 20, ..MppiConfig::default() };
 //! let mut mppi = Mppi::new(config, model).unwrap();

@@ -2,10 +2,11 @@
 //! truth the caller provides:
 //!
 //! * **intervention**: the safety driver's check, run every control step: if the
-//!   footprint, swept straight ahead along the current heading for
-//!   `max(min_lookahead_m, speed · time_to_collision_s)`, touches a truly lethal
-//!   point, the driver stops the vehicle and sets it back on the course past the
-//!   obstacle ([`Course::clear_pose_after`]);
+//!   footprint, swept along the vehicle's current arc (its speed and yaw rate held)
+//!   for `time_to_collision_s` (and at least `min_lookahead_m`), touches a truly
+//!   lethal point, the driver stops the vehicle and sets it back on the course past
+//!   the obstacle ([`Course::clear_pose_after`]). A vehicle that stands still too
+//!   long is also taken over ([`Judge::take_over`]);
 //! * **undesirable behaviour**: more than `min_duration_s` in a row during which
 //!   the true roughness under the robot at its speed exceeds `roughness_threshold`
 //!   while a non-lethal point at most `lateral_search_m` to the side (at the same
@@ -267,8 +268,8 @@ impl Judge {
         }
     }
 
-    /// One control step: the vehicle is at `position` with heading `yaw` and speed `speed_mps`
-    /// at `time_s`.
+    /// One control step: the vehicle is at `position` with heading `yaw`, speed `speed_mps`
+    /// (negative when reversing) and yaw rate `yaw_rate_rps` at `time_s`.
     pub fn step(
         &mut self,
         truth: &dyn GroundTruth,
@@ -276,6 +277,7 @@ impl Judge {
         position: [f64; 2],
         yaw: f64,
         speed_mps: f64,
+        yaw_rate_rps: f64,
     ) -> Verdict {
         let dt = self.last_time_s.map_or(0.0, |t| (time_s - t).max(0.0));
         self.last_time_s = Some(time_s);
@@ -286,8 +288,8 @@ impl Judge {
         self.last_position = Some(position);
         let (s, _) = self.course.project_near(position, self.progress, 5.0, 20.0);
         self.progress = s.max(self.progress);
-        self.undesirable(truth, time_s, position, yaw, speed_mps);
-        let verdict = self.safety_driver(truth, position, yaw, speed_mps);
+        self.undesirable(truth, time_s, position, yaw, speed_mps.abs());
+        let verdict = self.safety_driver(truth, position, yaw, speed_mps, yaw_rate_rps);
         if self.progress - self.start_progress >= self.course.length_m() * (self.laps.len() + 1) as f64 {
             self.close_lap();
         }
@@ -334,14 +336,34 @@ impl Judge {
         }
     }
 
-    fn safety_driver(&mut self, truth: &dyn GroundTruth, p: [f64; 2], yaw: f64, speed: f64) -> Verdict {
+    fn safety_driver(&mut self, truth: &dyn GroundTruth, p: [f64; 2], yaw: f64, speed: f64, yaw_rate: f64) -> Verdict {
         let c = &self.config;
         let reach = (speed.abs() * c.time_to_collision_s).max(c.min_lookahead_m);
-        let [x0, x1, y0, y1] = self.footprint_m;
-        // The footprint swept straight ahead over `reach`.
-        if !footprint_hits(truth, p, yaw, [x0, x1 + reach, y0, y1]) {
-            return Verdict::Continue;
+        // The footprint swept along the current arc, every 0.25 m, forwards or backwards.
+        let direction = if speed < 0.0 { -1.0 } else { 1.0 };
+        let curvature = if speed.abs() > 0.1 { yaw_rate / speed.abs() } else { 0.0 };
+        let steps = (reach / 0.25).ceil() as usize;
+        let (mut q, mut heading) = (p, yaw);
+        for _ in 0..=steps {
+            if footprint_hits(truth, q, heading, self.footprint_m) {
+                return self.intervene(truth, p, yaw);
+            }
+            q = [q[0] + direction * 0.25 * heading.cos(), q[1] + direction * 0.25 * heading.sin()];
+            heading += direction * 0.25 * curvature;
         }
+        Verdict::Continue
+    }
+
+    /// The safety driver takes over for another reason (the vehicle is stuck): one intervention,
+    /// and a restart on the course past the vehicle's position.
+    pub fn take_over(&mut self, truth: &dyn GroundTruth) -> Verdict {
+        let (p, yaw) = self.course.pose_at(self.progress);
+        let at = self.last_position.unwrap_or(p);
+        self.intervene(truth, at, yaw)
+    }
+
+    fn intervene(&mut self, truth: &dyn GroundTruth, p: [f64; 2], yaw: f64) -> Verdict {
+        let c = &self.config;
         self.current.interventions += 1;
         self.rough_since = None;
         self.counted_this_episode = false;
@@ -410,7 +432,7 @@ mod tests {
         let mut verdicts = vec![];
         for k in 0..40 {
             let x = k as f64 * 0.5;
-            match judge.step(&Toy, k as f64 * 0.1, [x, 0.0], 0.0, 5.0) {
+            match judge.step(&Toy, k as f64 * 0.1, [x, 0.0], 0.0, 5.0, 0.0) {
                 Verdict::Continue => {}
                 v => {
                     verdicts.push((x, v));
@@ -418,7 +440,7 @@ mod tests {
                 }
             }
         }
-        // Front at x + 1.5 + 5 m/s · 1 s reaches the disc (x ≥ 19 − 6.5).
+        // The front, x + 1.5, swept 5 m/s · 1 s ahead, reaches the disc (x ≥ 19 − 6.5).
         let (x, v) = verdicts[0];
         assert!((12.5..=13.0).contains(&x), "intervened at x = {x}");
         let Verdict::Intervene { position, .. } = v else { unreachable!() };
@@ -433,12 +455,12 @@ mod tests {
         // 4 m/s along the strip: roughness 0.8 > 0.5, while 0.2 lies 1.5 m aside; 20 m take 5 s.
         let mut t = 0.0;
         for k in 0..=100 {
-            judge.step(&Toy, t, [30.0 + k as f64 * 0.4, 0.0], 0.0, 4.0);
+            judge.step(&Toy, t, [30.0 + k as f64 * 0.4, 0.0], 0.0, 4.0, 0.0);
             t += 0.1;
         }
         // Slowly over the same strip (0.2 · 2 = 0.4 < 0.5): nothing.
         for k in 0..=100 {
-            judge.step(&Toy, t, [40.0 + k as f64 * 0.2, 0.0], 0.0, 2.0);
+            judge.step(&Toy, t, [40.0 + k as f64 * 0.2, 0.0], 0.0, 2.0, 0.0);
             t += 0.1;
         }
         assert_eq!(judge.current.undesirable, 1);
@@ -454,7 +476,7 @@ mod tests {
         while judge.laps().len() < 2 && t < 400.0 {
             let (p, yaw) = course.pose_at(s);
             judge.record_roughness(0.3);
-            let _ = judge.step(&NoLethal, t, p, yaw, 2.0);
+            let _ = judge.step(&NoLethal, t, p, yaw, 2.0, 0.0);
             s += 0.2;
             t += 0.1;
         }

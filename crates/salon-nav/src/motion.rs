@@ -27,6 +27,9 @@ pub struct MotionModel {
     /// Skid-steer and omnidirectional: yaw-rate limit (rad/s).
     pub max_yaw_rate_rps: f64,
     pub max_speed_mps: f64,
+    /// Reversing speed limit (m/s); 0 forbids reversing.
+    #[serde(default)]
+    pub max_reverse_mps: f64,
     /// Omnidirectional: sideways speed limit (m/s).
     pub max_lateral_mps: f64,
     pub max_accel_mps2: f64,
@@ -40,6 +43,7 @@ impl MotionModel {
         positive("motion.max_accel_mps2", self.max_accel_mps2)?;
         positive("motion.speed_lag_s", self.speed_lag_s)?;
         positive("motion.steer_lag_s", self.steer_lag_s)?;
+        crate::error::non_negative("motion.max_reverse_mps", self.max_reverse_mps)?;
         match self.kind {
             MotionKind::Ackermann => {
                 positive("motion.wheelbase_m", self.wheelbase_m)?;
@@ -68,7 +72,7 @@ impl MotionModel {
             _ => self.max_yaw_rate_rps,
         } as f32;
         let lateral = if self.kind == MotionKind::Omnidirectional { self.max_lateral_mps as f32 } else { 0.0 };
-        [[0.0, self.max_speed_mps as f32], [-steer, steer], [-lateral, lateral]]
+        [[-self.max_reverse_mps as f32, self.max_speed_mps as f32], [-steer, steer], [-lateral, lateral]]
     }
 
     /// Advances `state` by `dt` under `u` (clamped to the limits), with the planner's own arithmetic.
@@ -281,6 +285,7 @@ mod tests {
             max_steer_rad: 0.5,
             max_yaw_rate_rps: 1.5,
             max_speed_mps: 10.0,
+            max_reverse_mps: 0.0,
             max_lateral_mps: 0.0,
             max_accel_mps2: 3.0,
             speed_lag_s: 0.5,

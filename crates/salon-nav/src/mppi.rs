@@ -4,7 +4,8 @@
 //! average of the samples.
 //!
 //! Per step, a rollout pays for: the mean cost under its footprint points at its
-//! speed; the square of its speed above the lowest speed limit under the
+//! speed, per metre driven (so standing still costs no terrain, and a slow
+//! crossing of rough ground costs less than a fast one when the map says so); the square of its speed above the lowest speed limit under the
 //! footprint; a lethal penalty for any footprint point on a lethal cell (a hard
 //! constraint in effect: such samples get no weight while any sample avoids
 //! them); its distance to the target (progress); and the change of its controls
@@ -23,7 +24,7 @@ use serde::{Deserialize, Serialize};
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct CostWeights {
-    /// Per step, times the mean map cost under the footprint at the sampled speed.
+    /// Per metre driven, times the mean map cost under the footprint at the sampled speed.
     pub terrain: f64,
     /// Per step, times (speed − lowest speed limit under the footprint)², when positive.
     pub speed_limit: f64,
@@ -40,7 +41,7 @@ pub struct CostWeights {
 impl Default for CostWeights {
     fn default() -> Self {
         CostWeights {
-            terrain: 20.0,
+            terrain: 30.0,
             speed_limit: 10.0,
             progress: 1.0,
             terminal_progress: 5.0,
@@ -73,6 +74,12 @@ pub struct MppiConfig {
     /// spanning the rectangle. `[1, 1]` costs its centre only (a point robot).
     pub footprint_points: [usize; 2],
     pub weights: CostWeights,
+    /// Samples after the nominal that drive fixed arcs instead of noise: constant steering
+    /// spread evenly over the limits, at `primitive_speed_fraction` of the top speed. They let
+    /// the planner find a way around an obstacle from a standstill, where noise about a
+    /// stopped nominal rarely does.
+    pub primitive_samples: usize,
+    pub primitive_speed_fraction: f64,
     pub seed: u64,
 }
 
@@ -86,8 +93,10 @@ impl Default for MppiConfig {
             noise: [1.0, 0.3, 0.3],
             noise_correlation: 0.8,
             footprint_m: [-0.5, 2.5, -0.8, 0.8],
-            footprint_points: [3, 2],
+            footprint_points: [4, 3],
             weights: CostWeights::default(),
+            primitive_samples: 8,
+            primitive_speed_fraction: 0.3,
             seed: 0,
         }
     }
@@ -112,6 +121,12 @@ impl MppiConfig {
         let [x0, x1, y0, y1] = self.footprint_m;
         if !(x1 >= x0 && y1 >= y0 && [x0, x1, y0, y1].iter().all(|v| v.is_finite())) {
             return Err(config_error("mppi.footprint_m", "need x_min ≤ x_max and y_min ≤ y_max"));
+        }
+        if self.primitive_samples >= self.samples {
+            return Err(config_error("mppi.primitive_samples", "must be fewer than mppi.samples"));
+        }
+        if !(0.0..=1.0).contains(&self.primitive_speed_fraction) {
+            return Err(config_error("mppi.primitive_speed_fraction", "must lie in [0, 1]"));
         }
         if self.footprint_points.contains(&0) {
             return Err(config_error("mppi.footprint_points", "at least one point along each axis"));
@@ -216,12 +231,15 @@ struct RolloutContext<'a> {
     noise: [f32; 3],
     correlation: f32,
     innovation: f32,
+    primitives: usize,
+    primitive_speed: f32,
     footprint: &'a [[f32; 2]],
     noise_table: &'a [f32],
     target: [f32; 2],
     start: PlannerState,
     previous: Control,
     weights: [f32; 5],
+    dt: f32,
     smoothness: [f32; 3],
     seed: u64,
     iteration: u64,
@@ -238,6 +256,12 @@ impl RolloutContext<'_> {
     #[inline]
     fn perturb(&self, k: usize, rng: &mut NoiseStream, state: &mut [f32; 3], mut u: Control) -> Control {
         let fresh = rng.normals();
+        if k >= 1 && k <= self.primitives {
+            // Arc `k` of `primitives`: steering from −max to +max.
+            let t = if self.primitives > 1 { (k - 1) as f32 / (self.primitives - 1) as f32 } else { 0.5 };
+            let steer = self.bounds[1][0] + (self.bounds[1][1] - self.bounds[1][0]) * t;
+            return [self.primitive_speed, steer, 0.0];
+        }
         if k != 0 {
             for c in 0..3 {
                 // AR(1): ε_t = a·ε_{t−1} + √(1 − a²)·n_t keeps the variance at σ² while the
@@ -298,8 +322,9 @@ impl RolloutContext<'_> {
                 }
             }
             for l in 0..LANES {
-                let terrain = (low[l] + rise[l] * self.map.speed_blend(s.speed[l])) * inv_points;
-                let excess = (s.speed[l] - limit[l]).max(0.0);
+                let speed = s.speed[l].abs();
+                let terrain = (low[l] + rise[l] * self.map.speed_blend(speed)) * inv_points * speed * self.dt;
+                let excess = (speed - limit[l]).max(0.0);
                 let (dx, dy) = (s.x[l] - self.target[0], s.y[l] - self.target[1]);
                 let distance = (dx * dx + dy * dy).sqrt();
                 let du = [u[0][l] - previous[0][l], u[1][l] - previous[1][l], u[2][l] - previous[2][l]];
@@ -393,6 +418,8 @@ impl Mppi {
             bounds: self.model.control_bounds(),
             noise: std::array::from_fn(|ch| if ch < self.model.channels() { c.noise[ch] as f32 } else { 0.0 }),
             correlation: c.noise_correlation as f32,
+            primitives: c.primitive_samples,
+            primitive_speed: (c.primitive_speed_fraction * self.model.max_speed_mps) as f32,
             innovation: (1.0 - c.noise_correlation * c.noise_correlation).sqrt() as f32,
             footprint: &self.footprint,
             noise_table: &self.noise_table,
@@ -400,6 +427,7 @@ impl Mppi {
             start: *state,
             previous: self.previous,
             weights: [w.terrain, w.speed_limit, w.progress, w.terminal_progress, w.lethal].map(|v| v as f32),
+            dt: c.dt_s as f32,
             smoothness: w.smoothness.map(|v| v as f32),
             seed: c.seed,
             iteration: self.iteration,

@@ -84,6 +84,32 @@ impl NavMap {
         [self.cost_speeds_mps[0] as f64, self.cost_speeds_mps[1] as f64]
     }
 
+    /// Marks every cell whose centre lies within `radius_m` of a lethal cell's centre as lethal
+    /// (costmap inflation), so that obstacles smaller than the gaps between the planner's
+    /// footprint points still stop it.
+    pub fn inflate_lethal(&mut self, radius_m: f64) {
+        let [nx, ny] = self.size;
+        let r = (radius_m / self.resolution_m as f64).max(0.0);
+        let reach = r.floor() as i64;
+        let lethal: Vec<bool> = self.cells[..nx * ny].iter().map(|c| c[3] > 0.5).collect();
+        for j in 0..ny as i64 {
+            for i in 0..nx as i64 {
+                if !lethal[(j as usize) * nx + i as usize] {
+                    continue;
+                }
+                for dj in -reach..=reach {
+                    for di in -reach..=reach {
+                        let (a, b) = (i + di, j + dj);
+                        if a < 0 || b < 0 || a >= nx as i64 || b >= ny as i64 || ((di * di + dj * dj) as f64) > r * r {
+                            continue;
+                        }
+                        self.cells[b as usize * nx + a as usize][3] = 1.0;
+                    }
+                }
+            }
+        }
+    }
+
     /// World position of a cell's centre.
     pub fn cell_centre(&self, cell: [usize; 2]) -> [f64; 2] {
         let r = self.resolution_m as f64;
@@ -171,6 +197,20 @@ mod tests {
         assert!(m.value_at(9.99, 20.1).lethal);
         assert!(m.set([4, 0], free()).is_err());
         assert_eq!(m.cell_centre([3, 2]), [11.75, 21.25]);
+    }
+
+    #[test]
+    fn inflation_grows_lethal_cells_by_a_disc() {
+        let mut m = NavMap::new([9, 9], 1.0, [0.0, 0.0], [1.0, 2.0], free(), free()).unwrap();
+        m.set([4, 4], CellValue { lethal: true, ..free() }).unwrap();
+        m.inflate_lethal(1.5);
+        let count = (0..9).flat_map(|j| (0..9).map(move |i| [i, j])).filter(|&c| {
+            let p = m.cell_centre(c);
+            m.value_at(p[0], p[1]).lethal
+        });
+        // The centre, its 4 neighbours at 1 and its 4 diagonals at √2 ≤ 1.5; not those at 2.
+        assert_eq!(count.count(), 9);
+        assert!(!m.value_at(6.5, 4.5).lethal && m.value_at(5.5, 5.5).lethal);
     }
 
     #[test]

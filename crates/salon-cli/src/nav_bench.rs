@@ -1,0 +1,170 @@
+//! `salon bench nav`: the paper's Table III on the simulator. Every method drives the same
+//! laps of the figure-8 with the same MPPI and is judged by the same safety driver; the table
+//! gives, per lap, interventions, undesirable behaviours, average speed and average measured
+//! roughness, for each seed and averaged over the seeds.
+
+use crate::closed_loop::{self, LoopConfig, Method, Observer, OfflineModel, RunResult};
+use crate::pipeline::Vision;
+use anyhow::{Context, Result};
+use std::fmt::Write as _;
+use std::path::Path;
+use std::time::Instant;
+
+pub struct NavBenchArgs<'a> {
+    pub world: &'a str,
+    pub vehicle: Option<&'a str>,
+    pub seeds: Vec<u64>,
+    pub laps: usize,
+    pub methods: Vec<Method>,
+    pub offline_worlds: usize,
+    pub offline_seconds: f64,
+    pub r_max: f64,
+    pub out: &'a Path,
+}
+
+/// `a..b` (inclusive) or a comma-separated list.
+pub fn parse_seeds(text: &str) -> Result<Vec<u64>> {
+    if let Some((a, b)) = text.split_once("..") {
+        let (a, b): (u64, u64) = (a.trim().parse()?, b.trim().parse()?);
+        anyhow::ensure!(a <= b, "seed range `{text}` is empty");
+        return Ok((a..=b).collect());
+    }
+    text.split(',').map(|s| s.trim().parse::<u64>().with_context(|| format!("bad seed `{s}`"))).collect()
+}
+
+pub fn run(args: NavBenchArgs) -> Result<String> {
+    std::fs::create_dir_all(args.out).with_context(|| format!("cannot create {}", args.out.display()))?;
+    let needs_vision = args.methods.iter().any(|m| matches!(m, Method::Salon | Method::Offline));
+    let base = LoopConfig { vehicle: args.vehicle.map(str::to_string), r_max: args.r_max, ..LoopConfig::new(args.world, 0, args.laps) };
+    let vision = if needs_vision { Some(Vision::prior(args.world, base.prior_seed, base.k)?) } else { None };
+    let offline: Option<OfflineModel> = if args.methods.contains(&Method::Offline) {
+        let t = Instant::now();
+        let vision = vision.as_ref().context("vision")?;
+        let model = closed_loop::train_offline(&base, vision, args.offline_worlds, args.offline_seconds)?;
+        eprintln!(
+            "offline: {} rows from {:.0} s of driving on {} other worlds ({:.0} s)",
+            model.buffer.data_count(),
+            model.driving_s,
+            args.offline_worlds,
+            t.elapsed().as_secs_f64()
+        );
+        Some(model)
+    } else {
+        None
+    };
+    closed_loop::check_inputs(&args.methods, vision.as_ref(), offline.as_ref())?;
+    let mut results: Vec<RunResult> = vec![];
+    let mut csv = String::from("seed,method,lap,interventions,undesirable,mean_speed_mps,mean_roughness,duration_s\n");
+    for &seed in &args.seeds {
+        for &method in &args.methods {
+            let t = Instant::now();
+            let config = LoopConfig { seed, ..base.clone() };
+            let r = closed_loop::run(&config, method, vision.as_ref(), offline.as_ref(), &mut Observer::default())?;
+            eprintln!(
+                "seed {seed} {:>8}: {} laps in {:.0} s simulated, {:.0} s wall{}",
+                method.name(),
+                r.laps.len(),
+                r.sim_s,
+                t.elapsed().as_secs_f64(),
+                if r.finished { "" } else { " (stopped: a lap took too long)" }
+            );
+            for (i, lap) in r.laps.iter().enumerate() {
+                let _ = writeln!(
+                    csv,
+                    "{seed},{},{},{},{},{:.3},{:.4},{:.1}",
+                    method.name(),
+                    i + 1,
+                    lap.interventions,
+                    lap.undesirable,
+                    lap.mean_speed_mps,
+                    lap.mean_roughness,
+                    lap.duration_s
+                );
+            }
+            let (world, vehicle, _) = crate::sim_cmd::scenario(args.world, args.vehicle, seed)?;
+            let path: Vec<(f64, f64, f64)> = r.path.iter().map(|p| (p[0], p[1], p[2])).collect();
+            let mut picture = crate::sim_cmd::world_picture(&world, &path, vehicle.max_speed_mps)?;
+            let scale = picture.width as f64 / world.config.size_m;
+            for (p, stuck) in &r.interventions {
+                // Interventions: white rings (yellow when the vehicle was stuck).
+                let c = if *stuck { [255, 220, 0] } else { [255, 255, 255] };
+                picture.ring(p[0] * scale, (world.config.size_m - p[1]) * scale, 6.0, c);
+            }
+            picture.save(&args.out.join(format!("path_seed{seed}_{}.png", method.name())))?;
+            results.push(r);
+        }
+    }
+    std::fs::write(args.out.join("laps.csv"), &csv).context("cannot write laps.csv")?;
+    let mut text = String::new();
+    let seeds: Vec<String> = args.seeds.iter().map(|s| s.to_string()).collect();
+    let _ = writeln!(
+        text,
+        "# salon bench nav --world {} --seeds {} --laps {} (R_max {})\n",
+        args.world,
+        seeds.join(","),
+        args.laps,
+        args.r_max
+    );
+    if let Some(o) = &offline {
+        let _ = writeln!(
+            text,
+            "`offline` was trained on {:.0} s of driving on {} other worlds ({} buffer rows), then frozen.\n",
+            o.driving_s,
+            args.offline_worlds,
+            o.buffer.data_count()
+        );
+    }
+    let _ = writeln!(text, "## Mean over {} seed(s)\n", args.seeds.len());
+    text.push_str(&table(&results, &args.methods, args.laps, None));
+    for &seed in &args.seeds {
+        let _ = writeln!(text, "\n## Seed {seed}\n");
+        text.push_str(&table(&results, &args.methods, args.laps, Some(seed)));
+    }
+    std::fs::write(args.out.join("table.md"), &text).context("cannot write table.md")?;
+    Ok(text)
+}
+
+/// Table III: for each method, per lap, interventions | undesirable | speed | roughness.
+pub fn table(results: &[RunResult], methods: &[Method], laps: usize, seed: Option<u64>) -> String {
+    let mut t = String::new();
+    let lap_cols: String = (1..=laps).map(|l| format!(" {l} |")).collect();
+    let _ = writeln!(t, "| method | metric |{lap_cols} laps 2–{laps} |");
+    let _ = writeln!(t, "|---|---|{}---|", "---|".repeat(laps));
+    for &m in methods {
+        let runs: Vec<&RunResult> =
+            results.iter().filter(|r| r.method == m && seed.is_none_or(|s| r.seed == s)).collect();
+        if runs.is_empty() {
+            continue;
+        }
+        type Metric = fn(&salon_nav::metrics::LapStats) -> f64;
+        let metrics: [(&str, Metric, usize); 4] = [
+            ("interventions", |l| l.interventions as f64, 1),
+            ("undesirable", |l| l.undesirable as f64, 1),
+            ("avg speed (m/s)", |l| l.mean_speed_mps, 2),
+            ("avg roughness", |l| l.mean_roughness, 3),
+        ];
+        for (name, f, digits) in metrics {
+            let mut row = format!("| {} | {name} |", m.name());
+            let mut later = vec![];
+            for lap in 0..laps {
+                let values: Vec<f64> = runs.iter().filter_map(|r| r.laps.get(lap)).map(f).collect();
+                if values.is_empty() {
+                    row.push_str(" – |");
+                    continue;
+                }
+                let mean = values.iter().sum::<f64>() / values.len() as f64;
+                if lap >= 1 {
+                    later.push(mean);
+                }
+                let _ = write!(row, " {mean:.digits$} |");
+            }
+            if later.is_empty() {
+                row.push_str(" – |");
+            } else {
+                let _ = write!(row, " {:.digits$} |", later.iter().sum::<f64>() / later.len() as f64);
+            }
+            let _ = writeln!(t, "{row}");
+        }
+    }
+    t
+}
