@@ -93,9 +93,9 @@ pub struct LoopConfig {
     /// Lethal cells are inflated by half the diagonal between neighbouring footprint points
     /// plus this margin (m), so that no obstacle slips between the points.
     pub inflation_margin_m: f64,
-    /// The safety driver also takes over when the vehicle is slower than `stuck_speed_mps`
-    /// for `stuck_s` seconds.
-    pub stuck_speed_mps: f64,
+    /// The safety driver also takes over when the vehicle has made less than `stuck_progress_m`
+    /// of course progress in the last `stuck_s` seconds.
+    pub stuck_progress_m: f64,
     pub stuck_s: f64,
     pub mppi: MppiConfig,
     pub judge: JudgeConfig,
@@ -116,16 +116,16 @@ impl LoopConfig {
             laps,
             r_max: 0.3,
             max_lap_s: 400.0,
-            map_period_s: 0.5,
+            map_period_s: 1.0,
             control_period_s: 0.1,
             vision_every_scans: 2,
             lookahead_s: 2.0,
             min_lookahead_m: 4.0,
             cost_speed_fractions: [0.3, 0.8],
             lethal_cost: 0.95,
-            inflation_margin_m: 0.25,
-            stuck_speed_mps: 0.2,
-            stuck_s: 8.0,
+            inflation_margin_m: 0.5,
+            stuck_progress_m: 2.0,
+            stuck_s: 10.0,
             mppi: MppiConfig::default(),
             judge: JudgeConfig::default(),
             geometry: GeometryConfig::default(),
@@ -418,7 +418,7 @@ pub fn run(
     let mut path = vec![];
     let mut snapshots = vec![];
     let mut pending_snapshots: Vec<f64> = observer.snapshot_times_s.clone();
-    let mut slow_since: Option<f64> = None;
+    let mut progress_mark: Option<(f64, f64)> = None;
     let mut interventions = vec![];
     let mut last_plan = None;
     let mut step: u64 = 0;
@@ -483,16 +483,16 @@ pub fn run(
         if judge.laps().len() > laps_before {
             lap_started_s = t;
         }
-        // A vehicle that has stopped for good also needs the safety driver.
-        if speed.abs() < config.stuck_speed_mps {
-            let since = *slow_since.get_or_insert(t);
-            if t - since > config.stuck_s && verdict == Verdict::Continue {
-                verdict = judge.take_over(&truth);
-                slow_since = None;
-                stuck = true;
-            }
-        } else {
-            slow_since = None;
+        // A vehicle that makes no headway also needs the safety driver.
+        let (since, progress_then) = *progress_mark.get_or_insert((t, judge.progress_m()));
+        if judge.progress_m() - progress_then >= config.stuck_progress_m {
+            progress_mark = Some((t, judge.progress_m()));
+        } else if t - since > config.stuck_s && verdict == Verdict::Continue {
+            verdict = judge.take_over(&truth);
+            stuck = true;
+        }
+        if verdict != Verdict::Continue {
+            progress_mark = None;
         }
         if let Verdict::Intervene { position, yaw } = verdict {
             if std::env::var_os("SALON_DEBUG").is_some() {
@@ -511,6 +511,14 @@ pub fn run(
                     eprintln!("{}", rows.join("\n"));
                     eprintln!("last plan {last_plan:?}");
                 }
+                let near: Vec<String> = sim
+                    .world
+                    .objects
+                    .iter()
+                    .filter(|o| (o.centre_m[0] - s.x).hypot(o.centre_m[1] - s.y) < 10.0)
+                    .map(|o| format!("{}@({:.1},{:.1})", sim.world.config.classes[o.class].name, o.centre_m[0], o.centre_m[1]))
+                    .collect();
+                eprintln!("objects near: {near:?}");
                 eprintln!("t {t:.1} intervene stuck={stuck} at ({:.1},{:.1}) yaw {:.2} v {:.2} target {target:?} cell {here:?} class {}", s.x, s.y, s.yaw, s.vx, sim.world.config.classes[sim.world.class_at(s.x, s.y)].name);
             }
             interventions.push(([s.x, s.y], stuck));

@@ -12,7 +12,7 @@ use crate::bev::BevMap;
 use crate::buffer::ExperienceBuffer;
 use crate::error::{check_positive, CoreError, Result};
 use crate::gp::{ExactGp, GpConfig, Hyperparameters, ZScore};
-use crate::risk::{cvar, CvarForm};
+use crate::risk::{cvar_factor, cvar_with_factor, CvarForm};
 use serde::{Deserialize, Serialize};
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -289,7 +289,11 @@ impl TraversabilityModel {
     pub fn cost(&self, descriptors: &[f32], speed_mps: f64, alpha: f64, form: CvarForm) -> Result<Vec<f64>> {
         let x = self.inputs(descriptors, speed_mps, self.k)?;
         let (m, v) = self.cost_gp.predict(&x)?;
-        Ok(m.iter().zip(&v).map(|(&m, &v)| self.zscore.invert(self.k + 1, cvar(m, v, alpha, form))).collect())
+        let factor = cvar_factor(alpha);
+        Ok(m.iter()
+            .zip(&v)
+            .map(|(&m, &v)| self.zscore.invert(self.k + 1, cvar_with_factor(m, v, factor, form)))
+            .collect())
     }
 
     /// Risk-adjusted speed at roughness `r_max` (upper tail: larger α_S is more optimistic).
@@ -297,7 +301,10 @@ impl TraversabilityModel {
         let Some(gp) = &self.speed_gp else { return Ok(None) };
         let x = self.inputs(descriptors, r_max, self.k + 1)?;
         let (m, v) = gp.predict(&x)?;
-        Ok(Some(m.iter().zip(&v).map(|(&m, &v)| self.zscore.invert(self.k, cvar(m, v, alpha, form))).collect()))
+        let factor = cvar_factor(alpha);
+        Ok(Some(
+            m.iter().zip(&v).map(|(&m, &v)| self.zscore.invert(self.k, cvar_with_factor(m, v, factor, form))).collect(),
+        ))
     }
 }
 

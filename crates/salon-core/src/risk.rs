@@ -111,11 +111,16 @@ pub enum CvarForm {
 
 /// The risk-adjusted value of a Gaussian prediction.
 pub fn cvar(mean: f64, variance: f64, alpha: f64, form: CvarForm) -> f64 {
+    cvar_with_factor(mean, variance, cvar_factor(alpha), form)
+}
+
+/// [`cvar`] with `cvar_factor(α)` computed once by the caller, for many predictions at one α.
+pub fn cvar_with_factor(mean: f64, variance: f64, factor: f64, form: CvarForm) -> f64 {
     let spread = match form {
         CvarForm::Sigma => variance.max(0.0).sqrt(),
         CvarForm::Variance => variance.max(0.0),
     };
-    mean + spread * cvar_factor(alpha)
+    mean + spread * factor
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
