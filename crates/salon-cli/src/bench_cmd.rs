@@ -60,6 +60,28 @@ enum BenchWhat {
         #[arg(long, default_value = "bench-nav")]
         out: std::path::PathBuf,
     },
+    /// The paper's Table II: average pairwise distance in the buffer, FIFO against balanced.
+    Buffer {
+        #[arg(long, default_value_t = 240.0)]
+        seconds: f64,
+        #[arg(long, default_value_t = 400)]
+        capacity: usize,
+    },
+    /// Seconds of driving until the cost ranking of the terrains in view is right.
+    Adapt {
+        #[arg(long, default_value = "offroad")]
+        world: String,
+        #[arg(long, default_value = "1..5")]
+        seeds: String,
+        #[arg(long, default_value_t = 90.0)]
+        seconds: f64,
+        /// Kendall τ that counts as right.
+        #[arg(long, default_value_t = 0.8)]
+        tau: f64,
+        /// ... and must hold this long.
+        #[arg(long, default_value_t = 10.0)]
+        hold: f64,
+    },
     /// The built-in backbone on simulated 320 × 240 frames.
     Backbone {
         #[arg(long, default_value_t = 50)]
@@ -72,6 +94,15 @@ pub fn run(args: BenchArgs) -> Result<()> {
         BenchWhat::Sim { world, seed, duration } => bench_sim(&world, seed, duration),
         BenchWhat::Backbone { frames } => bench_backbone(frames),
         BenchWhat::Mppi { iterations } => crate::bench_mppi::bench_mppi(iterations),
+        BenchWhat::Buffer { seconds, capacity } => {
+            print!("{}", crate::bench_learning::bench_buffer(seconds, capacity)?);
+            Ok(())
+        }
+        BenchWhat::Adapt { world, seeds, seconds, tau, hold } => {
+            let seeds = crate::nav_bench::parse_seeds(&seeds)?;
+            print!("{}", crate::bench_learning::bench_adapt(&world, &seeds, seconds, tau, hold)?);
+            Ok(())
+        }
         BenchWhat::Nav { world, vehicle, seeds, laps, methods, offline_worlds, offline_seconds, r_max, out } => {
             let text = crate::nav_bench::run(crate::nav_bench::NavBenchArgs {
                 world: &world,

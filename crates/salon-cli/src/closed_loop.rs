@@ -56,10 +56,9 @@ impl Method {
         }
         text.split(',')
             .map(|name| {
-                Method::ALL
-                    .into_iter()
-                    .find(|m| m.name() == name.trim())
-                    .with_context(|| format!("unknown method `{name}` (known: salon, geometry, semantic, offline, oracle, all)"))
+                Method::ALL.into_iter().find(|m| m.name() == name.trim()).with_context(|| {
+                    format!("unknown method `{name}` (known: salon, geometry, semantic, offline, oracle, all)")
+                })
             })
             .collect()
     }
@@ -169,6 +168,7 @@ impl Default for SemanticConfig {
                 t("grass", 0.3, 1.0),
                 t("dirt_path", 0.15, 1.5),
                 t("gravel", 0.3, 1.2),
+                t("pavement", 0.1, 1.5),
             ],
             default_cost: 0.3,
             default_speed_mps: 3.0,
@@ -192,9 +192,7 @@ impl<'a> SimTruth<'a> {
         let table = (0..world.config.classes.len())
             .map(|c| {
                 (0..=41)
-                    .map(|i| {
-                        salon_sim::sim::expected_roughness(world, vehicle, c, i as f64 * speed_step, &roughness)
-                    })
+                    .map(|i| salon_sim::sim::expected_roughness(world, vehicle, c, i as f64 * speed_step, &roughness))
                     .collect()
             })
             .collect();
@@ -263,45 +261,21 @@ pub struct OfflineModel {
 /// the top speed, learning as SALON does; returns the buffer at the end.
 pub fn train_offline(config: &LoopConfig, vision: &Vision, worlds: usize, seconds_each: f64) -> Result<OfflineModel> {
     let (_, vehicle, _) = crate::sim_cmd::scenario(&config.world, config.vehicle.as_deref(), 0)?;
-    let mut salon = Salon::new(
-        crate::pipeline::learning_config(&vehicle, vision.residual_max, config.r_max),
-        vision.k(),
-    )?;
+    let mut salon =
+        Salon::new(crate::pipeline::learning_config(&vehicle, vision.residual_max, config.r_max), vision.k())?;
     for w in 0..worlds {
-        let (world, vehicle, sensors) =
-            crate::sim_cmd::scenario(&config.world, config.vehicle.as_deref(), 2000 + w as u64)?;
         let fraction = 0.3 + 0.5 * w as f64 / (worlds.max(2) - 1) as f64;
-        let speed = fraction * vehicle.max_speed_mps;
-        let (start, mut follower) = crate::sim_cmd::figure_eight_follower(&world, 3.0 * speed.max(1.0), speed)?;
-        let mut sim = Simulator::new(world, vehicle, sensors, start, 2000 + w as u64)?;
-        let camera = crate::sim_cmd::vision_pinhole(&sim.sensors.camera.intrinsics());
-        if w == 0 {
-            if let Some(label) = vision.click_tree(&sim)? {
-                salon.add_label(&label)?;
-            }
-        }
-        let steps = (seconds_each * sim.sensors.imu_rate_hz).round() as usize;
-        let mut scans = 0usize;
-        for _ in 0..steps {
-            let command = follower.command(&sim.state, &sim.vehicle);
-            for e in sim.advance(&command) {
-                match e {
-                    SensorEvent::Imu(imu) => salon.push_imu(imu)?,
-                    SensorEvent::Odometry(o) => salon.push_odometry(o)?,
-                    SensorEvent::RangeDue { stamp_ns } => {
-                        scans += 1;
-                        if scans % config.vision_every_scans.max(1) == 0 {
-                            let (points, descriptors) = vision.described_scan(&sim, &camera)?;
-                            salon.push_points(stamp_ns, &points, &descriptors)?;
-                        }
-                        if scans % 5 == 0 {
-                            salon.update(stamp_ns)?;
-                        }
-                    }
-                    _ => {}
-                }
-            }
-        }
+        let drive = crate::pipeline::OpenLoopDrive {
+            world: &config.world,
+            vehicle: config.vehicle.as_deref(),
+            seed: 2000 + w as u64,
+            duration_s: seconds_each,
+            speed_fraction: &|_| fraction,
+            vision_every_scans: config.vision_every_scans,
+            update_every_scans: 5,
+            click_tree: w == 0,
+        };
+        crate::pipeline::open_loop_drive(&drive, vision, &mut salon, &mut |_, _, _| Ok(()))?;
         // Every world's clock starts at zero: a new engine per world, carrying the buffer over.
         let buffer = salon.buffer().clone();
         salon = Salon::new(salon.config().clone(), vision.k())?;
@@ -339,7 +313,8 @@ pub struct RunResult {
 pub struct Snapshot {
     pub time_s: f64,
     pub maps: Maps,
-    pub position: [f64; 2],
+    /// What the camera saw then.
+    pub camera: salon_sim::camera::Image,
 }
 
 /// Hooks for `salon demo`: maps to keep, and a progress report.
@@ -441,7 +416,7 @@ pub fn run(
                 SensorEvent::Imu(imu) => {
                     imu_history.push(Signal::Az, Sample { stamp_ns: imu.stamp_ns, value: imu.accel_mps2[2] })?;
                     if let MapMaker::Learned { engine, .. } = &mut maker {
-                        engine.push_imu(imu)?;
+                        crate::pipeline::feed_proprioception(engine, &sim, imu)?;
                     }
                 }
                 SensorEvent::Odometry(o) => {
@@ -466,7 +441,7 @@ pub fn run(
             if let Some(maps) = maps {
                 if pending_snapshots.first().is_some_and(|&s| t + 1e-9 >= s) {
                     pending_snapshots.remove(0);
-                    snapshots.push(Snapshot { time_s: t, maps: maps.clone(), position: [sim.state.x, sim.state.y] });
+                    snapshots.push(Snapshot { time_s: t, maps: maps.clone(), camera: sim.render_camera() });
                 }
                 last_maps = Some(maps);
             }
@@ -504,7 +479,15 @@ pub fn run(
                         let mut row = String::new();
                         for dx in -12..=24 {
                             let v = m.value_at(s.x + dx as f64, s.y + dy as f64);
-                            row.push(if v.lethal { '#' } else if v.speed_limit_mps < 2.0 { 's' } else if v.cost_low > 0.1 { ':' } else { '.' });
+                            row.push(if v.lethal {
+                                '#'
+                            } else if v.speed_limit_mps < 2.0 {
+                                's'
+                            } else if v.cost_low > 0.1 {
+                                ':'
+                            } else {
+                                '.'
+                            });
                         }
                         rows.push(row);
                     }
@@ -516,7 +499,12 @@ pub fn run(
                     .objects
                     .iter()
                     .filter(|o| (o.centre_m[0] - s.x).hypot(o.centre_m[1] - s.y) < 10.0)
-                    .map(|o| format!("{}@({:.1},{:.1})", sim.world.config.classes[o.class].name, o.centre_m[0], o.centre_m[1]))
+                    .map(|o| {
+                        format!(
+                            "{}@({:.1},{:.1})",
+                            sim.world.config.classes[o.class].name, o.centre_m[0], o.centre_m[1]
+                        )
+                    })
                     .collect();
                 eprintln!("objects near: {near:?}");
                 eprintln!("t {t:.1} intervene stuck={stuck} at ({:.1},{:.1}) yaw {:.2} v {:.2} target {target:?} cell {here:?} class {}", s.x, s.y, s.yaw, s.vx, sim.world.config.classes[sim.world.class_at(s.x, s.y)].name);
@@ -725,10 +713,7 @@ fn build_map(
         MapMaker::Oracle => {
             let res = 0.5;
             let size = [100usize, 100usize];
-            let origin = [
-                ((sim.state.x - 25.0) / res).floor() * res,
-                ((sim.state.y - 25.0) / res).floor() * res,
-            ];
+            let origin = [((sim.state.x - 25.0) / res).floor() * res, ((sim.state.y - 25.0) / res).floor() * res];
             let free = CellValue { cost_low: 0.0, cost_high: 0.0, speed_limit_mps: 1.0, lethal: false };
             let mut nav = NavMap::new(size, res, origin, cost_speeds, free, free)?;
             for j in 0..size[1] {
@@ -755,7 +740,9 @@ fn build_map(
 pub fn check_inputs(methods: &[Method], vision: Option<&Vision>, offline: Option<&OfflineModel>) -> Result<()> {
     for m in methods {
         match m {
-            Method::Salon | Method::Offline if vision.is_none() => bail!("method {} needs the vision pipeline", m.name()),
+            Method::Salon | Method::Offline if vision.is_none() => {
+                bail!("method {} needs the vision pipeline", m.name())
+            }
             Method::Offline if offline.is_none() => bail!("method offline needs its trained buffer"),
             _ => {}
         }

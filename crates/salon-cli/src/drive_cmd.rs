@@ -9,8 +9,7 @@
 use crate::picture::Canvas;
 use anyhow::{Context, Result};
 use clap::Args;
-use salon_core::{ImuSample, Maps, Salon};
-use salon_sim::sim::{SensorEvent, Simulator};
+use salon_core::{Maps, Salon};
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
@@ -36,13 +35,13 @@ pub struct DriveArgs {
     out: PathBuf,
 }
 
-fn colour(t: f64, cold: [f64; 3], hot: [f64; 3]) -> [u8; 3] {
+pub fn colour(t: f64, cold: [f64; 3], hot: [f64; 3]) -> [u8; 3] {
     let t = t.clamp(0.0, 1.0);
     std::array::from_fn(|k| (255.0 * (cold[k] + (hot[k] - cold[k]) * t)) as u8)
 }
 
 /// A map layer as a picture (north up), unknown cells grey, OOD cells magenta.
-fn map_picture(maps: &Maps, values: &[f32], max: f64, cold: [f64; 3], hot: [f64; 3]) -> Canvas {
+pub fn map_picture(maps: &Maps, values: &[f32], max: f64, cold: [f64; 3], hot: [f64; 3]) -> Canvas {
     let [nx, ny] = maps.size;
     let scale = (400 / nx.max(ny)).max(1);
     let mut canvas = Canvas::new(nx * scale, ny * scale);
@@ -81,60 +80,37 @@ pub fn drive(
     out: Option<&Path>,
 ) -> Result<DriveReport> {
     let vision = crate::pipeline::Vision::prior(world_name, seed.wrapping_add(1000), k)?;
-    let (world, vehicle, sensors) = crate::sim_cmd::scenario(world_name, None, seed)?;
-    let speed = speed.unwrap_or(0.4 * vehicle.max_speed_mps);
+    let (_, vehicle, _) = crate::sim_cmd::scenario(world_name, None, seed)?;
+    let fraction = speed.map_or(0.4, |s| s / vehicle.max_speed_mps);
     let config = crate::pipeline::learning_config(&vehicle, vision.residual_max, 0.3);
     let mut salon = Salon::new(config, k)?;
-    let (start, mut follower) = crate::sim_cmd::figure_eight_follower(&world, 3.0 * speed.max(1.0), speed)?;
-    let mut sim = Simulator::new(world, vehicle, sensors, start, seed)?;
-    let camera = crate::sim_cmd::vision_pinhole(&sim.sensors.camera.intrinsics());
-    if let Some(label) = vision.click_tree(&sim)? {
-        salon.add_label(&label)?;
-    }
-    let steps = (duration * sim.sensors.imu_rate_hz).round() as usize;
+    let max_velocity = salon.config().maps.max_velocity_mps;
     let mut next_picture = maps_every;
     let mut last = None;
-    let mut scans = 0usize;
-    for _ in 0..steps {
-        let command = follower.command(&sim.state, &sim.vehicle);
-        for e in sim.advance(&command) {
-            match e {
-                SensorEvent::Imu(imu) => salon.push_imu(ImuSample {
-                    stamp_ns: imu.stamp_ns,
-                    accel_mps2: imu.accel_mps2,
-                    gyro_rps: imu.gyro_rps,
-                })?,
-                SensorEvent::Odometry(o) => salon.push_odometry(o)?,
-                SensorEvent::RangeDue { stamp_ns } => {
-                    let (in_world, descriptors) = vision.described_scan(&sim, &camera)?;
-                    salon.push_points(stamp_ns, &in_world, &descriptors)?;
-                    scans += 1;
-                    // Maps at 2 Hz.
-                    if scans % 5 == 0 {
-                        let update = salon.update(stamp_ns)?;
-                        let t = stamp_ns as f64 * 1e-9;
-                        if let Some(dir) = out {
-                            if t + 1e-9 >= next_picture {
-                                map_picture(&update.maps, &update.maps.cost, 1.0, [0.05, 0.05, 0.2], [1.0, 0.9, 0.1])
-                                    .save(&dir.join(format!("costmap_{:03}s.png", t.round() as u64)))?;
-                                map_picture(
-                                    &update.maps,
-                                    &update.maps.speed_mps,
-                                    salon.config().maps.max_velocity_mps,
-                                    [0.8, 0.1, 0.1],
-                                    [0.1, 0.8, 0.2],
-                                )
-                                .save(&dir.join(format!("speedmap_{:03}s.png", t.round() as u64)))?;
-                                next_picture += maps_every;
-                            }
-                        }
-                        last = Some(update);
-                    }
-                }
-                _ => {}
+    let drive = crate::pipeline::OpenLoopDrive {
+        world: world_name,
+        vehicle: None,
+        seed,
+        duration_s: duration,
+        speed_fraction: &|_| fraction,
+        vision_every_scans: 1,
+        // Maps at 2 Hz.
+        update_every_scans: 5,
+        click_tree: true,
+    };
+    let sim = crate::pipeline::open_loop_drive(&drive, &vision, &mut salon, &mut |t, update, _| {
+        if let Some(dir) = out {
+            if t + 1e-9 >= next_picture {
+                map_picture(&update.maps, &update.maps.cost, 1.0, [0.05, 0.05, 0.2], [1.0, 0.9, 0.1])
+                    .save(&dir.join(format!("costmap_{:03}s.png", t.round() as u64)))?;
+                map_picture(&update.maps, &update.maps.speed_mps, max_velocity, [0.8, 0.1, 0.1], [0.1, 0.8, 0.2])
+                    .save(&dir.join(format!("speedmap_{:03}s.png", t.round() as u64)))?;
+                next_picture += maps_every;
             }
         }
-    }
+        last = Some(update.clone());
+        Ok(())
+    })?;
     let update = last.context("the drive was too short for a single map update")?;
     let maps = &update.maps;
     // Compare with the ground truth: mean learned cost per true class over known, non-OOD cells.

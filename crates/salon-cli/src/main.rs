@@ -2,9 +2,11 @@
 //! this file only parses arguments and reports errors.
 
 mod bench_cmd;
+mod bench_learning;
 mod bench_mppi;
 mod closed_loop;
 mod config_file;
+mod demo_cmd;
 mod drive_cmd;
 mod imu_csv;
 mod nav_bench;
@@ -30,6 +32,9 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
+    /// The main job: laps of the figure-8 in a simulated world, SALON learning online from one
+    /// click while MPPI drives on its maps; pictures and the lap table in the output folder.
+    Demo(demo_cmd::DemoArgs),
     /// Roughness from IMU (and shock) recordings, and fitting its parameters to annotations.
     Roughness(roughness_cmd::RoughnessCommand),
     /// Drive a course in a simulated world and write camera frames, lidar scans, IMU and odometry.
@@ -50,6 +55,7 @@ enum Command {
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
+        Command::Demo(args) => demo_cmd::run(args),
         Command::Roughness(cmd) => roughness_cmd::run(cmd),
         Command::Sim(args) => sim_cmd::run(args),
         Command::Bench(args) => bench_cmd::run(args),

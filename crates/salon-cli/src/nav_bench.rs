@@ -35,7 +35,11 @@ pub fn parse_seeds(text: &str) -> Result<Vec<u64>> {
 pub fn run(args: NavBenchArgs) -> Result<String> {
     std::fs::create_dir_all(args.out).with_context(|| format!("cannot create {}", args.out.display()))?;
     let needs_vision = args.methods.iter().any(|m| matches!(m, Method::Salon | Method::Offline));
-    let base = LoopConfig { vehicle: args.vehicle.map(str::to_string), r_max: args.r_max, ..LoopConfig::new(args.world, 0, args.laps) };
+    let base = LoopConfig {
+        vehicle: args.vehicle.map(str::to_string),
+        r_max: args.r_max,
+        ..LoopConfig::new(args.world, 0, args.laps)
+    };
     let vision = if needs_vision { Some(Vision::prior(args.world, base.prior_seed, base.k)?) } else { None };
     let offline: Option<OfflineModel> = if args.methods.contains(&Method::Offline) {
         let t = Instant::now();
@@ -82,15 +86,8 @@ pub fn run(args: NavBenchArgs) -> Result<String> {
                 );
             }
             let (world, vehicle, _) = crate::sim_cmd::scenario(args.world, args.vehicle, seed)?;
-            let path: Vec<(f64, f64, f64)> = r.path.iter().map(|p| (p[0], p[1], p[2])).collect();
-            let mut picture = crate::sim_cmd::world_picture(&world, &path, vehicle.max_speed_mps)?;
-            let scale = picture.width as f64 / world.config.size_m;
-            for (p, stuck) in &r.interventions {
-                // Interventions: white rings (yellow when the vehicle was stuck).
-                let c = if *stuck { [255, 220, 0] } else { [255, 255, 255] };
-                picture.ring(p[0] * scale, (world.config.size_m - p[1]) * scale, 6.0, c);
-            }
-            picture.save(&args.out.join(format!("path_seed{seed}_{}.png", method.name())))?;
+            path_picture(&world, &r, vehicle.max_speed_mps)?
+                .save(&args.out.join(format!("path_seed{seed}_{}.png", method.name())))?;
             results.push(r);
         }
     }
@@ -122,6 +119,19 @@ pub fn run(args: NavBenchArgs) -> Result<String> {
     }
     std::fs::write(args.out.join("table.md"), &text).context("cannot write table.md")?;
     Ok(text)
+}
+
+/// The run's path over the world, blue (slow) to red (fast); interventions ringed in white,
+/// take-overs of a stuck vehicle in yellow.
+pub fn path_picture(world: &salon_sim::world::World, r: &RunResult, max_speed: f64) -> Result<crate::picture::Canvas> {
+    let path: Vec<(f64, f64, f64)> = r.path.iter().map(|p| (p[0], p[1], p[2])).collect();
+    let mut picture = crate::sim_cmd::world_picture(world, &path, max_speed)?;
+    let scale = picture.width as f64 / world.config.size_m;
+    for (p, stuck) in &r.interventions {
+        let c = if *stuck { [255, 220, 0] } else { [255, 255, 255] };
+        picture.ring(p[0] * scale, (world.config.size_m - p[1]) * scale, 6.0, c);
+    }
+    Ok(picture)
 }
 
 /// Table III: for each method, per lap, interventions | undesirable | speed | roughness.

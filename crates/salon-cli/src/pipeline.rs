@@ -9,7 +9,7 @@ use salon_core::roughness::{RoughnessConfig, Signal, Term};
 use salon_core::{Label, SalonConfig};
 use salon_sim::camera::render_with_classes;
 use salon_sim::frame::Frame;
-use salon_sim::sim::Simulator;
+use salon_sim::sim::{SensorEvent, Simulator};
 use salon_sim::vehicle::{VehicleConfig, VehicleState};
 use salon_vision::backbone::{Backbone, BuiltinBackbone};
 use salon_vision::camera::{project_points, Pinhole, ProjectionConfig};
@@ -117,5 +117,94 @@ pub fn learning_config(vehicle: &VehicleConfig, residual_max: f64, r_max: f64) -
     config.maps.max_velocity_mps = vehicle.max_speed_mps;
     config.maps.r_max = r_max;
     config.engine.refit_every_updates = 2;
+    if vehicle.kind == salon_sim::vehicle::VehicleKind::Legged {
+        // Legged robots learn from how well they track the commanded velocity (reference §3.3).
+        config.roughness_source = salon_core::config::RoughnessSource::VelocityTracking;
+        config.velocity_tracking.max_velocity_mps = vehicle.max_speed_mps;
+    }
     config
+}
+
+/// The commanded (the actuators' targets) and measured twists `[vx, vy, vz, wx, wy, wz]` of a
+/// simulated legged robot, for the velocity-tracking cost.
+pub fn tracking_twists(state: &VehicleState) -> ([f64; 6], [f64; 6]) {
+    (
+        [state.speed_actuator, state.lateral_actuator, 0.0, 0.0, 0.0, state.steer_actuator],
+        [state.vx, state.vy, 0.0, 0.0, 0.0, state.yaw_rate],
+    )
+}
+
+/// An open-loop learning drive: a pure-pursuit follower on the figure-8 at a speed that may
+/// change with time, the engine fed with every sensor stream.
+pub struct OpenLoopDrive<'a> {
+    pub world: &'a str,
+    pub vehicle: Option<&'a str>,
+    pub seed: u64,
+    pub duration_s: f64,
+    /// Follower speed as a fraction of the top speed, as a function of time (s).
+    pub speed_fraction: &'a dyn Fn(f64) -> f64,
+    /// Camera frames are described on every n-th range scan.
+    pub vision_every_scans: usize,
+    /// `update()` runs on every n-th range scan.
+    pub update_every_scans: usize,
+    /// Click a tree (one label) before driving.
+    pub click_tree: bool,
+}
+
+/// Runs `drive` with `salon` (whose configuration the caller chose), calling `on_update` after
+/// every map update with the time, the update and the simulator. Returns the simulator at the end.
+pub fn open_loop_drive(
+    drive: &OpenLoopDrive,
+    vision: &Vision,
+    salon: &mut salon_core::Salon,
+    on_update: &mut dyn FnMut(f64, &salon_core::MapUpdate, &Simulator) -> Result<()>,
+) -> Result<Simulator> {
+    let (world, vehicle, sensors) = crate::sim_cmd::scenario(drive.world, drive.vehicle, drive.seed)?;
+    let v_max = vehicle.max_speed_mps;
+    let first = (drive.speed_fraction)(0.0) * v_max;
+    let (start, mut follower) = crate::sim_cmd::figure_eight_follower(&world, 3.0 * first.max(1.0), first)?;
+    let mut sim = Simulator::new(world, vehicle, sensors, start, drive.seed)?;
+    let camera = crate::sim_cmd::vision_pinhole(&sim.sensors.camera.intrinsics());
+    if drive.click_tree {
+        if let Some(label) = vision.click_tree(&sim)? {
+            salon.add_label(&label)?;
+        }
+    }
+    let rate = sim.sensors.imu_rate_hz;
+    let steps = (drive.duration_s * rate).round() as usize;
+    let mut scans = 0usize;
+    for step in 0..steps {
+        follower.speed_mps = (drive.speed_fraction)(step as f64 / rate) * v_max;
+        let command = follower.command(&sim.state, &sim.vehicle);
+        for e in sim.advance(&command) {
+            match e {
+                SensorEvent::Imu(imu) => feed_proprioception(salon, &sim, imu)?,
+                SensorEvent::Odometry(o) => salon.push_odometry(o)?,
+                SensorEvent::RangeDue { stamp_ns } => {
+                    scans += 1;
+                    if scans % drive.vision_every_scans.max(1) == 0 {
+                        let (points, descriptors) = vision.described_scan(&sim, &camera)?;
+                        salon.push_points(stamp_ns, &points, &descriptors)?;
+                    }
+                    if scans % drive.update_every_scans.max(1) == 0 {
+                        let update = salon.update(stamp_ns)?;
+                        on_update(stamp_ns as f64 * 1e-9, &update, &sim)?;
+                    }
+                }
+                _ => {}
+            }
+        }
+    }
+    Ok(sim)
+}
+
+/// The IMU sample, or for a legged robot its velocity tracking, to the engine.
+pub fn feed_proprioception(engine: &mut salon_core::Salon, sim: &Simulator, imu: salon_core::ImuSample) -> Result<()> {
+    if engine.config().roughness_source == salon_core::config::RoughnessSource::VelocityTracking {
+        let (commanded, measured) = tracking_twists(&sim.state);
+        engine.push_velocity_tracking(imu.stamp_ns, &commanded, &measured)?;
+    } else {
+        engine.push_imu(imu)?;
+    }
+    Ok(())
 }

@@ -59,6 +59,9 @@ pub struct MapUpdate {
     pub label_rows: usize,
     /// The roughness values computed during this update.
     pub roughness: Vec<RoughnessSample>,
+    /// The experience offered to the buffer during this update, admitted or not:
+    /// (mean descriptor under the tyres, speed, roughness).
+    pub offered: Vec<(Vec<f32>, f64, f64)>,
 }
 
 pub struct Salon {
@@ -330,12 +333,14 @@ impl Salon {
         }
         let mut stats = UpdateStats::default();
         let windows = self.completed_windows(now_ns, &mut stats)?;
+        let mut offered = vec![];
         for w in windows.iter().filter(|_| self.config.engine.learn) {
             self.alpha.observe_roughness(w.roughness);
             match self.experience_during(w.start_ns, w.end_ns) {
                 Ok((descriptor, speed)) => {
                     stats.windows_offered += 1;
                     let admission = self.buffer.offer(&descriptor, speed, w.roughness)?;
+                    offered.push((descriptor, speed, w.roughness));
                     if matches!(admission, Admission::Added | Admission::Replaced(_)) {
                         stats.windows_admitted += 1;
                         self.buffer_changed = true;
@@ -375,6 +380,7 @@ impl Salon {
             buffer_rows: self.buffer.data_count(),
             label_rows: self.buffer.label_count(),
             roughness: windows,
+            offered,
         })
     }
 
@@ -401,6 +407,30 @@ impl Salon {
             }
         }
         Ok(cost)
+    }
+
+    /// The speedmap of the last [`Salon::update`]'s cells for another tolerated roughness
+    /// `r_max` (at the α_S `maps` was made with): known cells from the speed GP (max-pooled over known cells
+    /// when configured), the others as in the update. `None` while there is no speed GP.
+    pub fn speed_at_r_max(&self, maps: &Maps, r_max: f64) -> Result<Option<Vec<f32>>> {
+        check_finite("r_max", [r_max])?;
+        let m = &self.config.maps;
+        let Some(model) = self.model.as_ref().filter(|m| m.has_speed_model()) else { return Ok(None) };
+        let (cells, descriptors) = self.bev.known_cells();
+        let Some(predicted) = model.speed(&descriptors, r_max, maps.alpha_s, m.cvar_form)? else {
+            return Ok(None);
+        };
+        let mut speed = maps.speed_mps.clone();
+        for (cell, v) in cells.iter().zip(&predicted) {
+            if let Some(slot) = speed.get_mut(maps.index(*cell)) {
+                *slot = if v.is_finite() { *v as f32 } else { m.unknown_speed_mps as f32 };
+            }
+        }
+        if m.maxpool_speedmap {
+            speed = crate::maps::maxpool_known(&speed, &maps.known, maps.size);
+        }
+        speed.iter_mut().for_each(|v| *v = v.clamp(0.0, m.max_velocity_mps as f32));
+        Ok(Some(speed))
     }
 
     /// α_S rule (reference §5.4) on the speedmap under the tyres now; reset during warm-up.

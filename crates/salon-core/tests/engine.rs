@@ -263,13 +263,20 @@ fn the_costmap_at_another_speed_agrees_with_the_update_at_its_own_speed() {
     let (salon, maps) = run();
     let last = maps.last().unwrap();
     let again = salon.cost_at_speed(last, last.cost_speed_mps).unwrap();
-    assert_eq!(again, last.cost, "the same speed must give the same costmap, bit for bit");
+    assert!(again == last.cost, "the same speed must give the same costmap, bit for bit");
     // Rough terrain costs more at a higher speed (the buffer holds speeds 0.5–3 m/s).
     let slow = salon.cost_at_speed(last, 0.5).unwrap();
     let fast = salon.cost_at_speed(last, 3.0).unwrap();
     let rough = at(last, 20.0, -3.0);
     assert!(fast[rough] > slow[rough], "rough cell: {} at 3 m/s vs {} at 0.5 m/s", fast[rough], slow[rough]);
     assert!(salon.cost_at_speed(last, f64::NAN).is_err());
+    // The speedmap at the update's own R_max is the update's; a larger tolerance allows more speed.
+    let r_max = salon.config().maps.r_max;
+    let same = salon.speed_at_r_max(last, r_max).unwrap().unwrap();
+    assert!(same == last.speed_mps, "the update's own R_max must give its speedmap, bit for bit");
+    let strict = salon.speed_at_r_max(last, 0.5 * r_max).unwrap().unwrap();
+    let lenient = salon.speed_at_r_max(last, 2.0 * r_max).unwrap().unwrap();
+    assert!(lenient[rough] > strict[rough], "rough cell: {} vs {}", lenient[rough], strict[rough]);
     // A frozen copy of the learned model: the buffer no longer changes while driving.
     let rows = salon.buffer().len();
     let mut cfg = salon.config().clone();

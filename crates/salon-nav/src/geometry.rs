@@ -171,11 +171,8 @@ impl HeightMap {
             syz += y * z;
         }
         let det = sxx * syy - sxy * sxy;
-        let (a, b) = if det.abs() > 1e-12 {
-            ((sxz * syy - syz * sxy) / det, (syz * sxx - sxz * sxy) / det)
-        } else {
-            (0.0, 0.0)
-        };
+        let (a, b) =
+            if det.abs() > 1e-12 { ((sxz * syy - syz * sxy) / det, (syz * sxx - sxz * sxy) / det) } else { (0.0, 0.0) };
         let residual = (pts
             .iter()
             .map(|p| {

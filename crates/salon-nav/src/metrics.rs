@@ -201,7 +201,10 @@ pub struct LapStats {
 pub enum Verdict {
     Continue,
     /// The safety driver took over: put the vehicle at this pose, stopped.
-    Intervene { position: [f64; 2], yaw: f64 },
+    Intervene {
+        position: [f64; 2],
+        yaw: f64,
+    },
 }
 
 /// Counts laps, interventions and undesirable behaviours along a course.
@@ -379,9 +382,51 @@ impl Judge {
     }
 }
 
+/// Kendall's τ-b between two rankings (ties allowed, as scipy's `kendalltau`); `None` when
+/// fewer than two items, or when either side is constant.
+pub fn kendall_tau(a: &[f64], b: &[f64]) -> Option<f64> {
+    if a.len() != b.len() || a.len() < 2 {
+        return None;
+    }
+    let (mut concordant, mut discordant, mut ties_a, mut ties_b) = (0.0, 0.0, 0.0, 0.0);
+    for i in 0..a.len() {
+        for j in i + 1..a.len() {
+            let (da, db) = (a[i] - a[j], b[i] - b[j]);
+            if da == 0.0 && db == 0.0 {
+                continue;
+            } else if da == 0.0 {
+                ties_a += 1.0;
+            } else if db == 0.0 {
+                ties_b += 1.0;
+            } else if (da > 0.0) == (db > 0.0) {
+                concordant += 1.0;
+            } else {
+                discordant += 1.0;
+            }
+        }
+    }
+    let denominator = ((concordant + discordant + ties_a) * (concordant + discordant + ties_b)) as f64;
+    if denominator <= 0.0 {
+        return None;
+    }
+    Some((concordant - discordant) / denominator.sqrt())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn kendall_tau_matches_hand_counts() {
+        // One swapped pair of six: (5 − 1) / 6.
+        assert!((kendall_tau(&[1.0, 2.0, 3.0, 4.0], &[1.0, 3.0, 2.0, 4.0]).unwrap() - 4.0 / 6.0).abs() < 1e-12);
+        assert_eq!(kendall_tau(&[1.0, 2.0, 3.0], &[3.0, 2.0, 1.0]), Some(-1.0));
+        // With a tie in b: scipy.stats.kendalltau([1, 2, 3, 4], [1, 2, 2, 3]) = 0.9128709291752769.
+        assert!(
+            (kendall_tau(&[1.0, 2.0, 3.0, 4.0], &[1.0, 2.0, 2.0, 3.0]).unwrap() - 0.9128709291752769).abs() < 1e-12
+        );
+        assert_eq!(kendall_tau(&[1.0, 1.0], &[1.0, 2.0]), None);
+    }
 
     /// A world with a lethal disc at (20, 0) and a rough strip y ∈ [−1, 1] for x ∈ [40, 60].
     struct Toy;
@@ -421,7 +466,11 @@ mod tests {
         let c = square();
         assert!((c.length_m() - 240.0).abs() < 1e-9);
         let (p, yaw) = c.pose_at(105.0);
-        assert!((p[0] - 100.0).abs() < 1e-9 && (p[1] - 5.0).abs() < 1e-9 && (yaw - std::f64::consts::FRAC_PI_2).abs() < 1e-9);
+        assert!(
+            (p[0] - 100.0).abs() < 1e-9
+                && (p[1] - 5.0).abs() < 1e-9
+                && (yaw - std::f64::consts::FRAC_PI_2).abs() < 1e-9
+        );
         let (s, d) = c.project_near([50.0, 1.0], 45.0, 5.0, 20.0);
         assert!((s - 50.0).abs() < 0.3 && (d - 1.0).abs() < 0.05, "{s} {d}");
     }
@@ -469,7 +518,8 @@ mod tests {
     #[test]
     fn laps_close_with_their_averages() {
         let course = square();
-        let mut judge = Judge::new(JudgeConfig::default(), course.clone(), [-0.5, 0.5, -0.5, 0.5], [50.0, 10.0]).unwrap();
+        let mut judge =
+            Judge::new(JudgeConfig::default(), course.clone(), [-0.5, 0.5, -0.5, 0.5], [50.0, 10.0]).unwrap();
         let mut t = 0.0;
         let mut s = 60.0;
         // Two laps along the course at 2 m/s in 0.1 s steps.

@@ -1,0 +1,133 @@
+//! `salon demo`: the README's main command. A few laps of the figure-8 with SALON learning
+//! online from an empty buffer and one click on a tree, MPPI driving on its maps, and a safety
+//! driver keeping score. At the end, a folder of pictures that tell the story:
+//!
+//! * `camera_*.png`, `costmap_*.png`, `speedmap_*.png` at 5, 10 and 60 s (adaptation);
+//! * `cost_at_*mps.png`: the final costmap at increasing speeds, and `speed_at_rmax_*.png`:
+//!   the final speedmap at increasing tolerated roughness (risk);
+//! * `path.png`: the path over the world, blue (slow) to red (fast), interventions ringed;
+//! * `laps.md`: the lap table; `summary.md`: all of it in one page.
+
+use crate::closed_loop::{self, LoopConfig, Method, Observer};
+use crate::drive_cmd::map_picture;
+use crate::pipeline::Vision;
+use anyhow::{Context, Result};
+use clap::Args;
+use salon_core::{Maps, Salon};
+use std::fmt::Write as _;
+use std::path::PathBuf;
+use std::time::Instant;
+
+#[derive(Args)]
+pub struct DemoArgs {
+    /// World preset (offroad, urban, park) or TOML file.
+    #[arg(long, default_value = "offroad")]
+    world: String,
+    /// Vehicle preset or TOML (default: the world's own: atv, wheelchair, quadruped).
+    #[arg(long)]
+    vehicle: Option<String>,
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    #[arg(long, default_value_t = 3)]
+    laps: usize,
+    /// The tolerated roughness of the speedmap.
+    #[arg(long, default_value_t = 0.3)]
+    r_max: f64,
+    #[arg(long, default_value = "demo-out")]
+    out: PathBuf,
+}
+
+const COST_COLD: [f64; 3] = [0.05, 0.05, 0.2];
+const COST_HOT: [f64; 3] = [1.0, 0.9, 0.1];
+const SPEED_SLOW: [f64; 3] = [0.8, 0.1, 0.1];
+const SPEED_FAST: [f64; 3] = [0.1, 0.8, 0.2];
+
+pub fn run(args: DemoArgs) -> Result<()> {
+    let wall = Instant::now();
+    std::fs::create_dir_all(&args.out).with_context(|| format!("cannot create {}", args.out.display()))?;
+    let config = LoopConfig {
+        vehicle: args.vehicle.clone(),
+        r_max: args.r_max,
+        ..LoopConfig::new(&args.world, args.seed, args.laps)
+    };
+    eprintln!("salon demo: fitting the prior codebook on another world (seed {}) …", config.prior_seed);
+    let vision = Vision::prior(&args.world, config.prior_seed, config.k)?;
+    let (_, vehicle, _) = crate::sim_cmd::scenario(&args.world, args.vehicle.as_deref(), args.seed)?;
+    let v_max = vehicle.max_speed_mps;
+    let laps = args.laps;
+    let mut progress = |t: f64, done: usize, stats: &[salon_nav::metrics::LapStats]| {
+        let interventions: usize = stats.iter().map(|l| l.interventions).sum();
+        eprint!(
+            "\r  lap {}/{laps} · {t:5.0} s driven · {:4.0} s wall · {interventions} interventions so far   ",
+            (done + 1).min(laps),
+            wall.elapsed().as_secs_f64()
+        );
+    };
+    let out = args.out.clone();
+    let mut risk_pictures = |engine: &Salon, maps: &Maps| -> Result<()> {
+        for f in [0.2, 0.4, 0.6, 0.8] {
+            let speed = f * v_max;
+            let cost = engine.cost_at_speed(maps, speed)?;
+            map_picture(maps, &cost, 1.0, COST_COLD, COST_HOT).save(&out.join(format!("cost_at_{speed:.1}mps.png")))?;
+        }
+        for r in [0.1, 0.2, 0.3, 0.5] {
+            if let Some(speed) = engine.speed_at_r_max(maps, r)? {
+                map_picture(maps, &speed, v_max, SPEED_SLOW, SPEED_FAST)
+                    .save(&out.join(format!("speed_at_rmax_{r:.1}.png")))?;
+            }
+        }
+        Ok(())
+    };
+    let mut observer = Observer {
+        snapshot_times_s: vec![5.0, 10.0, 60.0],
+        progress: Some(&mut progress),
+        at_end: Some(&mut risk_pictures),
+    };
+    eprintln!("salon demo: {} laps of the figure-8 in `{}`, learning from scratch", args.laps, args.world);
+    let result = closed_loop::run(&config, Method::Salon, Some(&vision), None, &mut observer)?;
+    eprintln!();
+    for s in &result.snapshots {
+        let tag = format!("{:03.0}s", s.time_s);
+        let c = &s.camera;
+        crate::picture::write_rgb_png(&args.out.join(format!("camera_{tag}.png")), c.width, c.height, &c.rgb)?;
+        map_picture(&s.maps, &s.maps.cost, 1.0, COST_COLD, COST_HOT)
+            .save(&args.out.join(format!("costmap_{tag}.png")))?;
+        map_picture(&s.maps, &s.maps.speed_mps, v_max, SPEED_SLOW, SPEED_FAST)
+            .save(&args.out.join(format!("speedmap_{tag}.png")))?;
+    }
+    let (world, _, _) = crate::sim_cmd::scenario(&args.world, args.vehicle.as_deref(), args.seed)?;
+    crate::nav_bench::path_picture(&world, &result, v_max)?.save(&args.out.join("path.png"))?;
+    let table = crate::nav_bench::table(std::slice::from_ref(&result), &[Method::Salon], args.laps, None);
+    std::fs::write(args.out.join("laps.md"), &table).context("cannot write laps.md")?;
+    let mut text = String::new();
+    let _ = writeln!(text, "# salon demo --world {} --seed {} --laps {}\n", args.world, args.seed, args.laps);
+    let _ = writeln!(
+        text,
+        "{} laps in {:.0} s of driving ({:.0} s wall), {} experience rows learned, {} safety-driver interventions.\n",
+        result.laps.len(),
+        result.sim_s,
+        wall.elapsed().as_secs_f64(),
+        result.buffer_rows,
+        result.interventions.len()
+    );
+    if !result.finished {
+        let _ = writeln!(text, "**The run stopped early: a lap took longer than {:.0} s.**\n", config.max_lap_s);
+    }
+    text.push_str(&table);
+    let _ = writeln!(text, "\n## Pictures\n");
+    for s in &result.snapshots {
+        let tag = format!("{:03.0}s", s.time_s);
+        let _ = writeln!(text, "- at {:.0} s: `camera_{tag}.png`, `costmap_{tag}.png`, `speedmap_{tag}.png`", s.time_s);
+    }
+    let _ = writeln!(
+        text,
+        "- at the end: `cost_at_*mps.png` (costmap at rising speeds), `speed_at_rmax_*.png` (speedmap at rising R_max)"
+    );
+    let _ = writeln!(
+        text,
+        "- `path.png`: the path, blue (slow) to red (fast); white rings: interventions; yellow: take-overs when stuck"
+    );
+    std::fs::write(args.out.join("summary.md"), &text).context("cannot write summary.md")?;
+    print!("{text}");
+    Ok(())
+}
