@@ -75,6 +75,8 @@ pub struct LoopConfig {
     pub r_max: f64,
     /// A lap not finished in this many seconds ends the run.
     pub max_lap_s: f64,
+    /// The run ends after this much driving in any case (s).
+    pub max_total_s: f64,
     /// Maps are rebuilt this often (s); the planner runs every `control_period_s`.
     pub map_period_s: f64,
     pub control_period_s: f64,
@@ -115,6 +117,7 @@ impl LoopConfig {
             laps,
             r_max: 0.3,
             max_lap_s: 400.0,
+            max_total_s: f64::INFINITY,
             map_period_s: 1.0,
             control_period_s: 0.1,
             vision_every_scans: 2,
@@ -404,7 +407,7 @@ pub fn run(
         if judge.laps().len() >= config.laps {
             break true;
         }
-        if t - lap_started_s > config.max_lap_s {
+        if t - lap_started_s > config.max_lap_s || t >= config.max_total_s {
             break false;
         }
         let events = sim.advance(&command);

@@ -33,6 +33,9 @@ pub struct DemoArgs {
     /// The tolerated roughness of the speedmap.
     #[arg(long, default_value_t = 0.3)]
     r_max: f64,
+    /// Stop after this much driving (s), laps done or not: for a quick look.
+    #[arg(long)]
+    max_seconds: Option<f64>,
     #[arg(long, default_value = "demo-out")]
     out: PathBuf,
 }
@@ -48,6 +51,7 @@ pub fn run(args: DemoArgs) -> Result<()> {
     let config = LoopConfig {
         vehicle: args.vehicle.clone(),
         r_max: args.r_max,
+        max_total_s: args.max_seconds.unwrap_or(f64::INFINITY),
         ..LoopConfig::new(&args.world, args.seed, args.laps)
     };
     eprintln!("salon demo: fitting the prior codebook on another world (seed {}) …", config.prior_seed);
@@ -111,7 +115,12 @@ pub fn run(args: DemoArgs) -> Result<()> {
         result.interventions.len()
     );
     if !result.finished {
-        let _ = writeln!(text, "**The run stopped early: a lap took longer than {:.0} s.**\n", config.max_lap_s);
+        let why = if result.sim_s >= config.max_total_s {
+            format!("--max-seconds {}", config.max_total_s)
+        } else {
+            format!("a lap took longer than {:.0} s", config.max_lap_s)
+        };
+        let _ = writeln!(text, "**The run stopped before its last lap: {why}.**\n");
     }
     text.push_str(&table);
     let _ = writeln!(text, "\n## Pictures\n");
