@@ -54,9 +54,12 @@ enum BenchWhat {
         offline_worlds: usize,
         #[arg(long, default_value_t = 150.0)]
         offline_seconds: f64,
-        /// The tolerated roughness of the speedmaps.
-        #[arg(long, default_value_t = 0.3)]
-        r_max: f64,
+        /// The tolerated roughness of the speedmaps (default: the closed-loop settings', 0.3).
+        #[arg(long)]
+        r_max: Option<f64>,
+        /// Closed-loop settings as TOML (`salon config --nav` prints the defaults).
+        #[arg(long)]
+        nav_config: Option<std::path::PathBuf>,
         #[arg(long, default_value = "bench-nav")]
         out: std::path::PathBuf,
     },
@@ -103,7 +106,18 @@ pub fn run(args: BenchArgs) -> Result<()> {
             print!("{}", crate::bench_learning::bench_adapt(&world, &seeds, seconds, tau, hold)?);
             Ok(())
         }
-        BenchWhat::Nav { world, vehicle, seeds, laps, methods, offline_worlds, offline_seconds, r_max, out } => {
+        BenchWhat::Nav {
+            world,
+            vehicle,
+            seeds,
+            laps,
+            methods,
+            offline_worlds,
+            offline_seconds,
+            r_max,
+            nav_config,
+            out,
+        } => {
             let text = crate::nav_bench::run(crate::nav_bench::NavBenchArgs {
                 world: &world,
                 vehicle: vehicle.as_deref(),
@@ -113,6 +127,7 @@ pub fn run(args: BenchArgs) -> Result<()> {
                 offline_worlds,
                 offline_seconds,
                 r_max,
+                nav_config: nav_config.as_deref(),
                 out: &out,
             })?;
             print!("{text}");

@@ -26,6 +26,7 @@ use salon_sim::sim::{SensorEvent, Simulator};
 use salon_sim::vehicle::{Command, VehicleConfig, VehicleKind, VehicleState};
 use salon_sim::world::World;
 use salon_vision::camera::Pinhole;
+use serde::{Deserialize, Serialize};
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Method {
@@ -64,18 +65,26 @@ impl Method {
     }
 }
 
-/// Settings of one closed-loop run. Every constant of the loop is here.
-#[derive(Debug, Clone)]
+/// Settings of one closed-loop run. Every constant of the loop is here; all but the run's
+/// identity (world, vehicle, seed, laps, time limit) can be set from a TOML file
+/// (`salon demo --nav-config FILE`; `salon config --nav` prints the defaults).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
 pub struct LoopConfig {
+    #[serde(skip)]
     pub world: String,
+    #[serde(skip)]
     pub vehicle: Option<String>,
+    #[serde(skip)]
     pub seed: u64,
+    #[serde(skip)]
     pub laps: usize,
     /// The tolerated roughness for the speedmaps (and the oracle's speed limits).
     pub r_max: f64,
     /// A lap not finished in this many seconds ends the run.
     pub max_lap_s: f64,
     /// The run ends after this much driving in any case (s).
+    #[serde(skip)]
     pub max_total_s: f64,
     /// Maps are rebuilt this often (s); the planner runs every `control_period_s`.
     pub map_period_s: f64,
@@ -108,7 +117,44 @@ pub struct LoopConfig {
     pub prior_seed: u64,
 }
 
+impl Default for LoopConfig {
+    fn default() -> Self {
+        LoopConfig::new("offroad", 0, 5)
+    }
+}
+
 impl LoopConfig {
+    /// Reads the tunable part from TOML; an unknown key is refused with its name and line.
+    pub fn parse_toml(text: &str, origin: &str) -> Result<LoopConfig> {
+        let config: LoopConfig = toml::from_str(text).map_err(|e| anyhow::anyhow!("{origin}: {e}"))?;
+        config.mppi.validate().with_context(|| origin.to_string())?;
+        config.judge.validate().with_context(|| origin.to_string())?;
+        config.geometry.validate().with_context(|| origin.to_string())?;
+        anyhow::ensure!(config.r_max > 0.0, "{origin}: r_max must be positive");
+        anyhow::ensure!(
+            config.map_period_s > 0.0 && config.control_period_s > 0.0,
+            "{origin}: periods must be positive"
+        );
+        anyhow::ensure!(config.k >= 2, "{origin}: k must be at least 2");
+        Ok(config)
+    }
+
+    /// The defaults, or the file's settings.
+    pub fn load(path: Option<&std::path::Path>) -> Result<LoopConfig> {
+        match path {
+            None => Ok(LoopConfig::default()),
+            Some(p) => {
+                let text = std::fs::read_to_string(p).with_context(|| format!("cannot read {}", p.display()))?;
+                LoopConfig::parse_toml(&text, &p.display().to_string())
+            }
+        }
+    }
+
+    /// This configuration for another run.
+    pub fn for_run(&self, world: &str, vehicle: Option<&str>, seed: u64, laps: usize) -> LoopConfig {
+        LoopConfig { world: world.to_string(), vehicle: vehicle.map(str::to_string), seed, laps, ..self.clone() }
+    }
+
     pub fn new(world: &str, seed: u64, laps: usize) -> LoopConfig {
         LoopConfig {
             world: world.to_string(),
@@ -140,7 +186,8 @@ impl LoopConfig {
 
 /// The stand-in for a semantic segmentation network (GANav): the true class of what the camera
 /// sees, wrong on whole blobs at a fixed rate, mapped through hand-tuned tables.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
 pub struct SemanticConfig {
     /// Fraction of blobs given a wrong class.
     pub confusion_rate: f64,
@@ -751,4 +798,50 @@ pub fn check_inputs(methods: &[Method], vision: Option<&Vision>, offline: Option
         }
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_loop_settings_round_trip_through_toml_and_refuse_unknown_keys() {
+        let text = toml::to_string(&LoopConfig::default()).unwrap();
+        let back = LoopConfig::parse_toml(&text, "defaults").unwrap();
+        assert_eq!(toml::to_string(&back).unwrap(), text);
+        let e = LoopConfig::parse_toml("r_max = 0.2\n[mppi]\nsampels = 10\n", "nav.toml").unwrap_err().to_string();
+        assert!(e.contains("sampels") && e.contains("line 3"), "{e}");
+        let e = format!("{:#}", LoopConfig::parse_toml("[mppi]\nsamples = 1\n", "nav.toml").unwrap_err());
+        assert!(e.contains("mppi.samples"), "{e}");
+        let c = LoopConfig::parse_toml("r_max = 0.2\n[judge]\nroughness_threshold = 0.4\n", "nav.toml").unwrap();
+        assert_eq!((c.r_max, c.judge.roughness_threshold, c.mppi.samples), (0.2, 0.4, 1024));
+    }
+
+    #[test]
+    fn confusions_stay_on_the_ground_and_come_in_blobs() {
+        let world = salon_sim::world::WorldConfig::offroad();
+        let config = LoopConfig::default();
+        let tree = world.class_index("tree").unwrap();
+        let blob = config.semantic.blob_m;
+        let (mut confused, mut missed, mut total) = (0, 0, 0);
+        for bx in 0..100 {
+            for by in 0..100 {
+                let centre = [(bx as f64 + 0.5) * blob, (by as f64 + 0.5) * blob, 0.0];
+                let c = confused_class(0, &world.classes, centre, &config);
+                assert!(!world.classes[c].lethal, "ground was taken for an obstacle");
+                // Anywhere inside the blob, the same answer.
+                let inside = [centre[0] + 0.3 * blob, centre[1] - 0.4 * blob, 0.0];
+                assert_eq!(c, confused_class(0, &world.classes, inside, &config));
+                confused += (c != 0) as usize;
+                // An obstacle is either seen or missed for ground, never turned into another obstacle.
+                let t = confused_class(tree, &world.classes, centre, &config);
+                assert!(t == tree || !world.classes[t].lethal);
+                missed += (t != tree) as usize;
+                total += 1;
+            }
+        }
+        for rate in [confused as f64 / total as f64, missed as f64 / total as f64] {
+            assert!((rate - config.semantic.confusion_rate).abs() < 0.02, "confusion rate {rate}");
+        }
+    }
 }

@@ -30,9 +30,12 @@ pub struct DemoArgs {
     seed: u64,
     #[arg(long, default_value_t = 3)]
     laps: usize,
-    /// The tolerated roughness of the speedmap.
-    #[arg(long, default_value_t = 0.3)]
-    r_max: f64,
+    /// The tolerated roughness of the speedmap (default: the closed-loop settings', 0.3).
+    #[arg(long)]
+    r_max: Option<f64>,
+    /// Closed-loop settings (MPPI, judge, map rates, …) as TOML; `salon config --nav` prints the defaults.
+    #[arg(long)]
+    nav_config: Option<PathBuf>,
     /// Stop after this much driving (s), laps done or not: for a quick look.
     #[arg(long)]
     max_seconds: Option<f64>,
@@ -48,12 +51,16 @@ const SPEED_FAST: [f64; 3] = [0.1, 0.8, 0.2];
 pub fn run(args: DemoArgs) -> Result<()> {
     let wall = Instant::now();
     std::fs::create_dir_all(&args.out).with_context(|| format!("cannot create {}", args.out.display()))?;
-    let config = LoopConfig {
-        vehicle: args.vehicle.clone(),
-        r_max: args.r_max,
-        max_total_s: args.max_seconds.unwrap_or(f64::INFINITY),
-        ..LoopConfig::new(&args.world, args.seed, args.laps)
-    };
+    let mut config = LoopConfig::load(args.nav_config.as_deref())?.for_run(
+        &args.world,
+        args.vehicle.as_deref(),
+        args.seed,
+        args.laps,
+    );
+    config.max_total_s = args.max_seconds.unwrap_or(f64::INFINITY);
+    if let Some(r) = args.r_max {
+        config.r_max = r;
+    }
     eprintln!("salon demo: fitting the prior codebook on another world (seed {}) …", config.prior_seed);
     let vision = Vision::prior(&args.world, config.prior_seed, config.k)?;
     let (_, vehicle, _) = crate::sim_cmd::scenario(&args.world, args.vehicle.as_deref(), args.seed)?;

@@ -49,7 +49,15 @@ enum Command {
     /// Measured performance (Markdown tables).
     Bench(bench_cmd::BenchArgs),
     /// Print the full default configuration as TOML (every constant, with its default).
-    Config,
+    Config(ConfigArgs),
+}
+
+#[derive(clap::Args)]
+struct ConfigArgs {
+    /// The closed loop's settings (`salon demo --nav-config`, `salon bench nav --nav-config`) instead
+    /// of the engine's.
+    #[arg(long)]
+    nav: bool,
 }
 
 fn main() -> ExitCode {
@@ -62,7 +70,10 @@ fn main() -> ExitCode {
         Command::Drive(args) => drive_cmd::run(args),
         Command::Codebook(args) => vision_cmd::run_codebook(args),
         Command::Label(args) => vision_cmd::run_label(args),
-        Command::Config => config_file::default_toml().map(|text| print!("{text}")),
+        Command::Config(args) if args.nav => {
+            toml::to_string(&closed_loop::LoopConfig::default()).map(|text| print!("{text}")).map_err(Into::into)
+        }
+        Command::Config(_) => config_file::default_toml().map(|text| print!("{text}")),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

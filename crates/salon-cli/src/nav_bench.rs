@@ -18,7 +18,8 @@ pub struct NavBenchArgs<'a> {
     pub methods: Vec<Method>,
     pub offline_worlds: usize,
     pub offline_seconds: f64,
-    pub r_max: f64,
+    pub r_max: Option<f64>,
+    pub nav_config: Option<&'a Path>,
     pub out: &'a Path,
 }
 
@@ -35,11 +36,10 @@ pub fn parse_seeds(text: &str) -> Result<Vec<u64>> {
 pub fn run(args: NavBenchArgs) -> Result<String> {
     std::fs::create_dir_all(args.out).with_context(|| format!("cannot create {}", args.out.display()))?;
     let needs_vision = args.methods.iter().any(|m| matches!(m, Method::Salon | Method::Offline));
-    let base = LoopConfig {
-        vehicle: args.vehicle.map(str::to_string),
-        r_max: args.r_max,
-        ..LoopConfig::new(args.world, 0, args.laps)
-    };
+    let mut base = LoopConfig::load(args.nav_config)?.for_run(args.world, args.vehicle, 0, args.laps);
+    if let Some(r) = args.r_max {
+        base.r_max = r;
+    }
     let vision = if needs_vision { Some(Vision::prior(args.world, base.prior_seed, base.k)?) } else { None };
     let offline: Option<OfflineModel> = if args.methods.contains(&Method::Offline) {
         let t = Instant::now();
@@ -100,7 +100,7 @@ pub fn run(args: NavBenchArgs) -> Result<String> {
         args.world,
         seeds.join(","),
         args.laps,
-        args.r_max
+        base.r_max
     );
     if let Some(o) = &offline {
         let _ = writeln!(
