@@ -5,7 +5,7 @@
 //! run side by side.
 
 use anyhow::Result;
-use salon_nav::motion::{MotionKind, MotionModel, PlannerState};
+use salon_nav::motion::{MotionModel, PlannerState};
 use salon_nav::mppi::{Mppi, MppiConfig};
 use salon_nav::nav_map::{CellValue, NavMap};
 use std::time::Instant;
@@ -33,19 +33,9 @@ pub fn synthetic_map() -> Result<NavMap> {
     Ok(map)
 }
 
+/// The ATV's planner model, without reverse (the numpy twin clamps speed to [0, top speed]).
 pub fn atv_model() -> MotionModel {
-    MotionModel {
-        kind: MotionKind::Ackermann,
-        wheelbase_m: 2.0,
-        max_steer_rad: 0.5,
-        max_yaw_rate_rps: 1.5,
-        max_speed_mps: 10.0,
-        max_reverse_mps: 0.0,
-        max_lateral_mps: 0.0,
-        max_accel_mps2: 3.0,
-        speed_lag_s: 0.5,
-        steer_lag_s: 0.2,
-    }
+    MotionModel { max_reverse_mps: 0.0, ..crate::closed_loop::motion_model(&salon_sim::vehicle::VehicleConfig::atv()) }
 }
 
 /// Median and minimum wall time (ms) of `iterations` planning iterations after 3 warm-up ones.

@@ -696,12 +696,7 @@ fn build_map(
             let high = engine.cost_at_speed(&update.maps, cost_speeds[1])?;
             let maps = update.maps;
             let m = &engine.config().maps;
-            let unknown = CellValue {
-                cost_low: m.unknown_cost as f32,
-                cost_high: m.unknown_cost as f32,
-                speed_limit_mps: m.unknown_speed_mps as f32,
-                lethal: false,
-            };
+            let unknown = CellValue::flat(m.unknown_cost, m.unknown_speed_mps);
             let mut nav = NavMap::new(maps.size, maps.resolution_m, maps.origin_m, cost_speeds, unknown, unknown)?;
             for j in 0..maps.size[1] {
                 for i in 0..maps.size[0] {
@@ -727,12 +722,7 @@ fn build_map(
             labels.move_to([sim.state.x, sim.state.y])?;
             let layer = labels.layer_index("class").context("semantic layer")?;
             let s = &config.semantic;
-            let unknown = CellValue {
-                cost_low: s.default_cost as f32,
-                cost_high: s.default_cost as f32,
-                speed_limit_mps: s.default_speed_mps as f32,
-                lethal: false,
-            };
+            let unknown = CellValue::flat(s.default_cost, s.default_speed_mps);
             let size = labels.size();
             let mut nav = NavMap::new(size, labels.resolution_m(), labels.origin_m(), cost_speeds, unknown, unknown)?;
             for j in 0..size[1] {
@@ -747,15 +737,7 @@ fn build_map(
                         .iter()
                         .find(|(n, _, _)| *n == class.name)
                         .map_or((s.default_cost, s.default_speed_mps), |(_, c, v)| (*c, *v));
-                    nav.set(
-                        [i, j],
-                        CellValue {
-                            cost_low: cost as f32,
-                            cost_high: cost as f32,
-                            speed_limit_mps: speed as f32,
-                            lethal: class.lethal,
-                        },
-                    )?;
+                    nav.set([i, j], CellValue { lethal: class.lethal, ..CellValue::flat(cost, speed) })?;
                 }
             }
             Ok((nav, None))
@@ -764,7 +746,7 @@ fn build_map(
             let res = 0.5;
             let size = [100usize, 100usize];
             let origin = [((sim.state.x - 25.0) / res).floor() * res, ((sim.state.y - 25.0) / res).floor() * res];
-            let free = CellValue { cost_low: 0.0, cost_high: 0.0, speed_limit_mps: 1.0, lethal: false };
+            let free = CellValue::flat(0.0, 1.0);
             let mut nav = NavMap::new(size, res, origin, cost_speeds, free, free)?;
             for j in 0..size[1] {
                 for i in 0..size[0] {

@@ -194,35 +194,20 @@ impl HeightMap {
     pub fn cell_value(&self, cell: [usize; 2]) -> CellValue {
         let c = &self.config;
         let Some([slope, step, residual]) = self.features(cell) else {
-            return CellValue {
-                cost_low: c.unknown_cost as f32,
-                cost_high: c.unknown_cost as f32,
-                speed_limit_mps: c.unknown_speed_mps as f32,
-                lethal: false,
-            };
+            return CellValue::flat(c.unknown_cost, c.unknown_speed_mps);
         };
         let cost = (c.slope_weight * slope / c.slope_scale_rad
             + c.step_weight * step / c.step_scale_m
             + c.residual_weight * residual / c.residual_scale_m)
             .clamp(0.0, 1.0);
         let speed = (c.max_speed_mps * (1.0 - (residual / c.residual_scale_m).min(1.0))).max(c.min_speed_mps);
-        CellValue {
-            cost_low: cost as f32,
-            cost_high: cost as f32,
-            speed_limit_mps: speed as f32,
-            lethal: step > c.lethal_step_m || slope > c.lethal_slope_rad,
-        }
+        CellValue { lethal: step > c.lethal_step_m || slope > c.lethal_slope_rad, ..CellValue::flat(cost, speed) }
     }
 
     /// The whole map for the planner (the same cost at every speed).
     pub fn nav_map(&self, cost_speeds_mps: [f64; 2]) -> Result<NavMap> {
         let c = &self.config;
-        let unknown = CellValue {
-            cost_low: c.unknown_cost as f32,
-            cost_high: c.unknown_cost as f32,
-            speed_limit_mps: c.unknown_speed_mps as f32,
-            lethal: false,
-        };
+        let unknown = CellValue::flat(c.unknown_cost, c.unknown_speed_mps);
         let size = self.grid.size();
         let mut map =
             NavMap::new(size, self.grid.resolution_m(), self.grid.origin_m(), cost_speeds_mps, unknown, unknown)?;

@@ -17,6 +17,16 @@ pub struct CellValue {
 }
 
 impl CellValue {
+    /// A non-lethal cell with the same cost at every speed.
+    pub fn flat(cost: f64, speed_limit_mps: f64) -> CellValue {
+        CellValue {
+            cost_low: cost as f32,
+            cost_high: cost as f32,
+            speed_limit_mps: speed_limit_mps as f32,
+            lethal: false,
+        }
+    }
+
     fn packed(&self) -> [f32; 4] {
         [self.cost_low, self.cost_high, self.speed_limit_mps, if self.lethal { 1.0 } else { 0.0 }]
     }

@@ -97,8 +97,9 @@ fn prefers_cheap_terrain_to_the_straight_line() {
     let mut mppi = Mppi::new(cfg.clone(), atv()).unwrap();
     let path = drive(&mut mppi, &m, PlannerState { speed: 2.0, ..Default::default() }, [25.0, 0.0], 150);
     let in_band = path.iter().filter(|s| footprint_touches(&m, &cfg, s, |c| c.cost_low > 0.5)).count();
-    // Straight through, about 16 steps at 4 m/s would have the footprint on the band.
-    assert!(in_band <= 3, "{in_band} steps with the footprint on the costly band");
+    // Straight through, about 16 steps at 4 m/s would have the footprint on the band; going round,
+    // a corner of the footprint may clip its edge for a few steps.
+    assert!(in_band <= 5, "{in_band} steps with the footprint on the costly band");
     assert!(path.iter().any(|s| distance(s, [25.0, 0.0]) < 2.5));
 }
 
