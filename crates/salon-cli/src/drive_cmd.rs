@@ -4,7 +4,7 @@
 //! roughness → experience buffer → GPs → costmap and speedmap. One click-label
 //! on a tree. At the end the learned costs are compared with the ground truth.
 //!
-//! The closed loop (MPPI driving on the maps) and `salon demo` build on this.
+//! The closed loop (MPPI driving on the maps, `salon demo`) is in `closed_loop.rs`.
 
 use crate::picture::Canvas;
 use anyhow::{Context, Result};
