@@ -800,6 +800,19 @@ mod tests {
     }
 
     #[test]
+    fn docs_configuration_shows_the_current_loop_defaults() {
+        let doc = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../../docs/configuration.md")).unwrap();
+        let start = doc.find("```toml nav\n").expect("the closed-loop block") + 12;
+        let end = start + doc[start..].find("```").unwrap();
+        let parsed = LoopConfig::parse_toml(&doc[start..end], "docs/configuration.md").unwrap();
+        assert_eq!(
+            toml::to_string(&parsed).unwrap(),
+            toml::to_string(&LoopConfig::default()).unwrap(),
+            "regenerate with `salon config --nav`"
+        );
+    }
+
+    #[test]
     fn confusions_stay_on_the_ground_and_come_in_blobs() {
         let world = salon_sim::world::WorldConfig::offroad();
         let config = LoopConfig::default();
