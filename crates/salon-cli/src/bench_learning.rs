@@ -36,7 +36,7 @@ pub fn bench_buffer(seconds: f64, capacity: usize) -> Result<String> {
     );
     for s in &scenarios {
         let vision = Vision::prior(s.world, 1000, 8)?;
-        let (_, vehicle, _) = crate::sim_cmd::scenario(s.world, None, s.seed)?;
+        let vehicle = crate::sim_cmd::vehicle_config(s.world, None)?;
         let mut salon = Salon::new(learning_config(&vehicle, vision.residual_max, 0.3), vision.k())?;
         let mut offered: Vec<(Vec<f32>, f64, f64)> = vec![];
         let speed = |t: f64| (s.speed)(t, seconds);
@@ -96,10 +96,10 @@ pub fn bench_adapt(world: &str, seeds: &[u64], seconds: f64, tau: f64, hold_s: f
     ));
     let mut held_times = vec![];
     for &seed in seeds {
-        let (_, vehicle, _) = crate::sim_cmd::scenario(world, None, seed)?;
+        let vehicle = crate::sim_cmd::vehicle_config(world, None)?;
         let mut salon = Salon::new(learning_config(&vehicle, vision.residual_max, 0.3), vision.k())?;
         let mut series: Vec<(f64, Option<f64>, usize)> = vec![];
-        let mut truth_cache: Option<(salon_sim::world::World, salon_sim::vehicle::VehicleConfig)> = None;
+        let mut truth: Option<SimTruth> = None;
         let drive = OpenLoopDrive {
             world,
             vehicle: None,
@@ -111,8 +111,8 @@ pub fn bench_adapt(world: &str, seeds: &[u64], seconds: f64, tau: f64, hold_s: f
             click_tree: true,
         };
         open_loop_drive(&drive, &vision, &mut salon, &mut |t, update, sim| {
-            let (world, vehicle) = truth_cache.get_or_insert_with(|| (sim.world.clone(), sim.vehicle.clone()));
-            let truth = SimTruth::new(world, vehicle);
+            // Tabulated once: the world does not change during the drive.
+            let truth = truth.get_or_insert_with(|| SimTruth::new(&sim.world, &sim.vehicle));
             let classes = &sim.world.config.classes;
             let maps = &update.maps;
             let mut sum = vec![0.0; classes.len()];

@@ -227,16 +227,16 @@ impl Default for SemanticConfig {
 }
 
 /// The simulator's ground truth for the judge and the oracle: true roughness per class,
-/// tabulated over speed, with the same roughness signal the vehicle measures.
-pub struct SimTruth<'a> {
-    world: &'a World,
+/// tabulated over speed, with the same roughness signal the vehicle measures. It holds no
+/// reference to the world, so it is built once per world; [`SimTruth::on`] pairs it with one.
+pub struct SimTruth {
     speed_step: f64,
     /// `[class][speed index]`.
     table: Vec<Vec<f64>>,
 }
 
-impl<'a> SimTruth<'a> {
-    pub fn new(world: &'a World, vehicle: &VehicleConfig) -> SimTruth<'a> {
+impl SimTruth {
+    pub fn new(world: &World, vehicle: &VehicleConfig) -> SimTruth {
         let roughness = sim_roughness();
         let speed_step = vehicle.max_speed_mps / 40.0;
         let table = (0..world.config.classes.len())
@@ -246,7 +246,12 @@ impl<'a> SimTruth<'a> {
                     .collect()
             })
             .collect();
-        SimTruth { world, speed_step, table }
+        SimTruth { speed_step, table }
+    }
+
+    /// The truth about `world` (the one the table was built from), for the judge.
+    pub fn on<'a>(&'a self, world: &'a World) -> WorldTruth<'a> {
+        WorldTruth { truth: self, world }
     }
 
     pub fn class_roughness(&self, class: usize, speed_mps: f64) -> f64 {
@@ -272,12 +277,18 @@ impl<'a> SimTruth<'a> {
     }
 }
 
-impl GroundTruth for SimTruth<'_> {
+/// [`SimTruth`] with its world: what the judge asks of a point.
+pub struct WorldTruth<'a> {
+    truth: &'a SimTruth,
+    world: &'a World,
+}
+
+impl GroundTruth for WorldTruth<'_> {
     fn is_lethal(&self, x: f64, y: f64) -> bool {
         self.world.is_lethal_at(x, y)
     }
     fn roughness(&self, x: f64, y: f64, speed_mps: f64) -> f64 {
-        self.class_roughness(self.world.class_at(x, y), speed_mps)
+        self.truth.class_roughness(self.world.class_at(x, y), speed_mps)
     }
 }
 
@@ -310,7 +321,7 @@ pub struct OfflineModel {
 /// Drives `worlds` other worlds (seeds 2000, 2001, …) open loop at speeds from 30 % to 80 % of
 /// the top speed, learning as SALON does; returns the buffer at the end.
 pub fn train_offline(config: &LoopConfig, vision: &Vision, worlds: usize, seconds_each: f64) -> Result<OfflineModel> {
-    let (_, vehicle, _) = crate::sim_cmd::scenario(&config.world, config.vehicle.as_deref(), 0)?;
+    let vehicle = crate::sim_cmd::vehicle_config(&config.world, config.vehicle.as_deref())?;
     let mut salon =
         Salon::new(crate::pipeline::learning_config(&vehicle, vision.residual_max, config.r_max), vision.k())?;
     for w in 0..worlds {
@@ -389,8 +400,7 @@ pub fn run(
     let course_points =
         salon_sim::course::figure_eight([world.config.size_m / 2.0; 2], world.config.course_radius_m, 1.0);
     let mut sim = Simulator::new(world, vehicle, sensors, start, config.seed)?;
-    let truth_world = sim.world.clone();
-    let truth = SimTruth::new(&truth_world, &sim.vehicle);
+    let truth = SimTruth::new(&sim.world, &sim.vehicle);
     let v_max = sim.vehicle.max_speed_mps;
     let cost_speeds = [config.cost_speed_fractions[0] * v_max, config.cost_speed_fractions[1] * v_max];
     let footprint = sim.vehicle.footprint_m;
@@ -401,7 +411,7 @@ pub fn run(
         0.5 * gap(nx, footprint[0], footprint[1]).hypot(gap(ny, footprint[2], footprint[3])) + config.inflation_margin_m
     };
     let mut judge = Judge::new(config.judge.clone(), Course::new(course_points)?, footprint, [start.x, start.y])?;
-    let map_cells = 100usize;
+    let (res, map_cells) = (crate::pipeline::SIM_MAP.resolution_m, crate::pipeline::SIM_MAP.cells_per_side()?);
     let mut maker = match method {
         Method::Salon | Method::Offline => {
             let vision = vision.context("the learned methods need the vision pipeline")?;
@@ -423,9 +433,9 @@ pub fn run(
             let camera = crate::sim_cmd::vision_pinhole(&sim.sensors.camera.intrinsics());
             MapMaker::Learned { engine, vision, camera, scans: 0 }
         }
-        Method::Geometry => MapMaker::Geometry { height: HeightMap::new(0.5, map_cells, config.geometry.clone())? },
+        Method::Geometry => MapMaker::Geometry { height: HeightMap::new(res, map_cells, config.geometry.clone())? },
         Method::Semantic => {
-            let mut labels = GridMap::new(0.5, map_cells, map_cells, [start.x, start.y])?;
+            let mut labels = GridMap::new(res, map_cells, map_cells, [start.x, start.y])?;
             labels.add_layer("class", -1.0);
             MapMaker::Semantic { labels }
         }
@@ -445,7 +455,6 @@ pub fn run(
     let mut pending_snapshots: Vec<f64> = observer.snapshot_times_s.clone();
     let mut progress_mark: Option<(f64, f64)> = None;
     let mut interventions = vec![];
-    let mut last_plan = None;
     let mut step: u64 = 0;
     let mut lap_started_s = 0.0;
     let mut last_maps: Option<Maps> = None;
@@ -503,7 +512,7 @@ pub fn run(
         path.push([s.x, s.y, s.vx.hypot(s.vy)]);
         let laps_before = judge.laps().len();
         let speed = s.vx.signum() * s.vx.hypot(s.vy);
-        let mut verdict = judge.step(&truth, t, [s.x, s.y], s.yaw, speed, s.yaw_rate);
+        let mut verdict = judge.step(&truth.on(&sim.world), t, [s.x, s.y], s.yaw, speed, s.yaw_rate);
         let mut stuck = false;
         if judge.laps().len() > laps_before {
             lap_started_s = t;
@@ -513,52 +522,13 @@ pub fn run(
         if judge.progress_m() - progress_then >= config.stuck_progress_m {
             progress_mark = Some((t, judge.progress_m()));
         } else if t - since > config.stuck_s && verdict == Verdict::Continue {
-            verdict = judge.take_over(&truth);
+            verdict = judge.take_over(&truth.on(&sim.world));
             stuck = true;
         }
         if verdict != Verdict::Continue {
             progress_mark = None;
         }
         if let Verdict::Intervene { position, yaw } = verdict {
-            if std::env::var_os("SALON_DEBUG").is_some() {
-                let target = judge.target((config.lookahead_s * v_max).max(config.min_lookahead_m));
-                let here = nav_map.as_ref().map(|m| m.value_at(s.x, s.y));
-                if let Some(m) = nav_map.as_ref() {
-                    let mut rows = vec![];
-                    for dy in (-12..=12).rev() {
-                        let mut row = String::new();
-                        for dx in -12..=24 {
-                            let v = m.value_at(s.x + dx as f64, s.y + dy as f64);
-                            row.push(if v.lethal {
-                                '#'
-                            } else if v.speed_limit_mps < 2.0 {
-                                's'
-                            } else if v.cost_low > 0.1 {
-                                ':'
-                            } else {
-                                '.'
-                            });
-                        }
-                        rows.push(row);
-                    }
-                    eprintln!("{}", rows.join("\n"));
-                    eprintln!("last plan {last_plan:?}");
-                }
-                let near: Vec<String> = sim
-                    .world
-                    .objects
-                    .iter()
-                    .filter(|o| (o.centre_m[0] - s.x).hypot(o.centre_m[1] - s.y) < 10.0)
-                    .map(|o| {
-                        format!(
-                            "{}@({:.1},{:.1})",
-                            sim.world.config.classes[o.class].name, o.centre_m[0], o.centre_m[1]
-                        )
-                    })
-                    .collect();
-                eprintln!("objects near: {near:?}");
-                eprintln!("t {t:.1} intervene stuck={stuck} at ({:.1},{:.1}) yaw {:.2} v {:.2} target {target:?} cell {here:?} class {}", s.x, s.y, s.yaw, s.vx, sim.world.config.classes[sim.world.class_at(s.x, s.y)].name);
-            }
             interventions.push(([s.x, s.y], stuck));
             sim.state = VehicleState::at(position[0], position[1], yaw);
             mppi.reset(0.0);
@@ -577,7 +547,6 @@ pub fn run(
         };
         let map = nav_map.as_ref().context("no map yet")?;
         let plan = mppi.plan(&state, map, target);
-        last_plan = Some(plan.clone());
         command = Command {
             speed_mps: plan.control[0] as f64,
             steer: plan.control[1] as f64,
@@ -743,9 +712,11 @@ fn build_map(
             Ok((nav, None))
         }
         MapMaker::Oracle => {
-            let res = 0.5;
-            let size = [100usize, 100usize];
-            let origin = [((sim.state.x - 25.0) / res).floor() * res, ((sim.state.y - 25.0) / res).floor() * res];
+            let map = crate::pipeline::SIM_MAP;
+            let (res, half) = (map.resolution_m, 0.5 * map.length_m);
+            let cells = map.cells_per_side()?;
+            let size = [cells, cells];
+            let origin = [((sim.state.x - half) / res).floor() * res, ((sim.state.y - half) / res).floor() * res];
             let free = CellValue::flat(0.0, 1.0);
             let mut nav = NavMap::new(size, res, origin, cost_speeds, free, free)?;
             for j in 0..size[1] {

@@ -63,7 +63,7 @@ pub fn run(args: DemoArgs) -> Result<()> {
     }
     eprintln!("salon demo: fitting the prior codebook on another world (seed {}) …", config.prior_seed);
     let vision = Vision::prior(&args.world, config.prior_seed, config.k)?;
-    let (_, vehicle, _) = crate::sim_cmd::scenario(&args.world, args.vehicle.as_deref(), args.seed)?;
+    let vehicle = crate::sim_cmd::vehicle_config(&args.world, args.vehicle.as_deref())?;
     let v_max = vehicle.max_speed_mps;
     let laps = args.laps;
     let mut progress = |t: f64, done: usize, stats: &[salon_nav::metrics::LapStats]| {

@@ -35,7 +35,7 @@ pub struct DriveArgs {
     out: PathBuf,
 }
 
-pub fn colour(t: f64, cold: [f64; 3], hot: [f64; 3]) -> [u8; 3] {
+fn colour(t: f64, cold: [f64; 3], hot: [f64; 3]) -> [u8; 3] {
     let t = t.clamp(0.0, 1.0);
     std::array::from_fn(|k| (255.0 * (cold[k] + (hot[k] - cold[k]) * t)) as u8)
 }
@@ -80,7 +80,7 @@ pub fn drive(
     out: Option<&Path>,
 ) -> Result<DriveReport> {
     let vision = crate::pipeline::Vision::prior(world_name, seed.wrapping_add(1000), k)?;
-    let (_, vehicle, _) = crate::sim_cmd::scenario(world_name, None, seed)?;
+    let vehicle = crate::sim_cmd::vehicle_config(world_name, None)?;
     let fraction = speed.map_or(0.4, |s| s / vehicle.max_speed_mps);
     let config = crate::pipeline::learning_config(&vehicle, vision.residual_max, 0.3);
     let mut salon = Salon::new(config, k)?;

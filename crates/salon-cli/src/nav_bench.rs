@@ -60,6 +60,8 @@ pub fn run(args: NavBenchArgs) -> Result<String> {
     let mut results: Vec<RunResult> = vec![];
     let mut csv = String::from("seed,method,lap,interventions,undesirable,mean_speed_mps,mean_roughness,duration_s\n");
     for &seed in &args.seeds {
+        // For the path pictures: the same world every method of this seed drives in.
+        let (world, vehicle, _) = crate::sim_cmd::scenario(args.world, args.vehicle, seed)?;
         for &method in &args.methods {
             let t = Instant::now();
             let config = LoopConfig { seed, ..base.clone() };
@@ -85,13 +87,13 @@ pub fn run(args: NavBenchArgs) -> Result<String> {
                     lap.duration_s
                 );
             }
-            let (world, vehicle, _) = crate::sim_cmd::scenario(args.world, args.vehicle, seed)?;
+            // Written after every run, so an interrupted benchmark keeps what it measured.
+            std::fs::write(args.out.join("laps.csv"), &csv).context("cannot write laps.csv")?;
             path_picture(&world, &r, vehicle.max_speed_mps)?
                 .save(&args.out.join(format!("path_seed{seed}_{}.png", method.name())))?;
             results.push(r);
         }
     }
-    std::fs::write(args.out.join("laps.csv"), &csv).context("cannot write laps.csv")?;
     let mut text = String::new();
     let seeds: Vec<String> = args.seeds.iter().map(|s| s.to_string()).collect();
     let _ = writeln!(

@@ -105,10 +105,13 @@ pub fn sim_roughness() -> RoughnessConfig {
     }
 }
 
+/// The map every method builds in the simulator: 50 m around the robot in 0.5 m cells.
+pub const SIM_MAP: MapConfig = MapConfig { resolution_m: 0.5, length_m: 50.0 };
+
 /// The engine's configuration for a simulated vehicle.
 pub fn learning_config(vehicle: &VehicleConfig, residual_max: f64, r_max: f64) -> SalonConfig {
     let mut config = SalonConfig::default();
-    config.map = MapConfig { resolution_m: 0.5, length_m: 50.0 };
+    config.map = SIM_MAP;
     config.roughness = sim_roughness();
     config.robot.tyre_points_m =
         vehicle.contact_points_m.iter().map(|p| [p[0], p[1], -vehicle.base_height_m]).collect();

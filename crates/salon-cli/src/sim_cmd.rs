@@ -72,6 +72,11 @@ pub fn scenario(world: &str, vehicle: Option<&str>, seed: u64) -> Result<(World,
     Ok((world, vehicle, sensors))
 }
 
+/// The vehicle a world and vehicle name give, without generating the world.
+pub fn vehicle_config(world: &str, vehicle: Option<&str>) -> Result<VehicleConfig> {
+    Ok(configs(world, vehicle)?.1)
+}
+
 /// The world and vehicle configurations named by presets or TOML files, and the vehicle's preset name
 /// (which decides the sensor mounting).
 fn configs(world: &str, vehicle: Option<&str>) -> Result<(WorldConfig, VehicleConfig, String)> {

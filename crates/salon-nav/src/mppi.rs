@@ -492,10 +492,11 @@ impl Mppi {
 
     /// Normalised sample weights `exp(−(S − S_min) / λ)`, λ = temperature × (median − min).
     fn weights(&self) -> Vec<f64> {
-        let mut sorted: Vec<f32> = self.costs.clone();
-        sorted.sort_by(f32::total_cmp);
-        let min = sorted[0] as f64;
-        let median = sorted[sorted.len() / 2] as f64;
+        let min = self.costs.iter().fold(f32::INFINITY, |a, &b| a.min(b)) as f64;
+        // The median by selection: the same element a full sort would put there.
+        let mut scratch = self.costs.clone();
+        let middle = scratch.len() / 2;
+        let median = *scratch.select_nth_unstable_by(middle, f32::total_cmp).1 as f64;
         let lambda = self.config.temperature * (median - min).max(1e-6);
         let mut w: Vec<f64> = self.costs.iter().map(|&s| (-(s as f64 - min) / lambda).exp()).collect();
         let total: f64 = w.iter().sum();
