@@ -85,6 +85,18 @@ enum BenchWhat {
         #[arg(long, default_value_t = 10.0)]
         hold: f64,
     },
+    /// `salon replay` throughput: the real Husky MCAP and bag (IMU and odometry), and a simulated
+    /// ATV recording with camera and lidar through the built-in backbone.
+    Replay {
+        /// The real data folder.
+        #[arg(long, default_value = "../shared/data/real")]
+        data: std::path::PathBuf,
+        /// Seconds of the simulated recording.
+        #[arg(long, default_value_t = 30.0)]
+        sim_seconds: f64,
+        #[arg(long, default_value = "bench-replay")]
+        out: std::path::PathBuf,
+    },
     /// The built-in backbone on simulated 320 × 240 frames.
     Backbone {
         #[arg(long, default_value_t = 50)]
@@ -96,6 +108,10 @@ pub fn run(args: BenchArgs) -> Result<()> {
     match args.what {
         BenchWhat::Sim { world, seed, duration } => bench_sim(&world, seed, duration),
         BenchWhat::Backbone { frames } => bench_backbone(frames),
+        BenchWhat::Replay { data, sim_seconds, out } => {
+            print!("{}", crate::replay_cmd::bench_replay(&data, sim_seconds, &out)?);
+            Ok(())
+        }
         BenchWhat::Mppi { iterations } => crate::bench_mppi::bench_mppi(iterations),
         BenchWhat::Buffer { seconds, capacity } => {
             print!("{}", crate::bench_learning::bench_buffer(seconds, capacity)?);

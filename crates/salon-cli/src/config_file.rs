@@ -70,14 +70,21 @@ mod tests {
 
     #[test]
     fn the_bundled_profiles_parse() {
-        let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/../../profiles");
-        let mut n = 0;
-        for entry in walk(Path::new(dir)) {
+        // Robot profiles (`salon replay`) sit in profiles/; engine configurations in its subfolders.
+        let dir = Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/../../profiles"));
+        let (mut robots, mut engines) = (0, 0);
+        for entry in walk(dir) {
             let text = std::fs::read_to_string(&entry).unwrap();
-            parse(&text, &entry.display().to_string()).unwrap();
-            n += 1;
+            let origin = entry.display().to_string();
+            if entry.parent() == Some(dir) {
+                salon_io::profile::Profile::parse(&text, &origin).unwrap();
+                robots += 1;
+            } else {
+                parse(&text, &origin).unwrap();
+                engines += 1;
+            }
         }
-        assert!(n >= 1);
+        assert!(robots >= 4 && engines >= 1);
     }
 
     fn walk(dir: &Path) -> Vec<std::path::PathBuf> {

@@ -43,10 +43,10 @@ pub struct DemoArgs {
     out: PathBuf,
 }
 
-const COST_COLD: [f64; 3] = [0.05, 0.05, 0.2];
-const COST_HOT: [f64; 3] = [1.0, 0.9, 0.1];
-const SPEED_SLOW: [f64; 3] = [0.8, 0.1, 0.1];
-const SPEED_FAST: [f64; 3] = [0.1, 0.8, 0.2];
+pub const COST_COLD: [f64; 3] = [0.05, 0.05, 0.2];
+pub const COST_HOT: [f64; 3] = [1.0, 0.9, 0.1];
+pub const SPEED_SLOW: [f64; 3] = [0.8, 0.1, 0.1];
+pub const SPEED_FAST: [f64; 3] = [0.1, 0.8, 0.2];
 
 pub fn run(args: DemoArgs) -> Result<()> {
     let wall = Instant::now();

@@ -12,8 +12,11 @@ mod imu_csv;
 mod nav_bench;
 mod picture;
 mod pipeline;
+mod profile_cmd;
+mod replay_cmd;
 mod roughness_cmd;
 mod sim_cmd;
+mod sim_recording;
 mod vision_cmd;
 
 use clap::{Parser, Subcommand};
@@ -39,6 +42,11 @@ enum Command {
     Roughness(roughness_cmd::RoughnessCommand),
     /// Drive a course in a simulated world and write camera frames, lidar scans, IMU and odometry.
     Sim(sim_cmd::SimArgs),
+    /// Run the whole pipeline on a recording (ROS 1 bag, MCAP) with a robot profile; write the
+    /// maps as MCAP (GridMap, OccupancyGrid, camera overlay), PNG snapshots and a summary.
+    Replay(replay_cmd::ReplayArgs),
+    /// Robot profiles for `salon replay`: print a simulated robot's, or check a file.
+    Profile(profile_cmd::ProfileArgs),
     /// Codebooks: k-means centres of backbone features.
     Codebook(vision_cmd::CodebookArgs),
     /// One click on an image: the descriptor under a pixel, saved as a label (a lethal terrain, say).
@@ -66,6 +74,8 @@ fn main() -> ExitCode {
         Command::Demo(args) => demo_cmd::run(args),
         Command::Roughness(cmd) => roughness_cmd::run(cmd),
         Command::Sim(args) => sim_cmd::run(args),
+        Command::Replay(args) => replay_cmd::run(args),
+        Command::Profile(args) => profile_cmd::run(args),
         Command::Bench(args) => bench_cmd::run(args),
         Command::Drive(args) => drive_cmd::run(args),
         Command::Codebook(args) => vision_cmd::run_codebook(args),

@@ -52,14 +52,7 @@ impl Vision {
             3000,
             &KMeansConfig { k, seed: prior_seed, ..KMeansConfig::default() },
         )?;
-        let mut minima = vec![];
-        for f in &frames {
-            let features = backbone.features(f)?;
-            let d = codebook.descriptors(&features.pixels())?;
-            minima.extend(d.chunks_exact(k).map(|r| r.iter().fold(f32::INFINITY, |a, &b| a.min(b)) as f64));
-        }
-        minima.sort_by(f64::total_cmp);
-        let residual_max = minima[((minima.len() as f64 * 0.995) as usize).min(minima.len() - 1)];
+        let residual_max = ood_normaliser(&frames, &backbone, &codebook, 0.995)?;
         Ok(Vision { backbone, codebook, residual_max })
     }
 
@@ -94,6 +87,21 @@ impl Vision {
             salon_vision::labels::click_descriptor(&rgb, &self.backbone, &self.codebook, [at % w, at / w], 2)?;
         Ok(Some(Label { name: "tree".into(), descriptor, cost: 1.0 }))
     }
+}
+
+/// The OOD normaliser of a codebook: the `quantile` of the smallest descriptor entry over
+/// every feature pixel of `frames` (the images it was fitted on), so that OOD means
+/// "farther from every centre than almost all fitting pixels".
+pub fn ood_normaliser(frames: &[RgbImage], backbone: &dyn Backbone, codebook: &Codebook, quantile: f64) -> Result<f64> {
+    let mut minima = vec![];
+    for f in frames {
+        let features = backbone.features(f)?;
+        let d = codebook.descriptors(&features.pixels())?;
+        minima.extend(d.chunks_exact(codebook.k).map(|r| r.iter().fold(f32::INFINITY, |a, &b| a.min(b)) as f64));
+    }
+    anyhow::ensure!(!minima.is_empty(), "no feature pixels to set the OOD normaliser from");
+    minima.sort_by(f64::total_cmp);
+    Ok(minima[((minima.len() as f64 * quantile) as usize).min(minima.len() - 1)])
 }
 
 /// The vertical-vibration roughness of the simulated vehicles: `az` band power over 2–30 Hz,

@@ -1,12 +1,15 @@
 //! `salon sim`: drive a course in a simulated world and write what the sensors saw.
 //!
-//! Output (documented in docs/formats.md): `camera/*.png` + `camera.csv`, `lidar/*.bin` (float32 x, y, z
+//! Output (documented in docs/formats.md): `recording.mcap` (every stream as standard ROS 2
+//! messages, see `sim_recording`; `salon replay` reads it), `camera/*.png` + `camera.csv`, `lidar/*.bin` (float32 x, y, z
 //! in the range sensor's frame) + `lidar.csv`, `imu.csv` (with the shock column), `odometry.csv`,
 //! `world.png` (top-down, path coloured by speed), `truth.csv`, `meta.toml`.
 
 use crate::picture::{write_rgb_png, Canvas};
+use crate::sim_recording::{SimRecorder, Topic, BASE_FRAME, CAMERA_FRAME, RANGE_FRAME};
 use anyhow::{Context, Result};
 use clap::Args;
+use salon_io::messages as msg;
 use salon_sim::frame::Frame;
 use salon_sim::sim::{expected_band_power, RangeSensor, SensorConfig, SensorEvent, Simulator, WaypointFollower};
 use salon_sim::vehicle::{VehicleConfig, VehicleState};
@@ -42,6 +45,22 @@ pub struct SimArgs {
     out: Option<PathBuf>,
 }
 
+impl SimArgs {
+    /// A plain recording run: a preset world with its own robot, PNG frames every 10 s.
+    pub fn recording(world: &str, seed: u64, duration: f64, out: &Path) -> SimArgs {
+        SimArgs {
+            world: world.into(),
+            vehicle: None,
+            print_config: false,
+            seed,
+            duration,
+            speed: None,
+            camera_every: 100,
+            out: Some(out.to_path_buf()),
+        }
+    }
+}
+
 fn is_file(name: &str) -> bool {
     name.ends_with(".toml")
 }
@@ -54,8 +73,14 @@ fn load_toml<T: serde::de::DeserializeOwned>(path: &str) -> Result<T> {
 /// The world, vehicle and sensors of a preset, as `salon sim` and `salon bench sim` use them.
 pub fn scenario(world: &str, vehicle: Option<&str>, seed: u64) -> Result<(World, VehicleConfig, SensorConfig)> {
     let (world_cfg, vehicle, vehicle_name) = configs(world, vehicle)?;
+    let world = World::generate(world_cfg, seed)?;
+    Ok((world, vehicle, sensors_for(&vehicle_name)))
+}
+
+/// The sensor mounting of each simulated robot.
+fn sensors_for(vehicle_name: &str) -> SensorConfig {
     let mut sensors = SensorConfig::default();
-    match vehicle_name.as_str() {
+    match vehicle_name {
         "wheelchair" => {
             sensors.range_sensor = RangeSensor::Depth;
             sensors.camera.position_m = [0.3, 0.0, 1.0];
@@ -68,8 +93,16 @@ pub fn scenario(world: &str, vehicle: Option<&str>, seed: u64) -> Result<(World,
         }
         _ => {}
     }
-    let world = World::generate(world_cfg, seed)?;
-    Ok((world, vehicle, sensors))
+    sensors
+}
+
+/// The world configuration, vehicle and sensors of a preset, without generating the world.
+pub fn scenario_without_world(
+    world: &str,
+    vehicle: Option<&str>,
+) -> Result<(WorldConfig, VehicleConfig, SensorConfig)> {
+    let (world_cfg, vehicle, vehicle_name) = configs(world, vehicle)?;
+    Ok((world_cfg, vehicle, sensors_for(&vehicle_name)))
 }
 
 /// The vehicle a world and vehicle name give, without generating the world.
@@ -163,6 +196,11 @@ pub fn run(args: SimArgs) -> Result<()> {
     )?;
     let start = start_state(&world);
     let mut sim = Simulator::new(world, vehicle, sensors, start, args.seed)?;
+    let mut recorder = SimRecorder::create(
+        &out.join("recording.mcap"),
+        &sim.sensors.camera.robot_from_camera(),
+        &range_frame(&sim.sensors),
+    )?;
     let steps = (args.duration * sim.sensors.imu_rate_hz).round() as usize;
     let (mut imu, mut odom, mut cam, mut lidar) = (
         String::from("time,ax,ay,az,wx,wy,wz,shock\n"),
@@ -179,8 +217,12 @@ pub fn run(args: SimArgs) -> Result<()> {
         let mut shock = None;
         for e in &events {
             match e {
-                SensorEvent::Shock { travel_m, .. } => shock = Some(*travel_m),
+                SensorEvent::Shock { travel_m, stamp_ns } => {
+                    shock = Some(*travel_m);
+                    recorder.write(Topic::Shock, *stamp_ns, &msg::shock_value(*stamp_ns, BASE_FRAME, *travel_m))?;
+                }
                 SensorEvent::Odometry(o) => {
+                    recorder.odometry(o, &crate::pipeline::tracking_twists(&sim.state).0)?;
                     let _ = writeln!(
                         odom,
                         "{:.6},{},{},{},{},{},{},{},{},{},{},{},{},{}",
@@ -202,8 +244,9 @@ pub fn run(args: SimArgs) -> Result<()> {
                     path.push((o.position_m[0], o.position_m[1], o.speed_mps()));
                 }
                 SensorEvent::CameraDue { stamp_ns } => {
+                    let image = crate::pipeline::to_rgb(sim.render_camera())?;
+                    recorder.write(Topic::Image, *stamp_ns, &msg::image_value(*stamp_ns, CAMERA_FRAME, &image))?;
                     if frames % args.camera_every == 0 {
-                        let image = sim.render_camera();
                         let name = format!("camera/{frames:06}.png");
                         write_rgb_png(&out.join(&name), image.width, image.height, &image.rgb)?;
                         let _ = writeln!(cam, "{:.6},{name}", *stamp_ns as f64 * 1e-9);
@@ -212,6 +255,11 @@ pub fn run(args: SimArgs) -> Result<()> {
                 }
                 SensorEvent::RangeDue { stamp_ns } => {
                     let (points, _) = sim.range_scan();
+                    recorder.write(
+                        Topic::Points,
+                        *stamp_ns,
+                        &msg::point_cloud_value(*stamp_ns, RANGE_FRAME, &points),
+                    )?;
                     let name = format!("lidar/{scans:06}.bin");
                     let bytes: Vec<u8> = points.iter().flat_map(|p| p.iter().flat_map(|v| v.to_le_bytes())).collect();
                     std::fs::write(out.join(&name), bytes).with_context(|| format!("cannot write {name}"))?;
@@ -222,6 +270,7 @@ pub fn run(args: SimArgs) -> Result<()> {
             }
         }
         if let Some(SensorEvent::Imu(s)) = events.first() {
+            recorder.write(Topic::Imu, s.stamp_ns, &msg::imu_value(s, BASE_FRAME))?;
             let shock = shock.map_or(String::new(), |v| v.to_string());
             let _ = writeln!(
                 imu,
@@ -239,6 +288,7 @@ pub fn run(args: SimArgs) -> Result<()> {
             eprint!("\rsimulated {:>6.1} s of {:.1} s", step as f64 / sim.sensors.imu_rate_hz, args.duration);
         }
     }
+    recorder.finish()?;
     let wall = t0.elapsed().as_secs_f64();
     eprintln!(
         "\rsimulated {:.1} s in {:.1} s wall ({:.1}× real time, writing included)",
@@ -281,10 +331,7 @@ fn write_truth(out: &Path, sim: &Simulator) -> Result<()> {
 
 fn write_meta(args: &SimArgs, out: &Path, sim: &Simulator, speed: f64) -> Result<()> {
     let k = sim.sensors.camera.intrinsics();
-    let range_frame = match sim.sensors.range_sensor {
-        RangeSensor::Lidar => Frame { t: sim.sensors.lidar.position_m, ..Frame::IDENTITY },
-        RangeSensor::Depth => sim.sensors.camera.robot_from_camera(),
-    };
+    let range_frame = range_frame(&sim.sensors);
     let mut text = format!(
         "# salon sim output\nworld = \"{}\"\nseed = {}\nduration_s = {}\nspeed_mps = {speed}\nrange_sensor = \"{:?}\"\n\n[camera]\nwidth = {}\nheight = {}\nfx = {}\nfy = {}\ncx = {}\ncy = {}\nrate_hz = {}\n\n",
         args.world, args.seed, args.duration, sim.sensors.range_sensor, k.width, k.height, k.fx, k.fy, k.cx, k.cy, sim.sensors.camera.rate_hz
@@ -300,6 +347,14 @@ fn write_meta(args: &SimArgs, out: &Path, sim: &Simulator, speed: f64) -> Result
         floats_per_point: 3,
     };
     std::fs::write(out.join("calib.toml"), toml::to_string(&calib)?).context("cannot write calib.toml")
+}
+
+/// `robot_from_range_sensor`: the lidar's mount, or the depth camera's (the camera's own frame).
+pub fn range_frame(sensors: &SensorConfig) -> Frame {
+    match sensors.range_sensor {
+        RangeSensor::Lidar => Frame { t: sensors.lidar.position_m, ..Frame::IDENTITY },
+        RangeSensor::Depth => sensors.camera.robot_from_camera(),
+    }
 }
 
 /// Top-down albedo with the driven path coloured from blue (slow) to red (fast).

@@ -1,0 +1,140 @@
+//! Little-endian record parsing shared by the MCAP and ROS 1 readers, and the
+//! decompressors they need.
+
+use crate::error::{IoError, Result};
+use std::io::Read;
+
+/// A bounds-checked reader over one record's bytes; errors name the record.
+pub(crate) struct Cursor<'a> {
+    pub buf: &'a [u8],
+    pub pos: usize,
+    pub what: &'static str,
+    /// File offset of `buf[0]`, for error messages.
+    pub offset: u64,
+}
+
+impl<'a> Cursor<'a> {
+    pub fn new(buf: &'a [u8], what: &'static str, offset: u64) -> Cursor<'a> {
+        Cursor { buf, pos: 0, what, offset }
+    }
+
+    pub fn error(&self, reason: impl Into<String>) -> IoError {
+        IoError::Corrupt { what: self.what.to_string(), offset: self.offset + self.pos as u64, reason: reason.into() }
+    }
+
+    pub fn take(&mut self, n: usize) -> Result<&'a [u8]> {
+        if self.buf.len() - self.pos < n {
+            return Err(self.error(format!("needs {n} bytes, {} left", self.buf.len() - self.pos)));
+        }
+        let s = &self.buf[self.pos..self.pos + n];
+        self.pos += n;
+        Ok(s)
+    }
+    pub fn rest(&mut self) -> &'a [u8] {
+        let s = &self.buf[self.pos..];
+        self.pos = self.buf.len();
+        s
+    }
+    pub fn u8(&mut self) -> Result<u8> {
+        Ok(self.take(1)?[0])
+    }
+    pub fn u16(&mut self) -> Result<u16> {
+        Ok(u16::from_le_bytes(self.take(2)?.try_into().expect("2 bytes")))
+    }
+    pub fn u32(&mut self) -> Result<u32> {
+        Ok(u32::from_le_bytes(self.take(4)?.try_into().expect("4 bytes")))
+    }
+    pub fn u64(&mut self) -> Result<u64> {
+        Ok(u64::from_le_bytes(self.take(8)?.try_into().expect("8 bytes")))
+    }
+    /// A u32-length-prefixed byte string.
+    pub fn bytes32(&mut self) -> Result<&'a [u8]> {
+        let n = self.u32()? as usize;
+        self.take(n)
+    }
+    pub fn string(&mut self) -> Result<String> {
+        let b = self.bytes32()?;
+        String::from_utf8(b.to_vec()).map_err(|_| self.error("a string is not UTF-8"))
+    }
+}
+
+/// Chunk compression of both formats.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Compression {
+    None,
+    Zstd,
+    Lz4,
+    Bz2,
+}
+
+impl Compression {
+    pub fn parse(name: &str) -> Option<Compression> {
+        Some(match name {
+            "" | "none" => Compression::None,
+            "zstd" => Compression::Zstd,
+            "lz4" => Compression::Lz4,
+            "bz2" => Compression::Bz2,
+            _ => return None,
+        })
+    }
+}
+
+/// Decompresses `data`. With `expected` the size must match. On an error the
+/// bytes decoded before it are returned with the reason, so that a cut-off chunk
+/// still gives back its complete records.
+pub(crate) fn decompress(
+    data: &[u8],
+    compression: Compression,
+    expected: Option<usize>,
+) -> std::result::Result<Vec<u8>, (Vec<u8>, String)> {
+    let mut out = Vec::with_capacity(expected.unwrap_or(data.len() * 3).min(1 << 30));
+    let result = match compression {
+        Compression::None => {
+            out.extend_from_slice(data);
+            Ok(())
+        }
+        Compression::Zstd => match ruzstd::decoding::StreamingDecoder::new(data) {
+            Ok(mut d) => read_all(&mut d, &mut out),
+            Err(e) => Err(format!("zstd: {e}")),
+        },
+        Compression::Lz4 => read_all(&mut lz4_flex::frame::FrameDecoder::new(data), &mut out),
+        Compression::Bz2 => read_all(&mut bzip2::read::BzDecoder::new(data), &mut out),
+    };
+    match result {
+        Err(e) => Err((out, e)),
+        Ok(()) => match expected {
+            Some(n) if n != out.len() => {
+                let reason = format!("decompressed to {} bytes, the record says {n}", out.len());
+                Err((out, reason))
+            }
+            _ => Ok(out),
+        },
+    }
+}
+
+/// Reads until the end or the first error, keeping what came before it.
+fn read_all(r: &mut dyn Read, out: &mut Vec<u8>) -> std::result::Result<(), String> {
+    let mut buf = vec![0u8; 1 << 16];
+    loop {
+        match r.read(&mut buf) {
+            Ok(0) => return Ok(()),
+            Ok(n) => out.extend_from_slice(&buf[..n]),
+            Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
+            Err(e) => return Err(e.to_string()),
+        }
+    }
+}
+
+/// Reads exactly `buf.len()` bytes or as many as there are; returns how many.
+pub(crate) fn read_up_to(r: &mut dyn Read, buf: &mut [u8]) -> std::io::Result<usize> {
+    let mut got = 0;
+    while got < buf.len() {
+        match r.read(&mut buf[got..]) {
+            Ok(0) => break,
+            Ok(n) => got += n,
+            Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
+            Err(e) => return Err(e),
+        }
+    }
+    Ok(got)
+}

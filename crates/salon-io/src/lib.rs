@@ -1,0 +1,29 @@
+//! `salon-io`: recordings in and maps out.
+//!
+//! - [`recording::Recording`] reads ROS 1 bags (v2.0; bz2, LZ4) and ROS 2 MCAP
+//!   (CDR; zstd, LZ4; with or without a summary) as one stream of raw messages,
+//!   each decodable from the schema the file carries ([`msgdef`], [`wire`]).
+//! - [`messages`] turns decoded values into the sensor types the pipeline needs,
+//!   and builds the messages we write.
+//! - [`mcap::McapWriter`] writes MCAP that Foxglove opens without plugins.
+//! - [`tf::TransformBuffer`] looks transforms up between frames at any time.
+//! - [`profile::Profile`] is a robot's TOML profile: topics, frames, calibration
+//!   and every engine setting.
+
+pub mod bag;
+mod bytes;
+pub mod error;
+pub mod mcap;
+pub mod messages;
+pub mod msgdef;
+pub mod profile;
+pub mod recording;
+pub mod schemas;
+pub mod tf;
+pub mod value;
+pub mod wire;
+
+pub use bytes::Compression;
+pub use error::{IoError, Result};
+pub use recording::{Channel, RawMessage, Recording};
+pub use value::Value;

@@ -1,0 +1,354 @@
+//! A robot's profile (TOML): which topics and frames carry its sensors, its
+//! calibration, its shape, how to see (backbone, codebook), how to replay, and the
+//! whole engine configuration under `[salon.*]`. Every key has a documented
+//! default (see `salon profile --print` and docs/replay.md); unknown keys are
+//! refused with their name and line.
+
+use crate::error::{IoError, Result};
+use crate::tf::Rigid;
+use salon_core::codebook::KMeansConfig;
+use salon_core::SalonConfig;
+use salon_vision::backbone::BuiltinConfig;
+use serde::{Deserialize, Serialize};
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Topics {
+    /// sensor_msgs/Image or sensor_msgs/CompressedImage (JPEG, PNG). Empty: no camera.
+    pub image: String,
+    /// sensor_msgs/PointCloud2 (lidar, or a depth camera's points). Empty: none.
+    pub points: String,
+    /// sensor_msgs/Imu.
+    pub imu: String,
+    /// nav_msgs/Odometry: the robot's pose in the map frame, and its twist.
+    pub odometry: String,
+    /// Shock travel: std_msgs/Float32, or any message with the field `shock_field`. Empty: none.
+    pub shock: String,
+    /// The field of the shock message to read (`data` for std_msgs/Float32).
+    pub shock_field: String,
+    /// geometry_msgs/TwistStamped of the commanded velocity, for legged robots'
+    /// velocity-tracking cost (`salon.roughness_source = "velocity_tracking"`).
+    pub commanded_twist: String,
+    pub tf: String,
+    pub tf_static: String,
+}
+
+impl Default for Topics {
+    fn default() -> Self {
+        Topics {
+            image: "/camera/image".into(),
+            points: "/lidar/points".into(),
+            imu: "/imu/data".into(),
+            odometry: "/odom".into(),
+            shock: String::new(),
+            shock_field: "data".into(),
+            commanded_twist: String::new(),
+            tf: "/tf".into(),
+            tf_static: "/tf_static".into(),
+        }
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Frames {
+    /// The robot's body frame: the odometry's child frame, where the tyre points are given.
+    pub base: String,
+    /// The camera's optical frame (z forward, x right, y down). Empty: the image header's.
+    pub camera: String,
+    /// The point cloud's frame. Empty: the cloud header's.
+    pub points: String,
+}
+
+impl Default for Frames {
+    fn default() -> Self {
+        Frames { base: "base_link".into(), camera: String::new(), points: String::new() }
+    }
+}
+
+/// A fixed transform `parent_from_child`, as URDF and static_transform_publisher
+/// write it: translation, then roll, pitch, yaw about fixed x, y, z.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Extrinsic {
+    pub xyz_m: [f64; 3],
+    pub rpy_rad: [f64; 3],
+}
+
+impl Extrinsic {
+    pub fn rigid(&self) -> Rigid {
+        let [r, p, y] = self.rpy_rad;
+        let (cr, sr, cp, sp, cy, sy) =
+            ((0.5 * r).cos(), (0.5 * r).sin(), (0.5 * p).cos(), (0.5 * p).sin(), (0.5 * y).cos(), (0.5 * y).sin());
+        // q = q_z(yaw) ⊗ q_y(pitch) ⊗ q_x(roll)
+        let q = [
+            cr * cp * cy + sr * sp * sy,
+            sr * cp * cy - cr * sp * sy,
+            cr * sp * cy + sr * cp * sy,
+            cr * cp * sy - sr * sp * cy,
+        ];
+        Rigid { translation: self.xyz_m, rotation: q }
+    }
+}
+
+/// Pinhole intrinsics in ROS's convention (the first pixel's centre is (0, 0)).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Intrinsics {
+    pub width: usize,
+    pub height: usize,
+    pub fx: f64,
+    pub fy: f64,
+    pub cx: f64,
+    pub cy: f64,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Calibration {
+    /// Needed when `topics.image` is set.
+    pub camera: Option<Intrinsics>,
+    /// `base_from_camera`; absent: looked up in the recording's TF.
+    pub camera_extrinsic: Option<Extrinsic>,
+    /// `base_from_points`; absent: looked up in the recording's TF.
+    pub points_extrinsic: Option<Extrinsic>,
+    /// `base_from_imu`, applied to the IMU's vectors; absent: the IMU is aligned with the base
+    /// (or found in TF under the IMU message's frame).
+    pub imu_extrinsic: Option<Extrinsic>,
+    /// Shock travel in metres = `shock_scale` × (raw − `shock_offset`) (Racepak inches: 0.0254).
+    pub shock_scale: f64,
+    pub shock_offset: f64,
+}
+
+impl Default for Calibration {
+    fn default() -> Self {
+        Calibration {
+            camera: None,
+            camera_extrinsic: None,
+            points_extrinsic: None,
+            imu_extrinsic: None,
+            shock_scale: 1.0,
+            shock_offset: 0.0,
+        }
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Shape {
+    /// The body's rectangle in the base frame: [x_min, x_max, y_min, y_max] (m). The
+    /// tyre (or foot) contact points are `salon.robot.tyre_points_m`.
+    pub footprint_m: [f64; 4],
+}
+
+impl Default for Shape {
+    fn default() -> Self {
+        // The reference ATV: tyres 0.59 m ahead of and 2.41 m behind the base, 0.72 m to the sides.
+        Shape { footprint_m: [-2.7, 0.9, -0.9, 0.9] }
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct VisionSettings {
+    /// `builtin` (colour and texture), or `dinov2` with the cargo feature and `weights`.
+    pub backbone: String,
+    pub builtin: BuiltinConfig,
+    /// safetensors of a DINOv2 model (backbone `dinov2`).
+    pub weights: String,
+    /// A codebook from `salon codebook fit`. Empty: fitted on the recording's first images.
+    pub codebook_file: String,
+    /// k-means settings when the codebook is fitted here (`k` is the descriptor length).
+    pub kmeans: KMeansConfig,
+    /// Images used to fit the codebook, one every `codebook_every_s` of recording time.
+    pub codebook_images: usize,
+    pub codebook_every_s: f64,
+    /// Feature pixels sampled per image for k-means.
+    pub codebook_samples_per_image: usize,
+    /// The OOD normaliser (`salon.ood.residual_max`) is set to this quantile of the
+    /// smallest descriptor entry over the fitting images, when the codebook is fitted here.
+    pub ood_quantile: f64,
+}
+
+impl Default for VisionSettings {
+    fn default() -> Self {
+        VisionSettings {
+            backbone: "builtin".into(),
+            builtin: BuiltinConfig::default(),
+            weights: String::new(),
+            codebook_file: String::new(),
+            kmeans: KMeansConfig::default(),
+            codebook_images: 12,
+            codebook_every_s: 2.0,
+            codebook_samples_per_image: 3000,
+            ood_quantile: 0.995,
+        }
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ReplaySettings {
+    /// Maps are computed and written every this many seconds of recording time.
+    pub map_period_s: f64,
+    /// PNG snapshots of the costmap and speedmap every this many seconds (0: none).
+    pub snapshot_every_s: f64,
+    /// Messages are merged in log-time order within this window; later arrivals are dropped.
+    pub reorder_window_s: f64,
+    /// A point cloud is described with the latest image if that is at most this old.
+    pub max_image_age_s: f64,
+    /// Describe every n-th point cloud (the rest only move time on).
+    pub describe_every_clouds: usize,
+    /// The speed the written costmap is conditioned on (m/s). Absent: the robot's current speed.
+    pub cost_speed_mps: Option<f64>,
+    /// Cost written as 100 in the OccupancyGrid.
+    pub occupancy_full_cost: f64,
+    /// Dynamic transforms kept, and how far outside their span a lookup may reach (s).
+    pub tf_history_s: f64,
+    pub tf_tolerance_s: f64,
+    /// The map frame written in the output (default: the odometry's frame).
+    pub map_frame: String,
+}
+
+impl Default for ReplaySettings {
+    fn default() -> Self {
+        ReplaySettings {
+            map_period_s: 1.0,
+            snapshot_every_s: 10.0,
+            reorder_window_s: 0.5,
+            max_image_age_s: 0.15,
+            describe_every_clouds: 1,
+            cost_speed_mps: None,
+            occupancy_full_cost: 1.0,
+            tf_history_s: 30.0,
+            tf_tolerance_s: 0.1,
+            map_frame: String::new(),
+        }
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[serde(deny_unknown_fields, default)]
+pub struct Profile {
+    pub name: String,
+    pub topics: Topics,
+    pub frames: Frames,
+    pub calibration: Calibration,
+    pub robot: Shape,
+    pub vision: VisionSettings,
+    pub replay: ReplaySettings,
+    pub salon: SalonConfig,
+}
+
+fn invalid(field: &str, reason: impl Into<String>) -> IoError {
+    IoError::Invalid { field: field.to_string(), reason: reason.into() }
+}
+
+impl Profile {
+    /// Parses and checks a profile; `origin` names it in errors.
+    pub fn parse(text: &str, origin: &str) -> Result<Profile> {
+        let profile: Profile =
+            toml::from_str(text).map_err(|e| IoError::Format { path: origin.to_string(), reason: e.to_string() })?;
+        profile.validate().map_err(|e| IoError::Format { path: origin.to_string(), reason: e.to_string() })?;
+        Ok(profile)
+    }
+
+    pub fn load(path: &std::path::Path) -> Result<Profile> {
+        let text = std::fs::read_to_string(path)
+            .map_err(|source| IoError::File { path: path.display().to_string(), source })?;
+        Profile::parse(&text, &path.display().to_string())
+    }
+
+    pub fn validate(&self) -> Result<()> {
+        self.salon.validate()?;
+        if !self.topics.image.is_empty() {
+            let k = self.calibration.camera.ok_or_else(|| {
+                invalid("calibration.camera", "the image topic is set, so the camera intrinsics are needed")
+            })?;
+            if k.width == 0 || k.height == 0 || !(k.fx > 0.0 && k.fy > 0.0) || !k.cx.is_finite() || !k.cy.is_finite() {
+                return Err(invalid("calibration.camera", "needs a positive size and focal lengths"));
+            }
+        }
+        if self.topics.odometry.is_empty() {
+            return Err(invalid("topics.odometry", "the engine needs the robot's pose"));
+        }
+        if self.topics.imu.is_empty() && self.salon.roughness_source == salon_core::config::RoughnessSource::Imu {
+            return Err(invalid("topics.imu", "roughness comes from the IMU, so the IMU topic is needed"));
+        }
+        if self.topics.commanded_twist.is_empty()
+            && self.salon.roughness_source == salon_core::config::RoughnessSource::VelocityTracking
+        {
+            return Err(invalid("topics.commanded_twist", "the velocity-tracking cost needs the commanded twist"));
+        }
+        if self.vision.backbone != "builtin" && self.vision.backbone != "dinov2" {
+            return Err(invalid("vision.backbone", format!("`{}` is not builtin or dinov2", self.vision.backbone)));
+        }
+        if self.vision.codebook_file.is_empty() && self.vision.codebook_images == 0 {
+            return Err(invalid("vision.codebook_images", "need at least one image to fit a codebook"));
+        }
+        if !(self.vision.ood_quantile > 0.0 && self.vision.ood_quantile <= 1.0) {
+            return Err(invalid("vision.ood_quantile", "must lie in (0, 1]"));
+        }
+        let r = &self.replay;
+        for (name, v) in [
+            ("replay.map_period_s", r.map_period_s),
+            ("replay.max_image_age_s", r.max_image_age_s),
+            ("replay.occupancy_full_cost", r.occupancy_full_cost),
+            ("replay.tf_history_s", r.tf_history_s),
+            ("vision.codebook_every_s", self.vision.codebook_every_s),
+        ] {
+            if !(v > 0.0 && v.is_finite()) {
+                return Err(invalid(name, "must be a positive number"));
+            }
+        }
+        for (name, v) in [
+            ("replay.snapshot_every_s", r.snapshot_every_s),
+            ("replay.reorder_window_s", r.reorder_window_s),
+            ("replay.tf_tolerance_s", r.tf_tolerance_s),
+        ] {
+            if !(v >= 0.0 && v.is_finite()) {
+                return Err(invalid(name, "must be zero or positive"));
+            }
+        }
+        let [x0, x1, y0, y1] = self.robot.footprint_m;
+        if !(x0 < x1 && y0 < y1) {
+            return Err(invalid("robot.footprint_m", "needs x_min < x_max and y_min < y_max"));
+        }
+        if r.describe_every_clouds == 0 {
+            return Err(invalid("replay.describe_every_clouds", "must be at least 1"));
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn unknown_keys_are_refused_with_their_name_and_line() {
+        let err = Profile::parse("name = \"x\"\n[topics]\nimu = \"/imu\"\nimmu = \"/i\"\n", "p.toml").unwrap_err();
+        let text = err.to_string();
+        assert!(text.contains("immu") && text.contains("line 4") && text.contains("p.toml"), "{text}");
+        let err = Profile::parse("[salon.roughness]\nwindow = 1\n", "p.toml").unwrap_err().to_string();
+        assert!(err.contains("window") && err.contains("line 2"), "{err}");
+    }
+
+    #[test]
+    fn an_image_topic_needs_intrinsics() {
+        let err = Profile::parse("", "p.toml").unwrap_err().to_string();
+        assert!(err.contains("calibration.camera"), "{err}");
+    }
+
+    #[test]
+    fn rpy_follows_the_fixed_axis_convention() {
+        // Yaw 90° then the point (1, 0, 0) points along +y; roll 90° takes +y to +z.
+        let e = Extrinsic { xyz_m: [0.0; 3], rpy_rad: [std::f64::consts::FRAC_PI_2, 0.0, std::f64::consts::FRAC_PI_2] };
+        let r = e.rigid();
+        // R = Rz(90°) Rx(90°): x → (Rx) x → (Rz) y.  y → z → z.  z → −y → x.
+        let close = |a: [f64; 3], b: [f64; 3]| a.iter().zip(b).all(|(p, q)| (p - q).abs() < 1e-12);
+        assert!(close(r.apply([1.0, 0.0, 0.0]), [0.0, 1.0, 0.0]));
+        assert!(close(r.apply([0.0, 1.0, 0.0]), [0.0, 0.0, 1.0]));
+        assert!(close(r.apply([0.0, 0.0, 1.0]), [1.0, 0.0, 0.0]));
+    }
+}

@@ -1,0 +1,224 @@
+//! Reading a recording, ROS 1 bag or MCAP, as one stream of raw messages in file
+//! order. Each message carries its channel: topic, type, and the schema text the
+//! file gave for it, from which [`Channel::decode`] decodes it.
+//!
+//! A cut-off or corrupt file gives back every complete message before the damage,
+//! then one error that says where reading stopped; the stream ends there.
+
+use crate::error::{IoError, Result};
+use crate::msgdef::Registry;
+use crate::value::Value;
+use crate::wire::{decode, Wire};
+use std::io::{BufReader, Read};
+use std::path::Path;
+use std::sync::Arc;
+
+/// One topic of a recording.
+#[derive(Debug)]
+pub struct Channel {
+    pub topic: String,
+    /// Normalised `package/Type`.
+    pub type_name: String,
+    /// The schema text as the file carries it.
+    pub schema: String,
+    registry: std::result::Result<(Registry, Wire), String>,
+}
+
+impl Channel {
+    /// A channel whose messages are `wire`-encoded `type_name` defined by `schema`
+    /// (or, where `wire` is an error, that cannot be decoded, and why).
+    pub fn new(topic: &str, type_name: &str, schema: &str, wire: std::result::Result<Wire, String>) -> Channel {
+        let type_name = crate::msgdef::normalise(type_name);
+        let registry =
+            wire.and_then(|w| Registry::parse(&type_name, schema).map(|r| (r, w)).map_err(|e| e.to_string()));
+        Channel { topic: topic.to_string(), type_name, schema: schema.to_string(), registry }
+    }
+
+    /// Why this channel's messages cannot be decoded, if they cannot.
+    pub fn undecodable(&self) -> Option<&str> {
+        self.registry.as_ref().err().map(|s| s.as_str())
+    }
+
+    pub fn decode(&self, data: &[u8]) -> Result<Value> {
+        match &self.registry {
+            Ok((registry, wire)) => decode(data, &self.type_name, registry, *wire),
+            Err(reason) => Err(IoError::Decode { type_name: self.type_name.clone(), reason: reason.clone() }),
+        }
+    }
+}
+
+#[derive(Debug, Clone)]
+pub struct RawMessage {
+    pub channel: Arc<Channel>,
+    /// When it was recorded (ns since the epoch, or the robot's clock).
+    pub log_time_ns: i64,
+    pub data: Vec<u8>,
+}
+
+/// Messages decoded from records but not yet handed out, and whether the file is done.
+#[derive(Default)]
+pub(crate) struct Queue {
+    pub pending: std::collections::VecDeque<Result<RawMessage>>,
+    pub done: bool,
+}
+
+/// A format reader: it reads one top-level record at a time into its queue.
+pub(crate) trait Source {
+    /// Reads the next record; false at the end of the data.
+    fn read_record(&mut self) -> Result<bool>;
+    fn queue(&mut self) -> &mut Queue;
+
+    /// The next message; after an error, nothing more.
+    fn next_message(&mut self) -> Option<Result<RawMessage>> {
+        loop {
+            if let Some(m) = self.queue().pending.pop_front() {
+                return Some(m);
+            }
+            if self.queue().done {
+                return None;
+            }
+            match self.read_record() {
+                Ok(true) => {}
+                Ok(false) => self.queue().done = true,
+                Err(e) => {
+                    let q = self.queue();
+                    q.done = true;
+                    q.pending.push_back(Err(e));
+                }
+            }
+        }
+    }
+}
+
+/// A recording opened for reading.
+pub struct Recording {
+    source: Box<dyn Source>,
+    pub format: Format,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Format {
+    Mcap,
+    RosBag,
+}
+
+impl Recording {
+    /// Opens a `.mcap` file, a ROS 1 `.bag`, or a rosbag2 directory (its one `.mcap`).
+    pub fn open(path: &Path) -> Result<Recording> {
+        let shown = path.display().to_string();
+        let file_error = |source| IoError::File { path: shown.clone(), source };
+        let path = if path.is_dir() { single_mcap_in(path)? } else { path.to_path_buf() };
+        let file = std::fs::File::open(&path).map_err(file_error)?;
+        Recording::from_reader(Box::new(BufReader::with_capacity(1 << 20, file)), &path.display().to_string())
+    }
+
+    /// Reads a recording from any byte stream (`what` names it in errors).
+    pub fn from_reader(mut reader: Box<dyn Read>, what: &str) -> Result<Recording> {
+        let mut magic = [0u8; 8];
+        let n = crate::bytes::read_up_to(&mut reader, &mut magic)
+            .map_err(|source| IoError::File { path: what.to_string(), source })?;
+        if n == 8 && magic == crate::mcap::MAGIC {
+            return Ok(Recording {
+                source: Box::new(crate::mcap::McapSource::new(reader, what)),
+                format: Format::Mcap,
+            });
+        }
+        if n == 8 && magic == crate::bag::MAGIC[..8] {
+            let source = crate::bag::BagSource::new(reader, what)?;
+            return Ok(Recording { source: Box::new(source), format: Format::RosBag });
+        }
+        Err(IoError::Format { path: what.to_string(), reason: "neither an MCAP file nor a ROS 1 bag (v2.0)".into() })
+    }
+}
+
+impl Iterator for Recording {
+    type Item = Result<RawMessage>;
+    fn next(&mut self) -> Option<Result<RawMessage>> {
+        self.source.next_message()
+    }
+}
+
+fn single_mcap_in(dir: &Path) -> Result<std::path::PathBuf> {
+    let entries = std::fs::read_dir(dir).map_err(|source| IoError::File { path: dir.display().to_string(), source })?;
+    let mut found: Vec<_> = entries
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.extension().is_some_and(|x| x == "mcap" || x == "bag"))
+        .collect();
+    found.sort();
+    match found.len() {
+        1 => Ok(found.remove(0)),
+        0 => Err(IoError::Format {
+            path: dir.display().to_string(),
+            reason: "the directory holds no .mcap or .bag".into(),
+        }),
+        n => Err(IoError::Format {
+            path: dir.display().to_string(),
+            reason: format!("the directory holds {n} recordings; name one"),
+        }),
+    }
+}
+
+/// The first and last message times of a recording, from its index alone (an MCAP
+/// summary's statistics, a bag's chunk infos), without reading the messages. None
+/// when the file has no index (cut off, or written without a summary).
+pub fn time_span(path: &Path) -> Option<(i64, i64)> {
+    use std::io::{Seek, SeekFrom};
+    let path = if path.is_dir() { single_mcap_in(path).ok()? } else { path.to_path_buf() };
+    let mut f = std::fs::File::open(&path).ok()?;
+    let mut magic = [0u8; 13];
+    f.read_exact(&mut magic).ok()?;
+    let read_at = |f: &mut std::fs::File, at: u64, n: usize| -> Option<Vec<u8>> {
+        f.seek(SeekFrom::Start(at)).ok()?;
+        let mut b = vec![0u8; n];
+        f.read_exact(&mut b).ok()?;
+        Some(b)
+    };
+    let u64_at = |b: &[u8], at: usize| -> Option<u64> { Some(u64::from_le_bytes(b.get(at..at + 8)?.try_into().ok()?)) };
+    if magic[..8] == crate::mcap::MAGIC {
+        let len = f.metadata().ok()?.len();
+        let footer = read_at(&mut f, len.checked_sub(8 + 29)?, 29)?;
+        let summary_start = u64_at(&footer, 9)?;
+        if footer[0] != 0x02 || summary_start == 0 {
+            return None;
+        }
+        let summary = read_at(&mut f, summary_start, (len - 8 - 29 - summary_start) as usize)?;
+        let mut at = 0;
+        while at + 9 <= summary.len() {
+            let n = u64_at(&summary, at + 1)? as usize;
+            if summary[at] == 0x0B {
+                let body = summary.get(at + 9..at + 9 + n)?;
+                // message_count u64, schema_count u16, channel/attachment/metadata/chunk counts u32 × 4.
+                let (start, end) = (u64_at(body, 26)?, u64_at(body, 34)?);
+                return Some((start as i64, end as i64));
+            }
+            at += 9 + n;
+        }
+        return None;
+    }
+    if &magic == crate::bag::MAGIC {
+        // The bag header's `index_pos`, then chunk-info records with start_time and end_time.
+        let mut c = crate::bag::record_reader(f);
+        let (fields, _) = c.next_record()?;
+        let index_pos = u64::from_le_bytes(crate::bag::field(&fields, "index_pos")?.try_into().ok()?);
+        if index_pos == 0 {
+            return None;
+        }
+        c.seek(index_pos)?;
+        let mut span: Option<(i64, i64)> = None;
+        while let Some((fields, _)) = c.next_record() {
+            if crate::bag::field(&fields, "op") != Some(&[0x06][..]) {
+                continue;
+            }
+            let time = |name: &str| -> Option<i64> {
+                let v = crate::bag::field(&fields, name)?;
+                let sec = u32::from_le_bytes(v.get(..4)?.try_into().ok()?) as i64;
+                let nsec = u32::from_le_bytes(v.get(4..8)?.try_into().ok()?) as i64;
+                Some(sec * 1_000_000_000 + nsec)
+            };
+            let (s, e) = (time("start_time")?, time("end_time")?);
+            span = Some(span.map_or((s, e), |(a, b)| (a.min(s), b.max(e))));
+        }
+        return span;
+    }
+    None
+}

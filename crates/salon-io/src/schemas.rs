@@ -1,0 +1,151 @@
+//! The ROS 2 message definitions we write, as `ros2msg` schema texts: the root
+//! definition, then every type it uses after a `MSG:` line, as rosbag2 writes them.
+//! The same text is parsed back to encode each message, so schema and bytes agree.
+
+use crate::error::Result;
+use crate::msgdef::Registry;
+use crate::value::Value;
+use crate::wire::{encode, Wire};
+
+const DEFINITIONS: &[(&str, &str)] = &[
+    ("builtin_interfaces/Time", "int32 sec\nuint32 nanosec\n"),
+    ("std_msgs/Header", "builtin_interfaces/Time stamp\nstring frame_id\n"),
+    ("std_msgs/Float32", "float32 data\n"),
+    ("std_msgs/MultiArrayDimension", "string label\nuint32 size\nuint32 stride\n"),
+    ("std_msgs/MultiArrayLayout", "std_msgs/MultiArrayDimension[] dim\nuint32 data_offset\n"),
+    ("std_msgs/Float32MultiArray", "std_msgs/MultiArrayLayout layout\nfloat32[] data\n"),
+    ("geometry_msgs/Point", "float64 x\nfloat64 y\nfloat64 z\n"),
+    ("geometry_msgs/Vector3", "float64 x\nfloat64 y\nfloat64 z\n"),
+    ("geometry_msgs/Quaternion", "float64 x 0\nfloat64 y 0\nfloat64 z 0\nfloat64 w 1\n"),
+    ("geometry_msgs/Pose", "geometry_msgs/Point position\ngeometry_msgs/Quaternion orientation\n"),
+    ("geometry_msgs/PoseWithCovariance", "geometry_msgs/Pose pose\nfloat64[36] covariance\n"),
+    ("geometry_msgs/Twist", "geometry_msgs/Vector3 linear\ngeometry_msgs/Vector3 angular\n"),
+    ("geometry_msgs/TwistWithCovariance", "geometry_msgs/Twist twist\nfloat64[36] covariance\n"),
+    ("geometry_msgs/TwistStamped", "std_msgs/Header header\ngeometry_msgs/Twist twist\n"),
+    ("geometry_msgs/Transform", "geometry_msgs/Vector3 translation\ngeometry_msgs/Quaternion rotation\n"),
+    (
+        "geometry_msgs/TransformStamped",
+        "std_msgs/Header header\nstring child_frame_id\ngeometry_msgs/Transform transform\n",
+    ),
+    ("tf2_msgs/TFMessage", "geometry_msgs/TransformStamped[] transforms\n"),
+    (
+        "sensor_msgs/Image",
+        "std_msgs/Header header\nuint32 height\nuint32 width\nstring encoding\nuint8 is_bigendian\nuint32 step\nuint8[] data\n",
+    ),
+    ("sensor_msgs/CompressedImage", "std_msgs/Header header\nstring format\nuint8[] data\n"),
+    (
+        "sensor_msgs/PointField",
+        "uint8 INT8=1\nuint8 UINT8=2\nuint8 INT16=3\nuint8 UINT16=4\nuint8 INT32=5\nuint8 UINT32=6\nuint8 FLOAT32=7\n\
+         uint8 FLOAT64=8\nstring name\nuint32 offset\nuint8 datatype\nuint32 count\n",
+    ),
+    (
+        "sensor_msgs/PointCloud2",
+        "std_msgs/Header header\nuint32 height\nuint32 width\nsensor_msgs/PointField[] fields\nbool is_bigendian\n\
+         uint32 point_step\nuint32 row_step\nuint8[] data\nbool is_dense\n",
+    ),
+    (
+        "sensor_msgs/Imu",
+        "std_msgs/Header header\ngeometry_msgs/Quaternion orientation\nfloat64[9] orientation_covariance\n\
+         geometry_msgs/Vector3 angular_velocity\nfloat64[9] angular_velocity_covariance\n\
+         geometry_msgs/Vector3 linear_acceleration\nfloat64[9] linear_acceleration_covariance\n",
+    ),
+    (
+        "nav_msgs/Odometry",
+        "std_msgs/Header header\nstring child_frame_id\ngeometry_msgs/PoseWithCovariance pose\n\
+         geometry_msgs/TwistWithCovariance twist\n",
+    ),
+    (
+        "nav_msgs/MapMetaData",
+        "builtin_interfaces/Time map_load_time\nfloat32 resolution\nuint32 width\nuint32 height\ngeometry_msgs/Pose origin\n",
+    ),
+    ("nav_msgs/OccupancyGrid", "std_msgs/Header header\nnav_msgs/MapMetaData info\nint8[] data\n"),
+    ("grid_map_msgs/GridMapInfo", "float64 resolution\nfloat64 length_x\nfloat64 length_y\ngeometry_msgs/Pose pose\n"),
+    (
+        "grid_map_msgs/GridMap",
+        "std_msgs/Header header\ngrid_map_msgs/GridMapInfo info\nstring[] layers\nstring[] basic_layers\n\
+         std_msgs/Float32MultiArray[] data\nuint16 outer_start_index\nuint16 inner_start_index\n",
+    ),
+    // The TartanDrive ATV's Racepak shock sensors (inches of travel); ROS 1 calls the type
+    // `racepak/rp_shock_sensors`, ROS 2 needs a CamelCase name.
+    (
+        "racepak/RpShockSensors",
+        "std_msgs/Header header\nfloat32 front_left\nfloat32 front_right\nfloat32 rear_left\nfloat32 rear_right\n",
+    ),
+];
+
+fn definition(name: &str) -> &'static str {
+    DEFINITIONS.iter().find(|(n, _)| *n == name).map(|(_, d)| *d).unwrap_or_else(|| panic!("no definition of {name}"))
+}
+
+/// The types a definition uses, in order of first use.
+fn uses(def: &str) -> impl Iterator<Item = &str> {
+    def.lines()
+        .filter_map(|l| l.split_whitespace().next())
+        .filter(|t| t.contains('/'))
+        .map(|t| t.split('[').next().unwrap_or(t))
+}
+
+/// One message type we write: its ROS 2 name, schema text, and an encoder.
+pub struct MessageType {
+    /// As MCAP names schemas: `sensor_msgs/msg/Image`.
+    pub name: String,
+    pub schema: String,
+    registry: Registry,
+    root: &'static str,
+}
+
+impl MessageType {
+    /// `root` as `package/Type` (one of the definitions above).
+    pub fn new(root: &'static str) -> MessageType {
+        let mut order = vec![root];
+        let mut i = 0;
+        while i < order.len() {
+            for t in uses(definition(order[i])) {
+                let t = DEFINITIONS.iter().find(|(n, _)| *n == t).map(|(n, _)| *n).unwrap_or_else(|| panic!("{t}"));
+                if !order.contains(&t) {
+                    order.push(t);
+                }
+            }
+            i += 1;
+        }
+        let mut schema = definition(root).to_string();
+        for t in &order[1..] {
+            schema += &format!("{}\nMSG: {t}\n{}", "=".repeat(80), definition(t));
+        }
+        let registry = Registry::parse(root, &schema).expect("our own schemas parse");
+        let (package, ty) = root.split_once('/').expect("package/Type");
+        MessageType { name: format!("{package}/msg/{ty}"), schema, registry, root }
+    }
+
+    pub fn encode(&self, value: &Value) -> Result<Vec<u8>> {
+        encode(value, self.root, &self.registry, Wire::Cdr)
+    }
+
+    /// The registry, to decode what was written (tests, tools).
+    pub fn registry(&self) -> &Registry {
+        &self.registry
+    }
+
+    pub fn root(&self) -> &'static str {
+        self.root
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_schema_names_each_dependency_once_after_its_root() {
+        let t = MessageType::new("grid_map_msgs/GridMap");
+        assert_eq!(t.name, "grid_map_msgs/msg/GridMap");
+        for dep in ["std_msgs/Header", "builtin_interfaces/Time", "std_msgs/MultiArrayDimension", "geometry_msgs/Pose"]
+        {
+            assert_eq!(t.schema.matches(&format!("MSG: {dep}\n")).count(), 1, "{dep}");
+        }
+        assert!(t.schema.starts_with("std_msgs/Header header\n"));
+        for (name, _) in DEFINITIONS {
+            let _ = MessageType::new(name);
+        }
+    }
+}
