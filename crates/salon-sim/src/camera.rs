@@ -145,26 +145,40 @@ impl Raster<'_> {
         if area.abs() < 1e-9 {
             return;
         }
-        let (ix0, ix1) = (x0.max(0.0).floor() as usize, (x1.ceil() as usize).min(self.width - 1));
-        let (iy0, iy1) = (y0.max(top).floor() as usize, (y1.ceil() as usize).min(self.row0 + self.height - 1));
+        // x1 ≥ 0 and y1 ≥ top here, so the non-negative floor and ceiling apply.
+        let (ix0, ix1) = (x0.max(0.0) as usize, ceil_non_negative(x1).min(self.width - 1));
+        let (iy0, iy1) = (y0.max(top) as usize, ceil_non_negative(y1).min(self.row0 + self.height - 1));
         let inv_z = [1.0 / v[0].z, 1.0 / v[1].z, 1.0 / v[2].z];
-        // Each barycentric weight is linear along a row: w = c0 + c1 · x. Solve for the span of
-        // x where all three are ≥ 0, so only covered pixels are visited.
+        // Each barycentric weight is affine in the pixel: w = a·x + b·y + c. Per row it is linear
+        // in x; solve for the span of x where all three are ≥ 0, so only covered pixels are visited.
+        // The coefficients (and the reciprocals of the slopes) are set up once per triangle.
         const EPS: f64 = 1e-6;
+        let inv_area = 1.0 / area;
         let edges = [(1, 2), (2, 0), (0, 1)];
+        let mut affine = [(0.0f64, 0.0f64, 0.0f64, 0.0f64); 3];
+        for (e, &(a, b)) in edges.iter().enumerate() {
+            let (a, b) = (&v[a], &v[b]);
+            let slope = -(b.px[1] - a.px[1]) * inv_area;
+            let row = (b.px[0] - a.px[0]) * inv_area;
+            let constant = ((b.px[1] - a.px[1]) * a.px[0] - (b.px[0] - a.px[0]) * a.px[1]) * inv_area;
+            affine[e] = (slope, row, constant, if slope != 0.0 { 1.0 / slope } else { 0.0 });
+        }
+        // Perspective-correct world coordinates: interpolate world / z and 1 / z.
+        let wz = [
+            [v[0].world[0] * inv_z[0], v[1].world[0] * inv_z[1], v[2].world[0] * inv_z[2]],
+            [v[0].world[1] * inv_z[0], v[1].world[1] * inv_z[1], v[2].world[1] * inv_z[2]],
+        ];
         for py in iy0..=iy1 {
             let sy = py as f64 + 0.5;
             let mut c = [(0.0f64, 0.0f64); 3];
             let (mut lo, mut hi) = (ix0 as f64 + 0.5, ix1 as f64 + 0.5);
-            for (e, &(a, b)) in edges.iter().enumerate() {
-                let (a, b) = (&v[a], &v[b]);
-                let c1 = -(b.px[1] - a.px[1]) / area;
-                let c0 = ((b.px[0] - a.px[0]) * (sy - a.px[1]) + (b.px[1] - a.px[1]) * a.px[0]) / area;
-                c[e] = (c0, c1);
-                if c1 > 0.0 {
-                    lo = lo.max((-EPS - c0) / c1);
-                } else if c1 < 0.0 {
-                    hi = hi.min((-EPS - c0) / c1);
+            for (e, &(slope, row, constant, inv_slope)) in affine.iter().enumerate() {
+                let c0 = row * sy + constant;
+                c[e] = (c0, slope);
+                if slope > 0.0 {
+                    lo = lo.max((-EPS - c0) * inv_slope);
+                } else if slope < 0.0 {
+                    hi = hi.min((-EPS - c0) * inv_slope);
                 } else if c0 < -EPS {
                     hi = lo - 1.0;
                 }
@@ -172,12 +186,14 @@ impl Raster<'_> {
             if hi < lo {
                 continue;
             }
-            let start = ((lo - 0.5).ceil().max(ix0 as f64)) as usize;
-            let end = ((hi - 0.5).floor().min(ix1 as f64)) as i64;
-            if end < start as i64 {
+            let start = ceil_non_negative((lo - 0.5).max(ix0 as f64));
+            let end = hi - 0.5;
+            if end < start as f64 {
                 continue;
             }
-            for px in start..=end as usize {
+            // end ≥ start ≥ 0: truncation is the floor.
+            let end = (end as usize).min(ix1);
+            for px in start..=end {
                 let sx = px as f64 + 0.5;
                 let (w0, w1, w2) = (c[0].0 + c[0].1 * sx, c[1].0 + c[1].1 * sx, c[2].0 + c[2].1 * sx);
                 let iz = w0 * inv_z[0] + w1 * inv_z[1] + w2 * inv_z[2];
@@ -187,10 +203,8 @@ impl Raster<'_> {
                     continue;
                 }
                 self.depth[idx] = z as f32;
-                let wx =
-                    (w0 * v[0].world[0] * inv_z[0] + w1 * v[1].world[0] * inv_z[1] + w2 * v[2].world[0] * inv_z[2]) * z;
-                let wy =
-                    (w0 * v[0].world[1] * inv_z[0] + w1 * v[1].world[1] * inv_z[1] + w2 * v[2].world[1] * inv_z[2]) * z;
+                let wx = (w0 * wz[0][0] + w1 * wz[0][1] + w2 * wz[0][2]) * z;
+                let wy = (w0 * wz[1][0] + w1 * wz[1][1] + w2 * wz[1][2]) * z;
                 let a = world.albedo_at(wx, wy);
                 for k in 0..3 {
                     self.rgb[idx * 3 + k] = (a[k] as f64 * shade).min(255.0) as u8;
@@ -200,6 +214,17 @@ impl Raster<'_> {
                 }
             }
         }
+    }
+}
+
+/// ⌈x⌉ for x ≥ 0, without a libm call (the baseline x86-64 target has no rounding instruction, and
+/// the rasteriser needs two per row of every triangle).
+fn ceil_non_negative(x: f64) -> usize {
+    let t = x as usize;
+    if (t as f64) < x {
+        t + 1
+    } else {
+        t
     }
 }
 
@@ -296,7 +321,8 @@ fn render_inner(
                     let u = |k: usize| ((bits >> (10 * k)) & 0x3FF) as f64 / 1024.0;
                     v += config.noise * (u(2 * c) + u(2 * c + 1) - 1.0) * 6f64.sqrt();
                 }
-                row[px * 3 + c] = v.round().clamp(0.0, 255.0) as u8;
+                // Round half up after clamping: the same bytes as `round().clamp()`, without libm.
+                row[px * 3 + c] = (v.clamp(0.0, 255.0) + 0.5) as u8;
             }
         }
     });
@@ -339,7 +365,10 @@ fn visible_triangles(world: &World, config: &CameraConfig, world_from_camera: &F
     let origin = world_from_camera.t;
     let forward = world_from_camera.rotate([0.0, 0.0, 1.0]);
     let heading = forward[1].atan2(forward[0]);
+    let heading_xy = [heading.cos(), heading.sin()];
+    // Cells within this bearing of the heading are drawn (the field of view, widened for tilt).
     let half_fov = (config.hfov_deg.to_radians() / 2.0) + 0.35;
+    let cos_half_fov = if half_fov >= std::f64::consts::PI { -2.0 } else { half_fov.cos() };
     let project = |p: Vec3| -> Option<Vertex> {
         let c = camera_from_world.apply(p);
         if c[2] < 0.05 {
@@ -363,29 +392,32 @@ fn visible_triangles(world: &World, config: &CameraConfig, world_from_camera: &F
         .flat_map_iter(|&(cell, r0, r1, j)| {
             let mut out: Vec<Triangle> = vec![];
             let reach = r1 + 2.0 * cell;
+            let (inner, outer) = ((r0 - cell).max(0.0), r1 + 2.0 * cell);
             let (i0, i1) = (((origin[0] - reach) / cell).floor() as i64, ((origin[0] + reach) / cell).ceil() as i64);
             for i in i0..i1 {
                 let (x, y) = ((i as f64 + 0.5) * cell, (j as f64 + 0.5) * cell);
-                let d = (x - origin[0]).hypot(y - origin[1]);
+                let (dx, dy) = (x - origin[0], y - origin[1]);
+                let d2 = dx * dx + dy * dy;
                 // Rings overlap by a coarse cell, so their jagged borders leave no holes.
-                if d < r0 - cell || d >= r1 + 2.0 * cell {
+                if d2 < inner * inner || d2 >= outer * outer {
                     continue;
                 }
-                let bearing = ((y - origin[1]).atan2(x - origin[0]) - heading + std::f64::consts::PI)
-                    .rem_euclid(std::f64::consts::TAU)
-                    - std::f64::consts::PI;
-                if bearing.abs() > half_fov && d > 2.0 * cell {
+                let d = d2.sqrt();
+                // Outside the widened field of view: the bearing from the heading exceeds half_fov,
+                // that is cos(bearing) = (d · heading) / |d| < cos(half_fov).
+                if dx * heading_xy[0] + dy * heading_xy[1] < d * cos_half_fov && d > 2.0 * cell {
                     continue;
                 }
                 let top = world.surface_height(x, y);
                 let min_wall_m = (0.5 * d / k.fy).max(1e-3);
                 let (xa, xb, ya, yb) = (i as f64 * cell, (i + 1) as f64 * cell, j as f64 * cell, (j + 1) as f64 * cell);
+                // The top's corners are projected once and shared with the walls' upper edges.
+                let corners =
+                    [project([xa, ya, top]), project([xb, ya, top]), project([xb, yb, top]), project([xa, yb, top])];
                 // `inset` moves the texture lookup off the cell border into the cell, so a wall takes
                 // its own column's colour rather than its neighbour's.
-                let mut quad = |corners: [[f64; 3]; 4], shade: f64, inset: [f64; 2]| {
-                    if let (Some(mut a), Some(mut b), Some(mut c), Some(mut e)) =
-                        (project(corners[0]), project(corners[1]), project(corners[2]), project(corners[3]))
-                    {
+                let mut quad = |v: [Option<Vertex>; 4], shade: f64, inset: [f64; 2]| {
+                    if let [Some(mut a), Some(mut b), Some(mut c), Some(mut e)] = v {
                         for vertex in [&mut a, &mut b, &mut c, &mut e] {
                             vertex.world = [vertex.world[0] + inset[0], vertex.world[1] + inset[1]];
                         }
@@ -393,14 +425,9 @@ fn visible_triangles(world: &World, config: &CameraConfig, world_from_camera: &F
                         out.push(([a, c, e], shade));
                     }
                 };
-                quad([[xa, ya, top], [xb, ya, top], [xb, yb, top], [xa, yb, top]], 1.0, [0.0, 0.0]);
-                // Side walls down to lower neighbours, facing the camera.
-                let neighbours = [
-                    ([xa, ya], [xa, yb], [-cell, 0.0]),
-                    ([xb, ya], [xb, yb], [cell, 0.0]),
-                    ([xa, ya], [xb, ya], [0.0, -cell]),
-                    ([xa, yb], [xb, yb], [0.0, cell]),
-                ];
+                quad(corners, 1.0, [0.0, 0.0]);
+                // Side walls down to lower neighbours, facing the camera: (upper corners, offset).
+                let neighbours = [(0, 3, [-cell, 0.0]), (1, 2, [cell, 0.0]), (0, 1, [0.0, -cell]), (3, 2, [0.0, cell])];
                 for (p, q, offset) in neighbours {
                     let toward = (origin[0] - x) * offset[0] + (origin[1] - y) * offset[1];
                     if toward <= 0.0 {
@@ -411,13 +438,11 @@ fn visible_triangles(world: &World, config: &CameraConfig, world_from_camera: &F
                     if top - below < min_wall_m {
                         continue;
                     }
+                    let (Some(upper_p), Some(upper_q)) = (corners[p], corners[q]) else { continue };
                     let shade = if offset[0] != 0.0 { 0.75 } else { 0.85 };
                     let inset = [-0.02 * offset[0], -0.02 * offset[1]];
-                    quad(
-                        [[p[0], p[1], top], [q[0], q[1], top], [q[0], q[1], below], [p[0], p[1], below]],
-                        shade,
-                        inset,
-                    );
+                    let lower = |v: Vertex| project([v.world[0], v.world[1], below]);
+                    quad([Some(upper_p), Some(upper_q), lower(upper_q), lower(upper_p)], shade, inset);
                 }
             }
             out

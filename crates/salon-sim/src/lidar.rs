@@ -55,42 +55,67 @@ impl LidarConfig {
 }
 
 /// Distance along `dir` (unit) from `origin` to the first surface hit, if within `max_range`.
+///
+/// The sensors see the surface as columns, one per cell (objects keep sharp edges), so near the
+/// surface the ray walks exactly one cell at a time (a 2-D DDA) and meets a column either on its
+/// wall (the ray enters the cell below its top) or on its top (the ray descends below it inside the
+/// cell). Far above the surface it skips whole blocks of the world's height pyramid.
 pub fn ray_cast(world: &World, origin: Vec3, dir: Vec3, max_range: f64, ceiling: f64) -> Option<f64> {
     let mut t = 0.0;
-    let mut previous = 0.0;
     let inv = [1.0 / dir[0], 1.0 / dir[1]];
-    let inv_down = 1.0 / (-dir[2]).max(0.02);
+    let cell = world.config.resolution_m;
+    // Cells walked since the last block skip: the pyramid test is tried again every few cells.
+    let mut walked = usize::MAX;
     while t < max_range {
         let p = [origin[0] + t * dir[0], origin[1] + t * dir[1], origin[2] + t * dir[2]];
         if p[2] > ceiling && dir[2] >= 0.0 {
             return None;
         }
-        let clearance = p[2] - world.surface_height(p[0], p[1]);
-        if clearance <= 0.0 {
-            // Refine between the last free point and this one.
-            let (mut lo, mut hi) = (previous, t);
-            for _ in 0..4 {
-                let mid = 0.5 * (lo + hi);
-                let q = [origin[0] + mid * dir[0], origin[1] + mid * dir[1], origin[2] + mid * dir[2]];
-                if q[2] - world.surface_height(q[0], q[1]) <= 0.0 {
-                    hi = mid;
-                } else {
-                    lo = mid;
-                }
+        if walked >= CELLS_BETWEEN_SKIPS {
+            let free = world.free_step_inv(p, dir, inv);
+            if free > cell {
+                t += free;
+                walked = usize::MAX;
+                continue;
             }
-            return Some(hi);
+            walked = 0;
         }
-        previous = t;
-        // Skip empty space with the world's block maxima; near the surface, small steps
-        // capped at a cell (objects have sharp edges).
-        let free = world.free_step_inv(p, dir, inv);
-        // Near the surface: 90 % of the distance at which the ray would meet a flat surface at this
-        // clearance, never more than a cell (a rise within a cell is caught by the next sample).
-        let approach = 0.9 * clearance * inv_down;
-        t += if free > world.config.resolution_m { free } else { approach.clamp(0.02, world.config.resolution_m) };
+        let (top, exit) = match world.column(p[0], p[1]) {
+            Some((i, j, top)) => {
+                // Distance along the ray to where it leaves cell (i, j).
+                let leave = |x: f64, d: f64, inv_d: f64, c: usize| -> f64 {
+                    if d > 0.0 {
+                        ((c + 1) as f64 * cell - x) * inv_d
+                    } else if d < 0.0 {
+                        (c as f64 * cell - x) * inv_d
+                    } else {
+                        f64::INFINITY
+                    }
+                };
+                (top, t + leave(p[0], dir[0], inv[0], i).min(leave(p[1], dir[1], inv[1], j)).max(0.0))
+            }
+            // Outside the world the ground continues smoothly: step by a cell.
+            None => (world.surface_height(p[0], p[1]), t + cell),
+        };
+        if p[2] <= top {
+            return Some(t);
+        }
+        if dir[2] < 0.0 {
+            let down = t + (p[2] - top) / -dir[2];
+            if down <= exit {
+                return (down < max_range).then_some(down);
+            }
+        }
+        // A tiny push past the boundary so that the next cell is the neighbour.
+        t = exit + 1e-9 * (1.0 + exit);
+        walked += 1;
     }
     None
 }
+
+/// How many cells the walk takes between tries of the block skip (2 was fastest on the offroad
+/// world, against 1, 4, 8 and 16; `docs/benchmarks.md`).
+const CELLS_BETWEEN_SKIPS: usize = 2;
 
 /// A cheap unit-variance noise draw for ray `i`: a hash of (seed, i) split into two
 /// uniforms whose sum is scaled to unit variance (triangular distribution).

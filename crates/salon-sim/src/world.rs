@@ -329,6 +329,7 @@ pub struct World {
     /// it until it leaves the block can skip the block.
     block_max: Vec<BlockLevel>,
     inv_resolution: f64,
+    inv_texture_resolution: f64,
 }
 
 #[derive(Debug, Clone)]
@@ -340,7 +341,7 @@ struct BlockLevel {
 }
 
 /// Cells per side of the blocks of each `block_max` level, finest first.
-pub const LEVELS: [usize; 3] = [2, 8, 32];
+pub const LEVELS: [usize; 3] = [4, 16, 64];
 
 /// Wheel tracks with independent profiles (left and right, front and back share a track).
 pub const TRACKS: usize = 4;
@@ -474,6 +475,7 @@ impl World {
             profiles.push(per_track);
         }
         let config_resolution = config.resolution_m;
+        let texture_resolution = config.texture_resolution_m;
         let mut world = World {
             config,
             seed,
@@ -489,6 +491,7 @@ impl World {
             looks,
             block_max: vec![],
             inv_resolution: 1.0 / config_resolution,
+            inv_texture_resolution: 1.0 / texture_resolution,
         };
         for o in objects {
             world.stamp_object(&o);
@@ -518,9 +521,10 @@ impl World {
             .collect();
     }
 
-    /// A safe step along a ray from `p` in direction `dir` (unit): the distance to the
-    /// exit of the coarsest block (of `LEVELS`) that contains `p` and whose highest
-    /// surface the ray stays above until it leaves it; 0 if even the finest fails.
+    /// A safe step along a ray from `p` in direction `dir` (unit): the longest distance, over the
+    /// blocks of `LEVELS` that contain `p` and whose highest surface is below it, that the ray
+    /// stays above that surface: to the block's exit, or (going down) to where it sinks to the
+    /// block's top, whichever is nearer. 0 if `p` is not above even the finest block.
     pub fn free_step(&self, p: [f64; 3], dir: [f64; 3]) -> f64 {
         let inv = [1.0 / dir[0], 1.0 / dir[1]];
         self.free_step_inv(p, dir, inv)
@@ -531,13 +535,15 @@ impl World {
         if p[0] < 0.0 || p[1] < 0.0 {
             return 0.0;
         }
-        let mut best = 0.0;
+        let inv_down = if dir[2] < 0.0 { -1.0 / dir[2] } else { f64::INFINITY };
+        let mut best = 0.0f64;
         for level in &self.block_max {
             let (i, j) = ((p[0] * level.inv_edge) as usize, (p[1] * level.inv_edge) as usize);
             if i >= level.blocks || j >= level.blocks {
                 break;
             }
             let top = level.max[j * level.blocks + i] as f64;
+            // Coarser blocks hold this one, so their tops are no lower: stop at the first above p.
             if p[2] <= top {
                 break;
             }
@@ -552,12 +558,14 @@ impl World {
                 }
             };
             let t_exit = exit(p[0], dir[0], inv[0], i).min(exit(p[1], dir[1], inv[1], j));
-            if dir[2] < 0.0 && p[2] + t_exit * dir[2] <= top {
-                break;
-            }
-            best = t_exit + 1e-6;
+            let t_sink = (p[2] - top) * inv_down;
+            best = best.max(t_exit.min(t_sink));
         }
-        best
+        if best > 0.0 {
+            best + 1e-6
+        } else {
+            0.0
+        }
     }
 
     /// Adds an object after generation (for tests and scripted scenes) and repaints under it.
@@ -636,12 +644,13 @@ impl World {
     }
 
     fn cell_index(&self, x: f64, y: f64) -> Option<usize> {
-        let inv = self.inv_resolution;
-        let (i, j) = ((x * inv).floor(), (y * inv).floor());
-        if i < 0.0 || j < 0.0 || i >= self.cells as f64 || j >= self.cells as f64 {
+        let (u, v) = (x * self.inv_resolution, y * self.inv_resolution);
+        // Truncation is the floor for the non-negative coordinates that are inside (and is far
+        // cheaper: the camera and the lidar look cells up millions of times a second).
+        if !(u >= 0.0 && v >= 0.0) || u >= self.cells as f64 || v >= self.cells as f64 {
             None
         } else {
-            Some(j as usize * self.cells + i as usize)
+            Some(v as usize * self.cells + u as usize)
         }
     }
 
@@ -673,6 +682,12 @@ impl World {
         self.bilinear(&self.ground_m, x, y)
     }
 
+    /// The cell `(i, j)` under a point and the height of its column, as the sensors see it;
+    /// None outside the world.
+    pub fn column(&self, x: f64, y: f64) -> Option<(usize, usize, f64)> {
+        self.cell_index(x, y).map(|k| (k % self.cells, k / self.cells, self.surface_m[k] as f64))
+    }
+
     /// Height the sensors see (nearest cell: objects keep sharp edges).
     pub fn surface_height(&self, x: f64, y: f64) -> f64 {
         match self.cell_index(x, y) {
@@ -682,12 +697,12 @@ impl World {
     }
 
     pub fn albedo_at(&self, x: f64, y: f64) -> [u8; 3] {
-        let r = self.config.texture_resolution_m;
-        let (i, j) = ((x / r).floor(), (y / r).floor());
-        if i < 0.0 || j < 0.0 || i >= self.texels as f64 || j >= self.texels as f64 {
+        let (u, v) = (x * self.inv_texture_resolution, y * self.inv_texture_resolution);
+        // Truncation is the floor here: negative coordinates are outside anyway.
+        if !(u >= 0.0 && v >= 0.0) || u >= self.texels as f64 || v >= self.texels as f64 {
             return [90, 90, 90];
         }
-        self.albedo[j as usize * self.texels + i as usize]
+        self.albedo[v as usize * self.texels + u as usize]
     }
 
     /// Surface profile height of a class on a wheel track at arc length s.

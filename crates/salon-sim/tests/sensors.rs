@@ -158,3 +158,53 @@ fn the_same_seed_gives_the_same_streams_bit_for_bit() {
     assert!(!a.0.is_empty() && !a.1.is_empty() && !a.2.is_empty());
     assert_eq!(a, b);
 }
+
+/// The lidar's ray cast against a brute-force march in 2 mm steps over the same columns: rays
+/// of scans from the course hit the same surface at the same range, or miss in both. (Rays that
+/// leave the world are left out: outside it the ground continues smoothly, and a hit on the very
+/// border depends on the side the march lands.)
+#[test]
+fn ray_casts_agree_with_a_fine_march() {
+    let world = World::generate(WorldConfig::preset("offroad").unwrap(), 4).unwrap();
+    let cfg = LidarConfig { azimuth_steps: 16, ..LidarConfig::default() };
+    let ceiling = world.max_surface_height() + 0.5;
+    let size = world.config.size_m;
+    let inside = |p: [f64; 3]| p[0] > 0.01 && p[1] > 0.01 && p[0] < size - 0.01 && p[1] < size - 0.01;
+    let (mut hits, mut misses) = (0, 0);
+    for (k, w) in world.course.iter().enumerate().step_by(5) {
+        let origin = [w[0], w[1], world.ground_height(w[0], w[1]) + 1.8];
+        for (b, d) in salon_sim::lidar::beam_directions(&cfg).iter().enumerate() {
+            // Tilt the scan a little per waypoint and beam, as a pitching vehicle would.
+            let tilt = 0.05 * ((k + b) % 5) as f64 - 0.1;
+            let n = (d[0] * d[0] + d[1] * d[1] + (d[2] + tilt).powi(2)).sqrt();
+            let dir = [d[0] / n, d[1] / n, (d[2] + tilt) / n];
+            let at = |t: f64| [origin[0] + t * dir[0], origin[1] + t * dir[1], origin[2] + t * dir[2]];
+            let mut slow = None;
+            let mut t = 0.0;
+            while t < cfg.max_range_m {
+                let p = at(t);
+                if !inside(p) {
+                    break;
+                }
+                if p[2] <= world.surface_height(p[0], p[1]) {
+                    slow = Some(t);
+                    break;
+                }
+                t += 0.002;
+            }
+            if slow.is_none() && t < cfg.max_range_m {
+                continue; // left the world
+            }
+            let fast = salon_sim::lidar::ray_cast(&world, origin, dir, cfg.max_range_m, ceiling);
+            match (fast, slow) {
+                (Some(a), Some(b)) => {
+                    assert!((a - b).abs() < 0.003, "ray from {origin:?} along {dir:?}: {a} against {b}");
+                    hits += 1;
+                }
+                (None, None) => misses += 1,
+                other => panic!("ray from {origin:?} along {dir:?}: {other:?}"),
+            }
+        }
+    }
+    assert!(hits > 500 && misses > 150, "{hits} hits, {misses} misses");
+}
