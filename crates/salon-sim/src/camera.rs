@@ -116,7 +116,8 @@ struct Raster<'a> {
     classes: Option<&'a mut [u8]>,
 }
 
-type Triangle = ([Vertex; 3], f64);
+/// A planar convex quad (a column's top or a wall) and its shade.
+type Quad = ([Vertex; 4], f64);
 
 #[derive(Clone, Copy)]
 struct Vertex {
@@ -125,56 +126,65 @@ struct Vertex {
     world: [f64; 2],
 }
 
+/// The affine function `a·x + b·y + c` of the pixel through three (x, y, value) points.
+fn plane(p: [[f64; 3]; 3]) -> [f64; 3] {
+    let (d1, d2) = ([p[1][0] - p[0][0], p[1][1] - p[0][1]], [p[2][0] - p[0][0], p[2][1] - p[0][1]]);
+    let det = d1[0] * d2[1] - d2[0] * d1[1];
+    let (f1, f2) = (p[1][2] - p[0][2], p[2][2] - p[0][2]);
+    let a = (f1 * d2[1] - f2 * d1[1]) / det;
+    let b = (d1[0] * f2 - d2[0] * f1) / det;
+    [a, b, p[0][2] - a * p[0][0] - b * p[0][1]]
+}
+
 impl Raster<'_> {
-    /// Draws one triangle with perspective-correct world coordinates; `shade` scales the albedo.
-    fn triangle(&mut self, world: &World, v: &[Vertex; 3], shade: f64) {
-        let (x0, x1) = (
-            v.iter().map(|p| p.px[0]).fold(f64::INFINITY, f64::min),
-            v.iter().map(|p| p.px[0]).fold(f64::NEG_INFINITY, f64::max),
-        );
-        let (y0, y1) = (
-            v.iter().map(|p| p.px[1]).fold(f64::INFINITY, f64::min),
-            v.iter().map(|p| p.px[1]).fold(f64::NEG_INFINITY, f64::max),
-        );
+    /// Draws one planar convex quad with perspective-correct world coordinates; `shade` scales the
+    /// albedo. On a plane, 1/z and world/z are affine in the pixel, so they are set up once per
+    /// quad (from its widest corner triangle) and the four edges bound each row's span.
+    fn quad(&mut self, world: &World, v: &[Vertex; 4], shade: f64) {
+        let (mut x0, mut x1, mut y0, mut y1) = (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);
+        for p in v {
+            (x0, x1, y0, y1) = (x0.min(p.px[0]), x1.max(p.px[0]), y0.min(p.px[1]), y1.max(p.px[1]));
+        }
         let (top, bottom) = (self.row0 as f64, (self.row0 + self.height) as f64);
         if x1 < 0.0 || y1 < top || x0 >= self.width as f64 || y0 >= bottom {
             return;
         }
-        let area = (v[1].px[0] - v[0].px[0]) * (v[2].px[1] - v[0].px[1])
-            - (v[2].px[0] - v[0].px[0]) * (v[1].px[1] - v[0].px[1]);
-        if area.abs() < 1e-9 {
+        // Twice the signed area (shoelace); each edge function divided by it is positive inside,
+        // whichever way round the corners go.
+        let cross = |a: &Vertex, b: &Vertex| a.px[0] * b.px[1] - b.px[0] * a.px[1];
+        let area2 = cross(&v[0], &v[1]) + cross(&v[1], &v[2]) + cross(&v[2], &v[3]) + cross(&v[3], &v[0]);
+        if area2.abs() < 1e-9 {
             return;
         }
         // x1 ≥ 0 and y1 ≥ top here, so the non-negative floor and ceiling apply.
         let (ix0, ix1) = (x0.max(0.0) as usize, ceil_non_negative(x1).min(self.width - 1));
         let (iy0, iy1) = (y0.max(top) as usize, ceil_non_negative(y1).min(self.row0 + self.height - 1));
-        let inv_z = [1.0 / v[0].z, 1.0 / v[1].z, 1.0 / v[2].z];
-        // Each barycentric weight is affine in the pixel: w = a·x + b·y + c. Per row it is linear
-        // in x; solve for the span of x where all three are ≥ 0, so only covered pixels are visited.
-        // The coefficients (and the reciprocals of the slopes) are set up once per triangle.
         const EPS: f64 = 1e-6;
-        let inv_area = 1.0 / area;
-        let edges = [(1, 2), (2, 0), (0, 1)];
-        let mut affine = [(0.0f64, 0.0f64, 0.0f64, 0.0f64); 3];
-        for (e, &(a, b)) in edges.iter().enumerate() {
-            let (a, b) = (&v[a], &v[b]);
+        let inv_area = 1.0 / area2;
+        let mut edges = [(0.0f64, 0.0f64, 0.0f64, 0.0f64); 4];
+        for (k, edge) in edges.iter_mut().enumerate() {
+            let (a, b) = (&v[k], &v[(k + 1) % 4]);
             let slope = -(b.px[1] - a.px[1]) * inv_area;
             let row = (b.px[0] - a.px[0]) * inv_area;
             let constant = ((b.px[1] - a.px[1]) * a.px[0] - (b.px[0] - a.px[0]) * a.px[1]) * inv_area;
-            affine[e] = (slope, row, constant, if slope != 0.0 { 1.0 / slope } else { 0.0 });
+            *edge = (slope, row, constant, if slope != 0.0 { 1.0 / slope } else { 0.0 });
         }
-        // Perspective-correct world coordinates: interpolate world / z and 1 / z.
-        let wz = [
-            [v[0].world[0] * inv_z[0], v[1].world[0] * inv_z[1], v[2].world[0] * inv_z[2]],
-            [v[0].world[1] * inv_z[0], v[1].world[1] * inv_z[1], v[2].world[1] * inv_z[2]],
-        ];
+        // The attribute planes from the corner triangle of larger area (the other may be a sliver).
+        let tri_area = |i: usize, j: usize, k: usize| {
+            ((v[j].px[0] - v[i].px[0]) * (v[k].px[1] - v[i].px[1])
+                - (v[k].px[0] - v[i].px[0]) * (v[j].px[1] - v[i].px[1]))
+                .abs()
+        };
+        let basis = if tri_area(0, 1, 2) >= tri_area(0, 2, 3) { [0, 1, 2] } else { [0, 2, 3] };
+        let attribute = |f: &dyn Fn(&Vertex) -> f64| plane(basis.map(|i| [v[i].px[0], v[i].px[1], f(&v[i])]));
+        let iz = attribute(&|p| 1.0 / p.z);
+        let wx = attribute(&|p| p.world[0] / p.z);
+        let wy = attribute(&|p| p.world[1] / p.z);
         for py in iy0..=iy1 {
             let sy = py as f64 + 0.5;
-            let mut c = [(0.0f64, 0.0f64); 3];
             let (mut lo, mut hi) = (ix0 as f64 + 0.5, ix1 as f64 + 0.5);
-            for (e, &(slope, row, constant, inv_slope)) in affine.iter().enumerate() {
+            for &(slope, row, constant, inv_slope) in &edges {
                 let c0 = row * sy + constant;
-                c[e] = (c0, slope);
                 if slope > 0.0 {
                     lo = lo.max((-EPS - c0) * inv_slope);
                 } else if slope < 0.0 {
@@ -193,24 +203,22 @@ impl Raster<'_> {
             }
             // end ≥ start ≥ 0: truncation is the floor.
             let end = (end as usize).min(ix1);
+            let (iz_row, wx_row, wy_row) = (iz[1] * sy + iz[2], wx[1] * sy + wx[2], wy[1] * sy + wy[2]);
             for px in start..=end {
                 let sx = px as f64 + 0.5;
-                let (w0, w1, w2) = (c[0].0 + c[0].1 * sx, c[1].0 + c[1].1 * sx, c[2].0 + c[2].1 * sx);
-                let iz = w0 * inv_z[0] + w1 * inv_z[1] + w2 * inv_z[2];
-                let z = 1.0 / iz;
+                let z = 1.0 / (iz[0] * sx + iz_row);
                 let idx = (py - self.row0) * self.width + px;
                 if z as f32 >= self.depth[idx] {
                     continue;
                 }
                 self.depth[idx] = z as f32;
-                let wx = (w0 * wz[0][0] + w1 * wz[0][1] + w2 * wz[0][2]) * z;
-                let wy = (w0 * wz[1][0] + w1 * wz[1][1] + w2 * wz[1][2]) * z;
-                let a = world.albedo_at(wx, wy);
+                let (x, y) = ((wx[0] * sx + wx_row) * z, (wy[0] * sx + wy_row) * z);
+                let a = world.albedo_at(x, y);
                 for k in 0..3 {
                     self.rgb[idx * 3 + k] = (a[k] as f64 * shade).min(255.0) as u8;
                 }
                 if let Some(classes) = self.classes.as_deref_mut() {
-                    classes[idx] = world.class_at(wx, wy) as u8;
+                    classes[idx] = world.class_at(x, y) as u8;
                 }
             }
         }
@@ -218,7 +226,7 @@ impl Raster<'_> {
 }
 
 /// ⌈x⌉ for x ≥ 0, without a libm call (the baseline x86-64 target has no rounding instruction, and
-/// the rasteriser needs two per row of every triangle).
+/// the rasteriser needs two per row of every quad).
 fn ceil_non_negative(x: f64) -> usize {
     let t = x as usize;
     if (t as f64) < x {
@@ -257,15 +265,15 @@ fn render_inner(
 ) -> Image {
     let k = config.intrinsics();
     let (w, h) = (k.width, k.height);
-    let triangles = visible_triangles(world, config, world_from_camera);
+    let quads = visible_quads(world, config, world_from_camera);
     let mut rgb = vec![0u8; w * h * 3];
     let mut depth_known = vec![false; w * h];
-    // Bands of rows rasterised in parallel; each draws the triangles binned to it, in the
+    // Bands of rows rasterised in parallel; each draws the quads binned to it, in the
     // order they were generated (so the z-buffer's ties resolve the same way every time).
     const BAND: usize = 16;
     let bands = h.div_ceil(BAND);
     let mut binned: Vec<Vec<u32>> = vec![vec![]; bands];
-    for (t, (v, _)) in triangles.iter().enumerate() {
+    for (t, (v, _)) in quads.iter().enumerate() {
         let (y0, y1) =
             v.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), p| (lo.min(p.px[1]), hi.max(p.px[1])));
         let (x0, x1) =
@@ -298,8 +306,8 @@ fn render_inner(
                 classes: band_classes,
             };
             for &t in bin {
-                let (v, shade) = &triangles[t as usize];
-                raster.triangle(world, v, *shade);
+                let (v, shade) = &quads[t as usize];
+                raster.quad(world, v, *shade);
             }
             for (known, d) in band_known.iter_mut().zip(&raster.depth) {
                 *known = d.is_finite();
@@ -357,9 +365,9 @@ fn fill_cracks(rgb: &mut [u8], known: &mut [bool], w: usize, h: usize) {
     }
 }
 
-/// The surface as triangles in view: one flat-topped column per cell, cells
+/// The surface as quads in view: one flat-topped column per cell, cells
 /// coarser with distance, side walls only towards the camera.
-fn visible_triangles(world: &World, config: &CameraConfig, world_from_camera: &Frame) -> Vec<Triangle> {
+fn visible_quads(world: &World, config: &CameraConfig, world_from_camera: &Frame) -> Vec<Quad> {
     let k = config.intrinsics();
     let camera_from_world = world_from_camera.inverse();
     let origin = world_from_camera.t;
@@ -390,7 +398,7 @@ fn visible_triangles(world: &World, config: &CameraConfig, world_from_camera: &F
     }
     rows.par_iter()
         .flat_map_iter(|&(cell, r0, r1, j)| {
-            let mut out: Vec<Triangle> = vec![];
+            let mut out: Vec<Quad> = vec![];
             let reach = r1 + 2.0 * cell;
             let (inner, outer) = ((r0 - cell).max(0.0), r1 + 2.0 * cell);
             let (i0, i1) = (((origin[0] - reach) / cell).floor() as i64, ((origin[0] + reach) / cell).ceil() as i64);
@@ -421,8 +429,7 @@ fn visible_triangles(world: &World, config: &CameraConfig, world_from_camera: &F
                         for vertex in [&mut a, &mut b, &mut c, &mut e] {
                             vertex.world = [vertex.world[0] + inset[0], vertex.world[1] + inset[1]];
                         }
-                        out.push(([a, b, c], shade));
-                        out.push(([a, c, e], shade));
+                        out.push(([a, b, c, e], shade));
                     }
                 };
                 quad(corners, 1.0, [0.0, 0.0]);
