@@ -16,12 +16,12 @@ use anyhow::{bail, Context, Result};
 use clap::Args;
 use salon_core::codebook::Codebook;
 use salon_core::maps::Maps;
-use salon_core::pose::{Odometry, PoseHistory};
+use salon_core::pose::Odometry;
 use salon_core::Salon;
-use salon_io::mcap::{McapWriter, WriteOptions};
+use salon_io::mcap::WriteOptions;
 use salon_io::messages::{self as msg, GridLayers};
 use salon_io::profile::Profile;
-use salon_io::schemas::MessageType;
+use salon_io::schemas::TypedWriter;
 use salon_io::tf::{Rigid, TransformBuffer};
 use salon_io::{RawMessage, Recording, Value};
 use salon_vision::backbone::{Backbone, BuiltinBackbone, FeatureImage};
@@ -167,9 +167,8 @@ fn codebook(profile: &Profile, bag: &Path, backbone: &dyn Backbone) -> Result<Op
 
 /// The output file: maps as GridMap and OccupancyGrid, and the camera with the costmap on it.
 struct MapOutput {
-    writer: McapWriter<std::io::BufWriter<std::fs::File>>,
-    /// Channel and type of each output, indexed by [`GRID`], [`OCCUPANCY`], [`OVERLAY`].
-    outputs: Vec<(u16, MessageType)>,
+    /// Topics indexed by [`GRID`], [`OCCUPANCY`], [`OVERLAY`].
+    writer: TypedWriter<std::io::BufWriter<std::fs::File>>,
 }
 
 const GRID: usize = 0;
@@ -179,26 +178,17 @@ const OVERLAY: usize = 2;
 impl MapOutput {
     fn create(path: &Path) -> Result<MapOutput> {
         let file = std::fs::File::create(path).with_context(|| format!("cannot create {}", path.display()))?;
-        let mut writer = McapWriter::new(std::io::BufWriter::new(file), WriteOptions::default())?;
-        let outputs = [
+        let topics = [
             ("/salon/maps", "grid_map_msgs/GridMap"),
             ("/salon/costmap", "nav_msgs/OccupancyGrid"),
             ("/salon/camera_costmap", "sensor_msgs/Image"),
-        ]
-        .into_iter()
-        .map(|(topic, root)| {
-            let t = MessageType::new(root);
-            (writer.add_channel(topic, &t.name, &t.schema), t)
-        })
-        .collect();
-        Ok(MapOutput { writer, outputs })
+        ];
+        let writer = TypedWriter::new(std::io::BufWriter::new(file), WriteOptions::default(), &topics)?;
+        Ok(MapOutput { writer })
     }
 
     fn write(&mut self, output: usize, stamp_ns: i64, value: &Value) -> Result<()> {
-        let (channel, message_type) = &self.outputs[output];
-        let bytes = message_type.encode(value)?;
-        self.writer.write(*channel, stamp_ns.max(0) as u64, &bytes)?;
-        Ok(())
+        Ok(self.writer.write(output, stamp_ns, value)?)
     }
 }
 
@@ -228,13 +218,18 @@ fn overlay(image: &RgbImage, points: &[([f64; 2], [f64; 2])], maps: &Maps) -> Rg
     out
 }
 
+/// How clouds get their descriptors: the backbone, the codebook, and the camera's intrinsics.
+struct ReplayVision {
+    backbone: Box<dyn Backbone>,
+    codebook: Codebook,
+    pinhole: Pinhole,
+}
+
 struct Replayer<'a> {
     profile: &'a Profile,
     engine: Salon,
-    vision: Option<(Box<dyn Backbone>, Codebook)>,
-    pinhole: Option<Pinhole>,
+    vision: Option<ReplayVision>,
     tf: TransformBuffer,
-    poses: PoseHistory,
     map_frame: String,
     image: Option<(i64, String, RgbImage)>,
     features: Option<(i64, FeatureImage, Pinhole)>,
@@ -264,39 +259,37 @@ impl Replayer<'_> {
         self.tf.lookup(target, source, stamp_ns).map_err(|e| e.to_string())
     }
 
-    fn handle(&mut self, m: &RawMessage) -> Result<()> {
-        let topic = m.channel.topic.clone();
-        let Some(role) = role_of(self.profile, &topic) else { return Ok(()) };
+    /// Decodes a message on one of the profile's topics and feeds it; a failure is counted.
+    fn handle(&mut self, role: Role, m: &RawMessage) {
+        let topic = &m.channel.topic;
         let value = match m.channel.decode(&m.data) {
             Ok(v) => v,
-            Err(e) => {
-                self.drop_message(format!("{topic}: {e}"));
-                return Ok(());
-            }
+            Err(e) => return self.drop_message(format!("{topic}: {e}")),
         };
         match self.dispatch(role, m, &value) {
-            Ok(true) => *self.used.entry(topic).or_default() += 1,
+            Ok(true) => *self.used.entry(topic.clone()).or_default() += 1,
             Ok(false) => {}
             Err(reason) => self.drop_message(format!("{topic}: {reason}")),
         }
-        Ok(())
     }
 
     /// Feeds one decoded message; Ok(false) when it was only looked at (a cloud not described).
     fn dispatch(&mut self, role: Role, m: &RawMessage, v: &Value) -> Result<bool, String> {
-        let cal = &self.profile.calibration;
-        let base = self.profile.frames.base.clone();
+        // The profile outlives `self`'s borrows: no copies of its strings per message.
+        let profile = self.profile;
+        let cal = &profile.calibration;
         match role {
             Role::Imu => {
                 let mut s = msg::imu(v).map_err(|e| e.to_string())?;
                 s.stamp_ns = stamp_or_log_time(v, m);
-                let frame = msg::header_frame(v).map(msg::trim_slash).unwrap_or_default();
+                let base = &profile.frames.base;
                 let rotation = match cal.imu_extrinsic {
                     Some(e) => Some(e.rigid()),
-                    None if !frame.is_empty() && frame != base && self.tf.has_frame(&frame) => {
-                        self.tf.lookup(&base, &frame, s.stamp_ns).ok()
+                    None => {
+                        let frame = msg::header_frame(v).map(msg::trim_slash).unwrap_or_default();
+                        let known = !frame.is_empty() && frame != *base && self.tf.has_frame(&frame);
+                        known.then(|| self.tf.lookup(base, &frame, s.stamp_ns).ok()).flatten()
                     }
-                    None => None,
                 };
                 if let Some(r) = rotation {
                     let rot = Rigid { translation: [0.0; 3], ..r };
@@ -313,7 +306,6 @@ impl Replayer<'_> {
                     self.map_frame = msg::trim_slash(&frame);
                 }
                 self.advance_clock(odom.stamp_ns);
-                self.poses.push(odom).map_err(|e| format!("rejected: {e}"))?;
                 let (l, a) = (odom.linear_velocity_mps, odom.angular_velocity_rps);
                 self.measured_twist = Some([l[0], l[1], l[2], a[0], a[1], a[2]]);
                 self.engine.push_odometry(odom).map_err(|e| format!("rejected by the engine: {e}"))?;
@@ -324,7 +316,8 @@ impl Replayer<'_> {
                 }
             }
             Role::Shock => {
-                let raw = msg::shock(v, &self.profile.topics.shock_field).map_err(|e| e.to_string())?;
+                // std_msgs/Float32 `data`, or the named field of another message (Racepak `rear_left`).
+                let raw = v.f64_at(&profile.topics.shock_field).map_err(|e| e.to_string())?;
                 let stamp = stamp_or_log_time(v, m);
                 self.advance_clock(stamp);
                 let travel = cal.shock_scale * (raw - cal.shock_offset);
@@ -346,7 +339,7 @@ impl Replayer<'_> {
                 let image = decode_image(m, v).map_err(|e| e.to_string())?;
                 let frame = msg::header_frame(v).map(msg::trim_slash).unwrap_or_default();
                 let stamp = stamp_or_log_time(v, m);
-                if let Some(k) = &self.pinhole {
+                if let Some(k) = self.vision.as_ref().map(|v| &v.pinhole) {
                     if (k.width, k.height) != (image.width, image.height) {
                         return Err(format!(
                             "image is {} × {}, the profile's camera {} × {}",
@@ -366,47 +359,43 @@ impl Replayer<'_> {
         if self.clouds % self.profile.replay.describe_every_clouds != 0 {
             return Ok(false);
         }
-        if self.vision.is_none() {
-            return Err("no codebook (no camera images to fit one on)".into());
-        }
+        let Some(vision) = &self.vision else { return Err("no codebook (no camera images to fit one on)".into()) };
         let stamp = stamp_or_log_time(v, m);
-        let cloud_frame = msg::header_frame(v).map(msg::trim_slash).unwrap_or_default();
-        let points_frame =
-            if self.profile.frames.points.is_empty() { cloud_frame } else { self.profile.frames.points.clone() };
-        let Some((image_stamp, image_frame, _)) = &self.image else { return Err("no camera image yet".into()) };
+        let Some((image_stamp, image_frame, image)) = &self.image else { return Err("no camera image yet".into()) };
         let age = (stamp - image_stamp).abs() as f64 * 1e-9;
         if age > self.profile.replay.max_image_age_s {
             return Err(format!("no camera image within {} s", self.profile.replay.max_image_age_s));
         }
-        let (image_stamp, image_frame) = (*image_stamp, image_frame.clone());
-        let camera_frame =
-            if self.profile.frames.camera.is_empty() { image_frame } else { self.profile.frames.camera.clone() };
-        let base = self.profile.frames.base.clone();
+        let frames = &self.profile.frames;
+        let points_frame = if frames.points.is_empty() {
+            msg::header_frame(v).map(msg::trim_slash).unwrap_or_default()
+        } else {
+            frames.points.clone()
+        };
+        let camera_frame = if frames.camera.is_empty() { image_frame } else { &frames.camera };
         let cal = &self.profile.calibration;
         let base_from_points =
-            self.fixed_or_tf(cal.points_extrinsic.map(|e| e.rigid()), &base, &points_frame, stamp)?;
+            self.fixed_or_tf(cal.points_extrinsic.map(|e| e.rigid()), &frames.base, &points_frame, stamp)?;
         let base_from_camera =
-            self.fixed_or_tf(cal.camera_extrinsic.map(|e| e.rigid()), &base, &camera_frame, stamp)?;
-        let Some(pose) = self.poses.at(stamp) else { return Err("no odometry at the cloud's time".into()) };
+            self.fixed_or_tf(cal.camera_extrinsic.map(|e| e.rigid()), &frames.base, camera_frame, stamp)?;
+        let Some(pose) = self.engine.pose_at(stamp) else { return Err("no odometry at the cloud's time".into()) };
         let world_from_base = Rigid { translation: pose.position_m, rotation: pose.orientation };
         let points = msg::point_cloud(v).map_err(|e| e.to_string())?;
         let camera_from_points = base_from_camera.inverse().compose(&base_from_points);
-        let (backbone, codebook) = self.vision.as_ref().expect("checked above");
-        if self.features.as_ref().map(|f| f.0) != Some(image_stamp) {
-            let (_, _, image) = self.image.as_ref().expect("checked above");
-            let k = self.pinhole.expect("a camera comes with intrinsics (profile validation)");
-            let (features, k_feat) = backbone.features_with_intrinsics(image, &k).map_err(|e| e.to_string())?;
-            self.features = Some((image_stamp, features, k_feat));
-        }
-        let (_, features, k_feat) = self.features.as_ref().expect("just set");
+        // The features of the image, computed once per image and kept for the next cloud.
+        let image_stamp = *image_stamp;
+        let (features, k_feat) = match self.features.take() {
+            Some((s, f, k)) if s == image_stamp => (f, k),
+            _ => vision.backbone.features_with_intrinsics(image, &vision.pinhole).map_err(|e| e.to_string())?,
+        };
         let projected =
-            project_points(&points, &camera_from_points.to_rows(), k_feat, features, &ProjectionConfig::default())
+            project_points(&points, &camera_from_points.to_rows(), &k_feat, &features, &ProjectionConfig::default())
                 .map_err(|e| e.to_string())?;
-        let descriptors = codebook.descriptors(&projected.features).map_err(|e| e.to_string())?;
+        let descriptors = vision.codebook.descriptors(&projected.features).map_err(|e| e.to_string())?;
         let world_from_points = world_from_base.compose(&base_from_points);
         let in_world: Vec<[f64; 3]> = projected.indices.iter().map(|&i| world_from_points.apply(points[i])).collect();
         // Feature pixels back to image pixels for the overlay.
-        let k = self.pinhole.expect("set");
+        let k = &vision.pinhole;
         let (sx, sy) = (k.width as f64 / k_feat.width as f64, k.height as f64 / k_feat.height as f64);
         self.overlay_points = projected
             .pixels
@@ -414,6 +403,7 @@ impl Replayer<'_> {
             .zip(&in_world)
             .map(|(uv, p)| ([(uv[0] + 0.5) * sx - 0.5, (uv[1] + 0.5) * sy - 0.5], [p[0], p[1]]))
             .collect();
+        self.features = Some((image_stamp, features, k_feat));
         self.advance_clock(stamp);
         let fused = self.engine.push_points(stamp, &in_world, &descriptors).map_err(|e| format!("rejected: {e}"))?;
         self.report.points_fused += fused;
@@ -429,7 +419,7 @@ impl Replayer<'_> {
         let Some(now) = self.clock_ns else { return Ok(()) };
         let period = (self.profile.replay.map_period_s * 1e9) as i64;
         let due = *self.next_update_ns.get_or_insert(now + period);
-        if now < due || self.poses.latest().is_none() {
+        if now < due || self.engine.latest_pose().is_none() {
             return Ok(());
         }
         self.next_update_ns = Some(due + period * ((now - due) / period + 1));
@@ -451,30 +441,22 @@ impl Replayer<'_> {
     }
 
     fn write_maps(&mut self, now: i64, maps: &Maps) -> Result<()> {
-        let z = self.poses.latest().map_or(0.0, |p: &Odometry| p.position_m[2]);
-        let frame = if self.profile.replay.map_frame.is_empty() {
-            if self.map_frame.is_empty() {
-                "odom".to_string()
-            } else {
-                self.map_frame.clone()
-            }
-        } else {
-            self.profile.replay.map_frame.clone()
-        };
+        let z = self.engine.latest_pose().map_or(0.0, |p: &Odometry| p.position_m[2]);
+        // The profile's map frame, else the odometry's, else `odom`.
+        let frame = [&self.profile.replay.map_frame, &self.map_frame]
+            .into_iter()
+            .find(|f| !f.is_empty())
+            .map_or("odom", |f| f.as_str());
         let flags = |f: &[bool]| f.iter().map(|&b| b as u8 as f32).collect::<Vec<f32>>();
+        let (ood, known) = (flags(&maps.ood), flags(&maps.known));
         let layers = GridLayers {
             stamp_ns: now,
-            frame: &frame,
+            frame,
             size: maps.size,
             resolution_m: maps.resolution_m,
             origin_m: maps.origin_m,
             z_m: z,
-            layers: vec![
-                ("cost", maps.cost.clone()),
-                ("speed", maps.speed_mps.clone()),
-                ("ood", flags(&maps.ood)),
-                ("known", flags(&maps.known)),
-            ],
+            layers: vec![("cost", &maps.cost), ("speed", &maps.speed_mps), ("ood", &ood), ("known", &known)],
         };
         let grid = msg::grid_map_value(&layers)?;
         self.output.write(GRID, now, &grid)?;
@@ -502,10 +484,15 @@ impl Replayer<'_> {
 }
 
 /// A message waiting in the reorder window, ordered by log time then arrival.
-struct Pending(i64, u64, RawMessage);
+struct Pending {
+    log_time_ns: i64,
+    arrival: u64,
+    role: Role,
+    message: RawMessage,
+}
 impl PartialEq for Pending {
     fn eq(&self, o: &Self) -> bool {
-        (self.0, self.1) == (o.0, o.1)
+        (self.log_time_ns, self.arrival) == (o.log_time_ns, o.arrival)
     }
 }
 impl Eq for Pending {}
@@ -516,7 +503,7 @@ impl PartialOrd for Pending {
 }
 impl Ord for Pending {
     fn cmp(&self, o: &Self) -> std::cmp::Ordering {
-        (o.0, o.1).cmp(&(self.0, self.1)) // min-heap
+        (o.log_time_ns, o.arrival).cmp(&(self.log_time_ns, self.arrival)) // min-heap
     }
 }
 
@@ -526,39 +513,37 @@ pub fn replay(bag: &Path, profile: &Profile, out: &Path, progress: bool) -> Resu
     std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
     let mut notes = vec![];
     let uses_vision = !profile.topics.image.is_empty() && !profile.topics.points.is_empty();
-    let (vision, pinhole, residual) = if uses_vision {
+    let (vision, residual) = if uses_vision {
+        let k = profile.calibration.camera.context("calibration.camera: an image topic needs the intrinsics")?;
         let backbone = backbone(profile)?;
         match codebook(profile, bag, backbone.as_ref())? {
             Some((codebook, residual)) => {
-                let k = profile.calibration.camera.expect("validated");
                 let pinhole = Pinhole { fx: k.fx, fy: k.fy, cx: k.cx, cy: k.cy, width: k.width, height: k.height };
-                (Some((backbone, codebook)), Some(pinhole), residual)
+                (Some(ReplayVision { backbone, codebook, pinhole }), residual)
             }
             None => {
                 notes.push(format!(
                     "no decodable image on `{}`: no codebook, the maps stay unknown",
                     profile.topics.image
                 ));
-                (None, None, None)
+                (None, None)
             }
         }
     } else {
         notes.push("the profile names no image and point topics: the maps stay unknown".to_string());
-        (None, None, None)
+        (None, None)
     };
     let mut config = profile.salon.clone();
     if let Some(r) = residual {
         config.ood.residual_max = r;
     }
-    let k = vision.as_ref().map_or(profile.vision.kmeans.k, |(_, c)| c.k);
+    let k = vision.as_ref().map_or(profile.vision.kmeans.k, |v| v.codebook.k);
     let engine = Salon::new(config.clone(), k)?;
     let mut r = Replayer {
         profile,
         engine,
         vision,
-        pinhole,
         tf: TransformBuffer::new(profile.replay.tf_history_s, profile.replay.tf_tolerance_s),
-        poses: PoseHistory::new(config.engine.pose_history_s, config.engine.max_pose_gap_s)?,
         map_frame: String::new(),
         image: None,
         features: None,
@@ -583,7 +568,7 @@ pub fn replay(bag: &Path, profile: &Profile, out: &Path, progress: bool) -> Resu
     let mut bar = Progress::new(progress, span);
     let recording = Recording::open(bag)?;
     let release = |r: &mut Replayer, p: Pending| -> Result<()> {
-        r.handle(&p.2)?;
+        r.handle(p.role, &p.message);
         r.maybe_update()
     };
     for m in recording {
@@ -598,19 +583,20 @@ pub fn replay(bag: &Path, profile: &Profile, out: &Path, progress: bool) -> Resu
         let entry = seen.entry(m.channel.topic.clone()).or_insert_with(|| (m.channel.type_name.clone(), 0));
         entry.1 += 1;
         first_log.get_or_insert(m.log_time_ns);
-        if role_of(profile, &m.channel.topic).is_none() {
-            continue;
-        }
+        let Some(role) = role_of(profile, &m.channel.topic) else { continue };
         if m.log_time_ns < released {
             r.drop_message(format!("{}: arrived later than the reorder window", m.channel.topic));
             continue;
         }
         newest = newest.max(m.log_time_ns);
-        heap.push(Pending(m.log_time_ns, arrival, m));
+        heap.push(Pending { log_time_ns: m.log_time_ns, arrival, role, message: m });
         arrival += 1;
-        while heap.peek().is_some_and(|p| p.0 <= newest - window) {
-            let p = heap.pop().expect("peeked");
-            released = p.0;
+        while let Some(oldest) = heap.peek_mut() {
+            if oldest.log_time_ns > newest - window {
+                break;
+            }
+            let p = std::collections::binary_heap::PeekMut::pop(oldest);
+            released = p.log_time_ns;
             release(&mut r, p)?;
         }
         bar.show(newest);
@@ -789,10 +775,10 @@ pub fn bench_replay(data: &Path, sim_seconds: f64, out: &Path) -> Result<String>
     let mut t = String::from(
         "| recording | what | messages | recording (s) | wall (s) | messages / s | recording s / wall s |\n|---|---|---:|---:|---:|---:|---:|\n",
     );
-    for (name, bag) in [
-        ("Husky MCAP (zstd)", &husky_mcap),
-        ("Husky ROS 1 bag (bz2)", &husky_bag),
-        ("simulated ATV MCAP (LZ4)", &sim_bag),
+    for (name, bag, profile, dir) in [
+        ("Husky MCAP (zstd)", &husky_mcap, &husky, "husky-mcap"),
+        ("Husky ROS 1 bag (bz2)", &husky_bag, &husky, "husky-bag"),
+        ("simulated ATV MCAP (LZ4)", &sim_bag, &atv, "sim-atv"),
     ] {
         let t0 = Instant::now();
         let (mut n, mut first, mut last) = (0usize, i64::MAX, i64::MIN);
@@ -811,8 +797,7 @@ pub fn bench_replay(data: &Path, sim_seconds: f64, out: &Path) -> Result<String>
             n as f64 / wall,
             span / wall
         );
-        let profile = if bag == &sim_bag { &atv } else { &husky };
-        let r = replay(bag, profile, &out.join(name.split_whitespace().next().unwrap_or("x")), false)?;
+        let r = replay(bag, profile, &out.join(dir), false)?;
         let _ = writeln!(
             t,
             "| {name} | `salon replay` | {} | {:.1} | {:.2} | {:.0} | {:.1} |",

@@ -14,9 +14,9 @@
 //! | `/tf_static` | tf2_msgs/TFMessage: `base_link` → `camera_optical`, `range_sensor` | |
 
 use anyhow::{Context, Result};
-use salon_io::mcap::{McapWriter, WriteOptions};
+use salon_io::mcap::WriteOptions;
 use salon_io::messages::{self as msg, StampedTransform};
-use salon_io::schemas::MessageType;
+use salon_io::schemas::TypedWriter;
 use salon_io::Value;
 use salon_sim::frame::Frame;
 use std::io::BufWriter;
@@ -51,8 +51,8 @@ pub enum Topic {
 }
 
 pub struct SimRecorder {
-    writer: McapWriter<BufWriter<std::fs::File>>,
-    channels: Vec<(u16, MessageType)>,
+    /// Topics indexed by [`Topic`].
+    writer: TypedWriter<BufWriter<std::fs::File>>,
 }
 
 fn transform(stamp_ns: i64, parent: &str, child: &str, f: &Frame) -> StampedTransform {
@@ -71,15 +71,7 @@ impl SimRecorder {
         let file = std::fs::File::create(path).with_context(|| format!("cannot create {}", path.display()))?;
         // LZ4: camera frames dominate the file, and zstd in pure Rust would slow the simulator several-fold.
         let options = WriteOptions { compression: salon_io::Compression::Lz4, ..WriteOptions::default() };
-        let mut writer = McapWriter::new(BufWriter::new(file), options)?;
-        let channels = TOPICS
-            .iter()
-            .map(|(topic, root)| {
-                let t = MessageType::new(root);
-                (writer.add_channel(topic, &t.name, &t.schema), t)
-            })
-            .collect();
-        let mut r = SimRecorder { writer, channels };
+        let mut r = SimRecorder { writer: TypedWriter::new(BufWriter::new(file), options, &TOPICS)? };
         let statics = [
             transform(0, BASE_FRAME, CAMERA_FRAME, robot_from_camera),
             transform(0, BASE_FRAME, RANGE_FRAME, robot_from_range),
@@ -89,10 +81,7 @@ impl SimRecorder {
     }
 
     pub fn write(&mut self, topic: Topic, stamp_ns: i64, value: &Value) -> Result<()> {
-        let (channel, message_type) = &self.channels[topic as usize];
-        let bytes = message_type.encode(value)?;
-        self.writer.write(*channel, stamp_ns.max(0) as u64, &bytes)?;
-        Ok(())
+        Ok(self.writer.write(topic as usize, stamp_ns, value)?)
     }
 
     /// Odometry, its TF, and the commanded twist at the same time.

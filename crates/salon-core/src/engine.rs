@@ -132,6 +132,10 @@ impl Salon {
     pub fn latest_pose(&self) -> Option<&Odometry> {
         self.poses.latest()
     }
+    /// The pose at `stamp_ns`, interpolated in the odometry history (None outside it or across a gap).
+    pub fn pose_at(&self, stamp_ns: i64) -> Option<Odometry> {
+        self.poses.at(stamp_ns)
+    }
 
     /// Replaces the experience buffer (for example one loaded from disk). Its
     /// descriptor length must match the engine's.

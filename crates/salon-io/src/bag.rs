@@ -5,7 +5,7 @@
 //! or not at all; the index records after them are not needed for a linear read,
 //! so bags whose recording was interrupted (no index) read too.
 
-use crate::bytes::{decompress, read_up_to, Compression, Cursor};
+use crate::bytes::{decompress, le_u32, read_up_to, Compression, Cursor};
 use crate::error::{IoError, Result};
 use crate::recording::{Channel, Queue, RawMessage, Source};
 use crate::wire::Wire;
@@ -41,8 +41,9 @@ fn header_fields<'a>(c: &mut Cursor<'a>) -> Result<Vec<(&'a str, &'a [u8])>> {
     Ok(fields)
 }
 
-fn get<'a>(fields: &[(&str, &'a [u8])], name: &str) -> Option<&'a [u8]> {
-    fields.iter().find(|(n, _)| *n == name).map(|(_, v)| *v)
+/// The value of a header field, borrowed (while reading records) or owned (the index reader's).
+pub(crate) fn get<'a, N: AsRef<str>, V: AsRef<[u8]>>(fields: &'a [(N, V)], name: &str) -> Option<&'a [u8]> {
+    fields.iter().find(|(n, _)| n.as_ref() == name).map(|(_, v)| v.as_ref())
 }
 
 impl BagSource {
@@ -127,10 +128,7 @@ impl BagSource {
     }
 
     fn record(&mut self, op: u8, fields: &[(&str, &[u8])], data: &[u8], at: u64) -> Result<()> {
-        let conn = || -> Result<u32> {
-            let v = get(fields, "conn").filter(|v| v.len() == 4).ok_or_else(|| self.corrupt(at, "no `conn` field"))?;
-            Ok(u32::from_le_bytes(v.try_into().expect("4 bytes")))
-        };
+        let conn = || get(fields, "conn").and_then(le_u32).ok_or_else(|| self.corrupt(at, "no `conn` field"));
         match op {
             OP_CONNECTION => {
                 let id = conn()?;
@@ -147,8 +145,9 @@ impl BagSource {
             OP_MESSAGE_DATA => {
                 let id = conn()?;
                 let time = get(fields, "time").filter(|v| v.len() == 8).ok_or_else(|| self.corrupt(at, "no `time`"))?;
-                let sec = u32::from_le_bytes(time[..4].try_into().expect("4 bytes")) as i64;
-                let nsec = u32::from_le_bytes(time[4..].try_into().expect("4 bytes")) as i64;
+                let (sec, nsec) = (le_u32(&time[..4]), le_u32(&time[4..]));
+                let (Some(sec), Some(nsec)) = (sec, nsec) else { return Err(self.corrupt(at, "a bad `time`")) };
+                let (sec, nsec) = (sec as i64, nsec as i64);
                 let channel =
                     self.connections.get(&id).cloned().ok_or_else(|| {
                         self.corrupt(at, format!("message on connection {id}, which was never defined"))
@@ -169,33 +168,22 @@ impl BagSource {
         let compression = Compression::parse(&name)
             .filter(|&k| k != Compression::Zstd)
             .ok_or_else(|| self.corrupt(at, format!("unsupported chunk compression `{name}`")))?;
-        let size = get(fields, "size").filter(|v| v.len() == 4).map(|v| u32::from_le_bytes(v.try_into().expect("4")));
+        let size = get(fields, "size").and_then(le_u32);
         let (records, failure) = match decompress(data, compression, size.filter(|_| !cut).map(|s| s as usize)) {
             Ok(r) => (r, None),
             Err((partial, reason)) => (partial, Some(reason)),
         };
         let mut c = Cursor::new(&records, "ROS bag chunk records", at);
         loop {
-            let rest = c.buf.len() - c.pos;
-            if rest < 4 {
-                break;
-            }
-            let header_len = u32::from_le_bytes(c.buf[c.pos..c.pos + 4].try_into().expect("4")) as usize;
-            if rest < 8 + header_len {
-                break;
-            }
-            let data_len =
-                u32::from_le_bytes(c.buf[c.pos + 4 + header_len..c.pos + 8 + header_len].try_into().expect("4"))
-                    as usize;
-            if rest < 8 + header_len + data_len {
-                break;
-            }
-            c.pos += 4;
-            let mut h = Cursor::new(c.take(header_len)?, "ROS bag record header", at + c.pos as u64);
+            // A record is a length-prefixed header and length-prefixed data; one cut off at the end
+            // of a salvaged chunk is left out.
+            let mut next = c;
+            let (Ok(header), Ok(body)) = (next.bytes32(), next.bytes32()) else { break };
+            let header_at = at + c.pos as u64 + 4;
+            let data_at = at + (next.pos - body.len()) as u64;
+            c = next;
+            let mut h = Cursor::new(header, "ROS bag record header", header_at);
             let inner = header_fields(&mut h)?;
-            c.pos += 4;
-            let data_at = at + c.pos as u64;
-            let body = c.take(data_len)?;
             let op =
                 get(&inner, "op").and_then(|v| v.first().copied()).ok_or_else(|| h.error("a record without `op`"))?;
             self.record(op, &inner, body, data_at)?;
@@ -218,10 +206,6 @@ impl Source for BagSource {
 
 /// Owned header fields of one record.
 pub(crate) type Fields = Vec<(String, Vec<u8>)>;
-
-pub(crate) fn field<'a>(fields: &'a Fields, name: &str) -> Option<&'a [u8]> {
-    fields.iter().find(|(n, _)| n == name).map(|(_, v)| v.as_slice())
-}
 
 /// Record-at-a-time access to a bag file, for reading its index.
 pub(crate) struct RecordReader {

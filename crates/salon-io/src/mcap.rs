@@ -68,8 +68,8 @@ impl McapSource {
         if got < 9 {
             return Err(self.corrupt(start, "the file ends inside a record header (cut off?)"));
         }
-        let op = head[0];
-        let len = u64::from_le_bytes(head[1..9].try_into().expect("8 bytes"));
+        let mut c = Cursor::new(&head, "MCAP record header", start);
+        let (op, len) = (c.u8()?, c.u64()?);
         if len > MAX_RECORD_BYTES {
             return Err(self.corrupt(start, format!("record 0x{op:02x} claims {len} bytes")));
         }
@@ -224,8 +224,8 @@ pub struct McapWriter<W: Write> {
     schemas: Vec<Vec<u8>>,
     schema_ids: HashMap<String, u16>,
     channels: Vec<Vec<u8>>,
-    /// Channels whose definition is already in the file (a chunk or the data section).
-    written_channels: Vec<bool>,
+    /// Per channel: its schema's id, and whether the channel's definition is in the file yet.
+    channel_schema: Vec<(u16, bool)>,
     chunk: OpenChunk,
     chunk_indexes: Vec<Vec<u8>>,
     sequence: Vec<u32>,
@@ -260,7 +260,7 @@ impl<W: Write> McapWriter<W> {
             schemas: vec![],
             schema_ids: HashMap::new(),
             channels: vec![],
-            written_channels: vec![],
+            channel_schema: vec![],
             chunk: OpenChunk { records: vec![], start_ns: u64::MAX, end_ns: 0, index: BTreeMap::new() },
             chunk_indexes: vec![],
             sequence: vec![],
@@ -288,7 +288,7 @@ impl<W: Write> McapWriter<W> {
         put_str(&mut body, "cdr");
         body.extend_from_slice(&0u32.to_le_bytes()); // no metadata
         self.channels.push(record(OP_CHANNEL, &body));
-        self.written_channels.push(false);
+        self.channel_schema.push((schema_id, false));
         self.sequence.push(0);
         id
     }
@@ -299,14 +299,12 @@ impl<W: Write> McapWriter<W> {
             .checked_sub(1)
             .filter(|&c| c < self.channels.len())
             .ok_or_else(|| IoError::Invalid { field: "channel".into(), reason: format!("{channel} was not added") })?;
-        if !self.written_channels[c] {
+        let (schema_id, written) = &mut self.channel_schema[c];
+        if !*written {
             // The schema goes with its first channel; repeating it is allowed and keeps this simple.
-            let schema_id = u16::from_le_bytes([self.channels[c][11], self.channels[c][12]]);
-            let schema = self.schemas[schema_id as usize - 1].clone();
-            self.chunk.records.extend_from_slice(&schema);
-            let def = self.channels[c].clone();
-            self.chunk.records.extend_from_slice(&def);
-            self.written_channels[c] = true;
+            self.chunk.records.extend_from_slice(&self.schemas[*schema_id as usize - 1]);
+            self.chunk.records.extend_from_slice(&self.channels[c]);
+            *written = true;
         }
         let mut body = Vec::with_capacity(data.len() + 22);
         body.extend_from_slice(&channel.to_le_bytes());
@@ -343,17 +341,18 @@ impl<W: Write> McapWriter<W> {
             &mut self.chunk,
             OpenChunk { records: vec![], start_ns: u64::MAX, end_ns: 0, index: BTreeMap::new() },
         );
-        let (name, compressed) = match self.options.compression {
+        let (name, compressed): (&str, std::borrow::Cow<[u8]>) = match self.options.compression {
             Compression::Zstd => (
                 "zstd",
-                ruzstd::encoding::compress_to_vec(&chunk.records[..], ruzstd::encoding::CompressionLevel::Fastest),
+                ruzstd::encoding::compress_to_vec(&chunk.records[..], ruzstd::encoding::CompressionLevel::Fastest)
+                    .into(),
             ),
             Compression::Lz4 => {
                 let mut enc = lz4_flex::frame::FrameEncoder::new(vec![]);
                 enc.write_all(&chunk.records).map_err(write_error)?;
-                ("lz4", enc.finish().map_err(|e| write_error(std::io::Error::other(e.to_string())))?)
+                ("lz4", enc.finish().map_err(|e| write_error(std::io::Error::other(e.to_string())))?.into())
             }
-            _ => ("", chunk.records.clone()),
+            _ => ("", chunk.records.as_slice().into()),
         };
         let mut body = vec![];
         body.extend_from_slice(&chunk.start_ns.to_le_bytes());

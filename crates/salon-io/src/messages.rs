@@ -192,12 +192,14 @@ pub fn point_cloud(v: &Value) -> Result<Vec<[f64; 3]>> {
         ));
     }
     let read = |p: &[u8], (o, size): (usize, usize)| -> f64 {
-        let b = &p[o..o + size];
+        let mut b = [0u8; 8];
+        b[..size].copy_from_slice(&p[o..o + size]);
+        let [b4 @ .., _, _, _, _] = b;
         match (size, big_endian) {
-            (4, false) => f32::from_le_bytes(b.try_into().expect("4")) as f64,
-            (4, true) => f32::from_be_bytes(b.try_into().expect("4")) as f64,
-            (_, false) => f64::from_le_bytes(b.try_into().expect("8")),
-            (_, true) => f64::from_be_bytes(b.try_into().expect("8")),
+            (4, false) => f32::from_le_bytes(b4) as f64,
+            (4, true) => f32::from_be_bytes(b4) as f64,
+            (_, false) => f64::from_le_bytes(b),
+            (_, true) => f64::from_be_bytes(b),
         }
     };
     let mut points = Vec::with_capacity(width * height);
@@ -211,12 +213,6 @@ pub fn point_cloud(v: &Value) -> Result<Vec<[f64; 3]>> {
         }
     }
     Ok(points)
-}
-
-/// The shock travel in a message: std_msgs/Float32's `data`, or the named field of
-/// another message (the Racepak sensors' `rear_left`).
-pub fn shock(v: &Value, field: &str) -> Result<f64> {
-    v.f64_at(field)
 }
 
 // ---- building the messages we write -------------------------------------------------------
@@ -377,7 +373,7 @@ pub struct GridLayers<'a> {
     pub origin_m: [f64; 2],
     /// The map's height in the frame (the robot's), for the viewer.
     pub z_m: f64,
-    pub layers: Vec<(&'a str, Vec<f32>)>,
+    pub layers: Vec<(&'a str, &'a [f32])>,
 }
 
 /// grid_map_msgs/GridMap in grid_map's convention (reference §1.4): each layer is a

@@ -128,8 +128,10 @@ impl Registry {
             if name.contains('=') || parts.clone().next().is_some_and(|p| p.starts_with('=')) {
                 continue;
             }
-            let owner = raw.last_mut().expect("root entry");
-            owner.1.push((ty.to_string(), name.to_string()));
+            // `raw` starts with the root's entry, so there is always a type to add the field to.
+            if let Some(owner) = raw.last_mut() {
+                owner.1.push((ty.to_string(), name.to_string()));
+            }
         }
         let known: Vec<String> = raw.iter().map(|(n, _)| n.clone()).collect();
         let mut types = BTreeMap::new();

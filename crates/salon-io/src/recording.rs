@@ -199,18 +199,18 @@ pub fn time_span(path: &Path) -> Option<(i64, i64)> {
         // The bag header's `index_pos`, then chunk-info records with start_time and end_time.
         let mut c = crate::bag::record_reader(f);
         let (fields, _) = c.next_record()?;
-        let index_pos = u64::from_le_bytes(crate::bag::field(&fields, "index_pos")?.try_into().ok()?);
+        let index_pos = u64::from_le_bytes(crate::bag::get(&fields, "index_pos")?.try_into().ok()?);
         if index_pos == 0 {
             return None;
         }
         c.seek(index_pos)?;
         let mut span: Option<(i64, i64)> = None;
         while let Some((fields, _)) = c.next_record() {
-            if crate::bag::field(&fields, "op") != Some(&[0x06][..]) {
+            if crate::bag::get(&fields, "op") != Some(&[0x06][..]) {
                 continue;
             }
             let time = |name: &str| -> Option<i64> {
-                let v = crate::bag::field(&fields, name)?;
+                let v = crate::bag::get(&fields, name)?;
                 let sec = u32::from_le_bytes(v.get(..4)?.try_into().ok()?) as i64;
                 let nsec = u32::from_le_bytes(v.get(4..8)?.try_into().ok()?) as i64;
                 Some(sec * 1_000_000_000 + nsec)

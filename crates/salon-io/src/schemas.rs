@@ -2,7 +2,7 @@
 //! definition, then every type it uses after a `MSG:` line, as rosbag2 writes them.
 //! The same text is parsed back to encode each message, so schema and bytes agree.
 
-use crate::error::Result;
+use crate::error::{IoError, Result};
 use crate::msgdef::Registry;
 use crate::value::Value;
 use crate::wire::{encode, Wire};
@@ -73,8 +73,12 @@ const DEFINITIONS: &[(&str, &str)] = &[
     ),
 ];
 
-fn definition(name: &str) -> &'static str {
-    DEFINITIONS.iter().find(|(n, _)| *n == name).map(|(_, d)| *d).unwrap_or_else(|| panic!("no definition of {name}"))
+/// The entry of a type we know how to write.
+fn definition(name: &str) -> Result<(&'static str, &'static str)> {
+    DEFINITIONS.iter().find(|(n, _)| *n == name).copied().ok_or_else(|| IoError::Invalid {
+        field: "message type".into(),
+        reason: format!("`{name}` is not one of the types salon writes"),
+    })
 }
 
 /// The types a definition uses, in order of first use.
@@ -95,26 +99,27 @@ pub struct MessageType {
 }
 
 impl MessageType {
-    /// `root` as `package/Type` (one of the definitions above).
-    pub fn new(root: &'static str) -> MessageType {
-        let mut order = vec![root];
+    /// `root` as `package/Type`, one of the definitions above (anything else is an error).
+    pub fn new(root: &str) -> Result<MessageType> {
+        let (root, root_definition) = definition(root)?;
+        let mut order = vec![(root, root_definition)];
         let mut i = 0;
         while i < order.len() {
-            for t in uses(definition(order[i])) {
-                let t = DEFINITIONS.iter().find(|(n, _)| *n == t).map(|(n, _)| *n).unwrap_or_else(|| panic!("{t}"));
-                if !order.contains(&t) {
-                    order.push(t);
+            for t in uses(order[i].1) {
+                let entry = definition(t)?;
+                if !order.contains(&entry) {
+                    order.push(entry);
                 }
             }
             i += 1;
         }
-        let mut schema = definition(root).to_string();
-        for t in &order[1..] {
-            schema += &format!("{}\nMSG: {t}\n{}", "=".repeat(80), definition(t));
+        let mut schema = root_definition.to_string();
+        for (t, d) in &order[1..] {
+            schema += &format!("{}\nMSG: {t}\n{d}", "=".repeat(80));
         }
-        let registry = Registry::parse(root, &schema).expect("our own schemas parse");
-        let (package, ty) = root.split_once('/').expect("package/Type");
-        MessageType { name: format!("{package}/msg/{ty}"), schema, registry, root }
+        let registry = Registry::parse(root, &schema)?;
+        let (package, ty) = root.split_once('/').unwrap_or(("", root));
+        Ok(MessageType { name: format!("{package}/msg/{ty}"), schema, registry, root })
     }
 
     pub fn encode(&self, value: &Value) -> Result<Vec<u8>> {
@@ -131,13 +136,47 @@ impl MessageType {
     }
 }
 
+/// An MCAP writer with a fixed list of typed topics: messages are values, encoded with their
+/// topic's schema and written by the topic's index in the list.
+pub struct TypedWriter<W: std::io::Write> {
+    writer: crate::mcap::McapWriter<W>,
+    channels: Vec<(u16, MessageType)>,
+}
+
+impl<W: std::io::Write> TypedWriter<W> {
+    /// `topics`: (topic, `package/Type`) pairs, one channel each.
+    pub fn new(out: W, options: crate::mcap::WriteOptions, topics: &[(&str, &str)]) -> Result<TypedWriter<W>> {
+        let mut writer = crate::mcap::McapWriter::new(out, options)?;
+        let mut channels = Vec::with_capacity(topics.len());
+        for (topic, root) in topics {
+            let t = MessageType::new(root)?;
+            channels.push((writer.add_channel(topic, &t.name, &t.schema), t));
+        }
+        Ok(TypedWriter { writer, channels })
+    }
+
+    /// Writes `value` on topic number `topic` (its index in the list) at `stamp_ns` (negative: 0).
+    pub fn write(&mut self, topic: usize, stamp_ns: i64, value: &Value) -> Result<()> {
+        let (channel, message_type) = self.channels.get(topic).ok_or_else(|| IoError::Invalid {
+            field: "topic".into(),
+            reason: format!("{topic} is not one of the {} topics", self.channels.len()),
+        })?;
+        let bytes = message_type.encode(value)?;
+        self.writer.write(*channel, stamp_ns.max(0) as u64, &bytes)
+    }
+
+    pub fn finish(self) -> Result<W> {
+        self.writer.finish()
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
 
     #[test]
     fn every_schema_names_each_dependency_once_after_its_root() {
-        let t = MessageType::new("grid_map_msgs/GridMap");
+        let t = MessageType::new("grid_map_msgs/GridMap").unwrap();
         assert_eq!(t.name, "grid_map_msgs/msg/GridMap");
         for dep in ["std_msgs/Header", "builtin_interfaces/Time", "std_msgs/MultiArrayDimension", "geometry_msgs/Pose"]
         {
@@ -145,7 +184,7 @@ mod tests {
         }
         assert!(t.schema.starts_with("std_msgs/Header header\n"));
         for (name, _) in DEFINITIONS {
-            let _ = MessageType::new(name);
+            MessageType::new(name).unwrap();
         }
     }
 }

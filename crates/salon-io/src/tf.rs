@@ -159,11 +159,13 @@ impl TransformBuffer {
     /// The chain from `frame` up to its root, as child frames.
     fn ancestry(&self, frame: &str) -> Vec<String> {
         let mut chain = vec![frame.to_string()];
-        while let Some(e) = self.edges.get(chain.last().expect("non-empty")) {
+        let mut current = frame;
+        while let Some(e) = self.edges.get(current) {
             if chain.contains(&e.parent) || chain.len() > 64 {
                 break; // a loop in the tree; stop rather than spin
             }
             chain.push(e.parent.clone());
+            current = &e.parent;
         }
         chain
     }

@@ -51,7 +51,8 @@ impl<'a> Reader<'a> {
 
     fn fixed<const N: usize>(&mut self) -> Result<[u8; N]> {
         self.align_to(N)?;
-        let mut b: [u8; N] = self.take(N)?.try_into().expect("length checked");
+        let mut b = [0u8; N];
+        b.copy_from_slice(self.take(N)?);
         if self.big_endian {
             b.reverse();
         }

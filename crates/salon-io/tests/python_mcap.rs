@@ -37,7 +37,7 @@ fn the_official_python_reader_decodes_every_type_we_write() {
         )
         .unwrap();
         let mut add = |topic: &str, root: &'static str| {
-            let t = MessageType::new(root);
+            let t = MessageType::new(root).unwrap();
             (w.add_channel(topic, &t.name, &t.schema), t)
         };
         let grid = add("/maps", "grid_map_msgs/GridMap");
@@ -62,7 +62,7 @@ fn the_official_python_reader_decodes_every_type_we_write() {
                 resolution_m: 0.5,
                 origin_m: [10.0, -4.0],
                 z_m: 0.0,
-                layers: vec![("cost", cost.clone()), ("speed", speed.clone())],
+                layers: vec![("cost", &cost), ("speed", &speed)],
             };
             let mut write = |(id, ty): &(u16, MessageType), v: &salon_io::Value| {
                 w.write(*id, t as u64, &ty.encode(v).unwrap()).unwrap()

@@ -12,8 +12,8 @@ fn read(bytes: Vec<u8>) -> Vec<salon_io::RawMessage> {
 }
 
 fn sample_file(options: WriteOptions) -> (Vec<u8>, Vec<ImuSampleRow>) {
-    let imu_type = MessageType::new("sensor_msgs/Imu");
-    let float_type = MessageType::new("std_msgs/Float32");
+    let imu_type = MessageType::new("sensor_msgs/Imu").unwrap();
+    let float_type = MessageType::new("std_msgs/Float32").unwrap();
     let mut w = McapWriter::new(vec![], options).unwrap();
     let imu_ch = w.add_channel("/imu", &imu_type.name, &imu_type.schema);
     let f_ch = w.add_channel("/f", &float_type.name, &float_type.schema);
@@ -309,10 +309,10 @@ fn grid_maps_follow_grid_maps_convention() {
         resolution_m: 0.5,
         origin_m: [10.0, 20.0],
         z_m: 1.0,
-        layers: vec![("cost", values.clone())],
+        layers: vec![("cost", &values)],
     };
     let v = grid_map_value(&g).unwrap();
-    let t = MessageType::new("grid_map_msgs/GridMap");
+    let t = MessageType::new("grid_map_msgs/GridMap").unwrap();
     let back =
         salon_io::wire::decode(&t.encode(&v).unwrap(), t.root(), t.registry(), salon_io::wire::Wire::Cdr).unwrap();
     let flat: Vec<f64> =

@@ -5,7 +5,7 @@
 use crate::camera::CameraConfig;
 use crate::error::{config_error, positive, Result};
 use crate::frame::{Frame, Vec3};
-use crate::world::World;
+use crate::world::{boundary_distance, World};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
@@ -83,16 +83,9 @@ pub fn ray_cast(world: &World, origin: Vec3, dir: Vec3, max_range: f64, ceiling:
         let (top, exit) = match world.column(p[0], p[1]) {
             Some((i, j, top)) => {
                 // Distance along the ray to where it leaves cell (i, j).
-                let leave = |x: f64, d: f64, inv_d: f64, c: usize| -> f64 {
-                    if d > 0.0 {
-                        ((c + 1) as f64 * cell - x) * inv_d
-                    } else if d < 0.0 {
-                        (c as f64 * cell - x) * inv_d
-                    } else {
-                        f64::INFINITY
-                    }
-                };
-                (top, t + leave(p[0], dir[0], inv[0], i).min(leave(p[1], dir[1], inv[1], j)).max(0.0))
+                let leave = boundary_distance(p[0], dir[0], inv[0], i, cell)
+                    .min(boundary_distance(p[1], dir[1], inv[1], j, cell));
+                (top, t + leave.max(0.0))
             }
             // Outside the world the ground continues smoothly: step by a cell.
             None => (world.surface_height(p[0], p[1]), t + cell),

@@ -340,6 +340,19 @@ struct BlockLevel {
     max: Vec<f32>,
 }
 
+/// Along one axis, the distance along a ray (direction component `d`, its reciprocal `inv_d`) from
+/// coordinate `x` inside interval `index` of a grid of `edge_m` intervals to the interval's boundary;
+/// infinite when the ray runs parallel to it.
+pub(crate) fn boundary_distance(x: f64, d: f64, inv_d: f64, index: usize, edge_m: f64) -> f64 {
+    if d > 1e-12 {
+        ((index + 1) as f64 * edge_m - x) * inv_d
+    } else if d < -1e-12 {
+        (index as f64 * edge_m - x) * inv_d
+    } else {
+        f64::INFINITY
+    }
+}
+
 /// Cells per side of the blocks of each `block_max` level, finest first.
 pub const LEVELS: [usize; 3] = [4, 16, 64];
 
@@ -547,17 +560,13 @@ impl World {
             if p[2] <= top {
                 break;
             }
-            // Distance along the ray to the block's boundary in x and in y.
-            let exit = |x: f64, d: f64, inv_d: f64, cell: usize| -> f64 {
-                if d > 1e-12 {
-                    ((cell + 1) as f64 * level.edge_m - x) * inv_d
-                } else if d < -1e-12 {
-                    (cell as f64 * level.edge_m - x) * inv_d
-                } else {
-                    f64::INFINITY
-                }
-            };
-            let t_exit = exit(p[0], dir[0], inv[0], i).min(exit(p[1], dir[1], inv[1], j));
+            let t_exit = boundary_distance(p[0], dir[0], inv[0], i, level.edge_m).min(boundary_distance(
+                p[1],
+                dir[1],
+                inv[1],
+                j,
+                level.edge_m,
+            ));
             let t_sink = (p[2] - top) * inv_down;
             best = best.max(t_exit.min(t_sink));
         }
