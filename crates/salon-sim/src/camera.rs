@@ -110,37 +110,60 @@ struct Raster<'a> {
     width: usize,
     row0: usize,
     height: usize,
-    depth: Vec<f32>,
+    /// 1/z of the nearest surface drawn at each pixel (0 where none): nearer is larger, and the
+    /// depth test needs no division.
+    inverse_depth: Vec<f32>,
     rgb: &'a mut [u8],
     /// Terrain class per pixel, when asked for (ground truth for vision tests).
     classes: Option<&'a mut [u8]>,
 }
 
 /// A planar convex quad (a column's top or a wall) and its shade.
-type Quad = ([Vertex; 4], f64);
+type Quad = ([Vertex; 4], f32);
 
+/// A projected corner as stored (single precision keeps a frame's quads small): pixel
+/// position, depth along the optical axis, and world x, y for the texture.
 #[derive(Clone, Copy)]
 struct Vertex {
+    px: [f32; 2],
+    z: f32,
+    world: [f32; 2],
+}
+
+/// A [`Vertex`] in double precision, as the rasteriser works.
+#[derive(Clone, Copy)]
+struct Corner {
     px: [f64; 2],
     z: f64,
     world: [f64; 2],
 }
 
-/// The affine function `a·x + b·y + c` of the pixel through three (x, y, value) points.
-fn plane(p: [[f64; 3]; 3]) -> [f64; 3] {
-    let (d1, d2) = ([p[1][0] - p[0][0], p[1][1] - p[0][1]], [p[2][0] - p[0][0], p[2][1] - p[0][1]]);
-    let det = d1[0] * d2[1] - d2[0] * d1[1];
-    let (f1, f2) = (p[1][2] - p[0][2], p[2][2] - p[0][2]);
-    let a = (f1 * d2[1] - f2 * d1[1]) / det;
-    let b = (d1[0] * f2 - d2[0] * f1) / det;
-    [a, b, p[0][2] - a * p[0][0] - b * p[0][1]]
+impl From<&Vertex> for Corner {
+    fn from(v: &Vertex) -> Corner {
+        Corner { px: [v.px[0] as f64, v.px[1] as f64], z: v.z as f64, world: [v.world[0] as f64, v.world[1] as f64] }
+    }
+}
+
+/// The affine functions `a·x + b·y + c` of the pixel through three points, each a pixel (x, y)
+/// and the values of three functions there.
+fn planes(p: [([f64; 2], [f64; 3]); 3]) -> [[f64; 3]; 3] {
+    let ([x0, y0], f0) = p[0];
+    let (d1, d2) = ([p[1].0[0] - x0, p[1].0[1] - y0], [p[2].0[0] - x0, p[2].0[1] - y0]);
+    let inv_det = 1.0 / (d1[0] * d2[1] - d2[0] * d1[1]);
+    std::array::from_fn(|k| {
+        let (f1, f2) = (p[1].1[k] - f0[k], p[2].1[k] - f0[k]);
+        let a = (f1 * d2[1] - f2 * d1[1]) * inv_det;
+        let b = (d1[0] * f2 - d2[0] * f1) * inv_det;
+        [a, b, f0[k] - a * x0 - b * y0]
+    })
 }
 
 impl Raster<'_> {
     /// Draws one planar convex quad with perspective-correct world coordinates; `shade` scales the
     /// albedo. On a plane, 1/z and world/z are affine in the pixel, so they are set up once per
     /// quad (from its widest corner triangle) and the four edges bound each row's span.
-    fn quad(&mut self, world: &World, v: &[Vertex; 4], shade: f64) {
+    fn quad(&mut self, world: &World, corners: &[Vertex; 4], shade: f32) {
+        let v: [Corner; 4] = std::array::from_fn(|k| Corner::from(&corners[k]));
         let (mut x0, mut x1, mut y0, mut y1) = (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);
         for p in v {
             (x0, x1, y0, y1) = (x0.min(p.px[0]), x1.max(p.px[0]), y0.min(p.px[1]), y1.max(p.px[1]));
@@ -151,7 +174,7 @@ impl Raster<'_> {
         }
         // Twice the signed area (shoelace); each edge function divided by it is positive inside,
         // whichever way round the corners go.
-        let cross = |a: &Vertex, b: &Vertex| a.px[0] * b.px[1] - b.px[0] * a.px[1];
+        let cross = |a: &Corner, b: &Corner| a.px[0] * b.px[1] - b.px[0] * a.px[1];
         let area2 = cross(&v[0], &v[1]) + cross(&v[1], &v[2]) + cross(&v[2], &v[3]) + cross(&v[3], &v[0]);
         if area2.abs() < 1e-9 {
             return;
@@ -159,15 +182,30 @@ impl Raster<'_> {
         // x1 ≥ 0 and y1 ≥ top here, so the non-negative floor and ceiling apply.
         let (ix0, ix1) = (x0.max(0.0) as usize, ceil_non_negative(x1).min(self.width - 1));
         let (iy0, iy1) = (y0.max(top) as usize, ceil_non_negative(y1).min(self.row0 + self.height - 1));
+        // Each edge bounds the row's span on one side: where its edge function (divided by the
+        // area, so positive inside) reaches -EPS, at x = a·y + b. Horizontal edges bound rows.
         const EPS: f64 = 1e-6;
         let inv_area = 1.0 / area2;
-        let mut edges = [(0.0f64, 0.0f64, 0.0f64, 0.0f64); 4];
-        for (k, edge) in edges.iter_mut().enumerate() {
+        let (mut left, mut right, mut flat) = ([(0.0, 0.0); 4], [(0.0, 0.0); 4], [(0.0, 0.0); 4]);
+        let (mut n_left, mut n_right, mut n_flat) = (0, 0, 0);
+        for k in 0..4 {
             let (a, b) = (&v[k], &v[(k + 1) % 4]);
             let slope = -(b.px[1] - a.px[1]) * inv_area;
             let row = (b.px[0] - a.px[0]) * inv_area;
             let constant = ((b.px[1] - a.px[1]) * a.px[0] - (b.px[0] - a.px[0]) * a.px[1]) * inv_area;
-            *edge = (slope, row, constant, if slope != 0.0 { 1.0 / slope } else { 0.0 });
+            if slope == 0.0 {
+                flat[n_flat] = (row, constant);
+                n_flat += 1;
+                continue;
+            }
+            let crossing = (-row / slope, (-EPS - constant) / slope);
+            if slope > 0.0 {
+                left[n_left] = crossing;
+                n_left += 1;
+            } else {
+                right[n_right] = crossing;
+                n_right += 1;
+            }
         }
         // The attribute planes from the corner triangle of larger area (the other may be a sliver).
         let tri_area = |i: usize, j: usize, k: usize| {
@@ -176,23 +214,20 @@ impl Raster<'_> {
                 .abs()
         };
         let basis = if tri_area(0, 1, 2) >= tri_area(0, 2, 3) { [0, 1, 2] } else { [0, 2, 3] };
-        let attribute = |f: &dyn Fn(&Vertex) -> f64| plane(basis.map(|i| [v[i].px[0], v[i].px[1], f(&v[i])]));
-        let iz = attribute(&|p| 1.0 / p.z);
-        let wx = attribute(&|p| p.world[0] / p.z);
-        let wy = attribute(&|p| p.world[1] / p.z);
+        let [iz, wx, wy] = planes(basis.map(|i| {
+            let p = &v[i];
+            let inv_z = 1.0 / p.z;
+            ([p.px[0], p.px[1]], [inv_z, p.world[0] * inv_z, p.world[1] * inv_z])
+        }));
+        // The shade in fixed point (1/256); tops are unshaded and copy the albedo.
+        let shade_256 = (shade * 256.0 + 0.5) as u32;
         for py in iy0..=iy1 {
             let sy = py as f64 + 0.5;
-            let (mut lo, mut hi) = (ix0 as f64 + 0.5, ix1 as f64 + 0.5);
-            for &(slope, row, constant, inv_slope) in &edges {
-                let c0 = row * sy + constant;
-                if slope > 0.0 {
-                    lo = lo.max((-EPS - c0) * inv_slope);
-                } else if slope < 0.0 {
-                    hi = hi.min((-EPS - c0) * inv_slope);
-                } else if c0 < -EPS {
-                    hi = lo - 1.0;
-                }
+            if flat[..n_flat].iter().any(|&(row, constant)| row * sy + constant < -EPS) {
+                continue;
             }
+            let lo = left[..n_left].iter().fold(ix0 as f64 + 0.5, |lo, &(a, b)| lo.max(a * sy + b));
+            let hi = right[..n_right].iter().fold(ix1 as f64 + 0.5, |hi, &(a, b)| hi.min(a * sy + b));
             if hi < lo {
                 continue;
             }
@@ -203,19 +238,29 @@ impl Raster<'_> {
             }
             // end ≥ start ≥ 0: truncation is the floor.
             let end = (end as usize).min(ix1);
-            let (iz_row, wx_row, wy_row) = (iz[1] * sy + iz[2], wx[1] * sy + wx[2], wy[1] * sy + wy[2]);
+            // The three planes at the span's first pixel centre, then one step per pixel.
+            let sx = start as f64 + 0.5;
+            let at_start = |p: &[f64; 3]| p[0] * sx + p[1] * sy + p[2];
+            let (mut inverse_z, mut wx_z, mut wy_z) = (at_start(&iz), at_start(&wx), at_start(&wy));
+            let row_start = (py - self.row0) * self.width;
             for px in start..=end {
-                let sx = px as f64 + 0.5;
-                let z = 1.0 / (iz[0] * sx + iz_row);
-                let idx = (py - self.row0) * self.width + px;
-                if z as f32 >= self.depth[idx] {
+                let (this_inverse_z, this_wx_z, this_wy_z) = (inverse_z, wx_z, wy_z);
+                (inverse_z, wx_z, wy_z) = (inverse_z + iz[0], wx_z + wx[0], wy_z + wy[0]);
+                let idx = row_start + px;
+                if this_inverse_z as f32 <= self.inverse_depth[idx] {
                     continue;
                 }
-                self.depth[idx] = z as f32;
-                let (x, y) = ((wx[0] * sx + wx_row) * z, (wy[0] * sx + wy_row) * z);
+                self.inverse_depth[idx] = this_inverse_z as f32;
+                let z = 1.0 / this_inverse_z;
+                let (x, y) = (this_wx_z * z, this_wy_z * z);
                 let a = world.albedo_at(x, y);
-                for k in 0..3 {
-                    self.rgb[idx * 3 + k] = (a[k] as f64 * shade).min(255.0) as u8;
+                let out = &mut self.rgb[idx * 3..idx * 3 + 3];
+                if shade_256 == 256 {
+                    out.copy_from_slice(&a);
+                } else {
+                    for (o, a) in out.iter_mut().zip(a) {
+                        *o = ((a as u32 * shade_256 + 128) >> 8).min(255) as u8;
+                    }
                 }
                 if let Some(classes) = self.classes.as_deref_mut() {
                     classes[idx] = world.class_at(x, y) as u8;
@@ -275,13 +320,13 @@ fn render_inner(
     let mut binned: Vec<Vec<u32>> = vec![vec![]; bands];
     for (t, (v, _)) in quads.iter().enumerate() {
         let (y0, y1) =
-            v.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), p| (lo.min(p.px[1]), hi.max(p.px[1])));
+            v.iter().fold((f32::INFINITY, f32::NEG_INFINITY), |(lo, hi), p| (lo.min(p.px[1]), hi.max(p.px[1])));
         let (x0, x1) =
-            v.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), p| (lo.min(p.px[0]), hi.max(p.px[0])));
-        if y1 < 0.0 || y0 >= h as f64 || x1 < 0.0 || x0 >= w as f64 {
+            v.iter().fold((f32::INFINITY, f32::NEG_INFINITY), |(lo, hi), p| (lo.min(p.px[0]), hi.max(p.px[0])));
+        if y1 < 0.0 || y0 >= h as f32 || x1 < 0.0 || x0 >= w as f32 {
             continue;
         }
-        let (b0, b1) = ((y0.max(0.0) as usize) / BAND, ((y1.min(h as f64 - 1.0)) as usize) / BAND);
+        let (b0, b1) = ((y0.max(0.0) as usize) / BAND, ((y1.min(h as f32 - 1.0)) as usize) / BAND);
         for bin in &mut binned[b0..=b1.min(bands - 1)] {
             bin.push(t as u32);
         }
@@ -301,7 +346,7 @@ fn render_inner(
                 width: w,
                 row0: b * BAND,
                 height: rows,
-                depth: vec![f32::INFINITY; rows * w],
+                inverse_depth: vec![0.0; rows * w],
                 rgb: band_rgb,
                 classes: band_classes,
             };
@@ -309,32 +354,53 @@ fn render_inner(
                 let (v, shade) = &quads[t as usize];
                 raster.quad(world, v, *shade);
             }
-            for (known, d) in band_known.iter_mut().zip(&raster.depth) {
-                *known = d.is_finite();
+            for (known, d) in band_known.iter_mut().zip(&raster.inverse_depth) {
+                *known = *d > 0.0;
             }
         });
     fill_cracks(&mut rgb, &mut depth_known, w, h);
     // Sky where nothing was drawn, then sensor noise: per row a seeded stream, one 64-bit draw
-    // per pixel giving each channel the sum of two 10-bit uniforms (a triangular distribution
-    // scaled to unit variance; far cheaper than Box–Muller).
+    // per pixel giving each channel a 12-bit uniform, turned into triangular noise of unit variance
+    // (far cheaper than Box–Muller) by a table of its inverse distribution, in fixed point (1/256
+    // of a level).
+    let noise_table: Vec<i32> = (0..NOISE_LEVELS)
+        .map(|k| fixed_point(config.noise * inverse_triangular((k as f64 + 0.5) / NOISE_LEVELS as f64)))
+        .collect();
+    let noisy = config.noise > 0.0;
     rgb.par_chunks_mut(w * 3).zip(depth_known.par_chunks(w)).enumerate().for_each(|(py, (row, known))| {
         let t = (py as f64 / h as f64).min(1.0);
         let mut rng = salon_core::rng::SeededRng::new(noise_seed ^ (py as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15));
-        let sky: [f64; 3] = std::array::from_fn(|c| SKY_TOP[c] + (SKY_HORIZON[c] - SKY_TOP[c]) * t);
-        for (px, is_known) in known.iter().enumerate() {
-            let bits = if config.noise > 0.0 { rng.next_u64() } else { 0 };
-            for c in 0..3 {
-                let mut v = if *is_known { row[px * 3 + c] as f64 } else { sky[c] };
-                if config.noise > 0.0 {
-                    let u = |k: usize| ((bits >> (10 * k)) & 0x3FF) as f64 / 1024.0;
-                    v += config.noise * (u(2 * c) + u(2 * c + 1) - 1.0) * 6f64.sqrt();
-                }
-                // Round half up after clamping: the same bytes as `round().clamp()`, without libm.
-                row[px * 3 + c] = (v.clamp(0.0, 255.0) + 0.5) as u8;
+        let sky: [i32; 3] = std::array::from_fn(|c| fixed_point(SKY_TOP[c] + (SKY_HORIZON[c] - SKY_TOP[c]) * t));
+        for (pixel, is_known) in row.chunks_exact_mut(3).zip(known) {
+            let base: [i32; 3] = if *is_known { std::array::from_fn(|c| (pixel[c] as i32) << 8) } else { sky };
+            let bits = if noisy { rng.next_u64() } else { 0 };
+            for (c, value) in pixel.iter_mut().enumerate() {
+                let noise = if noisy { noise_table[(bits >> (12 * c)) as usize & (NOISE_LEVELS - 1)] } else { 0 };
+                // Round half up, then clamp to a byte.
+                *value = ((base[c] + noise + 128) >> 8).clamp(0, 255) as u8;
             }
         }
     });
     Image { width: w, height: h, rgb }
+}
+
+/// Levels of the camera noise's uniform draw (12 bits).
+const NOISE_LEVELS: usize = 4096;
+
+/// The inverse distribution function of the triangular distribution on [-√6, √6] (the sum of two
+/// uniforms, scaled to unit variance) at `u` in (0, 1).
+fn inverse_triangular(u: f64) -> f64 {
+    let half_width = 6f64.sqrt();
+    if u < 0.5 {
+        half_width * ((2.0 * u).sqrt() - 1.0)
+    } else {
+        half_width * (1.0 - (2.0 * (1.0 - u)).sqrt())
+    }
+}
+
+/// `x` in fixed point with 8 fractional bits, rounded to nearest.
+fn fixed_point(x: f64) -> i32 {
+    (x * 256.0 + if x >= 0.0 { 0.5 } else { -0.5 }) as i32
 }
 
 /// Column tops at slightly different heights can leave single-pixel cracks
@@ -377,12 +443,19 @@ fn visible_quads(world: &World, config: &CameraConfig, world_from_camera: &Frame
     // Cells within this bearing of the heading are drawn (the field of view, widened for tilt).
     let half_fov = (config.hfov_deg.to_radians() / 2.0) + 0.35;
     let cos_half_fov = if half_fov >= std::f64::consts::PI { -2.0 } else { half_fov.cos() };
-    let project = |p: Vec3| -> Option<Vertex> {
-        let c = camera_from_world.apply(p);
+    // camera = M·world + b, with M's columns for world x, y and z: a grid vertex's transform
+    // M·(x, y, 0) + b is shared by the four cells around it, and a column's height adds z·M_z.
+    let m = camera_from_world.r;
+    let column = |c: usize| [m[0][c], m[1][c], m[2][c]];
+    let (m_x, m_y, m_z) = (column(0), column(1), column(2));
+    let project = |ground: Vec3, height: f64, world: [f64; 2]| -> Option<Vertex> {
+        let c = [ground[0] + height * m_z[0], ground[1] + height * m_z[1], ground[2] + height * m_z[2]];
         if c[2] < 0.05 {
             return None;
         }
-        k.project(c).map(|px| Vertex { px, z: c[2], world: [p[0], p[1]] })
+        let inv = 1.0 / c[2];
+        let px = [(k.fx * c[0] * inv + k.cx) as f32, (k.fy * c[1] * inv + k.cy) as f32];
+        Some(Vertex { px, z: c[2] as f32, world: [world[0] as f32, world[1] as f32] })
     };
     // Rings of coarser cells farther out: (cell size, from, to).
     let rings = [(0.25, 0.0, 8.0), (0.5, 8.0, 16.0), (1.0, 16.0, 32.0), (2.0, 32.0, 64.0), (4.0, 64.0, f64::INFINITY)];
@@ -402,6 +475,13 @@ fn visible_quads(world: &World, config: &CameraConfig, world_from_camera: &Frame
             let reach = r1 + 2.0 * cell;
             let (inner, outer) = ((r0 - cell).max(0.0), r1 + 2.0 * cell);
             let (i0, i1) = (((origin[0] - reach) / cell).floor() as i64, ((origin[0] + reach) / cell).ceil() as i64);
+            let (ya, yb) = (j as f64 * cell, (j + 1) as f64 * cell);
+            // The transform of a grid vertex at height 0; along the row's edges, M_y·y + b is shared.
+            let (row_a, row_b): (Vec3, Vec3) = (
+                std::array::from_fn(|r| m_y[r] * ya + camera_from_world.t[r]),
+                std::array::from_fn(|r| m_y[r] * yb + camera_from_world.t[r]),
+            );
+            let ground = |x: f64, row: &Vec3| -> Vec3 { std::array::from_fn(|r| m_x[r] * x + row[r]) };
             for i in i0..i1 {
                 let (x, y) = ((i as f64 + 0.5) * cell, (j as f64 + 0.5) * cell);
                 let (dx, dy) = (x - origin[0], y - origin[1]);
@@ -418,13 +498,15 @@ fn visible_quads(world: &World, config: &CameraConfig, world_from_camera: &Frame
                 }
                 let top = world.surface_height(x, y);
                 let min_wall_m = (0.5 * d / k.fy).max(1e-3);
-                let (xa, xb, ya, yb) = (i as f64 * cell, (i + 1) as f64 * cell, j as f64 * cell, (j + 1) as f64 * cell);
+                let (xa, xb) = (i as f64 * cell, (i + 1) as f64 * cell);
+                // Corners: (xa, ya), (xb, ya), (xb, yb), (xa, yb), with their grid transforms.
+                let grounds = [ground(xa, &row_a), ground(xb, &row_a), ground(xb, &row_b), ground(xa, &row_b)];
+                let xy = [[xa, ya], [xb, ya], [xb, yb], [xa, yb]];
                 // The top's corners are projected once and shared with the walls' upper edges.
-                let corners =
-                    [project([xa, ya, top]), project([xb, ya, top]), project([xb, yb, top]), project([xa, yb, top])];
+                let corners: [Option<Vertex>; 4] = std::array::from_fn(|c| project(grounds[c], top, xy[c]));
                 // `inset` moves the texture lookup off the cell border into the cell, so a wall takes
                 // its own column's colour rather than its neighbour's.
-                let mut quad = |v: [Option<Vertex>; 4], shade: f64, inset: [f64; 2]| {
+                let mut quad = |v: [Option<Vertex>; 4], shade: f32, inset: [f32; 2]| {
                     if let [Some(mut a), Some(mut b), Some(mut c), Some(mut e)] = v {
                         for vertex in [&mut a, &mut b, &mut c, &mut e] {
                             vertex.world = [vertex.world[0] + inset[0], vertex.world[1] + inset[1]];
@@ -447,9 +529,9 @@ fn visible_quads(world: &World, config: &CameraConfig, world_from_camera: &Frame
                     }
                     let (Some(upper_p), Some(upper_q)) = (corners[p], corners[q]) else { continue };
                     let shade = if offset[0] != 0.0 { 0.75 } else { 0.85 };
-                    let inset = [-0.02 * offset[0], -0.02 * offset[1]];
-                    let lower = |v: Vertex| project([v.world[0], v.world[1], below]);
-                    quad([Some(upper_p), Some(upper_q), lower(upper_q), lower(upper_p)], shade, inset);
+                    let inset = [(-0.02 * offset[0]) as f32, (-0.02 * offset[1]) as f32];
+                    let lower = |c: usize| project(grounds[c], below, xy[c]);
+                    quad([Some(upper_p), Some(upper_q), lower(q), lower(p)], shade, inset);
                 }
             }
             out

@@ -46,16 +46,31 @@ pub fn distance_to_closed(points: &[[f64; 2]], p: [f64; 2]) -> f64 {
 
 /// Distance from `p` to the closed polyline, and where along it (0 to 1 of its length) the nearest point lies.
 pub fn nearest_on_closed(points: &[[f64; 2]], p: [f64; 2]) -> (f64, f64) {
-    let total = closed_length(points).max(1e-12);
+    nearest_on_closed_of_length(points, closed_length(points), p)
+}
+
+/// [`nearest_on_closed`] with the polyline's [`closed_length`] worked out once by the caller.
+pub fn nearest_on_closed_of_length(points: &[[f64; 2]], length: f64, p: [f64; 2]) -> (f64, f64) {
+    let total = length.max(1e-12);
     let mut best = (f64::INFINITY, 0.0);
+    // A bound on the squared distance a segment must beat, a little loose against rounding, so
+    // that the exact distance (a `hypot`) is only taken where it may win.
+    let mut best_squared = f64::INFINITY;
     let mut along = 0.0;
     for i in 0..points.len() {
         let (a, b) = (points[i], points[(i + 1) % points.len()]);
         let ab = [b[0] - a[0], b[1] - a[1]];
         let len2 = ab[0] * ab[0] + ab[1] * ab[1];
         let t = if len2 > 0.0 { (((p[0] - a[0]) * ab[0] + (p[1] - a[1]) * ab[1]) / len2).clamp(0.0, 1.0) } else { 0.0 };
-        let d = distance(p, [a[0] + t * ab[0], a[1] + t * ab[1]]);
+        let nearest = [a[0] + t * ab[0], a[1] + t * ab[1]];
+        let (dx, dy) = (p[0] - nearest[0], p[1] - nearest[1]);
+        if dx * dx + dy * dy > best_squared {
+            along += len2.sqrt();
+            continue;
+        }
+        let d = distance(p, nearest);
         if d < best.0 {
+            best_squared = d * d * (1.0 + 1e-9);
             best = (d, (along + t * len2.sqrt()) / total);
         }
         along += len2.sqrt();

@@ -17,10 +17,21 @@ fn smooth(t: f64) -> f64 {
     t * t * (3.0 - 2.0 * t)
 }
 
+/// ⌊x⌋ for |x| < 2⁶³, without a libm call (the baseline x86-64 target has no rounding
+/// instruction, and world generation takes millions).
+fn floor_i64(x: f64) -> i64 {
+    let t = x as i64;
+    if (t as f64) > x {
+        t - 1
+    } else {
+        t
+    }
+}
+
 /// Value noise in [0, 1) with features of size `scale` metres.
 pub fn value(seed: u64, x: f64, y: f64, scale: f64) -> f64 {
     let (u, v) = (x / scale, y / scale);
-    let (ix, iy) = (u.floor() as i64, v.floor() as i64);
+    let (ix, iy) = (floor_i64(u), floor_i64(v));
     let (fx, fy) = (smooth(u - ix as f64), smooth(v - iy as f64));
     let a = lattice(seed, ix, iy);
     let b = lattice(seed, ix + 1, iy);
@@ -60,5 +71,8 @@ mod tests {
             assert!((value(5, x, y, 10.0) - value(5, x + 1e-4, y, 10.0)).abs() < 1e-3);
         }
         assert_ne!(value(1, 3.3, 4.4, 1.0), value(2, 3.3, 4.4, 1.0));
+        for x in [-2.5, -2.0, -1e-12, -0.0, 0.0, 0.3, 1.0, 7.99, 1e15, -1e15] {
+            assert_eq!(floor_i64(x), x.floor() as i64, "{x}");
+        }
     }
 }

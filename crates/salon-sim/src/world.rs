@@ -353,6 +353,24 @@ pub(crate) fn boundary_distance(x: f64, d: f64, inv_d: f64, index: usize, edge_m
     }
 }
 
+/// Marks the cells (of a `cells` × `cells` grid of `resolution_m`) whose centres may lie within
+/// `reach_m` of the closed polyline: those in each segment's bounding box widened by the reach and
+/// a cell.
+fn cells_near_polyline(points: &[[f64; 2]], reach_m: f64, resolution_m: f64, cells: usize) -> Vec<bool> {
+    let mut near = vec![false; cells * cells];
+    let index = |c: f64| ((c / resolution_m).max(0.0) as usize).min(cells.saturating_sub(1));
+    for (k, a) in points.iter().enumerate() {
+        let b = points[(k + 1) % points.len()];
+        let widen = reach_m + resolution_m;
+        let (i0, i1) = (index(a[0].min(b[0]) - widen), index(a[0].max(b[0]) + widen));
+        let (j0, j1) = (index(a[1].min(b[1]) - widen), index(a[1].max(b[1]) + widen));
+        for j in j0..=j1 {
+            near[j * cells + i0..=j * cells + i1].fill(true);
+        }
+    }
+    near
+}
+
 /// Cells per side of the blocks of each `block_max` level, finest first.
 pub const LEVELS: [usize; 3] = [4, 16, 64];
 
@@ -373,21 +391,20 @@ impl World {
         let mut ground_m = vec![0.0f32; cells * cells];
         let mut surface_m = vec![0.0f32; cells * cells];
         let mut class = vec![0u8; cells * cells];
-        // Ground: hills, class patches, the trail along the course.
+        // Ground: hills, class patches, the trail along the course. Only cells near the course can
+        // be trail, so only they need the (costly) distance to it; the rest are marked far.
+        let course_length = course::closed_length(&dense_course);
+        let near_course = cells_near_polyline(&dense_course, config.trail_width_m / 2.0, config.resolution_m, cells);
         let course_distance: Vec<(f32, f32)> = (0..cells * cells)
             .into_par_iter()
             .map(|idx| {
+                if !near_course[idx] {
+                    return (f32::INFINITY, 0.0);
+                }
                 let (i, j) = (idx % cells, idx / cells);
                 let p = [(i as f64 + 0.5) * config.resolution_m, (j as f64 + 0.5) * config.resolution_m];
-                // Cheap reject far from the course box before the exact distance.
-                let dx = (p[0] - centre[0]).abs() - 2.0 * config.course_radius_m;
-                let dy = (p[1] - centre[1]).abs() - config.course_radius_m;
-                if dx > 20.0 || dy > 20.0 {
-                    (f32::INFINITY, 0.0)
-                } else {
-                    let (d, along) = course::nearest_on_closed(&dense_course, p);
-                    (d as f32, along as f32)
-                }
+                let (d, along) = course::nearest_on_closed_of_length(&dense_course, course_length, p);
+                (d as f32, along as f32)
             })
             .collect();
         for idx in 0..cells * cells {
@@ -532,6 +549,13 @@ impl World {
                 BlockLevel { edge_m, inv_edge: 1.0 / edge_m, blocks: b, max: raw }
             })
             .collect();
+    }
+
+    /// The finest level of the height pyramid: block edge (m), blocks per side, and the highest
+    /// surface in each block, row-major.
+    pub(crate) fn finest_blocks(&self) -> (f64, usize, &[f32]) {
+        let level = &self.block_max[0];
+        (level.edge_m, level.blocks, &level.max)
     }
 
     /// A safe step along a ray from `p` in direction `dir` (unit): the longest distance, over the
@@ -717,6 +741,14 @@ impl World {
     /// Surface profile height of a class on a wheel track at arc length s.
     pub fn profile_height(&self, class: usize, track: usize, s: f64) -> f64 {
         self.profiles[class][track % TRACKS].height(s)
+    }
+
+    /// The highest ground on the world's border: outside the world the ground carries the
+    /// border's height on ([`ground_height`](Self::ground_height) clamps), so nothing there is higher.
+    pub fn border_ground_max(&self) -> f64 {
+        let n = self.cells;
+        let edge = (0..n).flat_map(|k| [k, (n - 1) * n + k, k * n, k * n + n - 1]);
+        edge.map(|idx| self.ground_m[idx]).fold(f32::NEG_INFINITY, f32::max) as f64
     }
 
     pub fn max_surface_height(&self) -> f64 {

@@ -159,10 +159,11 @@ fn the_same_seed_gives_the_same_streams_bit_for_bit() {
     assert_eq!(a, b);
 }
 
-/// The lidar's ray cast against a brute-force march in 2 mm steps over the same columns: rays
-/// of scans from the course hit the same surface at the same range, or miss in both. (Rays that
-/// leave the world are left out: outside it the ground continues smoothly, and a hit on the very
-/// border depends on the side the march lands.)
+/// The lidar's ray cast, single and through a scan's horizon, against a brute-force march in 2 mm
+/// steps over the same columns: rays of scans from the course hit the same surface at the same
+/// range, or miss in all three. (Rays that leave the world are left out: outside it the ground
+/// continues smoothly, and a hit on the very border depends on the side the march lands.) The
+/// single cast's block skips may overshoot a wall by a micrometre; the horizon's walk does not.
 #[test]
 fn ray_casts_agree_with_a_fine_march() {
     let world = World::generate(WorldConfig::preset("offroad").unwrap(), 4).unwrap();
@@ -173,6 +174,7 @@ fn ray_casts_agree_with_a_fine_march() {
     let (mut hits, mut misses) = (0, 0);
     for (k, w) in world.course.iter().enumerate().step_by(5) {
         let origin = [w[0], w[1], world.ground_height(w[0], w[1]) + 1.8];
+        let horizon = salon_sim::lidar::Horizon::new(&world, origin, cfg.max_range_m);
         for (b, d) in salon_sim::lidar::beam_directions(&cfg).iter().enumerate() {
             // Tilt the scan a little per waypoint and beam, as a pitching vehicle would.
             let tilt = 0.05 * ((k + b) % 5) as f64 - 0.1;
@@ -195,13 +197,15 @@ fn ray_casts_agree_with_a_fine_march() {
             if slow.is_none() && t < cfg.max_range_m {
                 continue; // left the world
             }
-            let fast = salon_sim::lidar::ray_cast(&world, origin, dir, cfg.max_range_m, ceiling);
-            match (fast, slow) {
-                (Some(a), Some(b)) => {
+            let single = salon_sim::lidar::ray_cast(&world, origin, dir, cfg.max_range_m, ceiling);
+            let scanned = horizon.cast(&world, dir);
+            match (single, scanned, slow) {
+                (Some(a), Some(h), Some(b)) => {
                     assert!((a - b).abs() < 0.003, "ray from {origin:?} along {dir:?}: {a} against {b}");
+                    assert!((h - a).abs() < 1e-5, "ray from {origin:?} along {dir:?}: horizon {h} against {a}");
                     hits += 1;
                 }
-                (None, None) => misses += 1,
+                (None, None, None) => misses += 1,
                 other => panic!("ray from {origin:?} along {dir:?}: {other:?}"),
             }
         }
