@@ -212,3 +212,44 @@ fn ray_casts_agree_with_a_fine_march() {
     }
     assert!(hits > 500 && misses > 150, "{hits} hits, {misses} misses");
 }
+
+/// Scans from beside, on and near the world's border: where the ground outside (the border's height
+/// carried on) is stepped a cell at a time, the horizon and the single cast may land a step apart
+/// (and so, within a step of the range's end, one may hit where the other runs out of range), but
+/// otherwise they hit and miss alike, and rays that stay inside the world agree exactly.
+#[test]
+fn horizon_and_single_cast_agree_at_the_world_border() {
+    let mut c = WorldConfig::offroad();
+    (c.size_m, c.course_radius_m) = (60.0, 10.0);
+    let world = World::generate(c, 7).unwrap();
+    let cfg = LidarConfig { azimuth_steps: 90, ..LidarConfig::default() };
+    let ceiling = world.max_surface_height() + 0.5;
+    let size = world.config.size_m;
+    let (mut inside, mut outside) = (0, 0);
+    for origin in [[-6.0, 30.0], [0.0, 0.0], [30.0, 56.0], [4.0, 30.0], [65.0, 20.0]] {
+        let origin = [origin[0], origin[1], world.ground_height(origin[0], origin[1]) + 1.8];
+        let horizon = salon_sim::lidar::Horizon::new(&world, origin, cfg.max_range_m);
+        for d in salon_sim::lidar::beam_directions(&cfg) {
+            let single = salon_sim::lidar::ray_cast(&world, origin, d, cfg.max_range_m, ceiling);
+            let scanned = horizon.cast(&world, d);
+            match (single, scanned) {
+                (Some(a), Some(h)) => {
+                    let at = |t: f64| [origin[0] + t * d[0], origin[1] + t * d[1]];
+                    let within = |p: [f64; 2]| p.iter().all(|&c| (0.5..size - 0.5).contains(&c));
+                    let stays_inside = (0..=100).all(|k| within(at(a * k as f64 / 100.0)));
+                    if stays_inside {
+                        assert!((a - h).abs() < 1e-5, "ray from {origin:?} along {d:?}: {h} against {a}");
+                        inside += 1;
+                    } else {
+                        assert!((a - h).abs() < 0.3, "ray from {origin:?} along {d:?}: {h} against {a}");
+                        outside += 1;
+                    }
+                }
+                (None, None) => {}
+                (Some(t), None) | (None, Some(t)) if t > cfg.max_range_m - 0.3 => outside += 1,
+                other => panic!("ray from {origin:?} along {d:?}: {other:?}"),
+            }
+        }
+    }
+    assert!(inside > 100 && outside > 100, "{inside} hits inside the world, {outside} outside");
+}
