@@ -770,7 +770,8 @@ pub fn bench_replay(data: &Path, sim_seconds: f64, out: &Path) -> Result<String>
     std::fs::create_dir_all(out)?;
     let sim_dir = out.join("sim");
     let sim_args = crate::sim_cmd::SimArgs::recording("offroad", 3, sim_seconds, &sim_dir);
-    crate::sim_cmd::run(sim_args)?;
+    // Its "wrote" line would land in the middle of the benchmark's Markdown on stdout: dropped.
+    crate::sim_cmd::simulate(sim_args)?;
     let sim_bag = sim_dir.join("recording.mcap");
     let mut t = String::from(
         "| recording | what | messages | recording (s) | wall (s) | messages / s | recording s / wall s |\n|---|---|---:|---:|---:|---:|---:|\n",

@@ -177,6 +177,14 @@ pub fn run(args: SimArgs) -> Result<()> {
         println!("# vehicle (save as vehicle.toml, pass with --vehicle vehicle.toml)\n{}", toml::to_string(&vehicle)?);
         return Ok(());
     }
+    println!("{}", simulate(args)?);
+    Ok(())
+}
+
+/// Drives the course and writes the outputs under `--out`; returns the line that says what was
+/// written (`salon sim` prints it; callers with output of their own, such as `salon bench replay`,
+/// need not).
+pub fn simulate(args: SimArgs) -> Result<String> {
     let Some(out) = args.out.clone() else { anyhow::bail!("`salon sim` needs --out DIR (or --print-config)") };
     anyhow::ensure!(
         args.duration > 0.0 && args.duration.is_finite(),
@@ -302,14 +310,13 @@ pub fn run(args: SimArgs) -> Result<()> {
     write_truth(&out, &sim)?;
     write_meta(&args, &out, &sim, speed)?;
     world_picture(&sim.world, &path, speed.max(0.1))?.save(&out.join("world.png"))?;
-    println!(
+    Ok(format!(
         "wrote {} ({} camera frames, {} scans, {} IMU samples)",
         out.display(),
         frames.div_ceil(args.camera_every),
         scans,
         steps
-    );
-    Ok(())
+    ))
 }
 
 fn write_truth(out: &Path, sim: &Simulator) -> Result<()> {

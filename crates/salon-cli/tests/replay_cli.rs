@@ -242,3 +242,32 @@ fn bad_input_is_reported_and_the_replay_goes_on_where_it_can() {
     let o = replay(&junk, &repo().join("profiles/atv.toml"), &dir.join("junk"));
     assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("neither an MCAP file nor a ROS 1 bag"));
 }
+
+/// `salon bench replay` prints one Markdown table on stdout, a row per recording and stage, with
+/// nothing of the simulator it runs in between; the message counts are the recordings' own.
+#[test]
+fn bench_replay_prints_only_its_table() {
+    if !have_real_data() {
+        return;
+    }
+    let out = temp("bench-replay");
+    let data = repo().join("../shared/data/real");
+    let o = salon(&[
+        "bench",
+        "replay",
+        "--sim-seconds",
+        "2",
+        "--data",
+        data.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    let lines: Vec<&str> = stdout.lines().filter(|l| !l.trim().is_empty()).collect();
+    assert!(lines.iter().all(|l| l.starts_with('|')), "not a table:\n{stdout}");
+    // A header, its rule, and read + decode and `salon replay` for each of three recordings.
+    assert_eq!(lines.len(), 2 + 6, "{stdout}");
+    // The Husky recording has 16 806 messages (the data folder's README), in the bag and the MCAP.
+    assert_eq!(lines.iter().filter(|l| l.contains("| 16806 |")).count(), 4, "{stdout}");
+}
