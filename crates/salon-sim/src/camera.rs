@@ -443,8 +443,8 @@ fn visible_quads(world: &World, config: &CameraConfig, world_from_camera: &Frame
     // Cells within this bearing of the heading are drawn (the field of view, widened for tilt).
     let half_fov = (config.hfov_deg.to_radians() / 2.0) + 0.35;
     let cos_half_fov = if half_fov >= std::f64::consts::PI { -2.0 } else { half_fov.cos() };
-    // camera = M·world + b, with M's columns for world x, y and z: a grid vertex's transform
-    // M·(x, y, 0) + b is shared by the four cells around it, and a column's height adds z·M_z.
+    // camera = M·world + b, with M's columns for world x, y and z: per row of cells M_y·y + b is
+    // worked out once for each of its two edges, a corner adds M_x·x, and a column's height z·M_z.
     let m = camera_from_world.r;
     let column = |c: usize| [m[0][c], m[1][c], m[2][c]];
     let (m_x, m_y, m_z) = (column(0), column(1), column(2));

@@ -457,27 +457,18 @@ fn raise_block(top: &mut [f32], rings: usize, origin: Vec3, max_range: f64, bloc
         (0..HORIZON_SECTORS).for_each(&mut raise);
         return;
     }
-    // The block spans less than a half turn, between the bearings of two of its corners. Inside
-    // one quadrant those are the ends of a diagonal (the anti-diagonal in the first and third,
-    // the main one in the second and fourth); across an axis, the extremes of all four.
+    // The block spans less than a half turn, between the bearings of its corners.
     const EPS: f64 = 1e-9;
     let n = HORIZON_SECTORS as isize;
-    let span = |lo: f64, hi: f64| (sector_of((lo - EPS).max(0.0)) as isize, sector_of(hi + EPS) as isize);
-    let (from, to) = if (dx0 > 0.0 || dx1 < 0.0) && (dy0 > 0.0 || dy1 < 0.0) {
-        let ends = if (dx0 > 0.0) == (dy0 > 0.0) { [(dx1, dy0), (dx0, dy1)] } else { [(dx0, dy0), (dx1, dy1)] };
-        let [a, b] = ends.map(|(x, y)| diamond_angle(x, y));
-        span(a.min(b), a.max(b))
+    let corners = [(dx0, dy0), (dx1, dy0), (dx0, dy1), (dx1, dy1)].map(|(x, y)| diamond_angle(x, y));
+    let (lo, hi) = corners.iter().fold((4.0f64, 0.0f64), |(lo, hi), &a| (lo.min(a), hi.max(a)));
+    let (from, to) = if hi - lo > 2.0 {
+        // Across the +x axis, where the angle wraps from 4 to 0.
+        let small = corners.iter().filter(|&&a| a < 2.0).fold(0.0f64, |m, &a| m.max(a));
+        let large = corners.iter().filter(|&&a| a >= 2.0).fold(4.0f64, |m, &a| m.min(a));
+        (sector_of(large - EPS) as isize, sector_of(small + EPS) as isize + n)
     } else {
-        let corners = [(dx0, dy0), (dx1, dy0), (dx0, dy1), (dx1, dy1)].map(|(x, y)| diamond_angle(x, y));
-        let (lo, hi) = corners.iter().fold((4.0f64, 0.0f64), |(lo, hi), &a| (lo.min(a), hi.max(a)));
-        if hi - lo > 2.0 {
-            // Across the +x axis, where the angle wraps from 4 to 0.
-            let small = corners.iter().filter(|&&a| a < 2.0).fold(0.0f64, |m, &a| m.max(a));
-            let large = corners.iter().filter(|&&a| a >= 2.0).fold(4.0f64, |m, &a| m.min(a));
-            (sector_of(large - EPS) as isize, sector_of(small + EPS) as isize + n)
-        } else {
-            span(lo, hi)
-        }
+        (sector_of((lo - EPS).max(0.0)) as isize, sector_of(hi + EPS) as isize)
     };
     for s in from..=to {
         raise(if s >= n { s - n } else { s } as usize);
