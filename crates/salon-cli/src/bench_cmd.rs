@@ -63,6 +63,21 @@ enum BenchWhat {
         #[arg(long, default_value = "bench-nav")]
         out: std::path::PathBuf,
     },
+    /// The GP engine's map update over 250 × 250 cells, fast path and exact path, at 400 and
+    /// 2,000 rows (compare with `python3 tools/bench/gp_sklearn.py`).
+    Engine {
+        #[arg(long, default_value_t = 15)]
+        repeats: usize,
+        /// Repetitions of the exact path (0 skips it; at 2,000 rows one takes about a minute).
+        #[arg(long, default_value_t = 1)]
+        exact_repeats: usize,
+        /// One JSON object per line instead of a table.
+        #[arg(long)]
+        json: bool,
+        /// Buffer sizes to run (the recorded 408 rows, and more from a longer recording).
+        #[arg(long, default_value = "400,2000", value_delimiter = ',')]
+        rows: Vec<usize>,
+    },
     /// The paper's Table II: average pairwise distance in the buffer, FIFO against balanced.
     Buffer {
         #[arg(long, default_value_t = 240.0)]
@@ -111,6 +126,9 @@ pub fn run(args: BenchArgs) -> Result<()> {
         BenchWhat::Replay { data, sim_seconds, out } => {
             print!("{}", crate::replay_cmd::bench_replay(&data, sim_seconds, &out)?);
             Ok(())
+        }
+        BenchWhat::Engine { repeats, exact_repeats, json, rows } => {
+            crate::bench_engine::run(repeats, exact_repeats, json, &rows)
         }
         BenchWhat::Mppi { iterations } => crate::bench_mppi::bench_mppi(iterations),
         BenchWhat::Buffer { seconds, capacity } => {

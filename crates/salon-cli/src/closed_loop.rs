@@ -113,6 +113,8 @@ pub struct LoopConfig {
     pub semantic: SemanticConfig,
     /// Codebook size of the learned methods.
     pub k: usize,
+    /// Data rows of the learned methods' experience buffer (the reference: 400).
+    pub buffer_capacity: usize,
     /// Seed of the world the prior codebook is fitted on.
     pub prior_seed: u64,
 }
@@ -136,6 +138,7 @@ impl LoopConfig {
             "{origin}: periods must be positive"
         );
         anyhow::ensure!(config.k >= 2, "{origin}: k must be at least 2");
+        anyhow::ensure!(config.buffer_capacity >= 1, "{origin}: buffer_capacity must be at least 1");
         Ok(config)
     }
 
@@ -179,6 +182,7 @@ impl LoopConfig {
             geometry: GeometryConfig::default(),
             semantic: SemanticConfig::default(),
             k: 8,
+            buffer_capacity: 400,
             prior_seed: 1000,
         }
     }
@@ -416,6 +420,7 @@ pub fn run(
         Method::Salon | Method::Offline => {
             let vision = vision.context("the learned methods need the vision pipeline")?;
             let mut engine_config = crate::pipeline::learning_config(&sim.vehicle, vision.residual_max, config.r_max);
+            engine_config.buffer.capacity = config.buffer_capacity;
             let mut engine = if method == Method::Offline {
                 engine_config.engine.learn = false;
                 let model = offline.context("the offline method needs its trained buffer")?;

@@ -41,6 +41,11 @@ pub struct DemoArgs {
     max_seconds: Option<f64>,
     #[arg(long, default_value = "demo-out")]
     out: PathBuf,
+    /// Also write the engine's final state into `--out`: `experience.bin` (the buffer, as
+    /// `salon drive` would load it) and `descriptors.bin` (the known cells' descriptors), the
+    /// inputs of the map update, for benchmarks and tests of the GP engine (`docs/formats.md`).
+    #[arg(long)]
+    save_state: bool,
 }
 
 pub const COST_COLD: [f64; 3] = [0.05, 0.05, 0.2];
@@ -75,7 +80,15 @@ pub fn run(args: DemoArgs) -> Result<()> {
         );
     };
     let out = args.out.clone();
+    let save_state = args.save_state;
     let mut risk_pictures = |engine: &Salon, maps: &Maps| -> Result<()> {
+        if save_state {
+            std::fs::write(out.join("experience.bin"), engine.buffer().to_bytes())
+                .context("cannot write experience.bin")?;
+            let (_, descriptors) = engine.bev().known_cells();
+            let bytes = salon_core::maps::descriptors_to_bytes(&descriptors, engine.bev().descriptor_len());
+            std::fs::write(out.join("descriptors.bin"), bytes).context("cannot write descriptors.bin")?;
+        }
         for f in [0.2, 0.4, 0.6, 0.8] {
             let speed = f * v_max;
             let cost = engine.cost_at_speed(maps, speed)?;

@@ -2,6 +2,7 @@
 //! this file only parses arguments and reports errors.
 
 mod bench_cmd;
+mod bench_engine;
 mod bench_learning;
 mod bench_mppi;
 mod closed_loop;

@@ -11,7 +11,7 @@ use crate::bev::BevMap;
 use crate::buffer::{Admission, ExperienceBuffer};
 use crate::config::{RoughnessSource, SalonConfig};
 use crate::error::{check_finite, CoreError, Result};
-use crate::maps::{predict_maps, Maps, TraversabilityModel};
+use crate::maps::{predict_maps_at, Maps, TraversabilityModel};
 use crate::pose::{Odometry, PoseHistory};
 use crate::risk::AlphaAdapter;
 use crate::roughness::legged::VelocityTrackingCost;
@@ -332,9 +332,14 @@ impl Salon {
 
     /// As [`Salon::update`], with the costmap at `cost_speed_mps` instead of the current speed.
     pub fn update_at(&mut self, now_ns: i64, cost_speed_mps: Option<f64>) -> Result<MapUpdate> {
-        if let Some(s) = cost_speed_mps {
-            check_finite("cost speed", [s])?;
-        }
+        self.update_at_speeds(now_ns, cost_speed_mps.as_slice())
+    }
+
+    /// As [`Salon::update`], with the costmap at `cost_speeds_mps[0]` (the current speed when
+    /// empty) and costmaps at the further speeds in `maps.costs_at`: the planner's two cost
+    /// speeds from one evaluation of the kernel.
+    pub fn update_at_speeds(&mut self, now_ns: i64, cost_speeds_mps: &[f64]) -> Result<MapUpdate> {
+        check_finite("cost speed", cost_speeds_mps.iter().copied())?;
         let mut stats = UpdateStats::default();
         let windows = self.completed_windows(now_ns, &mut stats)?;
         let mut offered = vec![];
@@ -367,10 +372,11 @@ impl Salon {
             self.bev.move_to([p.position_m[0], p.position_m[1]])?;
         }
         let speed_now = pose.map_or(0.0, |p| p.speed_mps());
-        let maps = predict_maps(
+        let speeds = if cost_speeds_mps.is_empty() { vec![speed_now] } else { cost_speeds_mps.to_vec() };
+        let maps = predict_maps_at(
             &self.bev,
             self.model.as_ref(),
-            cost_speed_mps.unwrap_or(speed_now),
+            &speeds,
             self.alpha.alpha,
             &self.config.maps,
             &self.config.ood,
@@ -397,7 +403,9 @@ impl Salon {
         let mut cost = vec![m.unknown_cost as f32; maps.cost.len()];
         if let Some(model) = &self.model {
             let (cells, descriptors) = self.bev.known_cells();
-            let predicted = model.cost(&descriptors, speed_mps, m.cost_alpha, m.cvar_form)?;
+            let keys: Vec<usize> = cells.iter().map(|&c| self.bev.grid().buffer_index(c)).collect();
+            let keyed = Some((keys.as_slice(), self.bev.grid().cell_count()));
+            let predicted = model.costs(&descriptors, &[speed_mps], m.cost_alpha, m.cvar_form, keyed)?.remove(0);
             for (cell, c) in cells.iter().zip(&predicted) {
                 let v = m.cost_scale * c;
                 if let Some(slot) = cost.get_mut(maps.index(*cell)) {
@@ -421,7 +429,9 @@ impl Salon {
         let m = &self.config.maps;
         let Some(model) = self.model.as_ref().filter(|m| m.has_speed_model()) else { return Ok(None) };
         let (cells, descriptors) = self.bev.known_cells();
-        let Some(predicted) = model.speed(&descriptors, r_max, maps.alpha_s, m.cvar_form)? else {
+        let keys: Vec<usize> = cells.iter().map(|&c| self.bev.grid().buffer_index(c)).collect();
+        let keyed = Some((keys.as_slice(), self.bev.grid().cell_count()));
+        let Some(predicted) = model.speed_keyed(&descriptors, r_max, maps.alpha_s, m.cvar_form, keyed)? else {
             return Ok(None);
         };
         let mut speed = maps.speed_mps.clone();

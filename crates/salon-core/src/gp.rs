@@ -37,6 +37,16 @@ pub struct GpConfig {
     pub jitter_max: f64,
     /// Predictive variance includes the noise σₙ² (gpytorch's `likelihood(model(x))`, as the reference uses).
     pub include_noise_in_variance: bool,
+    /// Predict maps with the fast path (`gp_fast`: exact mean, low-rank variance) instead of the
+    /// exact per-cell solve. The exact path stays the reference (`--exact`, the golden tests).
+    pub fast: bool,
+    /// Fast path: the pivoted Cholesky of the descriptor kernel stops when every training row's
+    /// residual variance (relative to s²) is at most this.
+    pub pivot_tolerance: f64,
+    /// Fast path: the variance's QR stops when its largest remaining column norm is at most this.
+    pub variance_tolerance: f64,
+    /// Fast path: at most this many pivots.
+    pub max_rank: usize,
 }
 
 impl Default for GpConfig {
@@ -52,6 +62,10 @@ impl Default for GpConfig {
             jitter_start: 1e-8,
             jitter_max: 1e-2,
             include_noise_in_variance: true,
+            fast: true,
+            pivot_tolerance: 3e-4,
+            variance_tolerance: 0.15,
+            max_rank: 1024,
         }
     }
 }
@@ -70,6 +84,15 @@ impl GpConfig {
         }
         if !(self.jitter_start > 0.0 && self.jitter_max >= self.jitter_start) {
             return Err(CoreError::config(&format!("{field}.jitter_start"), "need 0 < jitter_start ≤ jitter_max"));
+        }
+        if !(self.pivot_tolerance > 0.0 && self.pivot_tolerance < 1.0) {
+            return Err(CoreError::config(&format!("{field}.pivot_tolerance"), "must lie in (0, 1)"));
+        }
+        if !(self.variance_tolerance >= 0.0 && self.variance_tolerance.is_finite()) {
+            return Err(CoreError::config(&format!("{field}.variance_tolerance"), "must be a finite number ≥ 0"));
+        }
+        if self.max_rank == 0 {
+            return Err(CoreError::config(&format!("{field}.max_rank"), "must be at least 1"));
         }
         Ok(())
     }
@@ -100,9 +123,15 @@ impl Hyperparameters {
     }
 }
 
-/// In-place lower Cholesky factor of a symmetric `n × n` row-major matrix
-/// (only the lower triangle is read). Returns false if not positive definite.
-pub fn cholesky_in_place(a: &mut [f64], n: usize) -> bool {
+crate::simd::dispatch!(
+    /// In-place lower Cholesky factor of a symmetric `n × n` row-major matrix (only the lower
+    /// triangle is read). Returns false if not positive definite. The same fixed-order sums at
+    /// any vector width, so the factor is bit-identical on every machine.
+    cholesky_in_place => cholesky_rows(a: &mut [f64], n: usize) -> bool
+);
+
+#[inline(always)]
+fn cholesky_rows(a: &mut [f64], n: usize) -> bool {
     for i in 0..n {
         for j in 0..=i {
             let (row_i, row_j) = (i * n, j * n);
@@ -247,6 +276,22 @@ impl ExactGp {
     }
     pub fn hyperparameters(&self) -> &Hyperparameters {
         &self.hyper
+    }
+    /// Training inputs divided by the lengthscales (`n × dim`).
+    pub fn scaled_inputs(&self) -> &[f64] {
+        &self.scaled_x
+    }
+    /// `K⁻¹ (y − m)`.
+    pub fn alpha(&self) -> &[f64] {
+        &self.alpha
+    }
+    /// The lower Cholesky factor of the kernel matrix (`n × n`, row-major).
+    pub fn cholesky(&self) -> &[f64] {
+        &self.chol
+    }
+    /// Whether predictive variances include the noise σₙ².
+    pub fn includes_noise(&self) -> bool {
+        self.include_noise
     }
 
     /// Means and variances of one block of test points. The variance needs

@@ -6,6 +6,8 @@
 //! band power, the experience buffer, Gaussian-process regression, and the
 //! risk-aware costmap and speedmap. [`engine::Salon`] ties them together.
 
+#![deny(unsafe_code)] // one exception: the run-time-dispatched SIMD loops in `simd`
+
 pub mod bev;
 pub mod buffer;
 mod bytes;
@@ -14,6 +16,7 @@ pub mod config;
 pub mod engine;
 pub mod error;
 pub mod gp;
+pub mod gp_fast;
 pub mod grid_map;
 pub mod maps;
 pub mod optimise;
@@ -21,6 +24,7 @@ pub mod pose;
 pub mod risk;
 pub mod rng;
 pub mod roughness;
+pub mod simd;
 pub mod vecmath;
 
 pub use config::SalonConfig;

@@ -12,8 +12,10 @@ use crate::bev::BevMap;
 use crate::buffer::ExperienceBuffer;
 use crate::error::{check_positive, CoreError, Result};
 use crate::gp::{ExactGp, GpConfig, Hyperparameters, ZScore};
+use crate::gp_fast::FastGp;
 use crate::risk::{cvar_factor, cvar_with_factor, CvarForm};
 use serde::{Deserialize, Serialize};
+use std::sync::Mutex;
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -199,15 +201,101 @@ pub fn ood_mask(descriptors: &[f32], k: usize, known: &[bool], size: [usize; 2],
     morphology(&eroded, size, config.kernel_cells, false)
 }
 
+const DESCRIPTORS_MAGIC: &[u8; 8] = b"SALONXD\0";
+
+/// Serialises cell descriptors (`cells × k`, f32) as `SALONXD\0`, u32 k, u32 cells, then the
+/// values little-endian (`docs/formats.md`): a map update's inputs, for benchmarks and tests.
+pub fn descriptors_to_bytes(descriptors: &[f32], k: usize) -> Vec<u8> {
+    let cells = descriptors.len() / k.max(1);
+    let mut out = Vec::with_capacity(16 + 4 * descriptors.len());
+    out.extend_from_slice(DESCRIPTORS_MAGIC);
+    out.extend_from_slice(&(k as u32).to_le_bytes());
+    out.extend_from_slice(&(cells as u32).to_le_bytes());
+    for v in &descriptors[..cells * k] {
+        out.extend_from_slice(&v.to_le_bytes());
+    }
+    out
+}
+
+/// Reads what [`descriptors_to_bytes`] wrote: `(k, descriptors)`.
+pub fn descriptors_from_bytes(bytes: &[u8]) -> Result<(usize, Vec<f32>)> {
+    let what = "cell descriptors";
+    let mut r = crate::bytes::Reader::new(bytes, what);
+    if r.take(8)? != DESCRIPTORS_MAGIC {
+        return Err(CoreError::decode(what, "not a salon descriptor file (bad magic)"));
+    }
+    let k = r.u32()? as usize;
+    let cells = r.u32()? as usize;
+    if k == 0 {
+        return Err(CoreError::decode(what, "descriptor length 0"));
+    }
+    let values = cells.checked_mul(k).ok_or_else(|| CoreError::decode(what, "size overflow"))?;
+    let descriptors = r.f32_vec(values)?;
+    r.finish()?;
+    crate::error::check_finite(what, descriptors.iter().map(|&v| v as f64))?;
+    Ok((k, descriptors))
+}
+
+/// Which of the two GPs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Which {
+    Cost,
+    Speed,
+}
+
+/// Conditions (cost speeds, tolerated roughness) remembered per GP: the planner's two cost
+/// speeds, the speedmap's R_max and one more.
+const CACHED_CONDITIONS: usize = 4;
+
+/// One GP's predictions at one condition for the cells of a map, by the cell's storage index,
+/// with the descriptor they were made from: a cell whose descriptor has not changed since is
+/// not predicted again. Valid for one fitted model only (a refit makes a new model).
+#[derive(Debug)]
+struct CacheSlot {
+    which: Which,
+    condition_bits: u64,
+    projection: Option<crate::gp_fast::Projection>,
+    descriptors: Vec<u32>,
+    values: Vec<(f64, f64)>,
+    valid: Vec<bool>,
+    last_used: u64,
+}
+
+#[derive(Debug, Default)]
+struct PredictionCache {
+    slots: Vec<CacheSlot>,
+    clock: u64,
+}
+
 /// The two GPs conditioned on one snapshot of the buffer.
-#[derive(Debug, Clone)]
+#[derive(Debug)]
 pub struct TraversabilityModel {
     k: usize,
     zscore: ZScore,
     cost_gp: ExactGp,
     speed_gp: Option<ExactGp>,
+    cost_fast: Option<FastGp>,
+    speed_fast: Option<FastGp>,
+    cache: Mutex<PredictionCache>,
     pub data_rows: usize,
     pub label_rows: usize,
+}
+
+impl Clone for TraversabilityModel {
+    /// A clone starts with an empty prediction cache (it may predict on another map).
+    fn clone(&self) -> Self {
+        TraversabilityModel {
+            k: self.k,
+            zscore: self.zscore.clone(),
+            cost_gp: self.cost_gp.clone(),
+            speed_gp: self.speed_gp.clone(),
+            cost_fast: self.cost_fast.clone(),
+            speed_fast: self.speed_fast.clone(),
+            cache: Mutex::new(PredictionCache::default()),
+            data_rows: self.data_rows,
+            label_rows: self.label_rows,
+        }
+    }
 }
 
 impl TraversabilityModel {
@@ -245,25 +333,46 @@ impl TraversabilityModel {
             cost_y.push(r[k + 1]);
             speed_y.push(r[k]);
         }
-        let fit_one = |x: &[f64], y: &[f64], cfg: &GpConfig| -> Result<ExactGp> {
+        let fit_one = |x: &[f64], y: &[f64], cfg: &GpConfig| -> Result<(ExactGp, Option<FastGp>)> {
             let h = Hyperparameters::from_config(cfg, k + 1)?;
-            if cfg.fit_hyperparameters {
-                ExactGp::fit_hyperparameters(x, y, k + 1, h, cfg)
+            let gp = if cfg.fit_hyperparameters {
+                ExactGp::fit_hyperparameters(x, y, k + 1, h, cfg)?
             } else {
-                ExactGp::fit(x, y, k + 1, h, cfg)
-            }
+                ExactGp::fit(x, y, k + 1, h, cfg)?
+            };
+            let fast = if cfg.fast { Some(FastGp::new(&gp, cfg)?) } else { None };
+            Ok((gp, fast))
         };
-        let cost_gp = fit_one(&cost_x, &cost_y, cost)?;
-        let speed_gp =
-            if data_rows >= maps.min_rows_for_speed { Some(fit_one(&speed_x, &speed_y, speed)?) } else { None };
-        Ok(Some(TraversabilityModel { k, zscore, cost_gp, speed_gp, data_rows, label_rows: buffer.label_count() }))
+        let (cost_gp, cost_fast) = fit_one(&cost_x, &cost_y, cost)?;
+        let (speed_gp, speed_fast) = if data_rows >= maps.min_rows_for_speed {
+            let (gp, fast) = fit_one(&speed_x, &speed_y, speed)?;
+            (Some(gp), fast)
+        } else {
+            (None, None)
+        };
+        Ok(Some(TraversabilityModel {
+            k,
+            zscore,
+            cost_gp,
+            speed_gp,
+            cost_fast,
+            speed_fast,
+            cache: Mutex::new(PredictionCache::default()),
+            data_rows,
+            label_rows: buffer.label_count(),
+        }))
     }
 
     pub fn has_speed_model(&self) -> bool {
         self.speed_gp.is_some()
     }
 
-    fn inputs(&self, descriptors: &[f32], last: f64, last_column: usize) -> Result<Vec<f64>> {
+    /// The fast path's factorisations (cost GP, speed GP), when configured: for reports.
+    pub fn fast_ranks(&self) -> (Option<usize>, Option<usize>) {
+        (self.cost_fast.as_ref().map(FastGp::rank), self.speed_fast.as_ref().map(FastGp::rank))
+    }
+
+    fn check_descriptors(&self, descriptors: &[f32]) -> Result<()> {
         if descriptors.len() % self.k != 0 {
             return Err(CoreError::Dimension {
                 what: "descriptors (multiple of k)".into(),
@@ -271,6 +380,11 @@ impl TraversabilityModel {
                 got: descriptors.len(),
             });
         }
+        Ok(())
+    }
+
+    fn inputs(&self, descriptors: &[f32], last: f64, last_column: usize) -> Result<Vec<f64>> {
+        self.check_descriptors(descriptors)?;
         let zl = self.zscore.apply(last_column, last);
         Ok(descriptors
             .chunks_exact(self.k)
@@ -284,27 +398,198 @@ impl TraversabilityModel {
             .collect())
     }
 
+    fn parts(&self, which: Which) -> Option<(&ExactGp, Option<&FastGp>, usize)> {
+        match which {
+            Which::Cost => Some((&self.cost_gp, self.cost_fast.as_ref(), self.k)),
+            Which::Speed => self.speed_gp.as_ref().map(|gp| (gp, self.speed_fast.as_ref(), self.k + 1)),
+        }
+    }
+
+    /// Z-scored means and variances of one GP at `descriptors` for each condition (raw units:
+    /// m/s for the cost GP, roughness for the speed GP). With `keys` (each cell's storage
+    /// index, all below `key_space`), cells whose descriptor is unchanged since the last call at
+    /// the same condition are taken from the cache.
+    fn predict(
+        &self,
+        which: Which,
+        descriptors: &[f32],
+        conditions: &[f64],
+        keys: Option<(&[usize], usize)>,
+    ) -> Result<Vec<(Vec<f64>, Vec<f64>)>> {
+        self.check_descriptors(descriptors)?;
+        crate::error::check_finite("GP descriptors", descriptors.iter().map(|&v| v as f64))?;
+        crate::error::check_finite("GP condition", conditions.iter().copied())?;
+        let Some((gp, fast, column)) = self.parts(which) else {
+            return Err(CoreError::Empty("no speed GP yet".into()));
+        };
+        let k = self.k;
+        let cells = descriptors.len() / k;
+        let Some((keys, key_space)) = keys else {
+            let projections: Vec<_> =
+                conditions.iter().map(|&c| fast.map(|f| f.projection(self.zscore.apply(column, c)))).collect();
+            return self.compute(gp, fast, column, descriptors, conditions, &projections);
+        };
+        if keys.len() != cells || keys.iter().any(|&key| key >= key_space) {
+            return Err(CoreError::Dimension { what: "cell keys".into(), expected: cells, got: keys.len() });
+        }
+        let mut cache = self.cache.lock().unwrap_or_else(|e| e.into_inner());
+        cache.clock += 1;
+        let clock = cache.clock;
+        // One slot per condition: found, or made (evicting the least recently used).
+        let mut slot_of = vec![];
+        for &c in conditions {
+            let bits = c.to_bits();
+            let found = cache.slots.iter().position(|s| s.which == which && s.condition_bits == bits);
+            let index = match found {
+                Some(i) => i,
+                None => {
+                    let slot = CacheSlot {
+                        which,
+                        condition_bits: bits,
+                        projection: fast.map(|f| f.projection(self.zscore.apply(column, c))),
+                        descriptors: vec![0; key_space * k],
+                        values: vec![(0.0, 0.0); key_space],
+                        valid: vec![false; key_space],
+                        last_used: clock,
+                    };
+                    if cache.slots.len() < CACHED_CONDITIONS * 2 {
+                        cache.slots.push(slot);
+                        cache.slots.len() - 1
+                    } else {
+                        let oldest = (0..cache.slots.len()).min_by_key(|&i| cache.slots[i].last_used).unwrap_or(0);
+                        cache.slots[oldest] = slot;
+                        oldest
+                    }
+                }
+            };
+            if cache.slots[index].values.len() != key_space {
+                let slot = &mut cache.slots[index];
+                slot.descriptors = vec![0; key_space * k];
+                slot.values = vec![(0.0, 0.0); key_space];
+                slot.valid = vec![false; key_space];
+            }
+            cache.slots[index].last_used = clock;
+            slot_of.push(index);
+        }
+        let same = |slot: &CacheSlot, key: usize, d: &[f32]| {
+            slot.valid[key] && slot.descriptors[key * k..(key + 1) * k].iter().zip(d).all(|(&a, b)| a == b.to_bits())
+        };
+        let todo: Vec<usize> = (0..cells)
+            .filter(|&c| {
+                let d = &descriptors[c * k..(c + 1) * k];
+                slot_of.iter().any(|&s| !same(&cache.slots[s], keys[c], d))
+            })
+            .collect();
+        if !todo.is_empty() {
+            let subset: Vec<f32> = todo.iter().flat_map(|&c| descriptors[c * k..(c + 1) * k].iter().copied()).collect();
+            let projections: Vec<_> = slot_of.iter().map(|&s| cache.slots[s].projection.clone()).collect();
+            let fresh = self.compute(gp, fast, column, &subset, conditions, &projections)?;
+            for (&s, (means, vars)) in slot_of.iter().zip(fresh) {
+                let slot = &mut cache.slots[s];
+                for (t, &c) in todo.iter().enumerate() {
+                    let key = keys[c];
+                    slot.values[key] = (means[t], vars[t]);
+                    slot.valid[key] = true;
+                    for (dst, v) in slot.descriptors[key * k..(key + 1) * k].iter_mut().zip(&descriptors[c * k..]) {
+                        *dst = v.to_bits();
+                    }
+                }
+            }
+        }
+        Ok(slot_of.iter().map(|&s| keys.iter().map(|&key| cache.slots[s].values[key]).unzip()).collect())
+    }
+
+    /// The fast or the exact prediction, without a cache.
+    fn compute(
+        &self,
+        gp: &ExactGp,
+        fast: Option<&FastGp>,
+        column: usize,
+        descriptors: &[f32],
+        conditions: &[f64],
+        projections: &[Option<crate::gp_fast::Projection>],
+    ) -> Result<Vec<(Vec<f64>, Vec<f64>)>> {
+        match fast {
+            Some(fast) => {
+                let lengthscales = &gp.hyperparameters().lengthscales;
+                let scaled: Vec<f32> = descriptors
+                    .chunks_exact(self.k)
+                    .flat_map(|d| {
+                        d.iter().enumerate().map(|(c, &v)| (self.zscore.apply(c, v as f64) / lengthscales[c]) as f32)
+                    })
+                    .collect();
+                let owned: Vec<crate::gp_fast::Projection>;
+                let refs: Vec<&crate::gp_fast::Projection> = if projections.iter().all(Option::is_some) {
+                    projections.iter().flatten().collect()
+                } else {
+                    owned = conditions.iter().map(|&c| fast.projection(self.zscore.apply(column, c))).collect();
+                    owned.iter().collect()
+                };
+                fast.predict(&scaled, &refs)
+            }
+            None => conditions.iter().map(|&c| gp.predict(&self.inputs(descriptors, c, column)?)).collect(),
+        }
+    }
+
+    fn risk_adjusted(
+        &self,
+        predictions: Vec<(Vec<f64>, Vec<f64>)>,
+        column: usize,
+        alpha: f64,
+        form: CvarForm,
+    ) -> Vec<Vec<f64>> {
+        let factor = cvar_factor(alpha);
+        predictions
+            .into_iter()
+            .map(|(m, v)| {
+                m.iter()
+                    .zip(&v)
+                    .map(|(&m, &v)| self.zscore.invert(column, cvar_with_factor(m, v, factor, form)))
+                    .collect()
+            })
+            .collect()
+    }
+
     /// Risk-adjusted roughness of each descriptor at `speed_mps`: mean and (z-scored) variance
     /// through CVaR at `alpha`, then back to roughness units.
     pub fn cost(&self, descriptors: &[f32], speed_mps: f64, alpha: f64, form: CvarForm) -> Result<Vec<f64>> {
-        let x = self.inputs(descriptors, speed_mps, self.k)?;
-        let (m, v) = self.cost_gp.predict(&x)?;
-        let factor = cvar_factor(alpha);
-        Ok(m.iter()
-            .zip(&v)
-            .map(|(&m, &v)| self.zscore.invert(self.k + 1, cvar_with_factor(m, v, factor, form)))
-            .collect())
+        let p = self.predict(Which::Cost, descriptors, &[speed_mps], None)?;
+        Ok(self.risk_adjusted(p, self.k + 1, alpha, form).remove(0))
+    }
+
+    /// [`cost`](Self::cost) at several speeds at once (the kernel rows are shared), with the
+    /// cache when `keys` names each cell's storage index.
+    pub fn costs(
+        &self,
+        descriptors: &[f32],
+        speeds_mps: &[f64],
+        alpha: f64,
+        form: CvarForm,
+        keys: Option<(&[usize], usize)>,
+    ) -> Result<Vec<Vec<f64>>> {
+        let p = self.predict(Which::Cost, descriptors, speeds_mps, keys)?;
+        Ok(self.risk_adjusted(p, self.k + 1, alpha, form))
     }
 
     /// Risk-adjusted speed at roughness `r_max` (upper tail: larger α_S is more optimistic).
     pub fn speed(&self, descriptors: &[f32], r_max: f64, alpha: f64, form: CvarForm) -> Result<Option<Vec<f64>>> {
-        let Some(gp) = &self.speed_gp else { return Ok(None) };
-        let x = self.inputs(descriptors, r_max, self.k + 1)?;
-        let (m, v) = gp.predict(&x)?;
-        let factor = cvar_factor(alpha);
-        Ok(Some(
-            m.iter().zip(&v).map(|(&m, &v)| self.zscore.invert(self.k, cvar_with_factor(m, v, factor, form))).collect(),
-        ))
+        self.speed_keyed(descriptors, r_max, alpha, form, None)
+    }
+
+    /// [`speed`](Self::speed) with the cache when `keys` names each cell's storage index.
+    pub fn speed_keyed(
+        &self,
+        descriptors: &[f32],
+        r_max: f64,
+        alpha: f64,
+        form: CvarForm,
+        keys: Option<(&[usize], usize)>,
+    ) -> Result<Option<Vec<f64>>> {
+        if self.speed_gp.is_none() {
+            return Ok(None);
+        }
+        let p = self.predict(Which::Speed, descriptors, &[r_max], keys)?;
+        Ok(Some(self.risk_adjusted(p, self.k, alpha, form).remove(0)))
     }
 }
 
@@ -316,6 +601,8 @@ pub struct Maps {
     /// World position of the lower-left corner of cell [0, 0].
     pub origin_m: [f64; 2],
     pub cost: Vec<f32>,
+    /// Costmaps at further speeds, when asked for ([`predict_maps_at`]): (speed, costmap).
+    pub costs_at: Vec<(f64, Vec<f32>)>,
     pub speed_mps: Vec<f32>,
     pub ood: Vec<bool>,
     pub known: Vec<bool>,
@@ -350,37 +637,67 @@ pub fn predict_maps(
     maps: &MapsConfig,
     ood: &OodConfig,
 ) -> Result<Maps> {
+    predict_maps_at(bev, model, &[cost_speed_mps], alpha_s, maps, ood)
+}
+
+/// As [`predict_maps`], with the costmap at `cost_speeds_mps[0]` and, in
+/// [`Maps::costs_at`], at each further speed (one evaluation of the kernel serves all).
+/// Cells whose descriptor is unchanged since the model's last prediction at a speed are not
+/// predicted again.
+pub fn predict_maps_at(
+    bev: &BevMap,
+    model: Option<&TraversabilityModel>,
+    cost_speeds_mps: &[f64],
+    alpha_s: f64,
+    maps: &MapsConfig,
+    ood: &OodConfig,
+) -> Result<Maps> {
+    let Some(&cost_speed_mps) = cost_speeds_mps.first() else {
+        return Err(CoreError::Empty("predict_maps_at needs at least one cost speed".into()));
+    };
     let grid = bev.grid();
     let size = grid.size();
     let k = bev.descriptor_len();
     let cells = grid.cell_count();
-    let mut descriptors = vec![0.0f32; cells * k];
-    let mut known = vec![false; cells];
     let known_layer = grid
         .layer_index(crate::bev::KNOWN_LAYER)
         .ok_or_else(|| CoreError::Empty("BEV map lacks its known layer".into()))?;
+    let mut descriptors = vec![0.0f32; cells * k];
+    let mut known = vec![false; cells];
+    let mut known_idx = vec![];
+    let mut keys = vec![];
+    let layers: Vec<&[f32]> = (0..k).map(|c| grid.raw(c)).collect();
+    let known_raw = grid.raw(known_layer);
     for j in 0..size[1] {
         for i in 0..size[0] {
             let idx = j * size[0] + i;
-            known[idx] = grid.get(known_layer, [i, j]) > 0.5;
-            for c in 0..k {
-                descriptors[idx * k + c] = grid.get(c, [i, j]);
+            let b = grid.buffer_index([i, j]);
+            known[idx] = known_raw[b] > 0.5;
+            for (c, layer) in layers.iter().enumerate() {
+                descriptors[idx * k + c] = layer[b];
+            }
+            if known[idx] {
+                known_idx.push(idx);
+                keys.push(b);
             }
         }
     }
-    let known_idx: Vec<usize> = (0..cells).filter(|&i| known[i]).collect();
     let known_desc: Vec<f32> =
         known_idx.iter().flat_map(|&i| descriptors[i * k..(i + 1) * k].iter().copied()).collect();
 
-    let mut cost = vec![maps.unknown_cost as f32; cells];
+    let n_costs = cost_speeds_mps.len();
+    let mut costs = vec![vec![maps.unknown_cost as f32; cells]; n_costs];
     let mut speed = vec![maps.unknown_speed_mps as f32; cells];
     if let Some(model) = model {
-        let c = model.cost(&known_desc, cost_speed_mps, maps.cost_alpha, maps.cvar_form)?;
-        let s = model.speed(&known_desc, maps.r_max, alpha_s, maps.cvar_form)?;
+        let keyed = Some((keys.as_slice(), cells));
+        let c = model.costs(&known_desc, cost_speeds_mps, maps.cost_alpha, maps.cvar_form, keyed)?;
+        let s = model.speed_keyed(&known_desc, maps.r_max, alpha_s, maps.cvar_form, keyed)?;
         for (n, &idx) in known_idx.iter().enumerate() {
-            let v = maps.cost_scale * c[n];
-            // A non-finite prediction is treated as unknown (the reference writes 0, i.e. free).
-            cost[idx] = if v.is_finite() { v as f32 } else { maps.unknown_cost as f32 };
+            for (map, predicted) in costs.iter_mut().zip(&c) {
+                let v = maps.cost_scale * predicted[n];
+                // A non-finite prediction is treated as unknown (the reference writes 0, i.e. free).
+                map[idx] = if v.is_finite() { v as f32 } else { maps.unknown_cost as f32 };
+            }
             speed[idx] = match &s {
                 Some(s) if s[n].is_finite() => s[n] as f32,
                 Some(_) => maps.unknown_speed_mps as f32,
@@ -394,15 +711,20 @@ pub fn predict_maps(
     let ood_cells = ood_mask(&descriptors, k, &known, size, ood);
     for idx in 0..cells {
         if ood_cells[idx] {
-            cost[idx] = maps.lethal_cost as f32;
+            for map in costs.iter_mut() {
+                map[idx] = maps.lethal_cost as f32;
+            }
         }
         speed[idx] = speed[idx].clamp(0.0, maps.max_velocity_mps as f32);
     }
+    let mut costs = costs.into_iter();
+    let cost = costs.next().unwrap_or_default();
     Ok(Maps {
         size,
         resolution_m: grid.resolution_m(),
         origin_m: grid.origin_m(),
         cost,
+        costs_at: cost_speeds_mps[1..].iter().copied().zip(costs).collect(),
         speed_mps: speed,
         ood: ood_cells,
         known,
