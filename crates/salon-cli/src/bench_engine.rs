@@ -250,7 +250,15 @@ pub fn run(repeats: usize, exact_repeats: usize, json: bool, row_counts: &[usize
         return Ok(());
     }
     let mut text = String::new();
-    let _ = writeln!(text, "SIMD: {}, threads: {}\n", salon_core::simd::isa().name(), rayon::current_num_threads());
+    let (cost_rank, speed_rank) = fit(&buffer, true)?.fast_ranks();
+    let _ = writeln!(
+        text,
+        "SIMD: {}, threads: {}; fast-path pivots at 400 rows: cost GP {}, speed GP {}\n",
+        salon_core::simd::isa().name(),
+        rayon::current_num_threads(),
+        cost_rank.unwrap_or(0),
+        speed_rank.unwrap_or(0)
+    );
     let _ = writeln!(text, "| setting | cells | rows | median | best |\n|---|---|---|---|---|");
     for t in &timings {
         let _ =

@@ -402,8 +402,7 @@ impl Salon {
         let m = &self.config.maps;
         let mut cost = vec![m.unknown_cost as f32; maps.cost.len()];
         if let Some(model) = &self.model {
-            let (cells, descriptors) = self.bev.known_cells();
-            let keys: Vec<usize> = cells.iter().map(|&c| self.bev.grid().buffer_index(c)).collect();
+            let (cells, keys, descriptors) = self.known_cells_keyed();
             let keyed = Some((keys.as_slice(), self.bev.grid().cell_count()));
             let predicted = model.costs(&descriptors, &[speed_mps], m.cost_alpha, m.cvar_form, keyed)?.remove(0);
             for (cell, c) in cells.iter().zip(&predicted) {
@@ -428,8 +427,7 @@ impl Salon {
         check_finite("r_max", [r_max])?;
         let m = &self.config.maps;
         let Some(model) = self.model.as_ref().filter(|m| m.has_speed_model()) else { return Ok(None) };
-        let (cells, descriptors) = self.bev.known_cells();
-        let keys: Vec<usize> = cells.iter().map(|&c| self.bev.grid().buffer_index(c)).collect();
+        let (cells, keys, descriptors) = self.known_cells_keyed();
         let keyed = Some((keys.as_slice(), self.bev.grid().cell_count()));
         let Some(predicted) = model.speed_keyed(&descriptors, r_max, maps.alpha_s, m.cvar_form, keyed)? else {
             return Ok(None);
@@ -445,6 +443,13 @@ impl Salon {
         }
         speed.iter_mut().for_each(|v| *v = v.clamp(0.0, m.max_velocity_mps as f32));
         Ok(Some(speed))
+    }
+
+    /// The known cells, their storage indices (the prediction cache's keys) and descriptors.
+    fn known_cells_keyed(&self) -> (Vec<[usize; 2]>, Vec<usize>, Vec<f32>) {
+        let (cells, descriptors) = self.bev.known_cells();
+        let keys = cells.iter().map(|&c| self.bev.grid().buffer_index(c)).collect();
+        (cells, keys, descriptors)
     }
 
     /// α_S rule (reference §5.4) on the speedmap under the tyres now; reset during warm-up.

@@ -12,8 +12,9 @@
 //!   rows, `K_O ≈ F Fᵀ` with `r` pivot rows `Z`, gives every cell coordinates
 //!   `ξ = L_Z⁻¹ k_O(Z, o)` with `k_O(·, o) ≈ F ξ` (the entries of `k_O(Z, o)` are already in the
 //!   exact kernel row). Then the variance reduction is `‖B ξ‖²` with `B = L⁻¹ (d ∘ F)`
-//!   (`n × r`), and a column-pivoted QR of `B`, cut after `t` columns, turns it into `‖W_cᵀ
-//!   k_O(Z, o)‖²` with one `r × t` matrix per condition. Per cell that is an `r × t` product
+//!   (`n × r`), and a pivoted Cholesky factorisation of `BᵀB` (the same cut as a column-pivoted
+//!   QR of `B`), stopped after `t` columns, turns it into `‖W_cᵀ k_O(Z, o)‖²` with one `r × t`
+//!   matrix per condition. Per cell that is an `r × t` product
 //!   instead of an `n²/2` solve.
 //!
 //! Both cuts err on the safe side: the dropped terms of a PSD form are ≥ 0, so the variance is
@@ -64,7 +65,7 @@ pub struct Projection {
     /// `W_c` (`r × width`, row-major, zero-padded to [`simd::PRODUCT_COLUMNS`]).
     projection: Vec<f32>,
     width: usize,
-    /// Columns of the QR kept (`t`).
+    /// Columns of the variance factorisation kept (`t`).
     pub rank: usize,
 }
 
@@ -89,41 +90,12 @@ impl FastGp {
             let s: f64 = ra.iter().zip(rb).map(|(x, y)| (x - y) * (x - y)).sum();
             (-0.5 * s).exp()
         };
-        let mut residual = vec![1.0f64; n];
-        let mut columns: Vec<Vec<f64>> = vec![];
-        let mut pivots = vec![];
-        while pivots.len() < max_rank {
-            let (p, &best) =
-                residual
-                    .iter()
-                    .enumerate()
-                    .fold((0, &f64::NEG_INFINITY), |acc, (i, v)| if *v > *acc.1 { (i, v) } else { acc });
-            if !(best > config.pivot_tolerance) {
-                break;
-            }
-            let root = best.sqrt();
-            let mut column: Vec<f64> = (0..n).map(|i| kernel(i, p)).collect();
-            for previous in &columns {
-                let c = previous[p];
-                for (v, &u) in column.iter_mut().zip(previous) {
-                    *v -= c * u;
-                }
-            }
-            for v in column.iter_mut() {
-                *v /= root;
-            }
-            // Rows already chosen are exact: their residual is zero by construction.
-            for &q in &pivots {
-                column[q] = 0.0;
-            }
-            column[p] = root;
-            for (r, &v) in residual.iter_mut().zip(&column) {
-                *r = (*r - v * v).max(0.0);
-            }
-            residual[p] = 0.0;
-            columns.push(column);
-            pivots.push(p);
-        }
+        let (pivots, columns) = pivoted_cholesky(
+            vec![1.0; n],
+            |p| (0..n).map(|i| kernel(i, p)).collect(),
+            config.pivot_tolerance,
+            max_rank,
+        );
         let r = pivots.len();
         let mut order = pivots.clone();
         let mut is_pivot = vec![false; n];
@@ -166,12 +138,6 @@ impl FastGp {
     pub fn rank(&self) -> usize {
         self.pivots.len()
     }
-    pub fn descriptor_len(&self) -> usize {
-        self.k
-    }
-    pub fn exact(&self) -> &ExactGp {
-        &self.exact
-    }
 
     /// Everything that depends on the condition (z-scored units), computed once per condition.
     pub fn projection(&self, condition: f64) -> Projection {
@@ -209,42 +175,15 @@ impl FastGp {
             b[i * r + half..(i + 1) * r].copy_from_slice(&right[i * (r - half)..(i + 1) * (r - half)]);
         }
         let g = simd::gram(&b, n, r);
-        // Pivoted Cholesky of G, cut when the largest remaining diagonal is small: G ≈ C Cᵀ,
+        // Pivoted Cholesky of G, cut when the largest remaining column norm is small: G ≈ C Cᵀ,
         // C = [c₁ … c_t] (r × t); the variance reduction of ξ is ‖Cᵀ ξ‖².
-        let mut residual: Vec<f64> = (0..r).map(|a| g[a * r + a]).collect();
-        let mut columns: Vec<Vec<f64>> = vec![];
-        let mut chosen = vec![false; r];
-        while columns.len() < r {
-            let Some((p, best)) =
-                (0..r).filter(|&a| !chosen[a]).map(|a| (a, residual[a])).fold(None, |acc, x| match acc {
-                    Some((_, v)) if v >= x.1 => acc,
-                    _ => Some(x),
-                })
-            else {
-                break;
-            };
-            if !(best.max(0.0).sqrt() > self.variance_tolerance) {
-                break;
-            }
-            let root = best.sqrt();
-            let mut c: Vec<f64> = (0..r).map(|a| g[a * r + p]).collect();
-            for previous in &columns {
-                let f = previous[p];
-                c.iter_mut().zip(previous).for_each(|(v, &u)| *v -= f * u);
-            }
-            c.iter_mut().for_each(|v| *v /= root);
-            for (a, &was) in chosen.iter().enumerate() {
-                if was {
-                    c[a] = 0.0;
-                }
-            }
-            c[p] = root;
-            chosen[p] = true;
-            for (res, &v) in residual.iter_mut().zip(&c) {
-                *res -= v * v;
-            }
-            columns.push(c);
-        }
+        let tolerance = self.variance_tolerance * self.variance_tolerance;
+        let (_, columns) = pivoted_cholesky(
+            (0..r).map(|a| g[a * r + a]).collect(),
+            |p| (0..r).map(|a| g[a * r + p]).collect(),
+            tolerance,
+            r,
+        );
         let t = columns.len();
         // W = L_Z⁻ᵀ C (r × t), by back substitution over whole rows of t.
         let width = t.div_ceil(simd::PRODUCT_COLUMNS).max(1) * simd::PRODUCT_COLUMNS;
@@ -336,4 +275,47 @@ fn back_substitute_transposed_body(lz: &[f64], r: usize, w: &mut [f64], t: usize
         let inv = 1.0 / lz[a * r + a];
         row.iter_mut().for_each(|v| *v *= inv);
     }
+}
+
+/// Diagonal-pivoted partial Cholesky factorisation of a positive semi-definite matrix given by
+/// its diagonal and a column function: greedily the row of largest residual variance, until that
+/// is at most `tolerance` or `max_rank` columns are made. Returns the pivots and the factor's
+/// columns (`M ≈ Σ c cᵀ`); each column is exactly zero on the earlier pivots, so the pivot rows
+/// form a lower-triangular matrix.
+fn pivoted_cholesky(
+    mut residual: Vec<f64>,
+    column_of: impl Fn(usize) -> Vec<f64>,
+    tolerance: f64,
+    max_rank: usize,
+) -> (Vec<usize>, Vec<Vec<f64>>) {
+    let mut pivots: Vec<usize> = vec![];
+    let mut columns: Vec<Vec<f64>> = vec![];
+    while pivots.len() < max_rank {
+        let (p, best) = residual
+            .iter()
+            .enumerate()
+            .fold((0, f64::NEG_INFINITY), |acc, (i, &v)| if v > acc.1 { (i, v) } else { acc });
+        if !(best > tolerance) {
+            break;
+        }
+        let root = best.sqrt();
+        let mut column = column_of(p);
+        for previous in &columns {
+            let c = previous[p];
+            column.iter_mut().zip(previous).for_each(|(v, &u)| *v -= c * u);
+        }
+        column.iter_mut().for_each(|v| *v /= root);
+        // Rows already chosen are exact: their residual is zero by construction.
+        for &q in &pivots {
+            column[q] = 0.0;
+        }
+        column[p] = root;
+        for (r, &v) in residual.iter_mut().zip(&column) {
+            *r = (*r - v * v).max(0.0);
+        }
+        residual[p] = 0.0;
+        columns.push(column);
+        pivots.push(p);
+    }
+    (pivots, columns)
 }

@@ -518,13 +518,11 @@ impl TraversabilityModel {
                         d.iter().enumerate().map(|(c, &v)| (self.zscore.apply(c, v as f64) / lengthscales[c]) as f32)
                     })
                     .collect();
-                let owned: Vec<crate::gp_fast::Projection>;
-                let refs: Vec<&crate::gp_fast::Projection> = if projections.iter().all(Option::is_some) {
-                    projections.iter().flatten().collect()
-                } else {
-                    owned = conditions.iter().map(|&c| fast.projection(self.zscore.apply(column, c))).collect();
-                    owned.iter().collect()
-                };
+                // Both callers make a projection per condition whenever there is a fast path.
+                let refs: Vec<&crate::gp_fast::Projection> = projections.iter().flatten().collect();
+                if refs.len() != conditions.len() {
+                    return Err(CoreError::Empty("fast GP prediction without its projections".into()));
+                }
                 fast.predict(&scaled, &refs)
             }
             None => conditions.iter().map(|&c| gp.predict(&self.inputs(descriptors, c, column)?)).collect(),

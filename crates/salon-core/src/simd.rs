@@ -62,217 +62,6 @@ fn detect() -> Isa {
     Isa::Baseline
 }
 
-/// `exp(−s / 2)` for `s ≥ 0` in single precision (relative error below 3e-7; 0 below e⁻⁸⁷),
-/// branch-free so that it vectorises: `2^(round(t))` from the exponent bits, times a degree-6
-/// Taylor polynomial on the remainder `|f| ≤ ln 2 / 2`.
-#[inline(always)]
-pub fn exp_neg_half(s: f32) -> f32 {
-    const ROUND: f32 = 12_582_912.0; // 1.5 · 2²³: adding and subtracting it rounds to an integer
-    let t = (-0.5 * std::f32::consts::LOG2_E * s).max(-126.0);
-    let big = t + ROUND;
-    let r = big - ROUND;
-    // The rounded integer sits in the low mantissa bits of `big` (no float-to-int conversion,
-    // whose saturating semantics do not vectorise).
-    let exponent = big.to_bits() as i32 - ROUND.to_bits() as i32;
-    let f = (t - r) * std::f32::consts::LN_2;
-    let p = 1.0 + f * (1.0 + f * (0.5 + f * (1.0 / 6.0 + f * (1.0 / 24.0 + f * (1.0 / 120.0 + f * (1.0 / 720.0))))));
-    let scale = f32::from_bits(((exponent + 127) as u32) << 23);
-    p * scale
-}
-
-/// `out[i] = exp(−½ Σ_d (x[d] − points[d·n + i])²)` for `i < n`: one row of an RBF kernel
-/// matrix, against points stored transposed (`x.len()` rows of `n`).
-pub fn kernel_row(x: &[f32], points_t: &[f32], n: usize, out: &mut [f32]) {
-    assert!(points_t.len() >= x.len() * n && out.len() >= n, "kernel_row: slices too short");
-    match isa() {
-        #[cfg(target_arch = "x86_64")]
-        Isa::Avx512 => unsafe { kernel_row_avx512(x, points_t, n, out) },
-        #[cfg(target_arch = "x86_64")]
-        Isa::Avx2 => unsafe { kernel_row_avx2(x, points_t, n, out) },
-        _ => kernel_row_body(x, points_t, n, out),
-    }
-}
-
-#[inline(always)]
-fn kernel_row_body(x: &[f32], points_t: &[f32], n: usize, out: &mut [f32]) {
-    let out = &mut out[..n];
-    out.fill(0.0);
-    for (d, &xd) in x.iter().enumerate() {
-        for (o, &p) in out.iter_mut().zip(&points_t[d * n..(d + 1) * n]) {
-            let e = xd - p;
-            *o += e * e;
-        }
-    }
-    for o in out.iter_mut() {
-        *o = exp_neg_half(*o);
-    }
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f")]
-fn kernel_row_avx512(x: &[f32], points_t: &[f32], n: usize, out: &mut [f32]) {
-    kernel_row_body(x, points_t, n, out)
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-fn kernel_row_avx2(x: &[f32], points_t: &[f32], n: usize, out: &mut [f32]) {
-    kernel_row_body(x, points_t, n, out)
-}
-
-/// `Σ a[i] · b[i]` with single-precision `a` and double-precision `b`, summed in double
-/// precision over eight running sums in a fixed order.
-pub fn dot_mixed(a: &[f32], b: &[f64]) -> f64 {
-    match isa() {
-        #[cfg(target_arch = "x86_64")]
-        Isa::Avx512 => unsafe { dot_mixed_avx512(a, b) },
-        #[cfg(target_arch = "x86_64")]
-        Isa::Avx2 => unsafe { dot_mixed_avx2(a, b) },
-        _ => dot_mixed_body(a, b),
-    }
-}
-
-#[inline(always)]
-fn dot_mixed_body(a: &[f32], b: &[f64]) -> f64 {
-    const LANES: usize = 8;
-    let n = a.len().min(b.len());
-    let whole = n - n % LANES;
-    let mut acc = [0.0f64; LANES];
-    for (x, y) in a[..whole].chunks_exact(LANES).zip(b[..whole].chunks_exact(LANES)) {
-        for l in 0..LANES {
-            acc[l] += x[l] as f64 * y[l];
-        }
-    }
-    let mut s = ((acc[0] + acc[4]) + (acc[1] + acc[5])) + ((acc[2] + acc[6]) + (acc[3] + acc[7]));
-    for i in whole..n {
-        s += a[i] as f64 * b[i];
-    }
-    s
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f")]
-fn dot_mixed_avx512(a: &[f32], b: &[f64]) -> f64 {
-    dot_mixed_body(a, b)
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-fn dot_mixed_avx2(a: &[f32], b: &[f64]) -> f64 {
-    dot_mixed_body(a, b)
-}
-
-/// `y[i] −= c · x[i]` in double precision (the row update of a triangular solve).
-pub fn axpy_neg(c: f64, x: &[f64], y: &mut [f64]) {
-    match isa() {
-        #[cfg(target_arch = "x86_64")]
-        Isa::Avx512 => unsafe { axpy_neg_avx512(c, x, y) },
-        #[cfg(target_arch = "x86_64")]
-        Isa::Avx2 => unsafe { axpy_neg_avx2(c, x, y) },
-        _ => axpy_neg_body(c, x, y),
-    }
-}
-
-#[inline(always)]
-fn axpy_neg_body(c: f64, x: &[f64], y: &mut [f64]) {
-    for (v, &u) in y.iter_mut().zip(x) {
-        *v -= c * u;
-    }
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f")]
-fn axpy_neg_avx512(c: f64, x: &[f64], y: &mut [f64]) {
-    axpy_neg_body(c, x, y)
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-fn axpy_neg_avx2(c: f64, x: &[f64], y: &mut [f64]) {
-    axpy_neg_body(c, x, y)
-}
-
-/// Solves `L X = B` in place for lower-triangular `L` (`n × n`, row-major) and `B` with `m`
-/// columns (`n × m`, row-major), by row updates over whole rows of `X`.
-pub fn forward_substitute_rows(l: &[f64], n: usize, b: &mut [f64], m: usize) {
-    assert!(l.len() >= n * n && b.len() >= n * m, "forward_substitute_rows: slices too short");
-    match isa() {
-        #[cfg(target_arch = "x86_64")]
-        Isa::Avx512 => unsafe { forward_substitute_rows_avx512(l, n, b, m) },
-        #[cfg(target_arch = "x86_64")]
-        Isa::Avx2 => unsafe { forward_substitute_rows_avx2(l, n, b, m) },
-        _ => forward_substitute_rows_body(l, n, b, m),
-    }
-}
-
-#[inline(always)]
-fn forward_substitute_rows_body(l: &[f64], n: usize, b: &mut [f64], m: usize) {
-    for i in 0..n {
-        let (done, rest) = b.split_at_mut(i * m);
-        let row = &mut rest[..m];
-        for (j, done_row) in done.chunks_exact(m).enumerate() {
-            let lij = l[i * n + j];
-            if lij != 0.0 {
-                axpy_neg_body(lij, done_row, row);
-            }
-        }
-        let inv = 1.0 / l[i * n + i];
-        row.iter_mut().for_each(|v| *v *= inv);
-    }
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f")]
-fn forward_substitute_rows_avx512(l: &[f64], n: usize, b: &mut [f64], m: usize) {
-    forward_substitute_rows_body(l, n, b, m)
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-fn forward_substitute_rows_avx2(l: &[f64], n: usize, b: &mut [f64], m: usize) {
-    forward_substitute_rows_body(l, n, b, m)
-}
-
-/// `G = Bᵀ B` for `B` (`n × m`, row-major): `G` is `m × m`, row-major, summed over the rows of
-/// `B` in order.
-pub fn gram(b: &[f64], n: usize, m: usize) -> Vec<f64> {
-    assert!(b.len() >= n * m, "gram: slice too short");
-    match isa() {
-        #[cfg(target_arch = "x86_64")]
-        Isa::Avx512 => unsafe { gram_avx512(b, n, m) },
-        #[cfg(target_arch = "x86_64")]
-        Isa::Avx2 => unsafe { gram_avx2(b, n, m) },
-        _ => gram_body(b, n, m),
-    }
-}
-
-#[inline(always)]
-fn gram_body(b: &[f64], n: usize, m: usize) -> Vec<f64> {
-    let mut g = vec![0.0; m * m];
-    for row in b[..n * m].chunks_exact(m) {
-        for (a, &ra) in row.iter().enumerate() {
-            if ra != 0.0 {
-                for (v, &rb) in g[a * m..(a + 1) * m].iter_mut().zip(row) {
-                    *v += ra * rb;
-                }
-            }
-        }
-    }
-    g
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f")]
-fn gram_avx512(b: &[f64], n: usize, m: usize) -> Vec<f64> {
-    gram_body(b, n, m)
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-fn gram_avx2(b: &[f64], n: usize, m: usize) -> Vec<f64> {
-    gram_body(b, n, m)
-}
-
 /// Declares `pub fn $name` that runs `$body` (an `#[inline(always)]` function of plain Rust with
 /// fixed-order sums) compiled for the machine's widest vectors; the results do not depend on
 /// the vector width.
@@ -303,6 +92,126 @@ macro_rules! dispatch {
     };
 }
 pub(crate) use dispatch;
+
+/// `exp(−s / 2)` for `s ≥ 0` in single precision (relative error below 3e-7; 0 below e⁻⁸⁷),
+/// branch-free so that it vectorises: `2^(round(t))` from the exponent bits, times a degree-6
+/// Taylor polynomial on the remainder `|f| ≤ ln 2 / 2`.
+#[inline(always)]
+pub fn exp_neg_half(s: f32) -> f32 {
+    const ROUND: f32 = 12_582_912.0; // 1.5 · 2²³: adding and subtracting it rounds to an integer
+    let t = (-0.5 * std::f32::consts::LOG2_E * s).max(-126.0);
+    let big = t + ROUND;
+    let r = big - ROUND;
+    // The rounded integer sits in the low mantissa bits of `big` (no float-to-int conversion,
+    // whose saturating semantics do not vectorise).
+    let exponent = big.to_bits() as i32 - ROUND.to_bits() as i32;
+    let f = (t - r) * std::f32::consts::LN_2;
+    let p = 1.0 + f * (1.0 + f * (0.5 + f * (1.0 / 6.0 + f * (1.0 / 24.0 + f * (1.0 / 120.0 + f * (1.0 / 720.0))))));
+    let scale = f32::from_bits(((exponent + 127) as u32) << 23);
+    p * scale
+}
+
+dispatch!(
+    /// `out[i] = exp(−½ Σ_d (x[d] − points[d·n + i])²)` for `i < n`: one row of an RBF kernel
+    /// matrix, against points stored transposed (`x.len()` rows of `n`).
+    kernel_row => kernel_row_checked(x: &[f32], points_t: &[f32], n: usize, out: &mut [f32]) -> ()
+);
+
+#[inline(always)]
+fn kernel_row_checked(x: &[f32], points_t: &[f32], n: usize, out: &mut [f32]) {
+    assert!(points_t.len() >= x.len() * n && out.len() >= n, "kernel_row: slices too short");
+    kernel_row_body(x, points_t, n, out)
+}
+
+#[inline(always)]
+fn kernel_row_body(x: &[f32], points_t: &[f32], n: usize, out: &mut [f32]) {
+    let out = &mut out[..n];
+    out.fill(0.0);
+    for (d, &xd) in x.iter().enumerate() {
+        for (o, &p) in out.iter_mut().zip(&points_t[d * n..(d + 1) * n]) {
+            let e = xd - p;
+            *o += e * e;
+        }
+    }
+    for o in out.iter_mut() {
+        *o = exp_neg_half(*o);
+    }
+}
+
+dispatch!(
+    /// `Σ a[i] · b[i]` with single-precision `a` and double-precision `b`, summed in double
+    /// precision over eight running sums in a fixed order.
+    dot_mixed => dot_mixed_body(a: &[f32], b: &[f64]) -> f64
+);
+
+#[inline(always)]
+fn dot_mixed_body(a: &[f32], b: &[f64]) -> f64 {
+    const LANES: usize = 8;
+    let n = a.len().min(b.len());
+    let whole = n - n % LANES;
+    let mut acc = [0.0f64; LANES];
+    for (x, y) in a[..whole].chunks_exact(LANES).zip(b[..whole].chunks_exact(LANES)) {
+        for l in 0..LANES {
+            acc[l] += x[l] as f64 * y[l];
+        }
+    }
+    let mut s = ((acc[0] + acc[4]) + (acc[1] + acc[5])) + ((acc[2] + acc[6]) + (acc[3] + acc[7]));
+    for i in whole..n {
+        s += a[i] as f64 * b[i];
+    }
+    s
+}
+
+/// `y[i] −= c · x[i]` in double precision (the row update of a triangular solve).
+#[inline(always)]
+fn axpy_neg_body(c: f64, x: &[f64], y: &mut [f64]) {
+    for (v, &u) in y.iter_mut().zip(x) {
+        *v -= c * u;
+    }
+}
+
+dispatch!(
+    /// Solves `L X = B` in place for lower-triangular `L` (`n × n`, row-major) and `B` with `m`
+    /// columns (`n × m`, row-major), by row updates over whole rows of `X`.
+    forward_substitute_rows => forward_substitute_rows_body(l: &[f64], n: usize, b: &mut [f64], m: usize) -> ()
+);
+
+#[inline(always)]
+fn forward_substitute_rows_body(l: &[f64], n: usize, b: &mut [f64], m: usize) {
+    for i in 0..n {
+        let (done, rest) = b.split_at_mut(i * m);
+        let row = &mut rest[..m];
+        for (j, done_row) in done.chunks_exact(m).enumerate() {
+            let lij = l[i * n + j];
+            if lij != 0.0 {
+                axpy_neg_body(lij, done_row, row);
+            }
+        }
+        let inv = 1.0 / l[i * n + i];
+        row.iter_mut().for_each(|v| *v *= inv);
+    }
+}
+
+dispatch!(
+    /// `G = Bᵀ B` for `B` (`n × m`, row-major): `G` is `m × m`, row-major, summed over the rows
+    /// of `B` in order.
+    gram => gram_body(b: &[f64], n: usize, m: usize) -> Vec<f64>
+);
+
+#[inline(always)]
+fn gram_body(b: &[f64], n: usize, m: usize) -> Vec<f64> {
+    let mut g = vec![0.0; m * m];
+    for row in b[..n * m].chunks_exact(m) {
+        for (a, &ra) in row.iter().enumerate() {
+            if ra != 0.0 {
+                for (v, &rb) in g[a * m..(a + 1) * m].iter_mut().zip(row) {
+                    *v += ra * rb;
+                }
+            }
+        }
+    }
+    g
+}
 
 /// Rows handled together by [`sum_of_squared_products`]; callers pad blocks to a multiple.
 pub const PRODUCT_ROWS: usize = 8;
