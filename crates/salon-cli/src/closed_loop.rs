@@ -666,8 +666,9 @@ fn build_map(
     let classes = &sim.world.config.classes;
     match maker {
         MapMaker::Learned { engine, .. } => {
-            let update = engine.update_at(now_ns, Some(cost_speeds[0]))?;
-            let high = engine.cost_at_speed(&update.maps, cost_speeds[1])?;
+            // Both cost speeds from one evaluation of the kernel per changed cell.
+            let mut update = engine.update_at_speeds(now_ns, &cost_speeds)?;
+            let (_, high) = update.maps.costs_at.pop().context("the update's costmap at the high speed")?;
             let maps = update.maps;
             let m = &engine.config().maps;
             let unknown = CellValue::flat(m.unknown_cost, m.unknown_speed_mps);

@@ -61,7 +61,7 @@ pub struct Projection {
     /// The condition, in the GP's (z-scored) input units.
     pub condition: f64,
     /// `dᵢ αᵢ`, so that the mean is `m + k_O(o, ·) · weights`.
-    weights: Vec<f64>,
+    weights: Vec<f32>,
     /// `W_c` (`r × width`, row-major, zero-padded to [`simd::PRODUCT_COLUMNS`]).
     projection: Vec<f32>,
     width: usize,
@@ -92,7 +92,7 @@ impl FastGp {
         };
         let (pivots, columns) = pivoted_cholesky(
             vec![1.0; n],
-            |p| (0..n).map(|i| kernel(i, p)).collect(),
+            &|p| (0..n).map(|i| kernel(i, p)).collect(),
             config.pivot_tolerance,
             max_rank,
         );
@@ -147,7 +147,7 @@ impl FastGp {
         let d: Vec<f64> =
             self.conditions.iter().map(|&ci| hyper.signal_variance * (-0.5 * (c - ci) * (c - ci)).exp()).collect();
         let alpha = self.exact.alpha();
-        let weights: Vec<f64> = self.order.iter().map(|&i| d[i] * alpha[i]).collect();
+        let weights: Vec<f32> = self.order.iter().map(|&i| (d[i] * alpha[i]) as f32).collect();
         // B = L⁻¹ (d ∘ F), by forward substitution over whole rows of r; the columns in two
         // fixed halves, one per thread (the split does not depend on the thread count).
         let chol = self.exact.cholesky();
@@ -180,7 +180,7 @@ impl FastGp {
         let tolerance = self.variance_tolerance * self.variance_tolerance;
         let (_, columns) = pivoted_cholesky(
             (0..r).map(|a| g[a * r + a]).collect(),
-            |p| (0..r).map(|a| g[a * r + p]).collect(),
+            &|p| (0..r).map(|a| g[a * r + p]).collect(),
             tolerance,
             r,
         );
@@ -220,24 +220,26 @@ impl FastGp {
         let (prior, noise) = (hyper.signal_variance, hyper.noise_variance);
         let include_noise = self.exact.includes_noise();
         let mut results = vec![(0.0f64, 0.0f64); cells * np];
-        results.par_chunks_mut(BLOCK * np).zip(descriptors.par_chunks(BLOCK * self.k)).for_each(|(out, block)| {
+        let (n, r) = (self.n, self.rank());
+        // Scratch per worker, reused across its blocks: every value read is written first
+        // (padding rows are zeroed), so reuse cannot change a result.
+        let scratch = || (vec![0.0f32; BLOCK * n], vec![0.0f64; BLOCK * np], vec![0.0f32; BLOCK]);
+        let blocks = results.par_chunks_mut(BLOCK * np).zip(descriptors.par_chunks(BLOCK * self.k));
+        blocks.for_each_init(scratch, |(kernel, means, q), (out, block)| {
             let rows = block.len() / self.k;
-            let (n, r) = (self.n, self.rank());
             let padded = rows.div_ceil(simd::PRODUCT_ROWS) * simd::PRODUCT_ROWS;
             // Kernel rows against the training rows, pivots first (rows × n, zero rows as padding).
-            let mut kernel = vec![0.0f32; padded * n];
-            let mut means = vec![0.0f64; rows * np];
+            kernel[rows * n..padded * n].fill(0.0);
             for (c, x) in block.chunks_exact(self.k).enumerate() {
                 let row = &mut kernel[c * n..(c + 1) * n];
                 simd::kernel_row(x, &self.points_t, n, row);
                 for (pi, proj) in projections.iter().enumerate() {
-                    means[c * np + pi] = hyper.mean + simd::dot_mixed(row, &proj.weights);
+                    means[c * np + pi] = hyper.mean + simd::dot_f32(row, &proj.weights) as f64;
                 }
             }
-            let mut q = vec![0.0f32; padded];
             for (pi, proj) in projections.iter().enumerate() {
                 if r > 0 && proj.rank > 0 {
-                    simd::sum_of_squared_products(&kernel, padded, n, r, &proj.projection, proj.width, &mut q);
+                    simd::sum_of_squared_products(kernel, padded, n, r, &proj.projection, proj.width, q);
                 } else {
                     q.fill(0.0);
                 }
@@ -277,14 +279,24 @@ fn back_substitute_transposed_body(lz: &[f64], r: usize, w: &mut [f64], t: usize
     }
 }
 
-/// Diagonal-pivoted partial Cholesky factorisation of a positive semi-definite matrix given by
-/// its diagonal and a column function: greedily the row of largest residual variance, until that
-/// is at most `tolerance` or `max_rank` columns are made. Returns the pivots and the factor's
-/// columns (`M ≈ Σ c cᵀ`); each column is exactly zero on the earlier pivots, so the pivot rows
-/// form a lower-triangular matrix.
-fn pivoted_cholesky(
+simd::dispatch!(
+    /// Diagonal-pivoted partial Cholesky factorisation of a positive semi-definite matrix given
+    /// by its diagonal and a column function: greedily the row of largest residual variance,
+    /// until that is at most `tolerance` or `max_rank` columns are made. Returns the pivots and
+    /// the factor's columns (`M ≈ Σ c cᵀ`); each column is exactly zero on the earlier pivots, so
+    /// the pivot rows form a lower-triangular matrix.
+    pivoted_cholesky => pivoted_cholesky_body(
+        residual: Vec<f64>,
+        column_of: &dyn Fn(usize) -> Vec<f64>,
+        tolerance: f64,
+        max_rank: usize
+    ) -> (Vec<usize>, Vec<Vec<f64>>)
+);
+
+#[inline(always)]
+fn pivoted_cholesky_body(
     mut residual: Vec<f64>,
-    column_of: impl Fn(usize) -> Vec<f64>,
+    column_of: &dyn Fn(usize) -> Vec<f64>,
     tolerance: f64,
     max_rank: usize,
 ) -> (Vec<usize>, Vec<Vec<f64>>) {
@@ -302,9 +314,13 @@ fn pivoted_cholesky(
         let mut column = column_of(p);
         for previous in &columns {
             let c = previous[p];
-            column.iter_mut().zip(previous).for_each(|(v, &u)| *v -= c * u);
+            for (v, &u) in column.iter_mut().zip(previous) {
+                *v -= c * u;
+            }
         }
-        column.iter_mut().for_each(|v| *v /= root);
+        for v in column.iter_mut() {
+            *v /= root;
+        }
         // Rows already chosen are exact: their residual is zero by construction.
         for &q in &pivots {
             column[q] = 0.0;

@@ -139,25 +139,31 @@ fn kernel_row_body(x: &[f32], points_t: &[f32], n: usize, out: &mut [f32]) {
 }
 
 dispatch!(
-    /// `Σ a[i] · b[i]` with single-precision `a` and double-precision `b`, summed in double
-    /// precision over eight running sums in a fixed order.
-    dot_mixed => dot_mixed_body(a: &[f32], b: &[f64]) -> f64
+    /// `Σ a[i] · b[i]` in single precision over sixteen running sums in a fixed order.
+    dot_f32 => dot_f32_body(a: &[f32], b: &[f32]) -> f32
 );
 
 #[inline(always)]
-fn dot_mixed_body(a: &[f32], b: &[f64]) -> f64 {
-    const LANES: usize = 8;
+fn dot_f32_body(a: &[f32], b: &[f32]) -> f32 {
+    const LANES: usize = 16;
     let n = a.len().min(b.len());
     let whole = n - n % LANES;
-    let mut acc = [0.0f64; LANES];
+    let mut acc = [0.0f32; LANES];
     for (x, y) in a[..whole].chunks_exact(LANES).zip(b[..whole].chunks_exact(LANES)) {
         for l in 0..LANES {
-            acc[l] += x[l] as f64 * y[l];
+            acc[l] += x[l] * y[l];
         }
     }
-    let mut s = ((acc[0] + acc[4]) + (acc[1] + acc[5])) + ((acc[2] + acc[6]) + (acc[3] + acc[7]));
+    let mut width = LANES;
+    while width > 1 {
+        width /= 2;
+        for l in 0..width {
+            acc[l] += acc[l + width];
+        }
+    }
+    let mut s = acc[0];
     for i in whole..n {
-        s += a[i] as f64 * b[i];
+        s += a[i] * b[i];
     }
     s
 }
@@ -192,25 +198,37 @@ fn forward_substitute_rows_body(l: &[f64], n: usize, b: &mut [f64], m: usize) {
     }
 }
 
+/// `G = Bᵀ B` for `B` (`n × m`, row-major): `G` is `m × m`, row-major, each entry summed over
+/// the rows of `B` in order. Rows of `G` in blocks over the threads (the sums do not depend on the
+/// split).
+pub fn gram(b: &[f64], n: usize, m: usize) -> Vec<f64> {
+    use rayon::prelude::*;
+    const ROWS: usize = 16;
+    let mut g = vec![0.0; m * m];
+    if m > 0 {
+        g.par_chunks_mut(ROWS * m).enumerate().for_each(|(block, out)| gram_rows(b, n, m, block * ROWS, out));
+    }
+    g
+}
+
 dispatch!(
-    /// `G = Bᵀ B` for `B` (`n × m`, row-major): `G` is `m × m`, row-major, summed over the rows
-    /// of `B` in order.
-    gram => gram_body(b: &[f64], n: usize, m: usize) -> Vec<f64>
+    /// Rows `first..` of `Bᵀ B` into `out` (as many rows as it holds).
+    gram_rows => gram_rows_body(b: &[f64], n: usize, m: usize, first: usize, out: &mut [f64]) -> ()
 );
 
 #[inline(always)]
-fn gram_body(b: &[f64], n: usize, m: usize) -> Vec<f64> {
-    let mut g = vec![0.0; m * m];
+fn gram_rows_body(b: &[f64], n: usize, m: usize, first: usize, out: &mut [f64]) {
+    let rows = out.len() / m;
     for row in b[..n * m].chunks_exact(m) {
-        for (a, &ra) in row.iter().enumerate() {
+        for a in 0..rows {
+            let ra = row[first + a];
             if ra != 0.0 {
-                for (v, &rb) in g[a * m..(a + 1) * m].iter_mut().zip(row) {
+                for (v, &rb) in out[a * m..(a + 1) * m].iter_mut().zip(row) {
                     *v += ra * rb;
                 }
             }
         }
     }
-    g
 }
 
 /// Rows handled together by [`sum_of_squared_products`]; callers pad blocks to a multiple.
@@ -375,7 +393,7 @@ mod tests {
     }
 
     #[test]
-    fn kernel_rows_and_mixed_dots_match_double_precision() {
+    fn kernel_rows_and_dots_match_double_precision() {
         let (k, n) = (3, 21);
         let pts: Vec<f32> = (0..k * n).map(|i| (i % 11) as f32 * 0.3 - 1.0).collect();
         let x = [0.2f32, -0.4, 0.9];
@@ -385,8 +403,8 @@ mod tests {
             let s: f64 = (0..k).map(|d| (x[d] as f64 - pts[d * n + i] as f64).powi(2)).sum();
             assert!((row[i] as f64 - (-0.5 * s).exp()).abs() < 1e-6);
         }
-        let b: Vec<f64> = (0..n).map(|i| i as f64 - 10.0).collect();
-        let exact: f64 = row.iter().zip(&b).map(|(&a, &b)| a as f64 * b).sum();
-        assert!((dot_mixed(&row, &b) - exact).abs() < 1e-12);
+        let b: Vec<f32> = (0..n).map(|i| i as f32 - 10.0).collect();
+        let exact: f64 = row.iter().zip(&b).map(|(&a, &b)| a as f64 * b as f64).sum();
+        assert!((dot_f32(&row, &b) as f64 - exact).abs() < 1e-5);
     }
 }
