@@ -1,9 +1,12 @@
 //! `salon bench`: measured performance, printed as Markdown.
 
+use crate::backbone_args::BackboneArgs;
 use anyhow::Result;
 use clap::{Args, Subcommand};
-use salon_sim::sim::{SensorEvent, Simulator};
-use std::time::{Duration, Instant};
+use salon_eval::methods::Method;
+use salon_eval::{learning_bench, parts_bench, tables};
+#[cfg(feature = "dinov2")]
+use std::time::Instant;
 
 #[derive(Args)]
 pub struct BenchArgs {
@@ -62,6 +65,8 @@ enum BenchWhat {
         nav_config: Option<std::path::PathBuf>,
         #[arg(long, default_value = "bench-nav")]
         out: std::path::PathBuf,
+        #[command(flatten)]
+        backbone: BackboneArgs,
     },
     /// The GP engine's map update over 250 × 250 cells, fast path and exact path, at 400 and
     /// 2,000 rows (compare with `python3 tools/bench/gp_sklearn.py`).
@@ -84,6 +89,8 @@ enum BenchWhat {
         seconds: f64,
         #[arg(long, default_value_t = 400)]
         capacity: usize,
+        #[command(flatten)]
+        backbone: BackboneArgs,
     },
     /// Seconds of driving until the cost ranking of the terrains in view is right.
     Adapt {
@@ -99,6 +106,8 @@ enum BenchWhat {
         /// ... and must hold this long.
         #[arg(long, default_value_t = 10.0)]
         hold: f64,
+        #[command(flatten)]
+        backbone: BackboneArgs,
     },
     /// `salon replay` throughput: the real Husky MCAP and bag (IMU and odometry), and a simulated
     /// ATV recording with camera and lidar through the built-in backbone.
@@ -112,33 +121,34 @@ enum BenchWhat {
         #[arg(long, default_value = "bench-replay")]
         out: std::path::PathBuf,
     },
-    /// The built-in backbone on simulated 320 × 240 frames.
+    /// A backbone (the built-in one by default) on simulated 320 × 240 frames.
     Backbone {
         #[arg(long, default_value_t = 50)]
         frames: usize,
+        #[command(flatten)]
+        backbone: BackboneArgs,
     },
 }
 
 pub fn run(args: BenchArgs) -> Result<()> {
     match args.what {
-        BenchWhat::Sim { world, seed, duration } => bench_sim(&world, seed, duration),
-        BenchWhat::Backbone { frames } => bench_backbone(frames),
+        BenchWhat::Sim { world, seed, duration } => print!("{}", parts_bench::bench_sim(&world, seed, duration)?),
+        BenchWhat::Backbone { frames, backbone } => {
+            print!("{}", parts_bench::bench_backbone(frames, &backbone.spec()?)?)
+        }
         BenchWhat::Replay { data, sim_seconds, out } => {
-            print!("{}", crate::replay_cmd::bench_replay(&data, sim_seconds, &out)?);
-            Ok(())
+            print!("{}", salon_eval::replay_bench::bench_replay(&data, sim_seconds, &out)?)
         }
         BenchWhat::Engine { repeats, exact_repeats, json, rows } => {
-            crate::bench_engine::run(repeats, exact_repeats, json, &rows)
+            salon_eval::engine_bench::run(repeats, exact_repeats, json, &rows)?
         }
-        BenchWhat::Mppi { iterations } => crate::bench_mppi::bench_mppi(iterations),
-        BenchWhat::Buffer { seconds, capacity } => {
-            print!("{}", crate::bench_learning::bench_buffer(seconds, capacity)?);
-            Ok(())
+        BenchWhat::Mppi { iterations } => salon_eval::mppi_bench::bench_mppi(iterations)?,
+        BenchWhat::Buffer { seconds, capacity, backbone } => {
+            print!("{}", learning_bench::bench_buffer(seconds, capacity, &backbone.spec()?)?)
         }
-        BenchWhat::Adapt { world, seeds, seconds, tau, hold } => {
-            let seeds = crate::nav_bench::parse_seeds(&seeds)?;
-            print!("{}", crate::bench_learning::bench_adapt(&world, &seeds, seconds, tau, hold)?);
-            Ok(())
+        BenchWhat::Adapt { world, seeds, seconds, tau, hold, backbone } => {
+            let seeds = tables::parse_seeds(&seeds)?;
+            print!("{}", learning_bench::bench_adapt(&world, &seeds, seconds, tau, hold, &backbone.spec()?)?)
         }
         BenchWhat::Nav {
             world,
@@ -151,126 +161,27 @@ pub fn run(args: BenchArgs) -> Result<()> {
             r_max,
             nav_config,
             out,
+            backbone,
         } => {
-            let text = crate::nav_bench::run(crate::nav_bench::NavBenchArgs {
+            let backbone = backbone.spec()?;
+            let text = tables::run(tables::NavBenchArgs {
                 world: &world,
                 vehicle: vehicle.as_deref(),
-                seeds: crate::nav_bench::parse_seeds(&seeds)?,
+                seeds: tables::parse_seeds(&seeds)?,
                 laps,
-                methods: crate::closed_loop::Method::parse_list(&methods)?,
+                methods: Method::parse_list(&methods)?,
                 offline_worlds,
                 offline_seconds,
                 r_max,
                 nav_config: nav_config.as_deref(),
                 out: &out,
+                backbone: &backbone,
             })?;
             print!("{text}");
-            Ok(())
         }
         #[cfg(feature = "dinov2")]
-        BenchWhat::Dinov2 { repeats } => bench_dinov2(repeats),
+        BenchWhat::Dinov2 { repeats } => bench_dinov2(repeats)?,
     }
-}
-
-fn bench_sim(world_name: &str, seed: u64, duration: f64) -> Result<()> {
-    let t = Instant::now();
-    let (world, vehicle, sensors) = crate::sim_cmd::scenario(world_name, None, seed)?;
-    let generation = t.elapsed();
-    let speed = 0.4 * vehicle.max_speed_mps;
-    let (start, mut follower) = crate::sim_cmd::figure_eight_follower(&world, 3.0 * speed, speed)?;
-    let mut sim = Simulator::new(world, vehicle, sensors, start, seed)?;
-    let steps = (duration * sim.sensors.imu_rate_hz).round() as usize;
-    let (mut physics, mut camera, mut range) = (Duration::ZERO, Duration::ZERO, Duration::ZERO);
-    let (mut frames, mut scans, mut points) = (0, 0, 0);
-    let total = Instant::now();
-    for _ in 0..steps {
-        let t = Instant::now();
-        let command = follower.command(&sim.state, &sim.vehicle);
-        let events = sim.advance(&command);
-        physics += t.elapsed();
-        for e in events {
-            match e {
-                SensorEvent::CameraDue { .. } => {
-                    let t = Instant::now();
-                    std::hint::black_box(sim.render_camera());
-                    camera += t.elapsed();
-                    frames += 1;
-                }
-                SensorEvent::RangeDue { .. } => {
-                    let t = Instant::now();
-                    points += std::hint::black_box(sim.range_scan()).0.len();
-                    range += t.elapsed();
-                    scans += 1;
-                }
-                _ => {}
-            }
-        }
-    }
-    let wall = total.elapsed().as_secs_f64();
-    let c = &sim.sensors.camera;
-    println!("## salon bench sim --world {world_name} --seed {seed} --duration {duration}\n");
-    println!("threads: {}; world generation {:.2} s\n", rayon::current_num_threads(), generation.as_secs_f64());
-    println!("| part | wall time | per call |");
-    println!("|---|---|---|");
-    println!(
-        "| physics + IMU + odometry ({} steps at {} Hz) | {:.2} s | {:.1} µs |",
-        steps,
-        sim.sensors.imu_rate_hz,
-        physics.as_secs_f64(),
-        physics.as_secs_f64() * 1e6 / steps as f64
-    );
-    println!(
-        "| camera {}×{} ({frames} frames) | {:.2} s | {:.2} ms |",
-        c.width,
-        c.height,
-        camera.as_secs_f64(),
-        camera.as_secs_f64() * 1e3 / frames.max(1) as f64
-    );
-    println!(
-        "| range sensor ({scans} scans, {:.0} points each) | {:.2} s | {:.2} ms |",
-        points as f64 / scans.max(1) as f64,
-        range.as_secs_f64(),
-        range.as_secs_f64() * 1e3 / scans.max(1) as f64
-    );
-    println!("| **total** | **{wall:.2} s** | **{:.1}× real time** |", duration / wall);
-    Ok(())
-}
-
-fn bench_backbone(frames: usize) -> Result<()> {
-    use salon_vision::backbone::Backbone;
-    let (world, vehicle, sensors) = crate::sim_cmd::scenario("offroad", None, 0)?;
-    let course = world.course.clone();
-    let sim = Simulator::new(
-        world,
-        vehicle,
-        sensors,
-        salon_sim::vehicle::VehicleState::at(course[0][0], course[0][1], 0.5),
-        0,
-    )?;
-    let image = sim.render_camera();
-    let rgb = salon_vision::image::RgbImage::new(image.width, image.height, image.rgb)?;
-    let backbone = salon_vision::backbone::BuiltinBackbone::new(Default::default())?;
-    let t = Instant::now();
-    let mut size = (0, 0, 0);
-    for _ in 0..frames.max(1) {
-        let f = std::hint::black_box(backbone.features(&rgb)?);
-        size = (f.channels, f.width, f.height);
-    }
-    let per = t.elapsed().as_secs_f64() / frames.max(1) as f64;
-    println!("## salon bench backbone --frames {frames}\n");
-    println!("| backbone | input | features | per frame | frames/s |");
-    println!("|---|---|---|---|---|");
-    println!(
-        "| `{}` | {}×{} | {}×{}×{} | {:.2} ms | {:.0} |",
-        backbone.id(),
-        rgb.width,
-        rgb.height,
-        size.0,
-        size.2,
-        size.1,
-        per * 1e3,
-        1.0 / per
-    );
     Ok(())
 }
 

@@ -8,12 +8,14 @@
 //! * `path.png`: the path over the world, blue (slow) to red (fast), interventions ringed;
 //! * `laps.md`: the lap table; `summary.md`: all of it in one page.
 
-use crate::closed_loop::{self, LoopConfig, Method, Observer};
-use crate::drive_cmd::map_picture;
-use crate::pipeline::Vision;
+use crate::backbone_args::BackboneArgs;
 use anyhow::{Context, Result};
 use clap::Args;
 use salon_core::{Maps, Salon};
+use salon_eval::closed_loop::{self, LoopConfig, Observer};
+use salon_eval::methods::Method;
+use salon_pipeline::picture::{map_picture, write_rgb_png, COST_COLD, COST_HOT, SPEED_FAST, SPEED_SLOW};
+use salon_pipeline::sim_drive::prior_describer;
 use std::fmt::Write as _;
 use std::path::PathBuf;
 use std::time::Instant;
@@ -46,12 +48,9 @@ pub struct DemoArgs {
     /// inputs of the map update, for benchmarks and tests of the GP engine (`docs/formats.md`).
     #[arg(long)]
     save_state: bool,
+    #[command(flatten)]
+    backbone: BackboneArgs,
 }
-
-pub const COST_COLD: [f64; 3] = [0.05, 0.05, 0.2];
-pub const COST_HOT: [f64; 3] = [1.0, 0.9, 0.1];
-pub const SPEED_SLOW: [f64; 3] = [0.8, 0.1, 0.1];
-pub const SPEED_FAST: [f64; 3] = [0.1, 0.8, 0.2];
 
 pub fn run(args: DemoArgs) -> Result<()> {
     let wall = Instant::now();
@@ -67,8 +66,8 @@ pub fn run(args: DemoArgs) -> Result<()> {
         config.r_max = r;
     }
     eprintln!("salon demo: fitting the prior codebook on another world (seed {}) …", config.prior_seed);
-    let vision = Vision::prior(&args.world, config.prior_seed, config.k)?;
-    let vehicle = crate::sim_cmd::vehicle_config(&args.world, args.vehicle.as_deref())?;
+    let vision = prior_describer(&args.world, config.prior_seed, config.k, &args.backbone.spec()?)?;
+    let vehicle = salon_pipeline::scenario::vehicle_config(&args.world, args.vehicle.as_deref())?;
     let v_max = vehicle.max_speed_mps;
     let laps = args.laps;
     let mut progress = |t: f64, done: usize, stats: &[salon_nav::metrics::LapStats]| {
@@ -113,15 +112,15 @@ pub fn run(args: DemoArgs) -> Result<()> {
     for s in &result.snapshots {
         let tag = format!("{:03.0}s", s.time_s);
         let c = &s.camera;
-        crate::picture::write_rgb_png(&args.out.join(format!("camera_{tag}.png")), c.width, c.height, &c.rgb)?;
+        write_rgb_png(&args.out.join(format!("camera_{tag}.png")), c.width, c.height, &c.rgb)?;
         map_picture(&s.maps, &s.maps.cost, 1.0, COST_COLD, COST_HOT)
             .save(&args.out.join(format!("costmap_{tag}.png")))?;
         map_picture(&s.maps, &s.maps.speed_mps, v_max, SPEED_SLOW, SPEED_FAST)
             .save(&args.out.join(format!("speedmap_{tag}.png")))?;
     }
-    let (world, _, _) = crate::sim_cmd::scenario(&args.world, args.vehicle.as_deref(), args.seed)?;
-    crate::nav_bench::path_picture(&world, &result, v_max)?.save(&args.out.join("path.png"))?;
-    let table = crate::nav_bench::table(std::slice::from_ref(&result), &[Method::Salon], args.laps, None);
+    let (world, _, _) = salon_pipeline::scenario::scenario(&args.world, args.vehicle.as_deref(), args.seed)?;
+    salon_eval::tables::path_picture(&world, &result, v_max)?.save(&args.out.join("path.png"))?;
+    let table = salon_eval::tables::table(std::slice::from_ref(&result), &[Method::Salon], args.laps, None);
     std::fs::write(args.out.join("laps.md"), &table).context("cannot write laps.md")?;
     let mut text = String::new();
     let _ = writeln!(text, "# salon demo --world {} --seed {} --laps {}\n", args.world, args.seed, args.laps);

@@ -1,23 +1,16 @@
 //! `salon`: the command-line front end. Each command lives in its own module;
 //! this file only parses arguments and reports errors.
 
+#![forbid(unsafe_code)]
+
+mod backbone_args;
 mod bench_cmd;
-mod bench_engine;
-mod bench_learning;
-mod bench_mppi;
-mod closed_loop;
-mod config_file;
 mod demo_cmd;
 mod drive_cmd;
-mod imu_csv;
-mod nav_bench;
-mod picture;
-mod pipeline;
 mod profile_cmd;
 mod replay_cmd;
 mod roughness_cmd;
 mod sim_cmd;
-mod sim_recording;
 mod vision_cmd;
 
 use clap::{Parser, Subcommand};
@@ -82,9 +75,9 @@ fn main() -> ExitCode {
         Command::Codebook(args) => vision_cmd::run_codebook(args),
         Command::Label(args) => vision_cmd::run_label(args),
         Command::Config(args) if args.nav => {
-            toml::to_string(&closed_loop::LoopConfig::default()).map(|text| print!("{text}")).map_err(Into::into)
+            toml::to_string(&salon_eval::config::LoopConfig::default()).map(|text| print!("{text}")).map_err(Into::into)
         }
-        Command::Config(_) => config_file::default_toml().map(|text| print!("{text}")),
+        Command::Config(_) => salon_pipeline::config_file::default_toml().map(|text| print!("{text}")),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

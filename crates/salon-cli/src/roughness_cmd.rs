@@ -1,11 +1,11 @@
 //! `salon roughness`: one roughness value per window of an IMU recording, and
 //! `salon roughness fit`: roughness parameters fitted to annotations.
 
-use crate::{config_file, imu_csv};
 use anyhow::{bail, Context, Result};
 use clap::{Args, Subcommand};
 use salon_core::roughness::fit::{fit, FitConfig};
 use salon_core::roughness::{roughness_series, windows_at_times, RoughnessConfig, RoughnessModel, Signal};
+use salon_pipeline::{config_file, imu_csv};
 use std::io::Write;
 use std::path::PathBuf;
 
@@ -77,7 +77,7 @@ pub fn run(cmd: RoughnessCommand) -> Result<()> {
 }
 
 /// Sets the configured rates to what the file shows (or to the flags), saying so when they differ.
-fn settle_rates(config: &mut RoughnessConfig, recording: &imu_csv::Recording, rates: &RateArgs) -> Result<()> {
+fn settle_rates(config: &mut RoughnessConfig, recording: &imu_csv::ImuCsv, rates: &RateArgs) -> Result<()> {
     let measured = |signal: Signal| {
         recording.streams.iter().find(|(s, _)| *s == signal).and_then(|(_, v)| imu_csv::median_rate_hz(v))
     };

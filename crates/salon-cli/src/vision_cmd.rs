@@ -1,47 +1,16 @@
 //! `salon codebook fit` and `salon label`: codebooks from images, and one-click labels.
 
+use crate::backbone_args::BackboneArgs;
 use anyhow::{bail, Context, Result};
 use clap::{Args, Subcommand};
 use salon_core::codebook::{Codebook, KMeansConfig, KMeansMetric};
-use salon_vision::backbone::{Backbone, BuiltinBackbone, BuiltinConfig};
+use salon_io::image::read_png;
 use salon_vision::camera::{project_points, Pinhole, ProjectionConfig};
-use salon_vision::image::read_png;
 use salon_vision::labels::{
     click_descriptor, fit_codebook, fit_codebook_masked, hit_mask, parse_points, LabelEntry, LabelFile,
     PointCalibration,
 };
 use std::path::PathBuf;
-
-/// The backbone a name stands for. `dinov2` needs the cargo feature `dinov2` and `--weights`
-/// (a Hugging Face `model.safetensors`; with the feature `hub`, `--weights hf:facebook/dinov2-small`
-/// downloads it).
-pub fn backbone(name: &str, weights: Option<&std::path::Path>) -> Result<Box<dyn Backbone>> {
-    match name {
-        "builtin" => Ok(Box::new(BuiltinBackbone::new(BuiltinConfig::default())?)),
-        "dinov2" => dinov2(weights),
-        other => bail!("unknown backbone `{other}` (known: builtin, dinov2)"),
-    }
-}
-
-#[cfg(feature = "dinov2")]
-fn dinov2(weights: Option<&std::path::Path>) -> Result<Box<dyn Backbone>> {
-    let Some(path) = weights else { bail!("--backbone dinov2 needs --weights model.safetensors") };
-    let text = path.to_string_lossy();
-    let local = match text.strip_prefix("hf:") {
-        #[cfg(feature = "hub")]
-        Some(id) => salon_vision::dinov2::download(id)?,
-        #[cfg(not(feature = "hub"))]
-        Some(_) => bail!("downloading from the hub needs the cargo feature `hub`"),
-        None => path.to_path_buf(),
-    };
-    let config = salon_vision::dinov2::Dinov2Config { weights: local, ..Default::default() };
-    Ok(Box::new(salon_vision::dinov2::Dinov2::load(config)?))
-}
-
-#[cfg(not(feature = "dinov2"))]
-fn dinov2(_: Option<&std::path::Path>) -> Result<Box<dyn Backbone>> {
-    bail!("this `salon` was built without DINOv2: rebuild with `cargo build --release --features dinov2`")
-}
 
 #[derive(Args)]
 pub struct CodebookArgs {
@@ -57,11 +26,8 @@ enum CodebookAction {
         images: PathBuf,
         #[arg(long, default_value_t = 8)]
         k: usize,
-        #[arg(long, default_value = "builtin")]
-        backbone: String,
-        /// DINOv2 weights (safetensors), for `--backbone dinov2`.
-        #[arg(long)]
-        weights: Option<PathBuf>,
+        #[command(flatten)]
+        backbone: BackboneArgs,
         /// Feature pixels sampled per image.
         #[arg(long, default_value_t = 5000)]
         samples: usize,
@@ -83,9 +49,8 @@ enum CodebookAction {
 }
 
 pub fn run_codebook(args: CodebookArgs) -> Result<()> {
-    let CodebookAction::Fit { images, k, backbone: name, weights, samples, seed, cosine, points, calib, out } =
-        args.action;
-    let backbone = backbone(&name, weights.as_deref())?;
+    let CodebookAction::Fit { images, k, backbone, samples, seed, cosine, points, calib, out } = args.action;
+    let backbone = backbone.spec()?.build()?;
     let mut paths: Vec<PathBuf> = std::fs::read_dir(&images)
         .with_context(|| format!("cannot list {}", images.display()))?
         .filter_map(|e| e.ok().map(|e| e.path()))
@@ -160,11 +125,8 @@ pub struct LabelArgs {
     cost: f64,
     #[arg(long)]
     codebook: PathBuf,
-    #[arg(long, default_value = "builtin")]
-    backbone: String,
-    /// DINOv2 weights (safetensors), for `--backbone dinov2`.
-    #[arg(long)]
-    weights: Option<PathBuf>,
+    #[command(flatten)]
+    backbone: BackboneArgs,
     #[arg(long, default_value = "label")]
     name: String,
     /// Radius of the patch averaged around the pixel (input pixels).
@@ -185,7 +147,7 @@ pub fn run_label(args: LabelArgs) -> Result<()> {
     if !args.cost.is_finite() {
         bail!("--cost must be a finite number");
     }
-    let backbone = backbone(&args.backbone, args.weights.as_deref())?;
+    let backbone = args.backbone.spec()?.build()?;
     let bytes =
         std::fs::read(&args.codebook).with_context(|| format!("cannot read codebook {}", args.codebook.display()))?;
     let codebook = Codebook::from_bytes(&bytes).with_context(|| format!("codebook {}", args.codebook.display()))?;

@@ -18,6 +18,7 @@ pub mod error;
 pub mod gp;
 pub mod gp_fast;
 pub mod grid_map;
+pub mod image;
 pub mod maps;
 pub mod optimise;
 pub mod pose;

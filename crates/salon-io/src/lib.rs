@@ -7,16 +7,17 @@
 //!   and builds the messages we write.
 //! - [`mcap::McapWriter`] writes MCAP that Foxglove opens without plugins.
 //! - [`tf::TransformBuffer`] looks transforms up between frames at any time.
-//! - [`profile::Profile`] is a robot's TOML profile: topics, frames, calibration
-//!   and every engine setting.
+//! - [`image`] decodes PNG to the shared image type.
+
+#![forbid(unsafe_code)]
 
 pub mod bag;
 mod bytes;
 pub mod error;
+pub mod image;
 pub mod mcap;
 pub mod messages;
 pub mod msgdef;
-pub mod profile;
 pub mod recording;
 pub mod schemas;
 pub mod tf;

@@ -3,9 +3,9 @@
 
 use crate::error::{message_error, IoError, Result};
 use crate::value::{time_value, Value};
+use salon_core::image::RgbImage;
 use salon_core::pose::Quaternion;
 use salon_core::{ImuSample, Odometry};
-use salon_vision::image::RgbImage;
 
 /// `header.stamp` in nanoseconds.
 pub fn header_stamp_ns(v: &Value) -> Result<i64> {
@@ -126,7 +126,7 @@ pub fn compressed_image(v: &Value) -> Result<RgbImage> {
     let format = v.str_at("format")?.to_ascii_lowercase();
     let what = "sensor_msgs/CompressedImage";
     if data.starts_with(b"\x89PNG") {
-        return salon_vision::image::decode_png(data, what).map_err(|e| message_error(what, e.to_string()));
+        return crate::image::decode_png(data, what).map_err(|e| message_error(what, e.to_string()));
     }
     if data.starts_with(&[0xFF, 0xD8]) {
         let mut decoder = jpeg_decoder::Decoder::new(data);

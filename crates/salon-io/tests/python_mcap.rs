@@ -69,7 +69,7 @@ fn the_official_python_reader_decodes_every_type_we_write() {
             };
             write(&grid, &grid_map_value(&layers).unwrap());
             write(&occ, &occupancy_value(&layers, &cost, &known, 1.0));
-            let image = salon_vision::image::RgbImage::new(8, 2, (0..48).map(|i| i as u8).collect()).unwrap();
+            let image = salon_core::image::RgbImage::new(8, 2, (0..48).map(|i| i as u8).collect()).unwrap();
             write(&img, &image_value(t, "cam", &image));
             write(&cloud, &point_cloud_value(t, "lidar", &[[1.0, 2.0, 3.0], [4.0, 5.0, 6.0]]));
             let s = salon_core::ImuSample { stamp_ns: t, accel_mps2: [0.5, -0.25, 9.75], gyro_rps: [0.0; 3] };

@@ -1,11 +1,11 @@
 //! What we write reads back, in every compression, with and without a summary; the
 //! summary points where it says; message conversions keep their values.
 
+use salon_core::image::RgbImage;
 use salon_io::mcap::{McapWriter, WriteOptions};
 use salon_io::messages::*;
 use salon_io::schemas::MessageType;
 use salon_io::{Compression, Recording, Value};
-use salon_vision::image::RgbImage;
 
 fn read(bytes: Vec<u8>) -> Vec<salon_io::RawMessage> {
     Recording::from_reader(Box::new(std::io::Cursor::new(bytes)), "test").unwrap().map(|m| m.unwrap()).collect()

@@ -138,6 +138,44 @@ impl NavMap {
         Ok(())
     }
 
+    /// The planner's map from the engine's maps: the costmap at the low cost speed
+    /// (`maps.cost`) and `cost_high` at the high one (never below the low-speed cost), the
+    /// speedmap as speed limits, and lethal where the cell is OOD or its low-speed cost
+    /// reaches `lethal_cost`. Every cell of `maps` is copied (unknown cells carry the engine's
+    /// unknown-cell defaults); points outside the map read as `outside`.
+    pub fn from_maps(
+        maps: &salon_core::Maps,
+        cost_high: &[f32],
+        cost_speeds_mps: [f64; 2],
+        lethal_cost: f64,
+        outside: CellValue,
+    ) -> Result<NavMap> {
+        let cells = maps.size[0] * maps.size[1];
+        if cost_high.len() != cells {
+            return Err(NavError::Dimension {
+                what: "the high-speed costmap".into(),
+                expected: cells,
+                got: cost_high.len(),
+            });
+        }
+        let mut nav = NavMap::new(maps.size, maps.resolution_m, maps.origin_m, cost_speeds_mps, outside, outside)?;
+        for j in 0..maps.size[1] {
+            for i in 0..maps.size[0] {
+                let idx = maps.index([i, j]);
+                nav.set(
+                    [i, j],
+                    CellValue {
+                        cost_low: maps.cost[idx],
+                        cost_high: cost_high[idx].max(maps.cost[idx]),
+                        speed_limit_mps: maps.speed_mps[idx],
+                        lethal: maps.ood[idx] || maps.cost[idx] as f64 >= lethal_cost,
+                    },
+                )?;
+            }
+        }
+        Ok(nav)
+    }
+
     /// Index into [`Self::packed_cells`] of the cell under a world point; points outside the map
     /// get the index of the extra "outside" entry at the end. Branch-free, so that a loop over
     /// several points vectorises.
@@ -189,6 +227,39 @@ impl NavMap {
 
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn the_engine_maps_become_planner_cells() {
+        // 2 × 1 cells of 0.5 m from (10, 20): a smooth known cell and an OOD cell.
+        let maps = salon_core::Maps {
+            size: [2, 1],
+            resolution_m: 0.5,
+            origin_m: [10.0, 20.0],
+            cost: vec![0.2, 0.96],
+            costs_at: vec![],
+            speed_mps: vec![4.0, 1.0],
+            ood: vec![false, true],
+            known: vec![true, true],
+            alpha_s: 0.3,
+            cost_speed_mps: 2.0,
+        };
+        let outside = super::CellValue::flat(0.5, 3.0);
+        // The high-speed cost of the first cell is below its low-speed cost: raised to it.
+        let nav = super::NavMap::from_maps(&maps, &[0.1, 0.99], [2.0, 6.0], 0.95, outside).unwrap();
+        let first = nav.value_at(10.25, 20.25);
+        assert_eq!((first.cost_low, first.cost_high, first.speed_limit_mps, first.lethal), (0.2, 0.2, 4.0, false));
+        assert!(nav.value_at(10.75, 20.25).lethal);
+        assert_eq!(nav.value_at(0.0, 0.0), outside);
+        let maps_not_ood = salon_core::Maps { ood: vec![false, false], ..maps.clone() };
+        // Not OOD, but its low-speed cost reaches the lethal cost.
+        assert!(
+            super::NavMap::from_maps(&maps_not_ood, &[0.1, 0.99], [2.0, 6.0], 0.95, outside)
+                .unwrap()
+                .value_at(10.75, 20.25)
+                .lethal
+        );
+        assert!(super::NavMap::from_maps(&maps, &[0.1], [2.0, 6.0], 0.95, outside).is_err());
+    }
+
     use super::*;
 
     fn free() -> CellValue {

@@ -6,6 +6,7 @@ use crate::error::{positive, Result};
 use crate::frame::{Frame, Vec3};
 use crate::world::World;
 use rayon::prelude::*;
+use salon_core::image::RgbImage;
 use serde::{Deserialize, Serialize};
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -92,14 +93,6 @@ impl CameraConfig {
         let z = [c, 0.0, -s];
         Frame { r: [[x[0], y[0], z[0]], [x[1], y[1], z[1]], [x[2], y[2], z[2]]], t: self.position_m }
     }
-}
-
-/// An 8-bit RGB image, row-major.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Image {
-    pub width: usize,
-    pub height: usize,
-    pub rgb: Vec<u8>,
 }
 
 const SKY_TOP: [f64; 3] = [120.0, 160.0, 220.0];
@@ -282,7 +275,7 @@ fn ceil_non_negative(x: f64) -> usize {
 }
 
 /// Renders the view of a camera at `world_from_camera`.
-pub fn render(world: &World, config: &CameraConfig, world_from_camera: &Frame, noise_seed: u64) -> Image {
+pub fn render(world: &World, config: &CameraConfig, world_from_camera: &Frame, noise_seed: u64) -> RgbImage {
     render_inner(world, config, world_from_camera, noise_seed, None)
 }
 
@@ -295,7 +288,7 @@ pub fn render_with_classes(
     config: &CameraConfig,
     world_from_camera: &Frame,
     noise_seed: u64,
-) -> (Image, Vec<u8>) {
+) -> (RgbImage, Vec<u8>) {
     let mut classes = vec![SKY_CLASS; config.width * config.height];
     let image = render_inner(world, config, world_from_camera, noise_seed, Some(&mut classes));
     (image, classes)
@@ -307,7 +300,7 @@ fn render_inner(
     world_from_camera: &Frame,
     noise_seed: u64,
     classes: Option<&mut [u8]>,
-) -> Image {
+) -> RgbImage {
     let k = config.intrinsics();
     let (w, h) = (k.width, k.height);
     let quads = visible_quads(world, config, world_from_camera);
@@ -381,7 +374,7 @@ fn render_inner(
             }
         }
     });
-    Image { width: w, height: h, rgb }
+    RgbImage { width: w, height: h, rgb }
 }
 
 /// Levels of the camera noise's uniform draw (12 bits).

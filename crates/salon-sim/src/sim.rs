@@ -2,7 +2,7 @@
 //! rate, and each sensor sampled at its own rate with its own noise. The same
 //! seed and configuration give the same streams, bit for bit.
 
-use crate::camera::{render, CameraConfig, Image};
+use crate::camera::{render, CameraConfig};
 use crate::error::{config_error, positive, Result};
 use crate::frame::Frame;
 use crate::lidar::{beam_directions, depth_points, scan_directions, DepthConfig, LidarConfig};
@@ -10,6 +10,7 @@ use crate::profile::IsoClass;
 use crate::suspension::QuarterCar;
 use crate::vehicle::{Command, VehicleConfig, VehicleState};
 use crate::world::World;
+use salon_core::image::RgbImage;
 use salon_core::rng::SeededRng;
 use salon_core::{ImuSample, Odometry};
 use serde::{Deserialize, Serialize};
@@ -329,7 +330,7 @@ impl Simulator {
         self.world_from_robot().compose(&self.sensors.camera.robot_from_camera())
     }
 
-    pub fn render_camera(&self) -> Image {
+    pub fn render_camera(&self) -> RgbImage {
         render(&self.world, &self.sensors.camera, &self.world_from_camera(), self.seed ^ self.step)
     }
 

@@ -5,8 +5,8 @@
 
 use crate::camera::Pinhole;
 use crate::error::{invalid, Result};
-use crate::image::RgbImage;
 use rayon::prelude::*;
+use salon_core::image::RgbImage;
 use serde::{Deserialize, Serialize};
 
 /// Per-pixel features, channel-major: `data[c · h · w + y · w + x]`.

@@ -10,9 +10,9 @@
 
 use crate::backbone::{Backbone, FeatureImage};
 use crate::error::{invalid, Result, VisionError};
-use crate::image::RgbImage;
 pub use candle_core;
 use candle_core::{DType, Device, Tensor, D};
+use salon_core::image::RgbImage;
 use serde::{Deserialize, Serialize};
 use std::collections::HashMap;
 use std::path::PathBuf;

@@ -2,8 +2,6 @@ use thiserror::Error;
 
 #[derive(Debug, Error)]
 pub enum VisionError {
-    #[error("cannot read image {what}: {reason}")]
-    Image { what: String, reason: String },
     #[error("invalid {field}: {reason}")]
     Invalid { field: String, reason: String },
     #[error(transparent)]

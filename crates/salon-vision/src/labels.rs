@@ -4,8 +4,8 @@
 
 use crate::backbone::Backbone;
 use crate::error::{invalid, Result};
-use crate::image::RgbImage;
 use salon_core::codebook::{Codebook, KMeansConfig};
+use salon_core::image::RgbImage;
 use salon_core::rng::SeededRng;
 use serde::{Deserialize, Serialize};
 

@@ -5,10 +5,12 @@
 //! into feature images, and helpers for codebooks and one-click labels.
 //! DINOv2 on candle is behind the cargo feature `dinov2`.
 
+#![forbid(unsafe_code)]
+
 pub mod backbone;
 pub mod camera;
 #[cfg(feature = "dinov2")]
 pub mod dinov2;
 pub mod error;
-pub mod image;
 pub mod labels;
+pub mod spec;

@@ -102,7 +102,7 @@ fn facets_blocks_and_features_follow_the_configuration() {
     // A feature image from an RGB image: resized, L2-normalised patches.
     let model = Dinov2::load(config(weights.clone())).unwrap();
     let image =
-        salon_vision::image::RgbImage::new(112, 84, (0..112 * 84 * 3).map(|i| (i * 7 % 251) as u8).collect()).unwrap();
+        salon_core::image::RgbImage::new(112, 84, (0..112 * 84 * 3).map(|i| (i * 7 % 251) as u8).collect()).unwrap();
     let f = model.features(&image).unwrap();
     assert_eq!((f.channels, f.height, f.width), (32, 3, 4));
     assert_eq!(f.stride, [28.0, 28.0]);

@@ -2,9 +2,10 @@
 
 use salon_core::bev::{BevMap, FusionConfig, MapConfig};
 use salon_core::codebook::KMeansConfig;
+use salon_core::image::RgbImage;
+use salon_io::image::read_png;
 use salon_vision::backbone::{Backbone, BuiltinBackbone, BuiltinConfig, FeatureImage};
 use salon_vision::camera::{apply, project_points, Pinhole, ProjectionConfig, Transform};
-use salon_vision::image::{read_png, RgbImage};
 use salon_vision::labels::{check_codebook, click_descriptor, fit_codebook};
 use std::path::{Path, PathBuf};
 

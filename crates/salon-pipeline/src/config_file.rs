@@ -77,7 +77,7 @@ mod tests {
             let text = std::fs::read_to_string(&entry).unwrap();
             let origin = entry.display().to_string();
             if entry.parent() == Some(dir) {
-                salon_io::profile::Profile::parse(&text, &origin).unwrap();
+                crate::profile::Profile::parse(&text, &origin).unwrap();
                 robots += 1;
             } else {
                 parse(&text, &origin).unwrap();

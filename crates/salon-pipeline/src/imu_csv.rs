@@ -8,7 +8,7 @@ use salon_core::roughness::{Sample, Signal};
 use std::path::Path;
 
 #[derive(Debug)]
-pub struct Recording {
+pub struct ImuCsv {
     pub streams: Vec<(Signal, Vec<Sample>)>,
     pub rows: usize,
 }
@@ -17,7 +17,7 @@ fn seconds_to_ns(t: f64) -> i64 {
     (t * 1e9).round() as i64
 }
 
-pub fn parse(text: &str, origin: &str) -> Result<Recording> {
+pub fn parse(text: &str, origin: &str) -> Result<ImuCsv> {
     let mut lines = text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty());
     let Some((_, header)) = lines.next() else { bail!("{origin}: the file is empty") };
     let names: Vec<String> = header.split(',').map(|s| s.trim().to_ascii_lowercase()).collect();
@@ -63,10 +63,10 @@ pub fn parse(text: &str, origin: &str) -> Result<Recording> {
         }
         rows += 1;
     }
-    Ok(Recording { streams, rows })
+    Ok(ImuCsv { streams, rows })
 }
 
-pub fn read(path: &Path) -> Result<Recording> {
+pub fn read(path: &Path) -> Result<ImuCsv> {
     let text = std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
     parse(&text, &path.display().to_string())
 }

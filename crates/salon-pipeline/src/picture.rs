@@ -53,3 +53,41 @@ impl Canvas {
         write_rgb_png(path, self.width, self.height, &self.rgb)
     }
 }
+
+/// Colour ramps of the map pictures: cost from dark blue (smooth) to yellow (rough), speed
+/// from red (slow) to green (fast).
+pub const COST_COLD: [f64; 3] = [0.05, 0.05, 0.2];
+pub const COST_HOT: [f64; 3] = [1.0, 0.9, 0.1];
+pub const SPEED_SLOW: [f64; 3] = [0.8, 0.1, 0.1];
+pub const SPEED_FAST: [f64; 3] = [0.1, 0.8, 0.2];
+
+/// A value on a ramp from `cold` (0) to `hot` (1).
+pub fn colour(t: f64, cold: [f64; 3], hot: [f64; 3]) -> [u8; 3] {
+    let t = t.clamp(0.0, 1.0);
+    std::array::from_fn(|k| (255.0 * (cold[k] + (hot[k] - cold[k]) * t)) as u8)
+}
+
+/// A map layer as a picture (north up), unknown cells grey, OOD cells magenta.
+pub fn map_picture(maps: &salon_core::Maps, values: &[f32], max: f64, cold: [f64; 3], hot: [f64; 3]) -> Canvas {
+    let [nx, ny] = maps.size;
+    let scale = (400 / nx.max(ny)).max(1);
+    let mut canvas = Canvas::new(nx * scale, ny * scale);
+    for j in 0..ny {
+        for i in 0..nx {
+            let idx = j * nx + i;
+            let c = if !maps.known[idx] {
+                [90, 90, 90]
+            } else if maps.ood[idx] {
+                [255, 0, 255]
+            } else {
+                colour(values[idx] as f64 / max, cold, hot)
+            };
+            for dy in 0..scale {
+                for dx in 0..scale {
+                    canvas.set((i * scale + dx) as i64, ((ny - 1 - j) * scale + dy) as i64, c);
+                }
+            }
+        }
+    }
+    canvas
+}

@@ -3,9 +3,12 @@
 //! gives, per lap, interventions, undesirable behaviours, average speed and average measured
 //! roughness, for each seed and averaged over the seeds.
 
-use crate::closed_loop::{self, LoopConfig, Method, Observer, OfflineModel, RunResult};
-use crate::pipeline::Vision;
+use crate::closed_loop::{self, LoopConfig, Observer, RunResult};
+use crate::methods::offline::{train_offline, OfflineModel};
+use crate::methods::Method;
 use anyhow::{Context, Result};
+use salon_pipeline::sim_drive::prior_describer;
+use salon_vision::spec::BackboneSpec;
 use std::fmt::Write as _;
 use std::path::Path;
 use std::time::Instant;
@@ -20,6 +23,7 @@ pub struct NavBenchArgs<'a> {
     pub offline_seconds: f64,
     pub r_max: Option<f64>,
     pub nav_config: Option<&'a Path>,
+    pub backbone: &'a BackboneSpec,
     pub out: &'a Path,
 }
 
@@ -40,11 +44,12 @@ pub fn run(args: NavBenchArgs) -> Result<String> {
     if let Some(r) = args.r_max {
         base.r_max = r;
     }
-    let vision = if needs_vision { Some(Vision::prior(args.world, base.prior_seed, base.k)?) } else { None };
+    let vision =
+        if needs_vision { Some(prior_describer(args.world, base.prior_seed, base.k, args.backbone)?) } else { None };
     let offline: Option<OfflineModel> = if args.methods.contains(&Method::Offline) {
         let t = Instant::now();
         let vision = vision.as_ref().context("vision")?;
-        let model = closed_loop::train_offline(&base, vision, args.offline_worlds, args.offline_seconds)?;
+        let model = train_offline(&base, vision, args.offline_worlds, args.offline_seconds)?;
         eprintln!(
             "offline: {} rows from {:.0} s of driving on {} other worlds ({:.0} s)",
             model.buffer.data_count(),
@@ -61,7 +66,7 @@ pub fn run(args: NavBenchArgs) -> Result<String> {
     let mut csv = String::from("seed,method,lap,interventions,undesirable,mean_speed_mps,mean_roughness,duration_s\n");
     for &seed in &args.seeds {
         // For the path pictures: the same world every method of this seed drives in.
-        let (world, vehicle, _) = crate::sim_cmd::scenario(args.world, args.vehicle, seed)?;
+        let (world, vehicle, _) = salon_pipeline::scenario::scenario(args.world, args.vehicle, seed)?;
         for &method in &args.methods {
             let t = Instant::now();
             let config = LoopConfig { seed, ..base.clone() };
@@ -125,9 +130,13 @@ pub fn run(args: NavBenchArgs) -> Result<String> {
 
 /// The run's path over the world, blue (slow) to red (fast); interventions ringed in white,
 /// take-overs of a stuck vehicle in yellow.
-pub fn path_picture(world: &salon_sim::world::World, r: &RunResult, max_speed: f64) -> Result<crate::picture::Canvas> {
+pub fn path_picture(
+    world: &salon_sim::world::World,
+    r: &RunResult,
+    max_speed: f64,
+) -> Result<salon_pipeline::picture::Canvas> {
     let path: Vec<(f64, f64, f64)> = r.path.iter().map(|p| (p[0], p[1], p[2])).collect();
-    let mut picture = crate::sim_cmd::world_picture(world, &path, max_speed)?;
+    let mut picture = salon_pipeline::sim_recording::world_picture(world, &path, max_speed)?;
     let scale = picture.width as f64 / world.config.size_m;
     for (p, stuck) in &r.interventions {
         let c = if *stuck { [255, 220, 0] } else { [255, 255, 255] };

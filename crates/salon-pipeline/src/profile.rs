@@ -4,11 +4,12 @@
 //! default (see `salon profile --print` and docs/replay.md); unknown keys are
 //! refused with their name and line.
 
-use crate::error::{IoError, Result};
-use crate::tf::Rigid;
 use salon_core::codebook::KMeansConfig;
 use salon_core::SalonConfig;
+use salon_io::error::{IoError, Result};
+use salon_io::tf::Rigid;
 use salon_vision::backbone::BuiltinConfig;
+use salon_vision::spec::BackboneSpec;
 use serde::{Deserialize, Serialize};
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -170,6 +171,15 @@ pub struct VisionSettings {
     pub ood_quantile: f64,
 }
 
+impl VisionSettings {
+    /// The backbone these settings name.
+    pub fn backbone_spec(&self) -> Result<BackboneSpec> {
+        let weights = std::path::Path::new(&self.weights);
+        BackboneSpec::from_name(&self.backbone, &self.builtin, Some(weights))
+            .map_err(|e| invalid("vision.backbone", e.to_string()))
+    }
+}
+
 impl Default for VisionSettings {
     fn default() -> Self {
         VisionSettings {
@@ -280,8 +290,11 @@ impl Profile {
         {
             return Err(invalid("topics.commanded_twist", "the velocity-tracking cost needs the commanded twist"));
         }
-        if self.vision.backbone != "builtin" && self.vision.backbone != "dinov2" {
-            return Err(invalid("vision.backbone", format!("`{}` is not builtin or dinov2", self.vision.backbone)));
+        if !BackboneSpec::NAMES.contains(&self.vision.backbone.as_str()) {
+            return Err(invalid(
+                "vision.backbone",
+                format!("`{}` is not one of {}", self.vision.backbone, BackboneSpec::NAMES.join(", ")),
+            ));
         }
         if self.vision.codebook_file.is_empty() && self.vision.codebook_images == 0 {
             return Err(invalid("vision.codebook_images", "need at least one image to fit a codebook"));

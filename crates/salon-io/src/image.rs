@@ -1,35 +1,12 @@
-//! RGB images and PNG decoding.
+//! Image files in: PNG bytes or files to the shared [`RgbImage`].
 
-use crate::error::{invalid, Result, VisionError};
-
-/// An 8-bit RGB image, row-major.
-#[derive(Debug, Clone, PartialEq)]
-pub struct RgbImage {
-    pub width: usize,
-    pub height: usize,
-    pub rgb: Vec<u8>,
-}
-
-impl RgbImage {
-    pub fn new(width: usize, height: usize, rgb: Vec<u8>) -> Result<RgbImage> {
-        if width == 0 || height == 0 {
-            return Err(invalid("image", format!("zero-size image ({width} × {height})")));
-        }
-        if rgb.len() != width * height * 3 {
-            return Err(invalid("image", format!("{} bytes for a {width} × {height} RGB image", rgb.len())));
-        }
-        Ok(RgbImage { width, height, rgb })
-    }
-
-    pub fn pixel(&self, x: usize, y: usize) -> [u8; 3] {
-        let i = (y * self.width + x) * 3;
-        [self.rgb[i], self.rgb[i + 1], self.rgb[i + 2]]
-    }
-}
+use crate::error::{message_error, IoError, Result};
+use salon_core::image::RgbImage;
 
 /// Decodes a PNG (RGB, RGBA, grey, grey + alpha; 8 or 16 bits; palettes expanded) to RGB.
+/// `what` names the source in errors (a file, a topic).
 pub fn decode_png(bytes: &[u8], what: &str) -> Result<RgbImage> {
-    let err = |reason: String| VisionError::Image { what: what.to_string(), reason };
+    let err = |reason: String| message_error(what, reason);
     let mut decoder = png::Decoder::new(bytes);
     decoder.set_transformations(png::Transformations::EXPAND | png::Transformations::STRIP_16);
     let mut reader = decoder.read_info().map_err(|e| err(e.to_string()))?;
@@ -54,11 +31,11 @@ pub fn decode_png(bytes: &[u8], what: &str) -> Result<RgbImage> {
             _ => rgb.extend_from_slice(&px[..3]),
         }
     }
-    RgbImage::new(w, h, rgb)
+    Ok(RgbImage::new(w, h, rgb)?)
 }
 
+/// Reads a PNG file.
 pub fn read_png(path: &std::path::Path) -> Result<RgbImage> {
-    let what = path.display().to_string();
-    let bytes = std::fs::read(path).map_err(|e| VisionError::Image { what: what.clone(), reason: e.to_string() })?;
-    decode_png(&bytes, &what)
+    let bytes = std::fs::read(path).map_err(|source| IoError::File { path: path.display().to_string(), source })?;
+    decode_png(&bytes, &path.display().to_string())
 }

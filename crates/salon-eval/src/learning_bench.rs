@@ -1,13 +1,14 @@
 //! `salon bench buffer` (the paper's Table II) and `salon bench adapt` (how fast the cost
 //! ranking of the terrains in view becomes right).
 
-use crate::closed_loop::SimTruth;
-use crate::pipeline::{learning_config, open_loop_drive, OpenLoopDrive, Vision};
+use crate::truth::SimTruth;
 use anyhow::{Context, Result};
 use salon_core::buffer::{BufferConfig, EvictionPolicy, ExperienceBuffer};
 use salon_core::gp::ZScore;
 use salon_core::Salon;
 use salon_nav::metrics::kendall_tau;
+use salon_pipeline::sim_drive::{learning_config, open_loop_drive, prior_describer, OpenLoopDrive};
+use salon_vision::spec::BackboneSpec;
 use std::fmt::Write as _;
 
 struct BufferScenario {
@@ -19,7 +20,7 @@ struct BufferScenario {
 
 /// Table II: the same stream of experience through a FIFO buffer and through the class × speed
 /// balanced one, compared by the average pairwise distance of what each keeps.
-pub fn bench_buffer(seconds: f64, capacity: usize) -> Result<String> {
+pub fn bench_buffer(seconds: f64, capacity: usize, backbone: &BackboneSpec) -> Result<String> {
     let scenarios = [
         BufferScenario { name: "offroad, 40 % of top speed", world: "offroad", seed: 11, speed: |_, _| 0.4 },
         BufferScenario {
@@ -35,9 +36,9 @@ pub fn bench_buffer(seconds: f64, capacity: usize) -> Result<String> {
         "| scenario | experience offered | FIFO | class × speed balanced | balanced / FIFO |\n|---|---|---|---|---|\n",
     );
     for s in &scenarios {
-        let vision = Vision::prior(s.world, 1000, 8)?;
-        let vehicle = crate::sim_cmd::vehicle_config(s.world, None)?;
-        let mut salon = Salon::new(learning_config(&vehicle, vision.residual_max, 0.3), vision.k())?;
+        let vision = prior_describer(s.world, 1000, 8, backbone)?;
+        let vehicle = salon_pipeline::scenario::vehicle_config(s.world, None)?;
+        let mut salon = Salon::new(learning_config(&vehicle, vision.residual_max.unwrap_or(1.0), 0.3), vision.k())?;
         let mut offered: Vec<(Vec<f32>, f64, f64)> = vec![];
         let speed = |t: f64| (s.speed)(t, seconds);
         let drive = OpenLoopDrive {
@@ -84,8 +85,15 @@ pub fn bench_buffer(seconds: f64, capacity: usize) -> Result<String> {
 
 /// Seconds of driving until the learned cost ranking of the terrain classes in view agrees
 /// with the true ranking (Kendall τ ≥ `tau`) and keeps agreeing for `hold_s`.
-pub fn bench_adapt(world: &str, seeds: &[u64], seconds: f64, tau: f64, hold_s: f64) -> Result<String> {
-    let vision = Vision::prior(world, 1000, 8)?;
+pub fn bench_adapt(
+    world: &str,
+    seeds: &[u64],
+    seconds: f64,
+    tau: f64,
+    hold_s: f64,
+    backbone: &BackboneSpec,
+) -> Result<String> {
+    let vision = prior_describer(world, 1000, 8, backbone)?;
     let mut text = format!(
         "## salon bench adapt --world {world} --seeds {} --seconds {seconds}\n\n",
         seeds.iter().map(|s| s.to_string()).collect::<Vec<_>>().join(",")
@@ -96,8 +104,8 @@ pub fn bench_adapt(world: &str, seeds: &[u64], seconds: f64, tau: f64, hold_s: f
     ));
     let mut held_times = vec![];
     for &seed in seeds {
-        let vehicle = crate::sim_cmd::vehicle_config(world, None)?;
-        let mut salon = Salon::new(learning_config(&vehicle, vision.residual_max, 0.3), vision.k())?;
+        let vehicle = salon_pipeline::scenario::vehicle_config(world, None)?;
+        let mut salon = Salon::new(learning_config(&vehicle, vision.residual_max.unwrap_or(1.0), 0.3), vision.k())?;
         let mut series: Vec<(f64, Option<f64>, usize)> = vec![];
         let mut truth: Option<SimTruth> = None;
         let drive = OpenLoopDrive {

@@ -1,0 +1,24 @@
+//! `--backbone NAME [--weights FILE]`, the same on every command that sees.
+
+use anyhow::Result;
+use salon_vision::backbone::BuiltinConfig;
+use salon_vision::spec::BackboneSpec;
+use std::path::PathBuf;
+
+#[derive(clap::Args, Clone, Debug)]
+pub struct BackboneArgs {
+    /// Feature backbone: builtin (colour and texture, any machine) or dinov2 (cargo feature
+    /// `dinov2`, with --weights).
+    #[arg(long, default_value = "builtin")]
+    pub backbone: String,
+    /// DINOv2 weights: a Hugging Face `model.safetensors`, or `hf:facebook/dinov2-small` with the
+    /// cargo feature `hub`.
+    #[arg(long)]
+    pub weights: Option<PathBuf>,
+}
+
+impl BackboneArgs {
+    pub fn spec(&self) -> Result<BackboneSpec> {
+        Ok(BackboneSpec::from_name(&self.backbone, &BuiltinConfig::default(), self.weights.as_deref())?)
+    }
+}

@@ -1,0 +1,272 @@
+//! The closed loop: a method turns the simulated sensors into a map for the planner,
+//! MPPI drives the vehicle on it, and a judge with the ground truth counts laps,
+//! safety-driver interventions and undesirable behaviours. The methods are in
+//! [`crate::methods`], one file each; all drive with the same MPPI and the same judge.
+
+pub use crate::config::{LoopConfig, SemanticConfig};
+use crate::methods::geometry::Geometry;
+use crate::methods::offline::OfflineModel;
+use crate::methods::oracle::Oracle;
+use crate::methods::semantic::Semantic;
+use crate::methods::{self, MapMethod, Method};
+use crate::truth::SimTruth;
+use anyhow::{bail, Context, Result};
+use salon_core::roughness::{RoughnessModel, Sample, SampleHistory, Signal};
+use salon_core::{Maps, Salon};
+use salon_nav::metrics::{Course, Judge, LapStats, Verdict};
+use salon_nav::motion::{MotionKind, MotionModel, PlannerState};
+use salon_nav::mppi::{Mppi, MppiConfig};
+use salon_nav::nav_map::NavMap;
+use salon_pipeline::describe::Describer;
+use salon_pipeline::sim_drive::{learning_config, sim_roughness};
+use salon_sim::sim::{SensorEvent, Simulator};
+use salon_sim::vehicle::{Command, VehicleConfig, VehicleKind, VehicleState};
+
+/// The planner's model of a simulated vehicle: its kind, steering and speed limits and lags.
+pub fn motion_model(v: &VehicleConfig) -> MotionModel {
+    MotionModel {
+        kind: match v.kind {
+            VehicleKind::Ackermann => MotionKind::Ackermann,
+            VehicleKind::SkidSteer => MotionKind::SkidSteer,
+            VehicleKind::Legged => MotionKind::Omnidirectional,
+        },
+        wheelbase_m: v.wheelbase_m,
+        max_steer_rad: v.max_steer_rad,
+        max_yaw_rate_rps: v.max_yaw_rate_rps,
+        max_speed_mps: v.max_speed_mps,
+        max_reverse_mps: 0.2 * v.max_speed_mps,
+        max_lateral_mps: if v.kind == VehicleKind::Legged { 0.5 * v.max_speed_mps } else { 0.0 },
+        max_accel_mps2: v.max_accel_mps2,
+        speed_lag_s: v.speed_lag_s,
+        steer_lag_s: v.steer_lag_s,
+    }
+}
+
+/// Everything recorded of one run.
+pub struct RunResult {
+    pub method: Method,
+    pub seed: u64,
+    pub laps: Vec<LapStats>,
+    /// (x, y, speed) every control step.
+    pub path: Vec<[f64; 3]>,
+    /// Seconds simulated, and whether every lap was finished.
+    pub sim_s: f64,
+    pub finished: bool,
+    /// Maps kept at the requested times (learned methods): time, maps, the costs at the two
+    /// cost speeds.
+    pub snapshots: Vec<Snapshot>,
+    pub buffer_rows: usize,
+    /// Where the safety driver took over: position, and whether for being stuck (not a collision).
+    pub interventions: Vec<([f64; 2], bool)>,
+}
+
+pub struct Snapshot {
+    pub time_s: f64,
+    pub maps: Maps,
+    /// What the camera saw then.
+    pub camera: salon_core::image::RgbImage,
+}
+
+/// Hooks for `salon demo`: maps to keep, and a progress report.
+#[derive(Default)]
+pub struct Observer<'a> {
+    pub snapshot_times_s: Vec<f64>,
+    pub progress: Option<&'a mut dyn FnMut(f64, usize, &[LapStats])>,
+    /// Called with the engine after the last lap (for the risk pictures).
+    pub at_end: Option<&'a mut dyn FnMut(&Salon, &Maps) -> Result<()>>,
+}
+
+/// Runs one method for `config.laps` laps of the figure-8.
+pub fn run(
+    config: &LoopConfig,
+    method: Method,
+    describer: Option<&Describer>,
+    offline: Option<&OfflineModel>,
+    observer: &mut Observer,
+) -> Result<RunResult> {
+    let (world, vehicle, sensors) =
+        salon_pipeline::scenario::scenario(&config.world, config.vehicle.as_deref(), config.seed)?;
+    let (start, _) = salon_pipeline::scenario::figure_eight_follower(&world, 5.0, 1.0)?;
+    let course_points =
+        salon_sim::course::figure_eight([world.config.size_m / 2.0; 2], world.config.course_radius_m, 1.0);
+    let mut sim = Simulator::new(world, vehicle, sensors, start, config.seed)?;
+    let truth = SimTruth::new(&sim.world, &sim.vehicle);
+    let v_max = sim.vehicle.max_speed_mps;
+    let cost_speeds = [config.cost_speed_fractions[0] * v_max, config.cost_speed_fractions[1] * v_max];
+    let footprint = sim.vehicle.footprint_m;
+    let mut mppi = Mppi::new(MppiConfig { footprint_m: footprint, ..config.mppi.clone() }, motion_model(&sim.vehicle))?;
+    let inflation_m = {
+        let [nx, ny] = config.mppi.footprint_points;
+        let gap = |n: usize, a: f64, b: f64| if n > 1 { (b - a) / (n - 1) as f64 } else { b - a };
+        0.5 * gap(nx, footprint[0], footprint[1]).hypot(gap(ny, footprint[2], footprint[3])) + config.inflation_margin_m
+    };
+    let mut judge = Judge::new(config.judge.clone(), Course::new(course_points)?, footprint, [start.x, start.y])?;
+    let map = salon_pipeline::sim_drive::SIM_MAP;
+    let (res, map_cells) = crate::methods::grid(&map)?;
+    let engine_config = || {
+        let describer = describer.context("the learned methods need the describer")?;
+        let mut c = learning_config(&sim.vehicle, describer.residual_max.unwrap_or(1.0), config.r_max);
+        c.buffer.capacity = config.buffer_capacity;
+        anyhow::Ok((c, describer))
+    };
+    let mut maker: Box<dyn MapMethod + '_> = match method {
+        Method::Salon => {
+            let (c, describer) = engine_config()?;
+            Box::new(methods::salon::salon(c, describer, &sim, config.vision_every_scans, config.lethal_cost)?)
+        }
+        Method::Offline => {
+            let (c, describer) = engine_config()?;
+            Box::new(methods::offline::offline(c, describer, offline, &sim, config)?)
+        }
+        Method::Geometry => Box::new(Geometry::new(res, map_cells, config.geometry.clone())?),
+        Method::Semantic => {
+            Box::new(Semantic::new(res, map_cells, [start.x, start.y], config.semantic.clone(), config.seed)?)
+        }
+        Method::Oracle => Box::new(Oracle::new(&truth, map, config.r_max)),
+    };
+    let roughness_model = RoughnessModel::new(sim_roughness())?;
+    let mut imu_history = SampleHistory::new(roughness_model.config());
+    let hop_ns = (roughness_model.config().hop_s * 1e9).round() as i64;
+    let mut next_roughness_ns = (roughness_model.config().window_s * 1e9).round() as i64;
+    let rate = sim.sensors.imu_rate_hz;
+    let control_every = (config.control_period_s * rate).round().max(1.0) as u64;
+    let map_every = (config.map_period_s * rate).round().max(1.0) as u64;
+    let mut nav_map: Option<NavMap> = None;
+    let mut command = Command::default();
+    let mut path = vec![];
+    let mut snapshots = vec![];
+    let mut pending_snapshots: Vec<f64> = observer.snapshot_times_s.clone();
+    let mut progress_mark: Option<(f64, f64)> = None;
+    let mut interventions = vec![];
+    let mut step: u64 = 0;
+    let mut lap_started_s = 0.0;
+    let mut last_maps: Option<Maps> = None;
+    let finished = loop {
+        let t = step as f64 / rate;
+        if judge.laps().len() >= config.laps {
+            break true;
+        }
+        if t - lap_started_s > config.max_lap_s || t >= config.max_total_s {
+            break false;
+        }
+        let events = sim.advance(&command);
+        step += 1;
+        let now_ns = sim.stamp_ns();
+        let t = now_ns as f64 * 1e-9;
+        for e in events {
+            match e {
+                SensorEvent::Imu(imu) => {
+                    imu_history.push(Signal::Az, Sample { stamp_ns: imu.stamp_ns, value: imu.accel_mps2[2] })?;
+                    maker.on_imu(&sim, imu)?;
+                }
+                SensorEvent::Odometry(o) => maker.on_odometry(o)?,
+                SensorEvent::RangeDue { stamp_ns } => maker.on_scan(&sim, stamp_ns)?,
+                _ => {}
+            }
+        }
+        while now_ns >= next_roughness_ns {
+            if let Ok(w) = imu_history.window(roughness_model.config(), next_roughness_ns) {
+                judge.record_roughness(roughness_model.roughness(&w)?);
+            }
+            next_roughness_ns += hop_ns;
+        }
+        if step % map_every == 0 || nav_map.is_none() {
+            let (mut map, maps) = maker.build_map(&sim, now_ns, cost_speeds)?;
+            map.inflate_lethal(inflation_m);
+            nav_map = Some(map);
+            if let Some(maps) = maps {
+                if pending_snapshots.first().is_some_and(|&s| t + 1e-9 >= s) {
+                    pending_snapshots.remove(0);
+                    snapshots.push(Snapshot { time_s: t, maps: maps.clone(), camera: sim.render_camera() });
+                }
+                last_maps = Some(maps);
+            }
+        }
+        if step % control_every != 0 {
+            continue;
+        }
+        let s = &sim.state;
+        path.push([s.x, s.y, s.vx.hypot(s.vy)]);
+        let laps_before = judge.laps().len();
+        let speed = s.vx.signum() * s.vx.hypot(s.vy);
+        let mut verdict = judge.step(&truth.on(&sim.world), t, [s.x, s.y], s.yaw, speed, s.yaw_rate);
+        let mut stuck = false;
+        if judge.laps().len() > laps_before {
+            lap_started_s = t;
+        }
+        // A vehicle that makes no headway also needs the safety driver.
+        let (since, progress_then) = *progress_mark.get_or_insert((t, judge.progress_m()));
+        if judge.progress_m() - progress_then >= config.stuck_progress_m {
+            progress_mark = Some((t, judge.progress_m()));
+        } else if t - since > config.stuck_s && verdict == Verdict::Continue {
+            verdict = judge.take_over(&truth.on(&sim.world));
+            stuck = true;
+        }
+        if verdict != Verdict::Continue {
+            progress_mark = None;
+        }
+        if let Verdict::Intervene { position, yaw } = verdict {
+            interventions.push(([s.x, s.y], stuck));
+            sim.state = VehicleState::at(position[0], position[1], yaw);
+            mppi.reset(0.0);
+            command = Command::default();
+            continue;
+        }
+        let lookahead = (config.lookahead_s * v_max).max(config.min_lookahead_m);
+        let target = judge.target(lookahead);
+        let state = PlannerState {
+            x: s.x as f32,
+            y: s.y as f32,
+            yaw: s.yaw as f32,
+            speed: s.speed_actuator as f32,
+            steer: s.steer_actuator as f32,
+            lateral: s.lateral_actuator as f32,
+        };
+        let map = nav_map.as_ref().context("no map yet")?;
+        let plan = mppi.plan(&state, map, target);
+        command = Command {
+            speed_mps: plan.control[0] as f64,
+            steer: plan.control[1] as f64,
+            lateral_mps: plan.control[2] as f64,
+        };
+        if let Some(report) = observer.progress.as_mut() {
+            if step % (control_every * 50) == 0 {
+                report(t, judge.laps().len(), judge.laps());
+            }
+        }
+    };
+    let buffer_rows = match maker.engine() {
+        Some(engine) => {
+            if let (Some(hook), Some(maps)) = (observer.at_end.as_mut(), last_maps.as_ref()) {
+                hook(engine, maps)?;
+            }
+            engine.buffer().data_count()
+        }
+        None => 0,
+    };
+    Ok(RunResult {
+        method,
+        seed: config.seed,
+        laps: judge.laps().to_vec(),
+        path,
+        sim_s: step as f64 / rate,
+        finished,
+        snapshots,
+        buffer_rows,
+        interventions,
+    })
+}
+
+/// Checks a method list against what the caller prepared.
+pub fn check_inputs(methods: &[Method], describer: Option<&Describer>, offline: Option<&OfflineModel>) -> Result<()> {
+    for m in methods {
+        match m {
+            Method::Salon | Method::Offline if describer.is_none() => {
+                bail!("method {} needs the describer", m.name())
+            }
+            Method::Offline if offline.is_none() => bail!("method offline needs its trained buffer"),
+            _ => {}
+        }
+    }
+    Ok(())
+}

@@ -1,0 +1,20 @@
+//! # salon-eval
+//!
+//! The experiments, as library functions with in-process tests: the closed loop
+//! ([`closed_loop`]) in which a method's map drives MPPI past a simulated safety driver,
+//! one file per method ([`methods`]), the simulator's truth ([`truth`]), and the paper's
+//! Tables II and III, the adaptation bench and the engine and MPPI benchmarks.
+
+#![forbid(unsafe_code)]
+
+pub mod closed_loop;
+pub mod config;
+pub mod drive;
+pub mod engine_bench;
+pub mod learning_bench;
+pub mod methods;
+pub mod mppi_bench;
+pub mod parts_bench;
+pub mod replay_bench;
+pub mod tables;
+pub mod truth;

@@ -1,0 +1,65 @@
+//! The `offline` method: SALON's GPs trained beforehand on other worlds, then frozen
+//! (the stand-in for Velociraptor and HDIF, which learn offline).
+
+use super::salon::Learned;
+use crate::config::LoopConfig;
+use anyhow::{Context, Result};
+use salon_core::buffer::ExperienceBuffer;
+use salon_core::Salon;
+use salon_pipeline::describe::Describer;
+use salon_pipeline::sim_drive::{learning_config, open_loop_drive, OpenLoopDrive};
+use salon_sim::sim::Simulator;
+
+/// An experience buffer gathered beforehand on other worlds, for the `offline` method.
+pub struct OfflineModel {
+    pub buffer: ExperienceBuffer,
+    /// Seconds of driving it was gathered from.
+    pub driving_s: f64,
+}
+
+/// Drives `worlds` other worlds (seeds 2000, 2001, …) open loop at speeds from 30 % to 80 % of
+/// the top speed, learning as SALON does; returns the buffer at the end.
+pub fn train_offline(
+    config: &LoopConfig,
+    describer: &Describer,
+    worlds: usize,
+    seconds_each: f64,
+) -> Result<OfflineModel> {
+    let vehicle = salon_pipeline::scenario::vehicle_config(&config.world, config.vehicle.as_deref())?;
+    let mut salon =
+        Salon::new(learning_config(&vehicle, describer.residual_max.unwrap_or(1.0), config.r_max), describer.k())?;
+    for w in 0..worlds {
+        let fraction = 0.3 + 0.5 * w as f64 / (worlds.max(2) - 1) as f64;
+        let drive = OpenLoopDrive {
+            world: &config.world,
+            vehicle: config.vehicle.as_deref(),
+            seed: 2000 + w as u64,
+            duration_s: seconds_each,
+            speed_fraction: &|_| fraction,
+            vision_every_scans: config.vision_every_scans,
+            update_every_scans: 5,
+            click_tree: w == 0,
+        };
+        open_loop_drive(&drive, describer, &mut salon, &mut |_, _, _| Ok(()))?;
+        // Every world's clock starts at zero: a new engine per world, carrying the buffer over.
+        let buffer = salon.buffer().clone();
+        salon = Salon::new(salon.config().clone(), describer.k())?;
+        salon.replace_buffer(buffer)?;
+    }
+    Ok(OfflineModel { buffer: salon.buffer().clone(), driving_s: worlds as f64 * seconds_each })
+}
+
+/// The frozen engine on the trained buffer: it maps, but learns nothing more.
+pub fn offline<'d>(
+    mut engine_config: salon_core::SalonConfig,
+    describer: &'d Describer,
+    model: Option<&OfflineModel>,
+    sim: &Simulator,
+    config: &LoopConfig,
+) -> Result<Learned<'d>> {
+    engine_config.engine.learn = false;
+    let model = model.context("the offline method needs its trained buffer")?;
+    let mut engine = Salon::new(engine_config, describer.k())?;
+    engine.replace_buffer(model.buffer.clone())?;
+    Ok(Learned::new(engine, describer, sim, config.vision_every_scans, config.lethal_cost))
+}

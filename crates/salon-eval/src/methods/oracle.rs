@@ -1,0 +1,54 @@
+//! The oracle: the true roughness of every cell at both cost speeds, and the true speed
+//! limit at the robot's R_max, everywhere (an upper bound no method can beat).
+
+use super::MapMethod;
+use crate::truth::SimTruth;
+use anyhow::Result;
+use salon_core::bev::MapConfig;
+use salon_core::Maps;
+use salon_nav::nav_map::{CellValue, NavMap};
+use salon_sim::sim::Simulator;
+
+pub struct Oracle<'t> {
+    truth: &'t SimTruth,
+    map: MapConfig,
+    r_max: f64,
+}
+
+impl<'t> Oracle<'t> {
+    pub fn new(truth: &'t SimTruth, map: MapConfig, r_max: f64) -> Oracle<'t> {
+        Oracle { truth, map, r_max }
+    }
+}
+
+impl MapMethod for Oracle<'_> {
+    fn on_scan(&mut self, _sim: &Simulator, _stamp_ns: i64) -> Result<()> {
+        Ok(())
+    }
+
+    fn build_map(&mut self, sim: &Simulator, _now_ns: i64, cost_speeds: [f64; 2]) -> Result<(NavMap, Option<Maps>)> {
+        let classes = &sim.world.config.classes;
+        let (res, half) = (self.map.resolution_m, 0.5 * self.map.length_m);
+        let cells = self.map.cells_per_side()?;
+        let size = [cells, cells];
+        let origin = [((sim.state.x - half) / res).floor() * res, ((sim.state.y - half) / res).floor() * res];
+        let free = CellValue::flat(0.0, 1.0);
+        let mut nav = NavMap::new(size, res, origin, cost_speeds, free, free)?;
+        for j in 0..size[1] {
+            for i in 0..size[0] {
+                let p = nav.cell_centre([i, j]);
+                let c = sim.world.class_at(p[0], p[1]);
+                nav.set(
+                    [i, j],
+                    CellValue {
+                        cost_low: self.truth.class_roughness(c, cost_speeds[0]) as f32,
+                        cost_high: self.truth.class_roughness(c, cost_speeds[1]) as f32,
+                        speed_limit_mps: self.truth.class_speed_limit(c, self.r_max) as f32,
+                        lethal: classes[c].lethal,
+                    },
+                )?;
+            }
+        }
+        Ok((nav, None))
+    }
+}

@@ -1,0 +1,85 @@
+//! SALON itself: the engine learns online from the robot's own driving (and, for the
+//! `offline` method, drives frozen on a buffer trained beforehand).
+
+use super::MapMethod;
+use anyhow::{Context, Result};
+use salon_core::{ImuSample, Maps, Odometry, Salon};
+use salon_nav::nav_map::{CellValue, NavMap};
+use salon_pipeline::describe::Describer;
+use salon_pipeline::sim_drive::{click_tree, described_scan, feed_proprioception};
+use salon_sim::sim::Simulator;
+use salon_vision::camera::Pinhole;
+
+/// A learned method: the engine, the describer, and the camera in the describer's convention.
+pub struct Learned<'d> {
+    pub engine: Salon,
+    describer: &'d Describer,
+    camera: Pinhole,
+    scans: usize,
+    /// Camera frames are described on every n-th range scan.
+    vision_every_scans: usize,
+    /// A cell whose low-speed cost reaches this is lethal for the planner.
+    lethal_cost: f64,
+}
+
+impl<'d> Learned<'d> {
+    pub fn new(
+        engine: Salon,
+        describer: &'d Describer,
+        sim: &Simulator,
+        vision_every_scans: usize,
+        lethal_cost: f64,
+    ) -> Learned<'d> {
+        let camera = salon_pipeline::scenario::vision_pinhole(&sim.sensors.camera.intrinsics());
+        Learned { engine, describer, camera, scans: 0, vision_every_scans, lethal_cost }
+    }
+}
+
+/// SALON from an empty buffer and one click on the first tree the camera sees.
+pub fn salon<'d>(
+    engine_config: salon_core::SalonConfig,
+    describer: &'d Describer,
+    sim: &Simulator,
+    vision_every_scans: usize,
+    lethal_cost: f64,
+) -> Result<Learned<'d>> {
+    let mut engine = Salon::new(engine_config, describer.k())?;
+    if let Some(label) = click_tree(describer, sim)? {
+        engine.add_label(&label)?;
+    }
+    Ok(Learned::new(engine, describer, sim, vision_every_scans, lethal_cost))
+}
+
+impl MapMethod for Learned<'_> {
+    fn on_imu(&mut self, sim: &Simulator, imu: ImuSample) -> Result<()> {
+        feed_proprioception(&mut self.engine, sim, imu)
+    }
+
+    fn on_odometry(&mut self, odometry: Odometry) -> Result<()> {
+        Ok(self.engine.push_odometry(odometry)?)
+    }
+
+    fn on_scan(&mut self, sim: &Simulator, stamp_ns: i64) -> Result<()> {
+        self.scans += 1;
+        if self.scans % self.vision_every_scans.max(1) == 0 {
+            let scan = described_scan(self.describer, sim, &self.camera)?;
+            self.engine.push_points(stamp_ns, &scan.points_world, &scan.descriptors)?;
+        }
+        Ok(())
+    }
+
+    fn build_map(&mut self, _sim: &Simulator, now_ns: i64, cost_speeds: [f64; 2]) -> Result<(NavMap, Option<Maps>)> {
+        // Both cost speeds from one evaluation of the kernel per changed cell.
+        let mut update = self.engine.update_at_speeds(now_ns, &cost_speeds)?;
+        let (_, high) = update.maps.costs_at.pop().context("the update's costmap at the high speed")?;
+        let maps = update.maps;
+        let m = &self.engine.config().maps;
+        let unknown = CellValue::flat(m.unknown_cost, m.unknown_speed_mps);
+        let nav = NavMap::from_maps(&maps, &high, cost_speeds, self.lethal_cost, unknown)?;
+        Ok((nav, Some(maps)))
+    }
+
+    fn engine(&self) -> Option<&Salon> {
+        Some(&self.engine)
+    }
+}

@@ -1,0 +1,105 @@
+//! The experiments in-process: the closed loop's baselines against the truth, Table II's
+//! buffers, how fast the ranking becomes right, the other robots, and the open-loop drive.
+
+use salon_eval::closed_loop::{self, LoopConfig, Observer};
+use salon_eval::methods::Method;
+use salon_pipeline::sim_drive::prior_describer;
+use salon_vision::spec::BackboneSpec;
+
+#[test]
+fn the_oracle_drives_smoother_than_the_semantic_baseline() {
+    let config = LoopConfig::default().for_run("offroad", None, 1, 1);
+    let lap = |method: Method| {
+        let run = closed_loop::run(&config, method, None, None, &mut Observer::default()).unwrap();
+        assert!(run.finished, "{} did not finish its lap", method.name());
+        run.laps[0]
+    };
+    let (oracle, semantic) = (lap(Method::Oracle), lap(Method::Semantic));
+    // The oracle plans on the true roughness: below the tolerated R_max, and below the baseline's.
+    assert!(
+        oracle.mean_roughness < config.r_max && oracle.mean_roughness < semantic.mean_roughness,
+        "oracle {} vs semantic {}",
+        oracle.mean_roughness,
+        semantic.mean_roughness
+    );
+    assert!(oracle.mean_speed_mps > 1.0, "the oracle crawled at {} m/s", oracle.mean_speed_mps);
+}
+
+#[test]
+fn the_learned_methods_need_their_inputs() {
+    let config = LoopConfig::default().for_run("offroad", None, 1, 1);
+    let e = closed_loop::check_inputs(&[Method::Oracle, Method::Salon], None, None).unwrap_err().to_string();
+    assert!(e.contains("salon"), "{e}");
+    assert!(closed_loop::run(&config, Method::Salon, None, None, &mut Observer::default()).is_err());
+    let e = Method::parse_list("oracle,teleport").unwrap_err().to_string();
+    assert!(e.contains("teleport"), "{e}");
+    assert_eq!(Method::parse_list("all").unwrap().len(), 5);
+}
+
+/// The last column of the Markdown rows that mention `marker`.
+fn last_column(text: &str, marker: &str) -> Vec<f64> {
+    text.lines()
+        .filter(|l| l.starts_with("| ") && l.contains(marker))
+        .map(|l| l.trim_end_matches('|').rsplit('|').next().unwrap().trim().parse().unwrap())
+        .collect()
+}
+
+#[test]
+fn the_balanced_buffer_keeps_more_diverse_experience_than_fifo() {
+    let text = salon_eval::learning_bench::bench_buffer(40.0, 30, &BackboneSpec::default()).unwrap();
+    let ratios = last_column(&text, "windows");
+    assert_eq!(ratios.len(), 3, "{text}");
+    assert!(ratios.iter().filter(|&&r| r > 1.0).count() >= 2, "balanced / FIFO: {ratios:?}\n{text}");
+}
+
+#[test]
+fn the_cost_ranking_becomes_right_within_seconds() {
+    let text =
+        salon_eval::learning_bench::bench_adapt("offroad", &[1], 20.0, 0.8, 10.0, &BackboneSpec::default()).unwrap();
+    let row = text.lines().find(|l| l.starts_with("| 1 |")).unwrap_or_else(|| panic!("{text}"));
+    let first = row.split('|').nth(2).unwrap().trim();
+    let seconds: f64 = first.trim_end_matches(" s").parse().unwrap_or_else(|_| panic!("never right: {row}"));
+    assert!(seconds < 20.0, "{row}");
+}
+
+#[test]
+fn the_wheelchair_and_the_quadruped_learn_with_the_same_engine() {
+    for world in ["urban", "park"] {
+        let mut config = LoopConfig::default().for_run(world, None, 0, 1);
+        config.max_total_s = 20.0;
+        let describer = prior_describer(world, config.prior_seed, config.k, &BackboneSpec::default()).unwrap();
+        let run = closed_loop::run(&config, Method::Salon, Some(&describer), None, &mut Observer::default()).unwrap();
+        assert!(run.buffer_rows > 5, "{world}: only {} experience rows after 20 s", run.buffer_rows);
+    }
+}
+
+/// Mean learned cost of a class from the drive's summary table.
+fn cost(summary: &str, class: &str) -> Option<f64> {
+    let line = summary.lines().find(|l| l.starts_with(&format!("| {class} |")))?;
+    line.split('|').nth(3)?.trim().parse().ok()
+}
+
+#[test]
+fn driving_the_figure_eight_teaches_the_costmap_what_is_rough() {
+    let backbone = BackboneSpec::default();
+    let drive = salon_eval::drive::Drive {
+        world: "offroad",
+        seed: 0,
+        duration: 40.0,
+        speed: None,
+        k: 8,
+        maps_every: 20.0,
+        out: None,
+        backbone: &backbone,
+    };
+    let summary = salon_eval::drive::drive(&drive).unwrap().text;
+    let rows: usize = summary
+        .lines()
+        .find(|l| l.contains("experience rows"))
+        .and_then(|l| l.split_whitespace().next())
+        .and_then(|n| n.parse().ok())
+        .unwrap_or_else(|| panic!("{summary}"));
+    assert!(rows > 100, "only {rows} experience rows");
+    let (trail, gravel) = (cost(&summary, "trail").unwrap(), cost(&summary, "rough_gravel").unwrap());
+    assert!(gravel > trail + 0.2, "rough gravel {gravel} vs trail {trail}");
+}

@@ -1,0 +1,23 @@
+//! # salon-pipeline
+//!
+//! One pipeline, many sources. A source yields what a robot senses: camera frames,
+//! range scans, IMU, shock, odometry, the commanded twist, calibration and TF. Two are
+//! built in, the simulator ([`sim_drive`], [`scenario`]) and recordings ([`replay`]:
+//! ROS 1 bags, ROS 2 MCAP, read by salon-io); both go through one [`describe::Describer`]
+//! (backbone + codebook + projection with a depth test) into the engine.
+//!
+//! A robot is one [`profile::Profile`] file: its topics, frames, calibration, shape,
+//! backbone and engine configuration.
+
+#![forbid(unsafe_code)]
+
+pub mod config_file;
+pub mod describe;
+pub mod imu_csv;
+pub mod picture;
+pub mod profile;
+pub mod replay;
+pub mod robots;
+pub mod scenario;
+pub mod sim_drive;
+pub mod sim_recording;

@@ -1,0 +1,679 @@
+//! `salon replay --bag PATH --profile FILE --out DIR`: the whole pipeline on a recording.
+//!
+//! Messages are merged in log-time order (within a reorder window), decoded from the
+//! file's own schemas, and fed to the engine: IMU (rotated into the base frame), shock,
+//! odometry, the commanded twist of legged robots, and point clouds described by the
+//! latest camera image (transforms from the profile's calibration, else the recording's
+//! TF, interpolated at the cloud's time). Every `map_period_s` of recording time the
+//! maps are computed and written to `DIR/maps.mcap` (grid_map_msgs/GridMap with layers
+//! cost, speed, ood, known; nav_msgs/OccupancyGrid; the camera image with the costmap
+//! drawn on it); PNG snapshots go to `DIR/snapshots/`, and `DIR/summary.md` says what
+//! was used, what was dropped and why.
+
+use crate::describe::{ood_normaliser, Describer, Features};
+use crate::picture::{map_picture, COST_COLD, COST_HOT, SPEED_FAST, SPEED_SLOW};
+use crate::profile::Profile;
+use anyhow::{bail, Context, Result};
+use salon_core::codebook::Codebook;
+use salon_core::image::RgbImage;
+use salon_core::maps::Maps;
+use salon_core::pose::Odometry;
+use salon_core::Salon;
+use salon_io::mcap::WriteOptions;
+use salon_io::messages::{self as msg, GridLayers};
+use salon_io::schemas::TypedWriter;
+use salon_io::tf::{Rigid, TransformBuffer};
+use salon_io::{RawMessage, Recording, Value};
+use salon_vision::backbone::Backbone;
+use salon_vision::camera::{Pinhole, ProjectionConfig};
+use std::collections::{BTreeMap, BinaryHeap};
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+/// What a replay did, for the summary and the tests.
+#[derive(Debug, Default)]
+pub struct ReplayReport {
+    pub text: String,
+    pub messages_read: usize,
+    pub messages_used: usize,
+    /// Dropped messages by reason.
+    pub dropped: BTreeMap<String, usize>,
+    pub map_updates: usize,
+    pub buffer_rows: usize,
+    pub points_fused: usize,
+    /// Roughness windows over the whole replay (summed `UpdateStats`).
+    pub windows: salon_core::engine::UpdateStats,
+    pub recording_s: f64,
+    pub wall_s: f64,
+    /// Where reading stopped early (a cut or corrupt file).
+    pub stopped: Option<String>,
+}
+
+#[derive(Clone, Copy, PartialEq, Eq, Debug)]
+enum Role {
+    Image,
+    Points,
+    Imu,
+    Odometry,
+    Shock,
+    Command,
+    Tf,
+    TfStatic,
+}
+
+fn role_of(profile: &Profile, topic: &str) -> Option<Role> {
+    let t = &profile.topics;
+    [
+        (&t.image, Role::Image),
+        (&t.points, Role::Points),
+        (&t.imu, Role::Imu),
+        (&t.odometry, Role::Odometry),
+        (&t.shock, Role::Shock),
+        (&t.commanded_twist, Role::Command),
+        (&t.tf, Role::Tf),
+        (&t.tf_static, Role::TfStatic),
+    ]
+    .into_iter()
+    .find(|(name, _)| !name.is_empty() && name.as_str() == topic)
+    .map(|(_, r)| r)
+}
+
+fn decode_image(m: &RawMessage, v: &Value) -> salon_io::Result<RgbImage> {
+    if m.channel.type_name.ends_with("CompressedImage") {
+        msg::compressed_image(v)
+    } else {
+        msg::image(v)
+    }
+}
+
+/// A header stamp, or the log time where the header carries none.
+fn stamp_or_log_time(v: &Value, m: &RawMessage) -> i64 {
+    match msg::header_stamp_ns(v) {
+        Ok(s) if s > 0 => s,
+        _ => m.log_time_ns,
+    }
+}
+
+/// The codebook (and OOD normaliser) the replay describes points with: the profile's
+/// file, or k-means on the recording's first images.
+fn codebook(profile: &Profile, bag: &Path, backbone: &dyn Backbone) -> Result<Option<(Codebook, Option<f64>)>> {
+    let v = &profile.vision;
+    if !v.codebook_file.is_empty() {
+        let bytes =
+            std::fs::read(&v.codebook_file).with_context(|| format!("cannot read codebook {}", v.codebook_file))?;
+        let codebook = Codebook::from_bytes(&bytes).with_context(|| format!("codebook {}", v.codebook_file))?;
+        salon_vision::labels::check_codebook(&codebook, backbone)?;
+        return Ok(Some((codebook, None)));
+    }
+    let mut images = vec![];
+    let mut next_ns = i64::MIN;
+    for m in Recording::open(bag)? {
+        let Ok(m) = m else { break };
+        if m.channel.topic != profile.topics.image || m.log_time_ns < next_ns {
+            continue;
+        }
+        let Ok(value) = m.channel.decode(&m.data) else { continue };
+        if let Ok(image) = decode_image(&m, &value) {
+            images.push(image);
+            next_ns = m.log_time_ns + (v.codebook_every_s * 1e9) as i64;
+            if images.len() >= v.codebook_images {
+                break;
+            }
+        }
+    }
+    if images.is_empty() {
+        return Ok(None);
+    }
+    let codebook = salon_vision::labels::fit_codebook(&images, backbone, v.codebook_samples_per_image, &v.kmeans)?;
+    let residual = ood_normaliser(&images, backbone, &codebook, v.ood_quantile)?;
+    Ok(Some((codebook, Some(residual))))
+}
+
+/// The output file: maps as GridMap and OccupancyGrid, and the camera with the costmap on it.
+struct MapOutput {
+    /// Topics indexed by [`GRID`], [`OCCUPANCY`], [`OVERLAY`].
+    writer: TypedWriter<std::io::BufWriter<std::fs::File>>,
+}
+
+const GRID: usize = 0;
+const OCCUPANCY: usize = 1;
+const OVERLAY: usize = 2;
+
+impl MapOutput {
+    fn create(path: &Path) -> Result<MapOutput> {
+        let file = std::fs::File::create(path).with_context(|| format!("cannot create {}", path.display()))?;
+        let topics = [
+            ("/salon/maps", "grid_map_msgs/GridMap"),
+            ("/salon/costmap", "nav_msgs/OccupancyGrid"),
+            ("/salon/camera_costmap", "sensor_msgs/Image"),
+        ];
+        let writer = TypedWriter::new(std::io::BufWriter::new(file), WriteOptions::default(), &topics)?;
+        Ok(MapOutput { writer })
+    }
+
+    fn write(&mut self, output: usize, stamp_ns: i64, value: &Value) -> Result<()> {
+        Ok(self.writer.write(output, stamp_ns, value)?)
+    }
+}
+
+/// The camera frame with each described point coloured by the cost of its cell.
+fn overlay(image: &RgbImage, points: &[([f64; 2], [f64; 2])], maps: &Maps) -> RgbImage {
+    let mut out = image.clone();
+    for (uv, xy) in points {
+        let Some(cell) = maps.cell_of(*xy) else { continue };
+        let i = maps.index(cell);
+        let c = if !maps.known[i] {
+            continue;
+        } else if maps.ood[i] {
+            [255, 0, 255]
+        } else {
+            let t = (maps.cost[i] as f64).clamp(0.0, 1.0);
+            std::array::from_fn(|k| (255.0 * (COST_COLD[k] + (COST_HOT[k] - COST_COLD[k]) * t)) as u8)
+        };
+        let (x0, y0) = (uv[0].round() as i64, uv[1].round() as i64);
+        for (dx, dy) in [(0, 0), (1, 0), (0, 1), (1, 1)] {
+            let (x, y) = (x0 + dx, y0 + dy);
+            if x >= 0 && y >= 0 && (x as usize) < out.width && (y as usize) < out.height {
+                let p = (y as usize * out.width + x as usize) * 3;
+                out.rgb[p..p + 3].copy_from_slice(&c);
+            }
+        }
+    }
+    out
+}
+
+/// How clouds get their descriptors: the describer, and the camera's intrinsics.
+struct ReplayVision {
+    describer: Describer,
+    pinhole: Pinhole,
+}
+
+struct Replayer<'a> {
+    profile: &'a Profile,
+    engine: Salon,
+    vision: Option<ReplayVision>,
+    tf: TransformBuffer,
+    map_frame: String,
+    image: Option<(i64, String, RgbImage)>,
+    features: Option<(i64, Features)>,
+    measured_twist: Option<[f64; 6]>,
+    clouds: usize,
+    /// Described points of the latest cloud: image pixel and world (x, y).
+    overlay_points: Vec<([f64; 2], [f64; 2])>,
+    clock_ns: Option<i64>,
+    next_update_ns: Option<i64>,
+    next_snapshot_ns: Option<i64>,
+    output: MapOutput,
+    out_dir: PathBuf,
+    report: ReplayReport,
+    used: BTreeMap<String, usize>,
+    snapshots: usize,
+}
+
+impl Replayer<'_> {
+    fn drop_message(&mut self, reason: String) {
+        *self.report.dropped.entry(reason).or_default() += 1;
+    }
+
+    fn fixed_or_tf(&self, fixed: Option<Rigid>, target: &str, source: &str, stamp_ns: i64) -> Result<Rigid, String> {
+        if let Some(f) = fixed {
+            return Ok(f);
+        }
+        self.tf.lookup(target, source, stamp_ns).map_err(|e| e.to_string())
+    }
+
+    /// Decodes a message on one of the profile's topics and feeds it; a failure is counted.
+    fn handle(&mut self, role: Role, m: &RawMessage) {
+        let topic = &m.channel.topic;
+        let value = match m.channel.decode(&m.data) {
+            Ok(v) => v,
+            Err(e) => return self.drop_message(format!("{topic}: {e}")),
+        };
+        match self.dispatch(role, m, &value) {
+            Ok(true) => *self.used.entry(topic.clone()).or_default() += 1,
+            Ok(false) => {}
+            Err(reason) => self.drop_message(format!("{topic}: {reason}")),
+        }
+    }
+
+    /// Feeds one decoded message; Ok(false) when it was only looked at (a cloud not described).
+    fn dispatch(&mut self, role: Role, m: &RawMessage, v: &Value) -> Result<bool, String> {
+        // The profile outlives `self`'s borrows: no copies of its strings per message.
+        let profile = self.profile;
+        let cal = &profile.calibration;
+        match role {
+            Role::Imu => {
+                let mut s = msg::imu(v).map_err(|e| e.to_string())?;
+                s.stamp_ns = stamp_or_log_time(v, m);
+                let base = &profile.frames.base;
+                let rotation = match cal.imu_extrinsic {
+                    Some(e) => Some(e.rigid()),
+                    None => {
+                        let frame = msg::header_frame(v).map(msg::trim_slash).unwrap_or_default();
+                        let known = !frame.is_empty() && frame != *base && self.tf.has_frame(&frame);
+                        known.then(|| self.tf.lookup(base, &frame, s.stamp_ns).ok()).flatten()
+                    }
+                };
+                if let Some(r) = rotation {
+                    let rot = Rigid { translation: [0.0; 3], ..r };
+                    s.accel_mps2 = rot.apply(s.accel_mps2);
+                    s.gyro_rps = rot.apply(s.gyro_rps);
+                }
+                self.advance_clock(s.stamp_ns);
+                self.engine.push_imu(s).map_err(|e| format!("rejected by the engine: {e}"))?;
+            }
+            Role::Odometry => {
+                let (mut odom, frame, _) = msg::odometry(v).map_err(|e| e.to_string())?;
+                odom.stamp_ns = stamp_or_log_time(v, m);
+                if self.map_frame.is_empty() {
+                    self.map_frame = msg::trim_slash(&frame);
+                }
+                self.advance_clock(odom.stamp_ns);
+                let (l, a) = (odom.linear_velocity_mps, odom.angular_velocity_rps);
+                self.measured_twist = Some([l[0], l[1], l[2], a[0], a[1], a[2]]);
+                self.engine.push_odometry(odom).map_err(|e| format!("rejected by the engine: {e}"))?;
+            }
+            Role::Tf | Role::TfStatic => {
+                for t in msg::transforms(v).map_err(|e| e.to_string())? {
+                    self.tf.insert(&t, role == Role::TfStatic);
+                }
+            }
+            Role::Shock => {
+                // std_msgs/Float32 `data`, or the named field of another message (Racepak `rear_left`).
+                let raw = v.f64_at(&profile.topics.shock_field).map_err(|e| e.to_string())?;
+                let stamp = stamp_or_log_time(v, m);
+                self.advance_clock(stamp);
+                let travel = cal.shock_scale * (raw - cal.shock_offset);
+                self.engine.push_shock(stamp, travel).map_err(|e| format!("rejected by the engine: {e}"))?;
+            }
+            Role::Command => {
+                let (stamp, command) = msg::twist_stamped(v).map_err(|e| e.to_string())?;
+                let stamp = if stamp > 0 { stamp } else { m.log_time_ns };
+                if self.engine.config().roughness_source != salon_core::config::RoughnessSource::VelocityTracking {
+                    return Ok(false);
+                }
+                let Some(measured) = self.measured_twist else { return Err("no odometry twist yet".into()) };
+                self.advance_clock(stamp);
+                self.engine
+                    .push_velocity_tracking(stamp, &command, &measured)
+                    .map_err(|e| format!("rejected by the engine: {e}"))?;
+            }
+            Role::Image => {
+                let image = decode_image(m, v).map_err(|e| e.to_string())?;
+                let frame = msg::header_frame(v).map(msg::trim_slash).unwrap_or_default();
+                let stamp = stamp_or_log_time(v, m);
+                if let Some(k) = self.vision.as_ref().map(|v| &v.pinhole) {
+                    if (k.width, k.height) != (image.width, image.height) {
+                        return Err(format!(
+                            "image is {} × {}, the profile's camera {} × {}",
+                            image.width, image.height, k.width, k.height
+                        ));
+                    }
+                }
+                self.image = Some((stamp, frame, image));
+            }
+            Role::Points => return self.points(m, v),
+        }
+        Ok(true)
+    }
+
+    fn points(&mut self, m: &RawMessage, v: &Value) -> Result<bool, String> {
+        self.clouds += 1;
+        if self.clouds % self.profile.replay.describe_every_clouds != 0 {
+            return Ok(false);
+        }
+        let Some(vision) = &self.vision else { return Err("no codebook (no camera images to fit one on)".into()) };
+        let stamp = stamp_or_log_time(v, m);
+        let Some((image_stamp, image_frame, image)) = &self.image else { return Err("no camera image yet".into()) };
+        let age = (stamp - image_stamp).abs() as f64 * 1e-9;
+        if age > self.profile.replay.max_image_age_s {
+            return Err(format!("no camera image within {} s", self.profile.replay.max_image_age_s));
+        }
+        let frames = &self.profile.frames;
+        let points_frame = if frames.points.is_empty() {
+            msg::header_frame(v).map(msg::trim_slash).unwrap_or_default()
+        } else {
+            frames.points.clone()
+        };
+        let camera_frame = if frames.camera.is_empty() { image_frame } else { &frames.camera };
+        let cal = &self.profile.calibration;
+        let base_from_points =
+            self.fixed_or_tf(cal.points_extrinsic.map(|e| e.rigid()), &frames.base, &points_frame, stamp)?;
+        let base_from_camera =
+            self.fixed_or_tf(cal.camera_extrinsic.map(|e| e.rigid()), &frames.base, camera_frame, stamp)?;
+        let Some(pose) = self.engine.pose_at(stamp) else { return Err("no odometry at the cloud's time".into()) };
+        let world_from_base = Rigid { translation: pose.position_m, rotation: pose.orientation };
+        let points = msg::point_cloud(v).map_err(|e| e.to_string())?;
+        let camera_from_points = base_from_camera.inverse().compose(&base_from_points);
+        // The features of the image, computed once per image and kept for the next cloud.
+        let image_stamp = *image_stamp;
+        let features = match self.features.take() {
+            Some((s, f)) if s == image_stamp => f,
+            _ => vision.describer.features(image, &vision.pinhole).map_err(|e| e.to_string())?,
+        };
+        let world_from_points = world_from_base.compose(&base_from_points);
+        let described = vision
+            .describer
+            .describe(&features, &points, &camera_from_points.to_rows(), &|p| world_from_points.apply(p))
+            .map_err(|e| e.to_string())?;
+        // Feature pixels back to image pixels for the overlay.
+        let (k, k_feat) = (&vision.pinhole, &features.camera);
+        let (sx, sy) = (k.width as f64 / k_feat.width as f64, k.height as f64 / k_feat.height as f64);
+        self.overlay_points = described
+            .feature_pixels
+            .iter()
+            .zip(&described.points_world)
+            .map(|(uv, p)| ([(uv[0] + 0.5) * sx - 0.5, (uv[1] + 0.5) * sy - 0.5], [p[0], p[1]]))
+            .collect();
+        self.features = Some((image_stamp, features));
+        self.advance_clock(stamp);
+        let fused = self
+            .engine
+            .push_points(stamp, &described.points_world, &described.descriptors)
+            .map_err(|e| format!("rejected: {e}"))?;
+        self.report.points_fused += fused;
+        Ok(true)
+    }
+
+    fn advance_clock(&mut self, stamp_ns: i64) {
+        self.clock_ns = Some(self.clock_ns.map_or(stamp_ns, |c| c.max(stamp_ns)));
+    }
+
+    /// Map updates (and snapshots) due by the clock.
+    fn maybe_update(&mut self) -> Result<()> {
+        let Some(now) = self.clock_ns else { return Ok(()) };
+        let period = (self.profile.replay.map_period_s * 1e9) as i64;
+        let due = *self.next_update_ns.get_or_insert(now + period);
+        if now < due || self.engine.latest_pose().is_none() {
+            return Ok(());
+        }
+        self.next_update_ns = Some(due + period * ((now - due) / period + 1));
+        match self.engine.update_at(now, self.profile.replay.cost_speed_mps) {
+            Ok(update) => {
+                self.report.map_updates += 1;
+                self.report.buffer_rows = update.buffer_rows;
+                let (w, s) = (&mut self.report.windows, &update.stats);
+                w.windows_offered += s.windows_offered;
+                w.windows_admitted += s.windows_admitted;
+                w.windows_with_gaps += s.windows_with_gaps;
+                w.windows_without_pose += s.windows_without_pose;
+                w.windows_over_unknown_cells += s.windows_over_unknown_cells;
+                self.write_maps(now, &update.maps)?;
+            }
+            Err(e) => self.drop_message(format!("map update: {e}")),
+        }
+        Ok(())
+    }
+
+    fn write_maps(&mut self, now: i64, maps: &Maps) -> Result<()> {
+        let z = self.engine.latest_pose().map_or(0.0, |p: &Odometry| p.position_m[2]);
+        // The profile's map frame, else the odometry's, else `odom`.
+        let frame = [&self.profile.replay.map_frame, &self.map_frame]
+            .into_iter()
+            .find(|f| !f.is_empty())
+            .map_or("odom", |f| f.as_str());
+        let flags = |f: &[bool]| f.iter().map(|&b| b as u8 as f32).collect::<Vec<f32>>();
+        let (ood, known) = (flags(&maps.ood), flags(&maps.known));
+        let layers = GridLayers {
+            stamp_ns: now,
+            frame,
+            size: maps.size,
+            resolution_m: maps.resolution_m,
+            origin_m: maps.origin_m,
+            z_m: z,
+            layers: vec![("cost", &maps.cost), ("speed", &maps.speed_mps), ("ood", &ood), ("known", &known)],
+        };
+        let grid = msg::grid_map_value(&layers)?;
+        self.output.write(GRID, now, &grid)?;
+        let occupancy = msg::occupancy_value(&layers, &maps.cost, &maps.known, self.profile.replay.occupancy_full_cost);
+        self.output.write(OCCUPANCY, now, &occupancy)?;
+        if let Some((_, frame, image)) = &self.image {
+            let drawn = overlay(image, &self.overlay_points, maps);
+            let v = msg::image_value(now, frame, &drawn);
+            self.output.write(OVERLAY, now, &v)?;
+        }
+        let every = self.profile.replay.snapshot_every_s;
+        if every > 0.0 && now >= *self.next_snapshot_ns.get_or_insert(now) {
+            self.next_snapshot_ns = Some(now + (every * 1e9) as i64);
+            let dir = self.out_dir.join("snapshots");
+            std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
+            let v_max = self.engine.config().maps.max_velocity_mps;
+            let n = self.snapshots;
+            map_picture(maps, &maps.cost, 1.0, COST_COLD, COST_HOT).save(&dir.join(format!("cost_{n:04}.png")))?;
+            map_picture(maps, &maps.speed_mps, v_max, SPEED_SLOW, SPEED_FAST)
+                .save(&dir.join(format!("speed_{n:04}.png")))?;
+            self.snapshots += 1;
+        }
+        Ok(())
+    }
+}
+
+/// A message waiting in the reorder window, ordered by log time then arrival.
+struct Pending {
+    log_time_ns: i64,
+    arrival: u64,
+    role: Role,
+    message: RawMessage,
+}
+impl PartialEq for Pending {
+    fn eq(&self, o: &Self) -> bool {
+        (self.log_time_ns, self.arrival) == (o.log_time_ns, o.arrival)
+    }
+}
+impl Eq for Pending {}
+impl PartialOrd for Pending {
+    fn partial_cmp(&self, o: &Self) -> Option<std::cmp::Ordering> {
+        Some(self.cmp(o))
+    }
+}
+impl Ord for Pending {
+    fn cmp(&self, o: &Self) -> std::cmp::Ordering {
+        (o.log_time_ns, o.arrival).cmp(&(self.log_time_ns, self.arrival)) // min-heap
+    }
+}
+
+/// Where a replay is: the newest log time read, and the recording's span when its index
+/// gives one (for a progress bar).
+pub type ProgressHook<'a> = &'a mut dyn FnMut(i64, Option<(i64, i64)>);
+
+/// Runs the replay and writes `out/maps.mcap`, `out/snapshots/`, `out/summary.md`;
+/// `progress` hears of every message's log time.
+pub fn replay(bag: &Path, profile: &Profile, out: &Path, progress: ProgressHook) -> Result<ReplayReport> {
+    let t0 = Instant::now();
+    std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
+    let mut notes = vec![];
+    let uses_vision = !profile.topics.image.is_empty() && !profile.topics.points.is_empty();
+    let (vision, residual) = if uses_vision {
+        let k = profile.calibration.camera.context("calibration.camera: an image topic needs the intrinsics")?;
+        let backbone = profile.vision.backbone_spec()?.build()?;
+        match codebook(profile, bag, backbone.as_ref())? {
+            Some((codebook, residual)) => {
+                let pinhole = Pinhole { fx: k.fx, fy: k.fy, cx: k.cx, cy: k.cy, width: k.width, height: k.height };
+                let describer =
+                    Describer { backbone, codebook, residual_max: residual, projection: ProjectionConfig::default() };
+                (Some(ReplayVision { describer, pinhole }), residual)
+            }
+            None => {
+                notes.push(format!(
+                    "no decodable image on `{}`: no codebook, the maps stay unknown",
+                    profile.topics.image
+                ));
+                (None, None)
+            }
+        }
+    } else {
+        notes.push("the profile names no image and point topics: the maps stay unknown".to_string());
+        (None, None)
+    };
+    let mut config = profile.salon.clone();
+    if let Some(r) = residual {
+        config.ood.residual_max = r;
+    }
+    let k = vision.as_ref().map_or(profile.vision.kmeans.k, |v| v.describer.k());
+    let engine = Salon::new(config.clone(), k)?;
+    let mut r = Replayer {
+        profile,
+        engine,
+        vision,
+        tf: TransformBuffer::new(profile.replay.tf_history_s, profile.replay.tf_tolerance_s),
+        map_frame: String::new(),
+        image: None,
+        features: None,
+        measured_twist: None,
+        clouds: 0,
+        overlay_points: vec![],
+        clock_ns: None,
+        next_update_ns: None,
+        next_snapshot_ns: None,
+        output: MapOutput::create(&out.join("maps.mcap"))?,
+        out_dir: out.to_path_buf(),
+        report: ReplayReport::default(),
+        used: BTreeMap::new(),
+        snapshots: 0,
+    };
+    let span = salon_io::recording::time_span(bag);
+    let mut seen: BTreeMap<String, (String, usize)> = BTreeMap::new();
+    let mut heap = BinaryHeap::new();
+    let window = (profile.replay.reorder_window_s * 1e9) as i64;
+    let (mut newest, mut released, mut arrival) = (i64::MIN, i64::MIN, 0u64);
+    let mut first_log = None;
+    let recording = Recording::open(bag)?;
+    let release = |r: &mut Replayer, p: Pending| -> Result<()> {
+        r.handle(p.role, &p.message);
+        r.maybe_update()
+    };
+    for m in recording {
+        let m = match m {
+            Ok(m) => m,
+            Err(e) => {
+                r.report.stopped = Some(e.to_string());
+                break;
+            }
+        };
+        r.report.messages_read += 1;
+        let entry = seen.entry(m.channel.topic.clone()).or_insert_with(|| (m.channel.type_name.clone(), 0));
+        entry.1 += 1;
+        first_log.get_or_insert(m.log_time_ns);
+        let Some(role) = role_of(profile, &m.channel.topic) else { continue };
+        if m.log_time_ns < released {
+            r.drop_message(format!("{}: arrived later than the reorder window", m.channel.topic));
+            continue;
+        }
+        newest = newest.max(m.log_time_ns);
+        heap.push(Pending { log_time_ns: m.log_time_ns, arrival, role, message: m });
+        arrival += 1;
+        while let Some(oldest) = heap.peek_mut() {
+            if oldest.log_time_ns > newest - window {
+                break;
+            }
+            let p = std::collections::binary_heap::PeekMut::pop(oldest);
+            released = p.log_time_ns;
+            release(&mut r, p)?;
+        }
+        progress(newest, span);
+    }
+    while let Some(p) = heap.pop() {
+        release(&mut r, p)?;
+    }
+    let Replayer { output, mut report, used, .. } = r;
+    output.writer.finish()?;
+    report.messages_used = used.values().sum();
+    report.wall_s = t0.elapsed().as_secs_f64();
+    report.recording_s = match (first_log, newest) {
+        (Some(a), b) if b > a => (b - a) as f64 * 1e-9,
+        _ => 0.0,
+    };
+    for name in [
+        &profile.topics.image,
+        &profile.topics.points,
+        &profile.topics.imu,
+        &profile.topics.odometry,
+        &profile.topics.shock,
+        &profile.topics.commanded_twist,
+    ] {
+        if !name.is_empty() && !seen.contains_key(name.as_str()) {
+            notes.push(format!("topic `{name}` named in the profile is not in the recording"));
+        }
+    }
+    if report.map_updates == 0 {
+        let mut why = notes.clone();
+        why.extend(report.dropped.iter().map(|(reason, n)| format!("{n} × {reason}")));
+        if let Some(s) = &report.stopped {
+            why.push(format!("reading stopped: {s}"));
+        }
+        bail!(
+            "nothing could be done with {}: no map could be made from its {} messages (topics: {}). {}",
+            bag.display(),
+            report.messages_read,
+            seen.keys().cloned().collect::<Vec<_>>().join(", "),
+            why.join("; ")
+        );
+    }
+    report.text = summary_text(bag, profile, &report, &seen, &used, &notes);
+    std::fs::write(out.join("summary.md"), &report.text).context("cannot write summary.md")?;
+    Ok(report)
+}
+
+fn summary_text(
+    bag: &Path,
+    profile: &Profile,
+    r: &ReplayReport,
+    seen: &BTreeMap<String, (String, usize)>,
+    used: &BTreeMap<String, usize>,
+    notes: &[String],
+) -> String {
+    let mut t = format!("# salon replay\n\nRecording `{}`, profile `{}`.\n\n", bag.display(), profile.name);
+    let _ = writeln!(
+        t,
+        "{} messages read over {:.1} s of recording; {} used; {} dropped.\n",
+        r.messages_read,
+        r.recording_s,
+        r.messages_used,
+        r.dropped.values().sum::<usize>()
+    );
+    t += "| topic | type | messages | used |\n|---|---|---:|---:|\n";
+    for (topic, (ty, n)) in seen {
+        let _ = writeln!(t, "| `{topic}` | {ty} | {n} | {} |", used.get(topic).copied().unwrap_or(0));
+    }
+    if !r.dropped.is_empty() {
+        t += "\nDropped, by reason:\n\n| reason | messages |\n|---|---:|\n";
+        for (reason, n) in &r.dropped {
+            let _ = writeln!(t, "| {reason} | {n} |");
+        }
+    }
+    let _ = writeln!(
+        t,
+        "\nMap updates: {} ({:.2} per recording second, {:.1} per wall-clock second). Buffer: {} rows. Points fused: {}.",
+        r.map_updates,
+        r.map_updates as f64 / r.recording_s.max(1e-9),
+        r.map_updates as f64 / r.wall_s.max(1e-9),
+        r.buffer_rows,
+        r.points_fused
+    );
+    let w = &r.windows;
+    let _ = writeln!(
+        t,
+        "Roughness windows: {} paired with map cells ({} admitted to the buffer); skipped: {} over unknown cells, \
+         {} without odometry, {} with gaps in the IMU or shock stream.",
+        w.windows_offered,
+        w.windows_admitted,
+        w.windows_over_unknown_cells,
+        w.windows_without_pose,
+        w.windows_with_gaps
+    );
+    let _ = writeln!(
+        t,
+        "Wall clock: {:.2} s ({:.0} messages/s, {:.1} recording seconds per second).",
+        r.wall_s,
+        r.messages_read as f64 / r.wall_s.max(1e-9),
+        r.recording_s / r.wall_s.max(1e-9)
+    );
+    if let Some(s) = &r.stopped {
+        let _ = writeln!(t, "\nReading stopped early: {s}");
+    }
+    for n in notes {
+        let _ = writeln!(t, "\nNote: {n}");
+    }
+    t
+}
