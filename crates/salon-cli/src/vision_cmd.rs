@@ -3,9 +3,11 @@
 use crate::backbone_args::BackboneArgs;
 use anyhow::{bail, Context, Result};
 use clap::{Args, Subcommand};
+use salon_core::camera::Pinhole;
 use salon_core::codebook::{Codebook, KMeansConfig, KMeansMetric};
+use salon_core::transform::Rigid;
 use salon_io::image::read_png;
-use salon_vision::camera::{project_points, Pinhole, ProjectionConfig};
+use salon_vision::camera::{project_points, ProjectionConfig};
 use salon_vision::labels::{
     click_descriptor, fit_codebook, fit_codebook_masked, hit_mask, parse_points, LabelEntry, LabelFile,
     PointCalibration,
@@ -74,6 +76,7 @@ pub fn run_codebook(args: CodebookArgs) -> Result<()> {
             let text = std::fs::read_to_string(calib).with_context(|| format!("cannot read {}", calib.display()))?;
             let cal: PointCalibration =
                 toml::from_str(&text).map_err(|e| anyhow::anyhow!("{}: {e}", calib.display()))?;
+            let camera_from_sensor = Rigid::from_rows(&cal.camera_from_sensor, "calib.toml camera_from_sensor")?;
             let mut masked = vec![];
             let mut hits = 0;
             for (path, image) in paths.iter().zip(&loaded) {
@@ -85,7 +88,7 @@ pub fn run_codebook(args: CodebookArgs) -> Result<()> {
                     let camera = Pinhole { width: image.width, height: image.height, ..cal.camera };
                     let (features, k) = backbone.features_with_intrinsics(image, &camera)?;
                     let projected =
-                        project_points(&pts, &cal.camera_from_sensor, &k, &features, &ProjectionConfig::default())?;
+                        project_points(&pts, &camera_from_sensor, &k, &features, &ProjectionConfig::default())?;
                     let m = hit_mask(&projected, features.width, features.height);
                     hits += m.iter().filter(|&&b| b).count();
                     Some(m)

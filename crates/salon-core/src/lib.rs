@@ -11,6 +11,7 @@
 pub mod bev;
 pub mod buffer;
 mod bytes;
+pub mod camera;
 pub mod codebook;
 pub mod config;
 pub mod engine;
@@ -26,6 +27,7 @@ pub mod risk;
 pub mod rng;
 pub mod roughness;
 pub mod simd;
+pub mod transform;
 pub mod vecmath;
 
 pub use config::SalonConfig;

@@ -6,8 +6,8 @@
 //! so bags whose recording was interrupted (no index) read too.
 
 use crate::bytes::{decompress, le_u32, read_up_to, Compression, Cursor};
+use crate::channel::{Channel, Queue, RawMessage, Source};
 use crate::error::{IoError, Result};
-use crate::recording::{Channel, Queue, RawMessage, Source};
 use crate::wire::Wire;
 use std::collections::HashMap;
 use std::io::Read;

@@ -13,6 +13,7 @@
 
 pub mod bag;
 mod bytes;
+pub mod channel;
 pub mod error;
 pub mod image;
 pub mod mcap;
@@ -25,6 +26,7 @@ pub mod value;
 pub mod wire;
 
 pub use bytes::Compression;
+pub use channel::{Channel, RawMessage};
 pub use error::{IoError, Result};
-pub use recording::{Channel, RawMessage, Recording};
+pub use recording::Recording;
 pub use value::Value;

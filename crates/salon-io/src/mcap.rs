@@ -7,8 +7,8 @@
 //! statistics, chunk indexes, offsets) that Foxglove uses to seek.
 
 use crate::bytes::{decompress, read_up_to, Compression, Cursor};
+use crate::channel::{Channel, Queue, RawMessage, Source};
 use crate::error::{IoError, Result};
-use crate::recording::{Channel, Queue, RawMessage, Source};
 use crate::wire::Wire;
 use std::collections::{BTreeMap, HashMap};
 use std::io::{Read, Write};

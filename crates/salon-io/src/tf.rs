@@ -4,11 +4,13 @@
 
 use crate::messages::StampedTransform;
 use salon_core::pose::{rotate, Quaternion};
+use salon_core::transform::Rigid;
 use std::collections::HashMap;
 
-/// A rigid transform `a_from_b`: `p_a = R p_b + t`.
+/// One edge's transform `parent_from_child` as TF carries it, a translation and a unit
+/// quaternion, in which form it is interpolated and chained; lookups hand out [`Rigid`].
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Rigid {
+struct Pose {
     pub translation: [f64; 3],
     pub rotation: Quaternion,
 }
@@ -24,35 +26,31 @@ fn multiply(a: &Quaternion, b: &Quaternion) -> Quaternion {
     ]
 }
 
-impl Rigid {
-    pub const IDENTITY: Rigid = Rigid { translation: [0.0; 3], rotation: [1.0, 0.0, 0.0, 0.0] };
+impl Pose {
+    const IDENTITY: Pose = Pose { translation: [0.0; 3], rotation: [1.0, 0.0, 0.0, 0.0] };
 
-    pub fn apply(&self, p: [f64; 3]) -> [f64; 3] {
+    fn apply(&self, p: [f64; 3]) -> [f64; 3] {
         let r = rotate(&self.rotation, p);
         [r[0] + self.translation[0], r[1] + self.translation[1], r[2] + self.translation[2]]
     }
 
     /// `self ∘ other`: `a_from_b ∘ b_from_c = a_from_c`.
-    pub fn compose(&self, other: &Rigid) -> Rigid {
-        Rigid { translation: self.apply(other.translation), rotation: multiply(&self.rotation, &other.rotation) }
+    fn compose(&self, other: &Pose) -> Pose {
+        Pose { translation: self.apply(other.translation), rotation: multiply(&self.rotation, &other.rotation) }
     }
 
-    pub fn inverse(&self) -> Rigid {
+    fn inverse(&self) -> Pose {
         let [w, x, y, z] = self.rotation;
         let q = [w, -x, -y, -z];
         let t = rotate(&q, self.translation);
-        Rigid { translation: [-t[0], -t[1], -t[2]], rotation: q }
+        Pose { translation: [-t[0], -t[1], -t[2]], rotation: q }
     }
 
-    /// The 4 × 4 row-major matrix.
-    pub fn to_rows(&self) -> [[f64; 4]; 4] {
-        let c = |v: [f64; 3]| rotate(&self.rotation, v);
-        let (ex, ey, ez) = (c([1.0, 0.0, 0.0]), c([0.0, 1.0, 0.0]), c([0.0, 0.0, 1.0]));
-        let t = self.translation;
-        [[ex[0], ey[0], ez[0], t[0]], [ex[1], ey[1], ez[1], t[1]], [ex[2], ey[2], ez[2], t[2]], [0.0, 0.0, 0.0, 1.0]]
+    fn rigid(&self) -> Rigid {
+        Rigid::from_quaternion(&self.rotation, self.translation)
     }
 
-    fn interpolate(a: &Rigid, b: &Rigid, t: f64) -> Rigid {
+    fn interpolate(a: &Pose, b: &Pose, t: f64) -> Pose {
         let lerp = |x: f64, y: f64| x + t * (y - x);
         let dot: f64 = a.rotation.iter().zip(&b.rotation).map(|(x, y)| x * y).sum();
         let s = if dot < 0.0 { -1.0 } else { 1.0 };
@@ -61,7 +59,7 @@ impl Rigid {
             q[k] = lerp(a.rotation[k], s * b.rotation[k]);
         }
         let n = q.iter().map(|v| v * v).sum::<f64>().sqrt();
-        Rigid {
+        Pose {
             translation: [
                 lerp(a.translation[0], b.translation[0]),
                 lerp(a.translation[1], b.translation[1]),
@@ -96,7 +94,7 @@ struct Edge {
     parent: String,
     is_static: bool,
     /// (stamp, parent_from_child), in time order.
-    samples: Vec<(i64, Rigid)>,
+    samples: Vec<(i64, Pose)>,
 }
 
 pub struct TransformBuffer {
@@ -116,7 +114,7 @@ impl TransformBuffer {
     }
 
     pub fn insert(&mut self, t: &StampedTransform, is_static: bool) {
-        let rigid = Rigid { translation: t.translation, rotation: t.rotation };
+        let rigid = Pose { translation: t.translation, rotation: t.rotation };
         let edge = self.edges.entry(t.child.clone()).or_insert_with(|| Edge {
             parent: t.parent.clone(),
             is_static,
@@ -139,7 +137,7 @@ impl TransformBuffer {
         self.edges.contains_key(frame) || self.edges.values().any(|e| e.parent == frame)
     }
 
-    fn edge_at(&self, child: &str, stamp_ns: i64) -> Result<Rigid, LookupError> {
+    fn edge_at(&self, child: &str, stamp_ns: i64) -> Result<Pose, LookupError> {
         let e = &self.edges[child];
         let out_of_range = || LookupError::OutOfRange { parent: e.parent.clone(), child: child.to_string() };
         if e.is_static {
@@ -148,7 +146,7 @@ impl TransformBuffer {
         let at = e.samples.partition_point(|(s, _)| *s <= stamp_ns);
         match (at.checked_sub(1).map(|i| e.samples[i]), e.samples.get(at)) {
             (Some((s0, a)), Some(&(s1, b))) => {
-                Ok(if s1 == s0 { a } else { Rigid::interpolate(&a, &b, (stamp_ns - s0) as f64 / (s1 - s0) as f64) })
+                Ok(if s1 == s0 { a } else { Pose::interpolate(&a, &b, (stamp_ns - s0) as f64 / (s1 - s0) as f64) })
             }
             (Some((s0, a)), None) if stamp_ns - s0 <= self.tolerance_ns => Ok(a),
             (None, Some(&(s1, b))) if s1 - stamp_ns <= self.tolerance_ns => Ok(b),
@@ -181,14 +179,14 @@ impl TransformBuffer {
             return Err(LookupError::NotConnected { from: source.into(), to: target.into() });
         };
         // common_from_frame along a chain.
-        let to_common = |chain: &[String]| -> Result<Rigid, LookupError> {
-            let mut t = Rigid::IDENTITY;
+        let to_common = |chain: &[String]| -> Result<Pose, LookupError> {
+            let mut t = Pose::IDENTITY;
             for child in chain.iter().take_while(|f| *f != common) {
                 t = self.edge_at(child, stamp_ns)?.compose(&t);
             }
             Ok(t)
         };
-        Ok(to_common(&up_target)?.inverse().compose(&to_common(&up_source)?))
+        Ok(to_common(&up_target)?.inverse().compose(&to_common(&up_source)?).rigid())
     }
 }
 

@@ -7,10 +7,12 @@
 //! codebook's centres); the point is moved into the world frame.
 
 use anyhow::Result;
+use salon_core::camera::Pinhole;
 use salon_core::codebook::Codebook;
 use salon_core::image::RgbImage;
+use salon_core::transform::Rigid;
 use salon_vision::backbone::{Backbone, FeatureImage};
-use salon_vision::camera::{project_points, Pinhole, ProjectionConfig};
+use salon_vision::camera::{project_points, ProjectionConfig};
 
 /// The backbone, the codebook, and the OOD normaliser fitted with it.
 pub struct Describer {
@@ -50,19 +52,18 @@ impl Describer {
     }
 
     /// The points of one scan (in their sensor's frame) that the camera sees, with the
-    /// descriptor of the feature each lands on. `camera_from_points` is a row-major rigid
-    /// transform; `world_from_points` moves a point into the world.
+    /// descriptor of the feature each lands on, moved into the world.
     pub fn describe(
         &self,
         features: &Features,
         points: &[[f64; 3]],
-        camera_from_points: &[[f64; 4]; 4],
-        world_from_points: &dyn Fn([f64; 3]) -> [f64; 3],
+        camera_from_points: &Rigid,
+        world_from_points: &Rigid,
     ) -> Result<Described> {
         let projected =
             project_points(points, camera_from_points, &features.camera, &features.image, &self.projection)?;
         let descriptors = self.codebook.descriptors(&projected.features)?;
-        let points_world = projected.indices.iter().map(|&i| world_from_points(points[i])).collect();
+        let points_world = projected.indices.iter().map(|&i| world_from_points.apply(points[i])).collect();
         Ok(Described { points_world, descriptors, feature_pixels: projected.pixels })
     }
 }

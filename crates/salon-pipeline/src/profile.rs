@@ -4,10 +4,11 @@
 //! default (see `salon profile --print` and docs/replay.md); unknown keys are
 //! refused with their name and line.
 
+use salon_core::camera::Pinhole;
 use salon_core::codebook::KMeansConfig;
+use salon_core::transform::Rigid;
 use salon_core::SalonConfig;
 use salon_io::error::{IoError, Result};
-use salon_io::tf::Rigid;
 use salon_vision::backbone::BuiltinConfig;
 use salon_vision::spec::BackboneSpec;
 use serde::{Deserialize, Serialize};
@@ -88,27 +89,16 @@ impl Extrinsic {
             cr * sp * cy + sr * cp * sy,
             cr * cp * sy - sr * sp * cy,
         ];
-        Rigid { translation: self.xyz_m, rotation: q }
+        Rigid::from_quaternion(&q, self.xyz_m)
     }
-}
-
-/// Pinhole intrinsics in ROS's convention (the first pixel's centre is (0, 0)).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct Intrinsics {
-    pub width: usize,
-    pub height: usize,
-    pub fx: f64,
-    pub fy: f64,
-    pub cx: f64,
-    pub cy: f64,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct Calibration {
     /// Needed when `topics.image` is set.
-    pub camera: Option<Intrinsics>,
+    /// The camera's intrinsics, pixel centres at integers (ROS `CameraInfo`'s convention).
+    pub camera: Option<Pinhole>,
     /// `base_from_camera`; absent: looked up in the recording's TF.
     pub camera_extrinsic: Option<Extrinsic>,
     /// `base_from_points`; absent: looked up in the recording's TF.

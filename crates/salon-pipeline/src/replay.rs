@@ -14,18 +14,20 @@ use crate::describe::{ood_normaliser, Describer, Features};
 use crate::picture::{map_picture, COST_COLD, COST_HOT, SPEED_FAST, SPEED_SLOW};
 use crate::profile::Profile;
 use anyhow::{bail, Context, Result};
+use salon_core::camera::Pinhole;
 use salon_core::codebook::Codebook;
 use salon_core::image::RgbImage;
 use salon_core::maps::Maps;
 use salon_core::pose::Odometry;
+use salon_core::transform::Rigid;
 use salon_core::Salon;
 use salon_io::mcap::WriteOptions;
 use salon_io::messages::{self as msg, GridLayers};
 use salon_io::schemas::TypedWriter;
-use salon_io::tf::{Rigid, TransformBuffer};
+use salon_io::tf::TransformBuffer;
 use salon_io::{RawMessage, Recording, Value};
 use salon_vision::backbone::Backbone;
-use salon_vision::camera::{Pinhole, ProjectionConfig};
+use salon_vision::camera::ProjectionConfig;
 use std::collections::{BTreeMap, BinaryHeap};
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -256,9 +258,8 @@ impl Replayer<'_> {
                     }
                 };
                 if let Some(r) = rotation {
-                    let rot = Rigid { translation: [0.0; 3], ..r };
-                    s.accel_mps2 = rot.apply(s.accel_mps2);
-                    s.gyro_rps = rot.apply(s.gyro_rps);
+                    s.accel_mps2 = r.rotate(s.accel_mps2);
+                    s.gyro_rps = r.rotate(s.gyro_rps);
                 }
                 self.advance_clock(s.stamp_ns);
                 self.engine.push_imu(s).map_err(|e| format!("rejected by the engine: {e}"))?;
@@ -343,7 +344,7 @@ impl Replayer<'_> {
         let base_from_camera =
             self.fixed_or_tf(cal.camera_extrinsic.map(|e| e.rigid()), &frames.base, camera_frame, stamp)?;
         let Some(pose) = self.engine.pose_at(stamp) else { return Err("no odometry at the cloud's time".into()) };
-        let world_from_base = Rigid { translation: pose.position_m, rotation: pose.orientation };
+        let world_from_base = Rigid::from_quaternion(&pose.orientation, pose.position_m);
         let points = msg::point_cloud(v).map_err(|e| e.to_string())?;
         let camera_from_points = base_from_camera.inverse().compose(&base_from_points);
         // The features of the image, computed once per image and kept for the next cloud.
@@ -355,7 +356,7 @@ impl Replayer<'_> {
         let world_from_points = world_from_base.compose(&base_from_points);
         let described = vision
             .describer
-            .describe(&features, &points, &camera_from_points.to_rows(), &|p| world_from_points.apply(p))
+            .describe(&features, &points, &camera_from_points, &world_from_points)
             .map_err(|e| e.to_string())?;
         // Feature pixels back to image pixels for the overlay.
         let (k, k_feat) = (&vision.pinhole, &features.camera);
@@ -489,7 +490,7 @@ pub fn replay(bag: &Path, profile: &Profile, out: &Path, progress: ProgressHook)
         let backbone = profile.vision.backbone_spec()?.build()?;
         match codebook(profile, bag, backbone.as_ref())? {
             Some((codebook, residual)) => {
-                let pinhole = Pinhole { fx: k.fx, fy: k.fy, cx: k.cx, cy: k.cy, width: k.width, height: k.height };
+                let pinhole = k;
                 let describer =
                     Describer { backbone, codebook, residual_max: residual, projection: ProjectionConfig::default() };
                 (Some(ReplayVision { describer, pinhole }), residual)

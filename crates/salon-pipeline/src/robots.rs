@@ -2,7 +2,7 @@
 //! holds, so that `salon sim` → `salon replay` runs with the engine settings the in-process
 //! pipeline uses.
 
-use crate::profile::{Calibration, Frames, Intrinsics, Profile, Shape, Topics, VisionSettings};
+use crate::profile::{Calibration, Frames, Profile, Shape, Topics, VisionSettings};
 use anyhow::{bail, Result};
 
 /// The world each simulated robot drives in.
@@ -20,7 +20,7 @@ pub fn world_of(vehicle: &str) -> Result<&'static str> {
 pub fn sim_profile(vehicle: &str) -> Result<Profile> {
     let world = world_of(vehicle)?;
     let (_, v, sensors) = crate::scenario::scenario_without_world(world, Some(vehicle))?;
-    let k = crate::scenario::vision_pinhole(&sensors.camera.intrinsics());
+    let k = sensors.camera.intrinsics();
     // The OOD normaliser 1.0 is replaced by the codebook's own when it is fitted on the recording.
     let salon = crate::sim_drive::learning_config(&v, 1.0, 0.3);
     let legged = v.kind == salon_sim::vehicle::VehicleKind::Legged;
@@ -33,10 +33,7 @@ pub fn sim_profile(vehicle: &str) -> Result<Profile> {
             ..Topics::default()
         },
         frames: Frames { base: crate::sim_recording::BASE_FRAME.into(), ..Frames::default() },
-        calibration: Calibration {
-            camera: Some(Intrinsics { width: k.width, height: k.height, fx: k.fx, fy: k.fy, cx: k.cx, cy: k.cy }),
-            ..Calibration::default()
-        },
+        calibration: Calibration { camera: Some(k), ..Calibration::default() },
         robot: Shape { footprint_m: v.footprint_m },
         vision: VisionSettings {
             kmeans: salon_core::codebook::KMeansConfig { k: 8, seed: 1000, ..Default::default() },

@@ -2,7 +2,7 @@
 //! uses, the figure-8 start, and the simulator's camera as the shared pinhole.
 
 use anyhow::{Context, Result};
-use salon_sim::frame::Frame;
+use salon_core::transform::Rigid;
 use salon_sim::sim::{RangeSensor, SensorConfig, WaypointFollower};
 use salon_sim::vehicle::{VehicleConfig, VehicleState};
 use salon_sim::world::{World, WorldConfig};
@@ -77,19 +77,6 @@ pub fn configs(world: &str, vehicle: Option<&str>) -> Result<(WorldConfig, Vehic
     Ok((world_cfg, vehicle, kind.to_string()))
 }
 
-/// The simulator's camera as salon-vision's pinhole: the rasteriser puts pixel corners at integers,
-/// salon-vision pixel centres, so the principal point moves by half a pixel.
-pub fn vision_pinhole(k: &salon_sim::camera::Intrinsics) -> salon_vision::camera::Pinhole {
-    salon_vision::camera::Pinhole {
-        fx: k.fx,
-        fy: k.fy,
-        cx: k.cx - 0.5,
-        cy: k.cy - 0.5,
-        width: k.width,
-        height: k.height,
-    }
-}
-
 /// A start on the densified figure-8 (2 m between waypoints), facing along it, and a pure-pursuit
 /// follower on it.
 pub fn figure_eight_follower(
@@ -109,9 +96,9 @@ pub fn start_state(world: &World) -> VehicleState {
 }
 
 /// `robot_from_range_sensor`: the lidar's mount, or the depth camera's (the camera's own frame).
-pub fn range_frame(sensors: &SensorConfig) -> Frame {
+pub fn range_frame(sensors: &SensorConfig) -> Rigid {
     match sensors.range_sensor {
-        RangeSensor::Lidar => Frame { t: sensors.lidar.position_m, ..Frame::IDENTITY },
+        RangeSensor::Lidar => Rigid::from_translation(sensors.lidar.position_m),
         RangeSensor::Depth => sensors.camera.robot_from_camera(),
     }
 }

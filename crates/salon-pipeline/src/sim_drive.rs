@@ -5,14 +5,15 @@
 use crate::describe::{ood_normaliser, Described, Describer};
 use anyhow::Result;
 use salon_core::bev::MapConfig;
+use salon_core::camera::Pinhole;
 use salon_core::codebook::KMeansConfig;
 use salon_core::roughness::{RoughnessConfig, Signal, Term};
+use salon_core::transform::Rigid;
 use salon_core::{Label, SalonConfig};
 use salon_sim::camera::render_with_classes;
-use salon_sim::frame::Frame;
 use salon_sim::sim::{SensorEvent, Simulator};
 use salon_sim::vehicle::{VehicleConfig, VehicleState};
-use salon_vision::camera::{Pinhole, ProjectionConfig};
+use salon_vision::camera::ProjectionConfig;
 use salon_vision::spec::BackboneSpec;
 
 /// A describer with a codebook of `k` centres from camera frames along the course of *another*
@@ -29,7 +30,7 @@ pub fn prior_describer(world_name: &str, prior_seed: u64, k: usize, backbone: &B
         let next = course[(i + 1) % course.len()];
         let yaw = (next[1] - w[1]).atan2(next[0] - w[0]);
         let g = sim.world.ground_height(w[0], w[1]);
-        let pose = Frame::from_ypr(yaw, 0.0, 0.0, [w[0], w[1], g + sim.vehicle.base_height_m])
+        let pose = Rigid::from_ypr(yaw, 0.0, 0.0, [w[0], w[1], g + sim.vehicle.base_height_m])
             .compose(&sim.sensors.camera.robot_from_camera());
         frames.push(salon_sim::camera::render(&sim.world, &sim.sensors.camera, &pose, i as u64));
     }
@@ -51,7 +52,7 @@ pub fn described_scan(describer: &Describer, sim: &Simulator, camera: &Pinhole) 
     let points: Vec<[f64; 3]> = points.iter().map(|p| [p[0] as f64, p[1] as f64, p[2] as f64]).collect();
     let camera_from_sensor = sim.sensors.camera.robot_from_camera().inverse().compose(&robot_from_sensor);
     let world_from_sensor = sim.world_from_robot().compose(&robot_from_sensor);
-    describer.describe(&features, &points, &camera_from_sensor.to_rows(), &|p| world_from_sensor.apply(p))
+    describer.describe(&features, &points, &camera_from_sensor, &world_from_sensor)
 }
 
 /// The descriptor of the first "tree" pixel in the camera now: the one click.
@@ -141,7 +142,7 @@ pub fn open_loop_drive(
     let first = (drive.speed_fraction)(0.0) * v_max;
     let (start, mut follower) = crate::scenario::figure_eight_follower(&world, 3.0 * first.max(1.0), first)?;
     let mut sim = Simulator::new(world, vehicle, sensors, start, drive.seed)?;
-    let camera = crate::scenario::vision_pinhole(&sim.sensors.camera.intrinsics());
+    let camera = sim.sensors.camera.intrinsics();
     if drive.click_tree {
         if let Some(label) = click_tree(describer, &sim)? {
             salon.add_label(&label)?;

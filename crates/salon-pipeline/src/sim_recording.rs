@@ -15,11 +15,11 @@
 
 use crate::picture::{write_rgb_png, Canvas};
 use anyhow::{Context, Result};
+use salon_core::transform::Rigid;
 use salon_io::mcap::WriteOptions;
 use salon_io::messages::{self as msg, StampedTransform};
 use salon_io::schemas::TypedWriter;
 use salon_io::Value;
-use salon_sim::frame::Frame;
 use salon_sim::sim::{expected_band_power, SensorEvent, Simulator, WaypointFollower};
 use salon_sim::world::World;
 use std::fmt::Write as _;
@@ -60,19 +60,19 @@ pub struct SimRecorder {
     writer: TypedWriter<BufWriter<std::fs::File>>,
 }
 
-fn transform(stamp_ns: i64, parent: &str, child: &str, f: &Frame) -> StampedTransform {
+fn transform(stamp_ns: i64, parent: &str, child: &str, f: &Rigid) -> StampedTransform {
     StampedTransform {
         stamp_ns,
         parent: parent.into(),
         child: child.into(),
-        translation: f.t,
+        translation: f.translation,
         rotation: f.quaternion(),
     }
 }
 
 impl SimRecorder {
     /// Creates the file and writes the static transforms of the sensor mounts.
-    pub fn create(path: &Path, robot_from_camera: &Frame, robot_from_range: &Frame) -> Result<SimRecorder> {
+    pub fn create(path: &Path, robot_from_camera: &Rigid, robot_from_range: &Rigid) -> Result<SimRecorder> {
         let file = std::fs::File::create(path).with_context(|| format!("cannot create {}", path.display()))?;
         // LZ4: camera frames dominate the file, and zstd in pure Rust would slow the simulator several-fold.
         let options = WriteOptions { compression: salon_io::Compression::Lz4, ..WriteOptions::default() };
@@ -309,7 +309,7 @@ fn write_meta(args: &SimRun, out: &Path, sim: &Simulator, speed: f64) -> Result<
     // The calibration `salon codebook fit --points` reads: range-sensor points into the camera.
     let camera_from_sensor = sim.sensors.camera.robot_from_camera().inverse().compose(&range_frame);
     let calib = salon_vision::labels::PointCalibration {
-        camera: crate::scenario::vision_pinhole(&k),
+        camera: k,
         camera_from_sensor: camera_from_sensor.to_rows(),
         floats_per_point: 3,
     };
@@ -338,10 +338,10 @@ pub fn world_picture(world: &World, path: &[(f64, f64, f64)], max_speed: f64) ->
     Ok(canvas)
 }
 
-fn matrix_toml(name: &str, f: &Frame) -> String {
-    let r = &f.r;
+fn matrix_toml(name: &str, f: &Rigid) -> String {
+    let (r, t) = (&f.rotation, f.translation);
     format!(
         "[{name}]\nrotation = [[{}, {}, {}], [{}, {}, {}], [{}, {}, {}]]\ntranslation_m = [{}, {}, {}]\n\n",
-        r[0][0], r[0][1], r[0][2], r[1][0], r[1][1], r[1][2], r[2][0], r[2][1], r[2][2], f.t[0], f.t[1], f.t[2]
+        r[0][0], r[0][1], r[0][2], r[1][0], r[1][1], r[1][2], r[2][0], r[2][1], r[2][2], t[0], t[1], t[2]
     )
 }

@@ -172,7 +172,7 @@ fn the_husky_imu_extrinsic_puts_gravity_up() {
         let m = m.unwrap();
         if m.channel.topic == "/imu/data" {
             let s = salon_io::messages::imu(&m.channel.decode(&m.data).unwrap()).unwrap();
-            let r = salon_io::tf::Rigid { translation: [0.0; 3], ..base_from_imu }.apply(s.accel_mps2);
+            let r = base_from_imu.rotate(s.accel_mps2);
             (0..3).for_each(|k| sum[k] += r[k]);
             n += 1.0;
         }

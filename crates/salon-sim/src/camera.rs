@@ -3,10 +3,11 @@
 //! textured from the world's albedo. Optical frame: x right, y down, z forward.
 
 use crate::error::{positive, Result};
-use crate::frame::{Frame, Vec3};
 use crate::world::World;
 use rayon::prelude::*;
+use salon_core::camera::Pinhole;
 use salon_core::image::RgbImage;
+use salon_core::transform::{Rigid, Vec3};
 use serde::{Deserialize, Serialize};
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -41,24 +42,6 @@ impl Default for CameraConfig {
     }
 }
 
-/// Intrinsics in pixels.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Intrinsics {
-    pub fx: f64,
-    pub fy: f64,
-    pub cx: f64,
-    pub cy: f64,
-    pub width: usize,
-    pub height: usize,
-}
-
-impl Intrinsics {
-    /// Pixel coordinates of a point in the optical frame, if in front of the camera.
-    pub fn project(&self, p: Vec3) -> Option<[f64; 2]> {
-        (p[2] > 1e-6).then(|| [self.fx * p[0] / p[2] + self.cx, self.fy * p[1] / p[2] + self.cy])
-    }
-}
-
 impl CameraConfig {
     pub fn validate(&self) -> Result<()> {
         if self.width == 0 || self.height == 0 || self.width > 4096 || self.height > 4096 {
@@ -71,27 +54,29 @@ impl CameraConfig {
         positive("camera.max_range_m", self.max_range_m)
     }
 
-    pub fn intrinsics(&self) -> Intrinsics {
+    /// The camera as the shared pinhole model (pixel centres at integers). The principal
+    /// point is the image's centre: (w − 1) / 2, (h − 1) / 2.
+    pub fn intrinsics(&self) -> Pinhole {
         let fx = (self.width as f64 / 2.0) / (self.hfov_deg.to_radians() / 2.0).tan();
-        Intrinsics {
+        Pinhole {
             fx,
             fy: fx,
-            cx: self.width as f64 / 2.0,
-            cy: self.height as f64 / 2.0,
+            cx: self.width as f64 / 2.0 - 0.5,
+            cy: self.height as f64 / 2.0 - 0.5,
             width: self.width,
             height: self.height,
         }
     }
 
     /// `robot_from_camera`: optical axes expressed in the robot frame.
-    pub fn robot_from_camera(&self) -> Frame {
+    pub fn robot_from_camera(&self) -> Rigid {
         let p = self.pitch_down_deg.to_radians();
         let (s, c) = p.sin_cos();
         // Columns: camera x (right), y (down), z (forward) in robot coordinates.
         let x = [0.0, -1.0, 0.0];
         let y = [-s, 0.0, -c];
         let z = [c, 0.0, -s];
-        Frame { r: [[x[0], y[0], z[0]], [x[1], y[1], z[1]], [x[2], y[2], z[2]]], t: self.position_m }
+        Rigid { rotation: [[x[0], y[0], z[0]], [x[1], y[1], z[1]], [x[2], y[2], z[2]]], translation: self.position_m }
     }
 }
 
@@ -275,7 +260,7 @@ fn ceil_non_negative(x: f64) -> usize {
 }
 
 /// Renders the view of a camera at `world_from_camera`.
-pub fn render(world: &World, config: &CameraConfig, world_from_camera: &Frame, noise_seed: u64) -> RgbImage {
+pub fn render(world: &World, config: &CameraConfig, world_from_camera: &Rigid, noise_seed: u64) -> RgbImage {
     render_inner(world, config, world_from_camera, noise_seed, None)
 }
 
@@ -286,7 +271,7 @@ pub const SKY_CLASS: u8 = 255;
 pub fn render_with_classes(
     world: &World,
     config: &CameraConfig,
-    world_from_camera: &Frame,
+    world_from_camera: &Rigid,
     noise_seed: u64,
 ) -> (RgbImage, Vec<u8>) {
     let mut classes = vec![SKY_CLASS; config.width * config.height];
@@ -297,7 +282,7 @@ pub fn render_with_classes(
 fn render_inner(
     world: &World,
     config: &CameraConfig,
-    world_from_camera: &Frame,
+    world_from_camera: &Rigid,
     noise_seed: u64,
     classes: Option<&mut [u8]>,
 ) -> RgbImage {
@@ -426,10 +411,13 @@ fn fill_cracks(rgb: &mut [u8], known: &mut [bool], w: usize, h: usize) {
 
 /// The surface as quads in view: one flat-topped column per cell, cells
 /// coarser with distance, side walls only towards the camera.
-fn visible_quads(world: &World, config: &CameraConfig, world_from_camera: &Frame) -> Vec<Quad> {
+fn visible_quads(world: &World, config: &CameraConfig, world_from_camera: &Rigid) -> Vec<Quad> {
     let k = config.intrinsics();
+    // The rasteriser's pixel (i, j) covers [i, i + 1) × [j, j + 1): its corners sit at
+    // integers, so its principal point lies half a pixel further than the pinhole's.
+    let (cx, cy) = (k.cx + 0.5, k.cy + 0.5);
     let camera_from_world = world_from_camera.inverse();
-    let origin = world_from_camera.t;
+    let origin = world_from_camera.translation;
     let forward = world_from_camera.rotate([0.0, 0.0, 1.0]);
     let heading = forward[1].atan2(forward[0]);
     let heading_xy = [heading.cos(), heading.sin()];
@@ -438,7 +426,7 @@ fn visible_quads(world: &World, config: &CameraConfig, world_from_camera: &Frame
     let cos_half_fov = if half_fov >= std::f64::consts::PI { -2.0 } else { half_fov.cos() };
     // camera = M·world + b, with M's columns for world x, y and z: per row of cells M_y·y + b is
     // worked out once for each of its two edges, a corner adds M_x·x, and a column's height z·M_z.
-    let m = camera_from_world.r;
+    let m = camera_from_world.rotation;
     let column = |c: usize| [m[0][c], m[1][c], m[2][c]];
     let (m_x, m_y, m_z) = (column(0), column(1), column(2));
     let project = |ground: Vec3, height: f64, world: [f64; 2]| -> Option<Vertex> {
@@ -447,7 +435,7 @@ fn visible_quads(world: &World, config: &CameraConfig, world_from_camera: &Frame
             return None;
         }
         let inv = 1.0 / c[2];
-        let px = [(k.fx * c[0] * inv + k.cx) as f32, (k.fy * c[1] * inv + k.cy) as f32];
+        let px = [(k.fx * c[0] * inv + cx) as f32, (k.fy * c[1] * inv + cy) as f32];
         Some(Vertex { px, z: c[2] as f32, world: [world[0] as f32, world[1] as f32] })
     };
     // Rings of coarser cells farther out: (cell size, from, to).
@@ -471,8 +459,8 @@ fn visible_quads(world: &World, config: &CameraConfig, world_from_camera: &Frame
             let (ya, yb) = (j as f64 * cell, (j + 1) as f64 * cell);
             // The transform of a grid vertex at height 0; along the row's edges, M_y·y + b is shared.
             let (row_a, row_b): (Vec3, Vec3) = (
-                std::array::from_fn(|r| m_y[r] * ya + camera_from_world.t[r]),
-                std::array::from_fn(|r| m_y[r] * yb + camera_from_world.t[r]),
+                std::array::from_fn(|r| m_y[r] * ya + camera_from_world.translation[r]),
+                std::array::from_fn(|r| m_y[r] * yb + camera_from_world.translation[r]),
             );
             let ground = |x: f64, row: &Vec3| -> Vec3 { std::array::from_fn(|r| m_x[r] * x + row[r]) };
             for i in i0..i1 {

@@ -4,7 +4,6 @@
 pub mod camera;
 pub mod course;
 pub mod error;
-pub mod frame;
 pub mod lidar;
 pub mod noise;
 pub mod profile;

@@ -4,9 +4,9 @@
 
 use crate::camera::CameraConfig;
 use crate::error::{config_error, positive, Result};
-use crate::frame::{Frame, Vec3};
 use crate::world::{boundary_distance, World};
 use rayon::prelude::*;
+use salon_core::transform::{Rigid, Vec3};
 use serde::{Deserialize, Serialize};
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -506,7 +506,7 @@ pub fn beam_directions(config: &LidarConfig) -> Vec<Vec3> {
 }
 
 /// One lidar scan: points in the lidar frame (x forward, z up).
-pub fn scan(world: &World, config: &LidarConfig, world_from_lidar: &Frame, noise_seed: u64) -> Vec<[f32; 3]> {
+pub fn scan(world: &World, config: &LidarConfig, world_from_lidar: &Rigid, noise_seed: u64) -> Vec<[f32; 3]> {
     scan_directions(world, config, &beam_directions(config), world_from_lidar, noise_seed)
 }
 
@@ -515,10 +515,10 @@ pub fn scan_directions(
     world: &World,
     config: &LidarConfig,
     directions: &[Vec3],
-    world_from_lidar: &Frame,
+    world_from_lidar: &Rigid,
     noise_seed: u64,
 ) -> Vec<[f32; 3]> {
-    let horizon = Horizon::new(world, world_from_lidar.t, config.max_range_m);
+    let horizon = Horizon::new(world, world_from_lidar.translation, config.max_range_m);
     directions
         .par_iter()
         .enumerate()
@@ -551,17 +551,18 @@ pub fn depth_points(
     world: &World,
     camera: &CameraConfig,
     depth: &DepthConfig,
-    world_from_camera: &Frame,
+    world_from_camera: &Rigid,
     noise_seed: u64,
 ) -> Vec<[f32; 3]> {
     let k = camera.intrinsics();
-    let horizon = Horizon::new(world, world_from_camera.t, depth.max_range_m);
+    let horizon = Horizon::new(world, world_from_camera.translation, depth.max_range_m);
     let (sx, sy) = (k.width as f64 / depth.width as f64, k.height as f64 / depth.height as f64);
     (0..depth.width * depth.height)
         .into_par_iter()
         .filter_map(|i| {
+            // Depth pixel centres on the camera's image, corners at integers (as the rasteriser's).
             let (u, v) = (((i % depth.width) as f64 + 0.5) * sx, ((i / depth.width) as f64 + 0.5) * sy);
-            let ray = [(u - k.cx) / k.fx, (v - k.cy) / k.fy, 1.0];
+            let ray = [(u - (k.cx + 0.5)) / k.fx, (v - (k.cy + 0.5)) / k.fy, 1.0];
             let n = (ray[0] * ray[0] + ray[1] * ray[1] + 1.0).sqrt();
             let local = [ray[0] / n, ray[1] / n, ray[2] / n];
             let range = horizon.cast(world, world_from_camera.rotate(local))?;

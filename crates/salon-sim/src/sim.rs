@@ -4,7 +4,6 @@
 
 use crate::camera::{render, CameraConfig};
 use crate::error::{config_error, positive, Result};
-use crate::frame::Frame;
 use crate::lidar::{beam_directions, depth_points, scan_directions, DepthConfig, LidarConfig};
 use crate::profile::IsoClass;
 use crate::suspension::QuarterCar;
@@ -12,6 +11,7 @@ use crate::vehicle::{Command, VehicleConfig, VehicleState};
 use crate::world::World;
 use salon_core::image::RgbImage;
 use salon_core::rng::SeededRng;
+use salon_core::transform::Rigid;
 use salon_core::{ImuSample, Odometry};
 use serde::{Deserialize, Serialize};
 
@@ -204,9 +204,9 @@ impl Simulator {
     }
 
     /// `world_from_robot`, with the suspension's mean heave.
-    pub fn world_from_robot(&self) -> Frame {
+    pub fn world_from_robot(&self) -> Rigid {
         let heave = self.corners.iter().map(|c| c.sprung).sum::<f64>() / self.corners.len() as f64;
-        Frame::from_ypr(self.state.yaw, self.pitch, self.roll, [self.state.x, self.state.y, self.height + heave])
+        Rigid::from_ypr(self.state.yaw, self.pitch, self.roll, [self.state.x, self.state.y, self.height + heave])
     }
 
     fn iso_step_at(&self, x: f64, y: f64) -> usize {
@@ -310,15 +310,19 @@ impl Simulator {
         self.odometry_error[1] += drift * self.rng.normal();
         self.odometry_error[2] += self.sensors.odometry_heading_drift_rps * dt;
         let true_pose = self.world_from_robot();
-        let pose = Frame::from_ypr(
+        let pose = Rigid::from_ypr(
             self.state.yaw + self.odometry_error[2],
             self.pitch,
             self.roll,
-            [true_pose.t[0] + self.odometry_error[0], true_pose.t[1] + self.odometry_error[1], true_pose.t[2]],
+            [
+                true_pose.translation[0] + self.odometry_error[0],
+                true_pose.translation[1] + self.odometry_error[1],
+                true_pose.translation[2],
+            ],
         );
         Odometry {
             stamp_ns,
-            position_m: pose.t,
+            position_m: pose.translation,
             orientation: pose.quaternion(),
             linear_velocity_mps: [self.state.vx, self.state.vy, 0.0],
             angular_velocity_rps: [0.0, 0.0, self.state.yaw_rate],
@@ -326,7 +330,7 @@ impl Simulator {
     }
 
     /// `world_from_camera` now.
-    pub fn world_from_camera(&self) -> Frame {
+    pub fn world_from_camera(&self) -> Rigid {
         self.world_from_robot().compose(&self.sensors.camera.robot_from_camera())
     }
 
@@ -336,10 +340,10 @@ impl Simulator {
 
     /// Points of the range sensor now, in its own frame (lidar: x forward, z up;
     /// depth: the camera's optical frame), and the sensor's `robot_from_sensor`.
-    pub fn range_scan(&self) -> (Vec<[f32; 3]>, Frame) {
+    pub fn range_scan(&self) -> (Vec<[f32; 3]>, Rigid) {
         match self.sensors.range_sensor {
             RangeSensor::Lidar => {
-                let robot_from_lidar = Frame { t: self.sensors.lidar.position_m, ..Frame::IDENTITY };
+                let robot_from_lidar = Rigid::from_translation(self.sensors.lidar.position_m);
                 (
                     scan_directions(
                         &self.world,

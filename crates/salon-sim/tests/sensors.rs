@@ -1,8 +1,8 @@
 //! The simulator's sensors against what physics and geometry say they must read.
 
 use salon_core::roughness::spectral::{Detrend, Integration, Welch};
+use salon_core::transform::Rigid;
 use salon_sim::camera::CameraConfig;
-use salon_sim::frame::Frame;
 use salon_sim::lidar::{scan, LidarConfig};
 use salon_sim::sim::{expected_band_power, SensorConfig, SensorEvent, Simulator};
 use salon_sim::vehicle::{Command, VehicleConfig, VehicleState};
@@ -37,7 +37,7 @@ fn a_known_object_appears_where_the_pinhole_model_projects_it() {
         height_m: 1.5,
     });
     let cam = CameraConfig { noise: 0.0, ..CameraConfig::default() };
-    let robot = Frame::from_ypr(0.0, 0.0, 0.0, [50.0, 50.0, 0.6]);
+    let robot = Rigid::from_ypr(0.0, 0.0, 0.0, [50.0, 50.0, 0.6]);
     let world_from_camera = robot.compose(&cam.robot_from_camera());
     let image = salon_sim::camera::render(&world, &cam, &world_from_camera, 0);
     let k = cam.intrinsics();
@@ -46,8 +46,9 @@ fn a_known_object_appears_where_the_pinhole_model_projects_it() {
     let (u, v) = (k.fx * p[0] / p[2] + k.cx, k.fy * p[1] / p[2] + k.cy);
     assert_eq!(k.project(p), Some([u, v]));
     assert!(u > 0.0 && u < 320.0 && v > 0.0 && v < 240.0, "projection ({u}, {v}) outside the image");
+    // Pixel centres at integers: the pixel a point lands on is the nearest one.
     let px = |u: f64, v: f64| {
-        let i = (v as usize * image.width + u as usize) * 3;
+        let i = (v.round() as usize * image.width + u.round() as usize) * 3;
         [image.rgb[i], image.rgb[i + 1], image.rgb[i + 2]]
     };
     let c = px(u, v);
@@ -74,7 +75,7 @@ fn lidar_ranges_on_flat_ground_follow_the_beam_geometry() {
     };
     let ground = world.ground_height(50.0, 50.0);
     let height = 1.8;
-    let pose = Frame::from_ypr(0.3, 0.0, 0.0, [50.0, 50.0, ground + height]);
+    let pose = Rigid::from_ypr(0.3, 0.0, 0.0, [50.0, 50.0, ground + height]);
     let points = scan(&world, &cfg, &pose, 0);
     assert_eq!(points.len(), 32);
     for p in points {

@@ -2,62 +2,11 @@
 //! feature image, with an optional depth test so that an occluded point does
 //! not take the feature of what hides it (the reference has none).
 
-use crate::backbone::FeatureImage;
 use crate::error::{invalid, Result};
+use crate::features::FeatureImage;
+pub use salon_core::camera::Pinhole;
+use salon_core::transform::Rigid;
 use serde::{Deserialize, Serialize};
-
-/// Intrinsics in pixels, for an image of `width × height`. Pixel centres sit
-/// at integer coordinates (OpenCV's convention).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub struct Pinhole {
-    pub fx: f64,
-    pub fy: f64,
-    pub cx: f64,
-    pub cy: f64,
-    pub width: usize,
-    pub height: usize,
-}
-
-impl Pinhole {
-    pub fn validate(&self) -> Result<()> {
-        if !(self.fx > 0.0 && self.fy > 0.0 && self.cx.is_finite() && self.cy.is_finite()) {
-            return Err(invalid("camera intrinsics", format!("need fx, fy > 0 and finite centres, got {self:?}")));
-        }
-        if self.width == 0 || self.height == 0 {
-            return Err(invalid("camera intrinsics", "zero-size image"));
-        }
-        Ok(())
-    }
-
-    /// The same camera for an image resampled from `w × h` to `nw × nh` (area-aligned).
-    pub fn rescaled(&self, w: usize, h: usize, nw: usize, nh: usize) -> Pinhole {
-        let (sx, sy) = (nw as f64 / w as f64, nh as f64 / h as f64);
-        Pinhole {
-            fx: self.fx * sx,
-            fy: self.fy * sy,
-            cx: (self.cx + 0.5) * sx - 0.5,
-            cy: (self.cy + 0.5) * sy - 0.5,
-            width: nw,
-            height: nh,
-        }
-    }
-
-    /// Pixel coordinates of a point in the camera's optical frame (z forward), if in front.
-    pub fn project(&self, p: [f64; 3]) -> Option<[f64; 2]> {
-        (p[2] > 1e-9).then(|| [self.fx * p[0] / p[2] + self.cx, self.fy * p[1] / p[2] + self.cy])
-    }
-
-    pub fn contains(&self, uv: [f64; 2]) -> bool {
-        uv[0] >= -0.5 && uv[1] >= -0.5 && uv[0] < self.width as f64 - 0.5 && uv[1] < self.height as f64 - 0.5
-    }
-}
-
-/// A row-major 4 × 4 rigid transform `camera_from_sensor`.
-pub type Transform = [[f64; 4]; 4];
-
-pub fn apply(t: &Transform, p: [f64; 3]) -> [f64; 3] {
-    std::array::from_fn(|r| t[r][0] * p[0] + t[r][1] * p[1] + t[r][2] * p[2] + t[r][3])
-}
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -93,7 +42,7 @@ pub struct ProjectedPoints {
 /// image's intrinsics `k` (already in feature pixels).
 pub fn project_points(
     points_in_sensor: &[[f64; 3]],
-    camera_from_sensor: &Transform,
+    camera_from_sensor: &Rigid,
     k: &Pinhole,
     features: &FeatureImage,
     config: &ProjectionConfig,
@@ -113,7 +62,7 @@ pub fn project_points(
         if !p.iter().all(|v| v.is_finite()) {
             continue;
         }
-        let c = apply(camera_from_sensor, *p);
+        let c = camera_from_sensor.apply(*p);
         if c[2] < config.min_depth_m {
             continue;
         }
@@ -158,8 +107,7 @@ mod tests {
         FeatureImage { channels: 1, height: h, width: w, stride: [1.0, 1.0], data }
     }
 
-    const IDENTITY: Transform =
-        [[1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0], [0.0, 0.0, 0.0, 1.0]];
+    const IDENTITY: Rigid = Rigid::IDENTITY;
 
     #[test]
     fn projection_and_bilinear_sampling() {
@@ -185,16 +133,5 @@ mod tests {
         assert_eq!(without.indices, vec![0, 1, 2]);
         let wrong = Pinhole { width: 5, ..k };
         assert!(project_points(&pts, &IDENTITY, &wrong, &f, &ProjectionConfig::default()).is_err());
-    }
-
-    #[test]
-    fn rescaling_keeps_rays_on_the_same_scene_point() {
-        let k = Pinhole { fx: 721.5, fy: 721.5, cx: 609.6, cy: 172.9, width: 1242, height: 375 };
-        let s = k.rescaled(1242, 375, 311, 94);
-        let p = [3.0, -1.0, 20.0];
-        let (a, b) = (k.project(p).unwrap(), s.project(p).unwrap());
-        // Area-aligned: (u + 0.5) scales with the image.
-        assert!(((a[0] + 0.5) * 311.0 / 1242.0 - 0.5 - b[0]).abs() < 1e-9);
-        assert!(((a[1] + 0.5) * 94.0 / 375.0 - 0.5 - b[1]).abs() < 1e-9);
     }
 }

@@ -12,5 +12,6 @@ pub mod camera;
 #[cfg(feature = "dinov2")]
 pub mod dinov2;
 pub mod error;
+pub mod features;
 pub mod labels;
 pub mod spec;

@@ -1,11 +1,18 @@
 //! The built-in backbone and the projection on real data (`../shared/data/real`) and on the simulator.
 
 use salon_core::bev::{BevMap, FusionConfig, MapConfig};
+use salon_core::camera::Pinhole;
 use salon_core::codebook::KMeansConfig;
 use salon_core::image::RgbImage;
+use salon_core::transform::Rigid;
 use salon_io::image::read_png;
 use salon_vision::backbone::{Backbone, BuiltinBackbone, BuiltinConfig, FeatureImage};
-use salon_vision::camera::{apply, project_points, Pinhole, ProjectionConfig, Transform};
+use salon_vision::camera::{project_points, ProjectionConfig};
+
+/// A row-major 4 × 4 matrix (here the projective `lidar2img`) applied to a point: its first three rows.
+fn apply_rows(m: &[[f64; 4]; 4], p: [f64; 3]) -> [f64; 3] {
+    std::array::from_fn(|r| m[r][0] * p[0] + m[r][1] * p[1] + m[r][2] * p[2] + m[r][3])
+}
 use salon_vision::labels::{check_codebook, click_descriptor, fit_codebook};
 use std::path::{Path, PathBuf};
 
@@ -94,8 +101,8 @@ fn builtin_features_separate_the_freiburg_forest_classes() {
 
 #[test]
 fn builtin_features_separate_the_simulator_terrain_classes() {
+    use salon_core::transform::Rigid;
     use salon_sim::camera::{render_with_classes, CameraConfig, SKY_CLASS};
-    use salon_sim::frame::Frame;
     use salon_sim::world::{World, WorldConfig};
     let mut cfg = WorldConfig::offroad();
     cfg.size_m = 120.0;
@@ -107,7 +114,7 @@ fn builtin_features_separate_the_simulator_terrain_classes() {
     let (mut total, mut weight) = (0.0, 0.0);
     for (i, yaw) in [0.0f64, 1.5, 3.0, 4.5].iter().enumerate() {
         let c = world.course[i * 3 % world.course.len()];
-        let pose = Frame::from_ypr(*yaw, 0.0, 0.0, [c[0], c[1], world.ground_height(c[0], c[1]) + 0.6])
+        let pose = Rigid::from_ypr(*yaw, 0.0, 0.0, [c[0], c[1], world.ground_height(c[0], c[1]) + 0.6])
             .compose(&cam.robot_from_camera());
         let (image, class) = render_with_classes(&world, &cam, &pose, i as u64);
         let rgb = RgbImage::new(image.width, image.height, image.rgb).unwrap();
@@ -145,16 +152,17 @@ fn kitti_points_project_where_the_calibration_says_and_lift_into_a_bev_grid() {
     let (fx, fy, cx, cy) = (p2[0][0], p2[1][1], p2[0][2], p2[1][2]);
     let tz = p2[2][3];
     let t = [(p2[0][3] - cx * tz) / fx, (p2[1][3] - cy * tz) / fy, tz];
-    let mut camera_from_lidar: Transform = lidar2cam;
+    let mut rows = lidar2cam;
     for r in 0..3 {
-        camera_from_lidar[r][3] += t[r];
+        rows[r][3] += t[r];
     }
+    let camera_from_lidar = Rigid::from_rows(&rows, "CAM2_lidar2cam").unwrap();
     let k = Pinhole { fx, fy, cx, cy, width: image.width, height: image.height };
     let mut inside = 0;
     for p in &points {
-        let c = apply(&camera_from_lidar, *p);
+        let c = camera_from_lidar.apply(*p);
         let Some(uv) = k.project(c) else { continue };
-        let h = apply(&lidar2img, *p);
+        let h = apply_rows(&lidar2img, *p);
         if h[2] <= 0.0 {
             continue;
         }

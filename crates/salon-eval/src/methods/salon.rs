@@ -3,12 +3,12 @@
 
 use super::MapMethod;
 use anyhow::{Context, Result};
+use salon_core::camera::Pinhole;
 use salon_core::{ImuSample, Maps, Odometry, Salon};
 use salon_nav::nav_map::{CellValue, NavMap};
 use salon_pipeline::describe::Describer;
 use salon_pipeline::sim_drive::{click_tree, described_scan, feed_proprioception};
 use salon_sim::sim::Simulator;
-use salon_vision::camera::Pinhole;
 
 /// A learned method: the engine, the describer, and the camera in the describer's convention.
 pub struct Learned<'d> {
@@ -30,7 +30,7 @@ impl<'d> Learned<'d> {
         vision_every_scans: usize,
         lethal_cost: f64,
     ) -> Learned<'d> {
-        let camera = salon_pipeline::scenario::vision_pinhole(&sim.sensors.camera.intrinsics());
+        let camera = sim.sensors.camera.intrinsics();
         Learned { engine, describer, camera, scans: 0, vision_every_scans, lethal_cost }
     }
 }

@@ -49,7 +49,8 @@ impl MapMethod for Semantic {
             if c[2] <= 0.1 {
                 continue;
             }
-            let (u, v) = (k.fx * c[0] / c[2] + k.cx, k.fy * c[1] / c[2] + k.cy);
+            // Pixel corners at integers here: u ∈ [0, width) is inside.
+            let (u, v) = (k.fx * c[0] / c[2] + (k.cx + 0.5), k.fy * c[1] / c[2] + (k.cy + 0.5));
             if !(u >= 0.0 && v >= 0.0 && u < k.width as f64 && v < k.height as f64) {
                 continue;
             }
