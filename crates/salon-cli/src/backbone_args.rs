@@ -1,7 +1,7 @@
 //! `--backbone NAME [--weights FILE]`, the same on every command that sees.
 
 use anyhow::Result;
-use salon_vision::backbone::BuiltinConfig;
+use salon_vision::builtin::BuiltinConfig;
 use salon_vision::spec::BackboneSpec;
 use std::path::PathBuf;
 

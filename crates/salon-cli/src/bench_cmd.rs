@@ -41,9 +41,9 @@ enum BenchWhat {
     Nav {
         #[arg(long, default_value = "offroad")]
         world: String,
-        /// Vehicle preset or TOML (default: the world's own).
-        #[arg(long)]
-        vehicle: Option<String>,
+        /// The robot: atv, wheelchair, quadruped, or a profile file (default: the world's own).
+        #[arg(long, alias = "vehicle")]
+        robot: Option<String>,
         /// `1..5` or `1,2,7`.
         #[arg(long, default_value = "1..5")]
         seeds: String,
@@ -57,7 +57,7 @@ enum BenchWhat {
         offline_worlds: usize,
         #[arg(long, default_value_t = 150.0)]
         offline_seconds: f64,
-        /// The tolerated roughness of the speedmaps (default: the closed-loop settings', 0.3).
+        /// The tolerated roughness of the speedmaps (default: the robot's `salon.maps.r_max`).
         #[arg(long)]
         r_max: Option<f64>,
         /// Closed-loop settings as TOML (`salon config --nav` prints the defaults).
@@ -152,7 +152,7 @@ pub fn run(args: BenchArgs) -> Result<()> {
         }
         BenchWhat::Nav {
             world,
-            vehicle,
+            robot,
             seeds,
             laps,
             methods,
@@ -166,7 +166,7 @@ pub fn run(args: BenchArgs) -> Result<()> {
             let backbone = backbone.spec()?;
             let text = tables::run(tables::NavBenchArgs {
                 world: &world,
-                vehicle: vehicle.as_deref(),
+                robot: robot.as_deref(),
                 seeds: tables::parse_seeds(&seeds)?,
                 laps,
                 methods: Method::parse_list(&methods)?,

@@ -15,6 +15,7 @@ use salon_core::{Maps, Salon};
 use salon_eval::closed_loop::{self, LoopConfig, Observer};
 use salon_eval::methods::Method;
 use salon_pipeline::picture::{map_picture, write_rgb_png, COST_COLD, COST_HOT, SPEED_FAST, SPEED_SLOW};
+use salon_pipeline::robots::{for_world, sim_of};
 use salon_pipeline::sim_drive::prior_describer;
 use std::fmt::Write as _;
 use std::path::PathBuf;
@@ -25,14 +26,15 @@ pub struct DemoArgs {
     /// World preset (offroad, urban, park) or TOML file.
     #[arg(long, default_value = "offroad")]
     world: String,
-    /// Vehicle preset or TOML (default: the world's own: atv, wheelchair, quadruped).
-    #[arg(long)]
-    vehicle: Option<String>,
+    /// The robot: atv, wheelchair, quadruped, or a profile file (`profiles/*.toml`; default: the
+    /// world's own).
+    #[arg(long, alias = "vehicle")]
+    robot: Option<String>,
     #[arg(long, default_value_t = 0)]
     seed: u64,
     #[arg(long, default_value_t = 3)]
     laps: usize,
-    /// The tolerated roughness of the speedmap (default: the closed-loop settings', 0.3).
+    /// The tolerated roughness of the speedmap (default: the robot's `salon.maps.r_max`).
     #[arg(long)]
     r_max: Option<f64>,
     /// Closed-loop settings (MPPI, judge, map rates, …) as TOML; `salon config --nav` prints the defaults.
@@ -55,20 +57,15 @@ pub struct DemoArgs {
 pub fn run(args: DemoArgs) -> Result<()> {
     let wall = Instant::now();
     std::fs::create_dir_all(&args.out).with_context(|| format!("cannot create {}", args.out.display()))?;
-    let mut config = LoopConfig::load(args.nav_config.as_deref())?.for_run(
-        &args.world,
-        args.vehicle.as_deref(),
-        args.seed,
-        args.laps,
-    );
+    let mut config = LoopConfig::load(args.nav_config.as_deref())?.for_run(&args.world, args.seed, args.laps);
     config.max_total_s = args.max_seconds.unwrap_or(f64::INFINITY);
+    let mut robot = for_world(&args.world, args.robot.as_deref())?;
     if let Some(r) = args.r_max {
-        config.r_max = r;
+        robot.salon.maps.r_max = r;
     }
     eprintln!("salon demo: fitting the prior codebook on another world (seed {}) …", config.prior_seed);
-    let vision = prior_describer(&args.world, config.prior_seed, config.k, &args.backbone.spec()?)?;
-    let vehicle = salon_pipeline::scenario::vehicle_config(&args.world, args.vehicle.as_deref())?;
-    let v_max = vehicle.max_speed_mps;
+    let vision = prior_describer(&args.world, config.prior_seed, &robot, &args.backbone.spec()?)?;
+    let v_max = sim_of(&robot)?.vehicle.max_speed_mps;
     let laps = args.laps;
     let mut progress = |t: f64, done: usize, stats: &[salon_nav::metrics::LapStats]| {
         let interventions: usize = stats.iter().map(|l| l.interventions).sum();
@@ -107,7 +104,7 @@ pub fn run(args: DemoArgs) -> Result<()> {
         at_end: Some(&mut risk_pictures),
     };
     eprintln!("salon demo: {} laps of the figure-8 in `{}`, learning from scratch", args.laps, args.world);
-    let result = closed_loop::run(&config, Method::Salon, Some(&vision), None, &mut observer)?;
+    let result = closed_loop::run(&config, &robot, Method::Salon, Some(&vision), None, &mut observer)?;
     eprintln!();
     for s in &result.snapshots {
         let tag = format!("{:03.0}s", s.time_s);
@@ -118,7 +115,7 @@ pub fn run(args: DemoArgs) -> Result<()> {
         map_picture(&s.maps, &s.maps.speed_mps, v_max, SPEED_SLOW, SPEED_FAST)
             .save(&args.out.join(format!("speedmap_{tag}.png")))?;
     }
-    let (world, _, _) = salon_pipeline::scenario::scenario(&args.world, args.vehicle.as_deref(), args.seed)?;
+    let (world, _, _) = salon_pipeline::scenario::scenario(&args.world, &robot, args.seed)?;
     salon_eval::tables::path_picture(&world, &result, v_max)?.save(&args.out.join("path.png"))?;
     let table = salon_eval::tables::table(std::slice::from_ref(&result), &[Method::Salon], args.laps, None);
     std::fs::write(args.out.join("laps.md"), &table).context("cannot write laps.md")?;

@@ -16,6 +16,9 @@ use std::path::PathBuf;
 pub struct DriveArgs {
     #[arg(long, default_value = "offroad")]
     world: String,
+    /// The robot: atv, wheelchair, quadruped, or a profile file (default: the world's own).
+    #[arg(long)]
+    robot: Option<String>,
     #[arg(long, default_value_t = 0)]
     seed: u64,
     /// Simulated seconds.
@@ -24,9 +27,9 @@ pub struct DriveArgs {
     /// Follower speed (m/s); default 40 % of the vehicle's top speed.
     #[arg(long)]
     speed: Option<f64>,
-    /// Codebook size.
-    #[arg(long, default_value_t = 8)]
-    k: usize,
+    /// Codebook size (default: the robot's `vision.kmeans.k`).
+    #[arg(long)]
+    k: Option<usize>,
     /// Write costmap and speedmap pictures every this many seconds.
     #[arg(long, default_value_t = 10.0)]
     maps_every: f64,
@@ -41,6 +44,7 @@ pub fn run(args: DriveArgs) -> Result<()> {
     let backbone = args.backbone.spec()?;
     let report = drive(&Drive {
         world: &args.world,
+        robot: args.robot.as_deref(),
         seed: args.seed,
         duration: args.duration,
         speed: args.speed,

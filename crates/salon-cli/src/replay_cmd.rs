@@ -21,10 +21,23 @@ pub struct ReplayArgs {
     /// No progress bar.
     #[arg(long)]
     quiet: bool,
+    /// Another backbone than the profile's `vision.backbone` (builtin, dinov2).
+    #[arg(long)]
+    backbone: Option<String>,
+    /// DINOv2 weights, instead of the profile's `vision.weights`.
+    #[arg(long)]
+    weights: Option<PathBuf>,
 }
 
 pub fn run(args: ReplayArgs) -> Result<()> {
-    let profile = Profile::load(&args.profile)?;
+    let mut profile = Profile::load(&args.profile)?;
+    if let Some(name) = args.backbone {
+        profile.vision.backbone = name;
+    }
+    if let Some(w) = args.weights {
+        profile.vision.weights = w.display().to_string();
+    }
+    profile.vision.backbone_spec()?;
     let mut bar = Progress::new(!args.quiet);
     let report = replay(&args.bag, &profile, &args.out, &mut |now, span| bar.show(now, span))?;
     bar.finish();

@@ -7,7 +7,8 @@
 
 use anyhow::Result;
 use clap::Args;
-use salon_pipeline::scenario::configs;
+use salon_pipeline::robots::for_world;
+use salon_pipeline::scenario::world_config;
 use salon_pipeline::sim_recording::{simulate, SimRun};
 use std::path::PathBuf;
 
@@ -17,10 +18,11 @@ pub struct SimArgs {
     /// or a TOML file of a world configuration (see --print-config).
     #[arg(long, default_value = "offroad")]
     world: String,
-    /// Vehicle preset (atv, wheelchair, quadruped; default: the world's robot), or a TOML file.
-    #[arg(long)]
-    vehicle: Option<String>,
-    /// Print the world and vehicle configurations as TOML (to edit and pass back) and exit.
+    /// The robot: atv, wheelchair, quadruped (default: the world's own), or a profile file whose
+    /// `[sim]` section holds the vehicle and sensor mounts (see --print-config).
+    #[arg(long, alias = "vehicle")]
+    robot: Option<String>,
+    /// Print the world configuration and the robot's profile as TOML (to edit and pass back) and exit.
     #[arg(long)]
     print_config: bool,
     #[arg(long, default_value_t = 0)]
@@ -40,15 +42,16 @@ pub struct SimArgs {
 
 pub fn run(args: SimArgs) -> Result<()> {
     if args.print_config {
-        let (world, vehicle, _) = configs(&args.world, args.vehicle.as_deref())?;
+        let world = world_config(&args.world)?;
+        let robot = for_world(&args.world, args.robot.as_deref())?;
         println!("# world (save as world.toml, pass with --world world.toml)\n{}", toml::to_string(&world)?);
-        println!("# vehicle (save as vehicle.toml, pass with --vehicle vehicle.toml)\n{}", toml::to_string(&vehicle)?);
+        println!("# robot (save as robot.toml, pass with --robot robot.toml)\n{}", toml::to_string(&robot)?);
         return Ok(());
     }
     let Some(out) = args.out else { anyhow::bail!("`salon sim` needs --out DIR (or --print-config)") };
     let run = SimRun {
         world: args.world,
-        vehicle: args.vehicle,
+        robot: args.robot,
         seed: args.seed,
         duration: args.duration,
         speed: args.speed,

@@ -81,15 +81,15 @@ fn sim_refuses_unknown_worlds_and_vehicles() {
 }
 
 #[test]
-fn worlds_and_vehicles_from_toml_are_checked_field_by_field() {
+fn worlds_and_robots_from_toml_are_checked_field_by_field() {
     let dir = temp("toml");
     std::fs::create_dir_all(&dir).unwrap();
     let printed = salon(&["sim", "--print-config"]);
     assert!(printed.status.success());
     let text = String::from_utf8(printed.stdout).unwrap();
-    let split = text.find("# vehicle").unwrap();
+    let split = text.find("# robot").unwrap();
     let (world, vehicle) = (&text[..split], &text[split..]);
-    let (w, v) = (dir.join("world.toml"), dir.join("vehicle.toml"));
+    let (w, v) = (dir.join("world.toml"), dir.join("robot.toml"));
     // A smaller world from the printed preset runs.
     std::fs::write(
         &w,
@@ -102,7 +102,7 @@ fn worlds_and_vehicles_from_toml_are_checked_field_by_field() {
         "sim",
         "--world",
         w.to_str().unwrap(),
-        "--vehicle",
+        "--robot",
         v.to_str().unwrap(),
         "--duration",
         "1",
@@ -125,7 +125,7 @@ fn worlds_and_vehicles_from_toml_are_checked_field_by_field() {
             "sim",
             "--world",
             w.to_str().unwrap(),
-            "--vehicle",
+            "--robot",
             v.to_str().unwrap(),
             "--duration",
             "1",

@@ -14,33 +14,14 @@ use anyhow::{bail, Context, Result};
 use salon_core::roughness::{RoughnessModel, Sample, SampleHistory, Signal};
 use salon_core::{Maps, Salon};
 use salon_nav::metrics::{Course, Judge, LapStats, Verdict};
-use salon_nav::motion::{MotionKind, MotionModel, PlannerState};
+use salon_nav::motion::PlannerState;
 use salon_nav::mppi::{Mppi, MppiConfig};
 use salon_nav::nav_map::NavMap;
 use salon_pipeline::describe::Describer;
-use salon_pipeline::sim_drive::{learning_config, sim_roughness};
+use salon_pipeline::profile::Profile;
+use salon_pipeline::robots::engine_config;
 use salon_sim::sim::{SensorEvent, Simulator};
-use salon_sim::vehicle::{Command, VehicleConfig, VehicleKind, VehicleState};
-
-/// The planner's model of a simulated vehicle: its kind, steering and speed limits and lags.
-pub fn motion_model(v: &VehicleConfig) -> MotionModel {
-    MotionModel {
-        kind: match v.kind {
-            VehicleKind::Ackermann => MotionKind::Ackermann,
-            VehicleKind::SkidSteer => MotionKind::SkidSteer,
-            VehicleKind::Legged => MotionKind::Omnidirectional,
-        },
-        wheelbase_m: v.wheelbase_m,
-        max_steer_rad: v.max_steer_rad,
-        max_yaw_rate_rps: v.max_yaw_rate_rps,
-        max_speed_mps: v.max_speed_mps,
-        max_reverse_mps: 0.2 * v.max_speed_mps,
-        max_lateral_mps: if v.kind == VehicleKind::Legged { 0.5 * v.max_speed_mps } else { 0.0 },
-        max_accel_mps2: v.max_accel_mps2,
-        speed_lag_s: v.speed_lag_s,
-        steer_lag_s: v.steer_lag_s,
-    }
-}
+use salon_sim::vehicle::{Command, VehicleState};
 
 /// Everything recorded of one run.
 pub struct RunResult {
@@ -76,38 +57,41 @@ pub struct Observer<'a> {
     pub at_end: Option<&'a mut dyn FnMut(&Salon, &Maps) -> Result<()>>,
 }
 
-/// Runs one method for `config.laps` laps of the figure-8.
+/// Runs one method for `config.laps` laps of the figure-8 with `robot` (a profile with
+/// `[sim]` and `[planner]` sections).
 pub fn run(
     config: &LoopConfig,
+    robot: &Profile,
     method: Method,
     describer: Option<&Describer>,
     offline: Option<&OfflineModel>,
     observer: &mut Observer,
 ) -> Result<RunResult> {
-    let (world, vehicle, sensors) =
-        salon_pipeline::scenario::scenario(&config.world, config.vehicle.as_deref(), config.seed)?;
+    let (world, vehicle, sensors) = salon_pipeline::scenario::scenario(&config.world, robot, config.seed)?;
+    let planner = robot.planner.clone().with_context(|| format!("robot `{}` has no [planner] section", robot.name))?;
     let (start, _) = salon_pipeline::scenario::figure_eight_follower(&world, 5.0, 1.0)?;
     let course_points =
         salon_sim::course::figure_eight([world.config.size_m / 2.0; 2], world.config.course_radius_m, 1.0);
     let mut sim = Simulator::new(world, vehicle, sensors, start, config.seed)?;
-    let truth = SimTruth::new(&sim.world, &sim.vehicle);
+    let truth = SimTruth::new(&sim.world, &sim.vehicle, &robot.salon.roughness);
     let v_max = sim.vehicle.max_speed_mps;
     let cost_speeds = [config.cost_speed_fractions[0] * v_max, config.cost_speed_fractions[1] * v_max];
-    let footprint = sim.vehicle.footprint_m;
-    let mut mppi = Mppi::new(MppiConfig { footprint_m: footprint, ..config.mppi.clone() }, motion_model(&sim.vehicle))?;
+    // The planner plans with the profile's footprint; the judge checks the simulated vehicle's.
+    let footprint = robot.robot.footprint_m;
+    let mut mppi = Mppi::new(MppiConfig { footprint_m: footprint, ..config.mppi.clone() }, planner)?;
     let inflation_m = {
         let [nx, ny] = config.mppi.footprint_points;
         let gap = |n: usize, a: f64, b: f64| if n > 1 { (b - a) / (n - 1) as f64 } else { b - a };
         0.5 * gap(nx, footprint[0], footprint[1]).hypot(gap(ny, footprint[2], footprint[3])) + config.inflation_margin_m
     };
-    let mut judge = Judge::new(config.judge.clone(), Course::new(course_points)?, footprint, [start.x, start.y])?;
-    let map = salon_pipeline::sim_drive::SIM_MAP;
+    let course = Course::new(course_points)?;
+    let mut judge = Judge::new(config.judge.clone(), course, sim.vehicle.footprint_m, [start.x, start.y])?;
+    // Every method maps on the robot's engine grid.
+    let map = robot.salon.map.clone();
     let (res, map_cells) = crate::methods::grid(&map)?;
     let engine_config = || {
         let describer = describer.context("the learned methods need the describer")?;
-        let mut c = learning_config(&sim.vehicle, describer.residual_max.unwrap_or(1.0), config.r_max);
-        c.buffer.capacity = config.buffer_capacity;
-        anyhow::Ok((c, describer))
+        anyhow::Ok((engine_config(robot, describer.residual_max), describer))
     };
     let mut maker: Box<dyn MapMethod + '_> = match method {
         Method::Salon => {
@@ -122,9 +106,9 @@ pub fn run(
         Method::Semantic => {
             Box::new(Semantic::new(res, map_cells, [start.x, start.y], config.semantic.clone(), config.seed)?)
         }
-        Method::Oracle => Box::new(Oracle::new(&truth, map, config.r_max)),
+        Method::Oracle => Box::new(Oracle::new(&truth, map, robot.salon.maps.r_max)),
     };
-    let roughness_model = RoughnessModel::new(sim_roughness())?;
+    let roughness_model = RoughnessModel::new(robot.salon.roughness.clone())?;
     let mut imu_history = SampleHistory::new(roughness_model.config());
     let hop_ns = (roughness_model.config().hop_s * 1e9).round() as i64;
     let mut next_roughness_ns = (roughness_model.config().window_s * 1e9).round() as i64;

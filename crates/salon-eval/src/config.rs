@@ -8,21 +8,19 @@ use salon_nav::mppi::MppiConfig;
 use serde::{Deserialize, Serialize};
 
 /// Settings of one closed-loop run. Every constant of the loop is here; all but the run's
-/// identity (world, vehicle, seed, laps, time limit) can be set from a TOML file
-/// (`salon demo --nav-config FILE`; `salon config --nav` prints the defaults).
+/// identity (world, seed, laps, time limit) can be set from a TOML file (`salon demo
+/// --nav-config FILE`; `salon config --nav` prints the defaults). What belongs to the robot
+/// (its vehicle, planner model, codebook size, and the engine's configuration, r_max and
+/// the buffer's capacity among it) is in its profile, not here.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct LoopConfig {
     #[serde(skip)]
     pub world: String,
     #[serde(skip)]
-    pub vehicle: Option<String>,
-    #[serde(skip)]
     pub seed: u64,
     #[serde(skip)]
     pub laps: usize,
-    /// The tolerated roughness for the speedmaps (and the oracle's speed limits).
-    pub r_max: f64,
     /// A lap not finished in this many seconds ends the run.
     pub max_lap_s: f64,
     /// The run ends after this much driving in any case (s).
@@ -53,11 +51,7 @@ pub struct LoopConfig {
     pub judge: JudgeConfig,
     pub geometry: GeometryConfig,
     pub semantic: SemanticConfig,
-    /// Codebook size of the learned methods.
-    pub k: usize,
-    /// Data rows of the learned methods' experience buffer (the reference: 400).
-    pub buffer_capacity: usize,
-    /// Seed of the world the prior codebook is fitted on.
+    /// Seed of the world the prior codebook is fitted on (and of its k-means).
     pub prior_seed: u64,
 }
 
@@ -74,13 +68,10 @@ impl LoopConfig {
         config.mppi.validate().with_context(|| origin.to_string())?;
         config.judge.validate().with_context(|| origin.to_string())?;
         config.geometry.validate().with_context(|| origin.to_string())?;
-        anyhow::ensure!(config.r_max > 0.0, "{origin}: r_max must be positive");
         anyhow::ensure!(
             config.map_period_s > 0.0 && config.control_period_s > 0.0,
             "{origin}: periods must be positive"
         );
-        anyhow::ensure!(config.k >= 2, "{origin}: k must be at least 2");
-        anyhow::ensure!(config.buffer_capacity >= 1, "{origin}: buffer_capacity must be at least 1");
         Ok(config)
     }
 
@@ -96,17 +87,15 @@ impl LoopConfig {
     }
 
     /// This configuration for another run.
-    pub fn for_run(&self, world: &str, vehicle: Option<&str>, seed: u64, laps: usize) -> LoopConfig {
-        LoopConfig { world: world.to_string(), vehicle: vehicle.map(str::to_string), seed, laps, ..self.clone() }
+    pub fn for_run(&self, world: &str, seed: u64, laps: usize) -> LoopConfig {
+        LoopConfig { world: world.to_string(), seed, laps, ..self.clone() }
     }
 
     pub fn new(world: &str, seed: u64, laps: usize) -> LoopConfig {
         LoopConfig {
             world: world.to_string(),
-            vehicle: None,
             seed,
             laps,
-            r_max: 0.3,
             max_lap_s: 400.0,
             max_total_s: f64::INFINITY,
             map_period_s: 1.0,
@@ -123,8 +112,6 @@ impl LoopConfig {
             judge: JudgeConfig::default(),
             geometry: GeometryConfig::default(),
             semantic: SemanticConfig::default(),
-            k: 8,
-            buffer_capacity: 400,
             prior_seed: 1000,
         }
     }
@@ -181,12 +168,16 @@ mod tests {
         let text = toml::to_string(&LoopConfig::default()).unwrap();
         let back = LoopConfig::parse_toml(&text, "defaults").unwrap();
         assert_eq!(toml::to_string(&back).unwrap(), text);
-        let e = LoopConfig::parse_toml("r_max = 0.2\n[mppi]\nsampels = 10\n", "nav.toml").unwrap_err().to_string();
+        let e =
+            LoopConfig::parse_toml("max_lap_s = 200.0\n[mppi]\nsampels = 10\n", "nav.toml").unwrap_err().to_string();
         assert!(e.contains("sampels") && e.contains("line 3"), "{e}");
         let e = format!("{:#}", LoopConfig::parse_toml("[mppi]\nsamples = 1\n", "nav.toml").unwrap_err());
         assert!(e.contains("mppi.samples"), "{e}");
-        let c = LoopConfig::parse_toml("r_max = 0.2\n[judge]\nroughness_threshold = 0.4\n", "nav.toml").unwrap();
-        assert_eq!((c.r_max, c.judge.roughness_threshold, c.mppi.samples), (0.2, 0.4, 1024));
+        let c = LoopConfig::parse_toml("max_lap_s = 200.0\n[judge]\nroughness_threshold = 0.4\n", "nav.toml").unwrap();
+        assert_eq!((c.max_lap_s, c.judge.roughness_threshold, c.mppi.samples), (200.0, 0.4, 1024));
+        // r_max is the robot's (its profile's `salon.maps.r_max`), not the loop's.
+        let e = LoopConfig::parse_toml("r_max = 0.2\n", "nav.toml").unwrap_err().to_string();
+        assert!(e.contains("r_max"), "{e}");
     }
 
     #[test]

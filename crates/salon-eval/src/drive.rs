@@ -6,7 +6,8 @@
 use anyhow::{Context, Result};
 use salon_core::Salon;
 use salon_pipeline::picture::{map_picture, COST_COLD, COST_HOT, SPEED_FAST, SPEED_SLOW};
-use salon_pipeline::sim_drive::{learning_config, open_loop_drive, prior_describer, OpenLoopDrive};
+use salon_pipeline::robots::{engine_config, for_world, sim_of};
+use salon_pipeline::sim_drive::{open_loop_drive, prior_describer, OpenLoopDrive};
 use salon_vision::spec::BackboneSpec;
 use std::fmt::Write as _;
 use std::path::Path;
@@ -24,8 +25,10 @@ pub struct Drive<'a> {
     pub duration: f64,
     /// Follower speed (m/s); default 40 % of the vehicle's top speed.
     pub speed: Option<f64>,
-    /// Codebook size.
-    pub k: usize,
+    /// The robot: built-in name or profile file (default: the world's own).
+    pub robot: Option<&'a str>,
+    /// Codebook size (default: the robot's `vision.kmeans.k`).
+    pub k: Option<usize>,
     /// Costmap and speedmap pictures every this many seconds, into `out`.
     pub maps_every: f64,
     pub out: Option<&'a Path>,
@@ -34,18 +37,21 @@ pub struct Drive<'a> {
 
 /// Drives the figure-8 open loop while learning; compares the learned costs with the truth.
 pub fn drive(d: &Drive) -> Result<DriveReport> {
-    let (world_name, seed, duration, maps_every, out, k) = (d.world, d.seed, d.duration, d.maps_every, d.out, d.k);
-    let vision = prior_describer(world_name, seed.wrapping_add(1000), k, d.backbone)?;
-    let vehicle = salon_pipeline::scenario::vehicle_config(world_name, None)?;
-    let fraction = d.speed.map_or(0.4, |s| s / vehicle.max_speed_mps);
-    let config = learning_config(&vehicle, vision.residual_max.unwrap_or(1.0), 0.3);
-    let mut salon = Salon::new(config, k)?;
+    let (world_name, seed, duration, maps_every, out) = (d.world, d.seed, d.duration, d.maps_every, d.out);
+    let mut robot = for_world(world_name, d.robot)?;
+    if let Some(k) = d.k {
+        robot.vision.kmeans.k = k;
+    }
+    let vision = prior_describer(world_name, seed.wrapping_add(1000), &robot, d.backbone)?;
+    let top_speed = sim_of(&robot)?.vehicle.max_speed_mps;
+    let fraction = d.speed.map_or(0.4, |s| s / top_speed);
+    let mut salon = Salon::new(engine_config(&robot, vision.residual_max), vision.k())?;
     let max_velocity = salon.config().maps.max_velocity_mps;
     let mut next_picture = maps_every;
     let mut last = None;
     let drive = OpenLoopDrive {
         world: world_name,
-        vehicle: None,
+        robot: &robot,
         seed,
         duration_s: duration,
         speed_fraction: &|_| fraction,

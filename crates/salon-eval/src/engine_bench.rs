@@ -25,16 +25,21 @@ pub const RECORDED_LARGE_BUFFER: &[u8] =
     include_bytes!("../../salon-core/tests/data/closed_loop_state_1562/experience.bin");
 pub const RECORDED_DESCRIPTORS: &[u8] = include_bytes!("../../salon-core/tests/data/closed_loop_state/descriptors.bin");
 
-/// The planner's two cost speeds and the speedmap's R_max in the benchmark (the ATV's loop).
+/// The planner's two cost speeds in the benchmark (the ATV's loop).
 pub const COST_SPEEDS_MPS: [f64; 2] = [3.0, 8.0];
-pub const R_MAX: f64 = 0.3;
 pub const ALPHA_S: f64 = 0.3;
 
-/// The engine's settings for the benchmark: the simulator's learning defaults.
+/// The speedmap's R_max: the ATV's (its profile's `salon.maps.r_max`; `tools/bench/gp_sklearn.py`
+/// holds the same number).
+pub fn r_max() -> f64 {
+    salon_pipeline::robots::load("atv").map_or(SalonConfig::default().maps.r_max, |atv| atv.salon.maps.r_max)
+}
+
+/// The engine's settings for the benchmark: the engine's defaults at the ATV's R_max and top speed.
 fn settings(fast: bool) -> (GpConfig, GpConfig, MapsConfig, OodConfig) {
     let c = SalonConfig::default();
     let mut maps = c.maps.clone();
-    maps.r_max = R_MAX;
+    maps.r_max = r_max();
     maps.max_velocity_mps = 10.0;
     let mut ood = c.ood.clone();
     ood.threshold = 1.0;
@@ -187,7 +192,7 @@ pub fn run(repeats: usize, exact_repeats: usize, json: bool, row_counts: &[usize
                     let (_, _, maps, _) = settings(true);
                     let keys = Some((&[][..], cells));
                     m.costs(&[], &COST_SPEEDS_MPS, maps.cost_alpha, maps.cvar_form, keys)?;
-                    m.speed_keyed(&[], R_MAX, ALPHA_S, maps.cvar_form, keys)?;
+                    m.speed_keyed(&[], r_max(), ALPHA_S, maps.cvar_form, keys)?;
                     Ok(())
                 },
             )?;

@@ -7,7 +7,8 @@ use salon_core::buffer::{BufferConfig, EvictionPolicy, ExperienceBuffer};
 use salon_core::gp::ZScore;
 use salon_core::Salon;
 use salon_nav::metrics::kendall_tau;
-use salon_pipeline::sim_drive::{learning_config, open_loop_drive, prior_describer, OpenLoopDrive};
+use salon_pipeline::robots::{engine_config, for_world};
+use salon_pipeline::sim_drive::{open_loop_drive, prior_describer, OpenLoopDrive};
 use salon_vision::spec::BackboneSpec;
 use std::fmt::Write as _;
 
@@ -36,14 +37,14 @@ pub fn bench_buffer(seconds: f64, capacity: usize, backbone: &BackboneSpec) -> R
         "| scenario | experience offered | FIFO | class × speed balanced | balanced / FIFO |\n|---|---|---|---|---|\n",
     );
     for s in &scenarios {
-        let vision = prior_describer(s.world, 1000, 8, backbone)?;
-        let vehicle = salon_pipeline::scenario::vehicle_config(s.world, None)?;
-        let mut salon = Salon::new(learning_config(&vehicle, vision.residual_max.unwrap_or(1.0), 0.3), vision.k())?;
+        let robot = for_world(s.world, None)?;
+        let vision = prior_describer(s.world, 1000, &robot, backbone)?;
+        let mut salon = Salon::new(engine_config(&robot, vision.residual_max), vision.k())?;
         let mut offered: Vec<(Vec<f32>, f64, f64)> = vec![];
         let speed = |t: f64| (s.speed)(t, seconds);
         let drive = OpenLoopDrive {
             world: s.world,
-            vehicle: None,
+            robot: &robot,
             seed: s.seed,
             duration_s: seconds,
             speed_fraction: &speed,
@@ -93,7 +94,8 @@ pub fn bench_adapt(
     hold_s: f64,
     backbone: &BackboneSpec,
 ) -> Result<String> {
-    let vision = prior_describer(world, 1000, 8, backbone)?;
+    let robot = for_world(world, None)?;
+    let vision = prior_describer(world, 1000, &robot, backbone)?;
     let mut text = format!(
         "## salon bench adapt --world {world} --seeds {} --seconds {seconds}\n\n",
         seeds.iter().map(|s| s.to_string()).collect::<Vec<_>>().join(",")
@@ -104,13 +106,12 @@ pub fn bench_adapt(
     ));
     let mut held_times = vec![];
     for &seed in seeds {
-        let vehicle = salon_pipeline::scenario::vehicle_config(world, None)?;
-        let mut salon = Salon::new(learning_config(&vehicle, vision.residual_max.unwrap_or(1.0), 0.3), vision.k())?;
+        let mut salon = Salon::new(engine_config(&robot, vision.residual_max), vision.k())?;
         let mut series: Vec<(f64, Option<f64>, usize)> = vec![];
         let mut truth: Option<SimTruth> = None;
         let drive = OpenLoopDrive {
             world,
-            vehicle: None,
+            robot: &robot,
             seed,
             duration_s: seconds,
             speed_fraction: &|_| 0.4,
@@ -120,7 +121,7 @@ pub fn bench_adapt(
         };
         open_loop_drive(&drive, &vision, &mut salon, &mut |t, update, sim| {
             // Tabulated once: the world does not change during the drive.
-            let truth = truth.get_or_insert_with(|| SimTruth::new(&sim.world, &sim.vehicle));
+            let truth = truth.get_or_insert_with(|| SimTruth::new(&sim.world, &sim.vehicle, &robot.salon.roughness));
             let classes = &sim.world.config.classes;
             let maps = &update.maps;
             let mut sum = vec![0.0; classes.len()];

@@ -4,7 +4,7 @@
 //! rollouts are the ones `tools/bench/mppi_numpy.py` builds, so the two can be
 //! run side by side.
 
-use anyhow::Result;
+use anyhow::{Context, Result};
 use salon_nav::motion::{MotionModel, PlannerState};
 use salon_nav::mppi::{Mppi, MppiConfig};
 use salon_nav::nav_map::{CellValue, NavMap};
@@ -33,9 +33,12 @@ pub fn synthetic_map() -> Result<NavMap> {
     Ok(map)
 }
 
-/// The ATV's planner model, without reverse (the numpy twin clamps speed to [0, top speed]).
-pub fn atv_model() -> MotionModel {
-    MotionModel { max_reverse_mps: 0.0, ..crate::closed_loop::motion_model(&salon_sim::vehicle::VehicleConfig::atv()) }
+/// The ATV's planner model (its profile's), without reverse (the numpy twin clamps speed to
+/// [0, top speed]).
+pub fn atv_model() -> Result<MotionModel> {
+    let atv = salon_pipeline::robots::load("atv")?;
+    let planner = atv.planner.context("the ATV's profile has no [planner]")?;
+    Ok(MotionModel { max_reverse_mps: 0.0, ..planner })
 }
 
 /// Median and minimum wall time (ms) of `iterations` planning iterations after 3 warm-up ones.
@@ -49,7 +52,7 @@ fn time_iterations(samples: usize, horizon: usize, points: [usize; 2], iteration
         primitive_samples: 0,
         ..MppiConfig::default()
     };
-    let mut mppi = Mppi::new(config, atv_model())?;
+    let mut mppi = Mppi::new(config, atv_model()?)?;
     let state = PlannerState { speed: 3.0, ..PlannerState::default() };
     let mut times = vec![];
     for n in 0..iterations + 3 {

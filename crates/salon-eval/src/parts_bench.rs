@@ -10,7 +10,8 @@ use std::time::{Duration, Instant};
 pub fn bench_sim(world_name: &str, seed: u64, duration: f64) -> Result<String> {
     let mut out = String::new();
     let t = Instant::now();
-    let (world, vehicle, sensors) = salon_pipeline::scenario::scenario(world_name, None, seed)?;
+    let robot = salon_pipeline::robots::for_world(world_name, None)?;
+    let (world, vehicle, sensors) = salon_pipeline::scenario::scenario(world_name, &robot, seed)?;
     let generation = t.elapsed();
     let speed = 0.4 * vehicle.max_speed_mps;
     let (start, mut follower) = salon_pipeline::scenario::figure_eight_follower(&world, 3.0 * speed, speed)?;
@@ -83,7 +84,8 @@ pub fn bench_sim(world_name: &str, seed: u64, duration: f64) -> Result<String> {
 /// The backbone on simulated camera frames of the ATV.
 pub fn bench_backbone(frames: usize, spec: &BackboneSpec) -> Result<String> {
     let mut out = String::new();
-    let (world, vehicle, sensors) = salon_pipeline::scenario::scenario("offroad", None, 0)?;
+    let atv = salon_pipeline::robots::load("atv")?;
+    let (world, vehicle, sensors) = salon_pipeline::scenario::scenario("offroad", &atv, 0)?;
     let course = world.course.clone();
     let sim = Simulator::new(
         world,

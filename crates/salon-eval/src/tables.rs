@@ -7,6 +7,7 @@ use crate::closed_loop::{self, LoopConfig, Observer, RunResult};
 use crate::methods::offline::{train_offline, OfflineModel};
 use crate::methods::Method;
 use anyhow::{Context, Result};
+use salon_pipeline::robots::for_world;
 use salon_pipeline::sim_drive::prior_describer;
 use salon_vision::spec::BackboneSpec;
 use std::fmt::Write as _;
@@ -15,12 +16,14 @@ use std::time::Instant;
 
 pub struct NavBenchArgs<'a> {
     pub world: &'a str,
-    pub vehicle: Option<&'a str>,
+    /// Built-in robot name or profile file (default: the world's own).
+    pub robot: Option<&'a str>,
     pub seeds: Vec<u64>,
     pub laps: usize,
     pub methods: Vec<Method>,
     pub offline_worlds: usize,
     pub offline_seconds: f64,
+    /// Overrides the robot's `salon.maps.r_max`.
     pub r_max: Option<f64>,
     pub nav_config: Option<&'a Path>,
     pub backbone: &'a BackboneSpec,
@@ -40,16 +43,17 @@ pub fn parse_seeds(text: &str) -> Result<Vec<u64>> {
 pub fn run(args: NavBenchArgs) -> Result<String> {
     std::fs::create_dir_all(args.out).with_context(|| format!("cannot create {}", args.out.display()))?;
     let needs_vision = args.methods.iter().any(|m| matches!(m, Method::Salon | Method::Offline));
-    let mut base = LoopConfig::load(args.nav_config)?.for_run(args.world, args.vehicle, 0, args.laps);
+    let base = LoopConfig::load(args.nav_config)?.for_run(args.world, 0, args.laps);
+    let mut robot = for_world(args.world, args.robot)?;
     if let Some(r) = args.r_max {
-        base.r_max = r;
+        robot.salon.maps.r_max = r;
     }
     let vision =
-        if needs_vision { Some(prior_describer(args.world, base.prior_seed, base.k, args.backbone)?) } else { None };
+        if needs_vision { Some(prior_describer(args.world, base.prior_seed, &robot, args.backbone)?) } else { None };
     let offline: Option<OfflineModel> = if args.methods.contains(&Method::Offline) {
         let t = Instant::now();
         let vision = vision.as_ref().context("vision")?;
-        let model = train_offline(&base, vision, args.offline_worlds, args.offline_seconds)?;
+        let model = train_offline(&base, &robot, vision, args.offline_worlds, args.offline_seconds)?;
         eprintln!(
             "offline: {} rows from {:.0} s of driving on {} other worlds ({:.0} s)",
             model.buffer.data_count(),
@@ -66,11 +70,12 @@ pub fn run(args: NavBenchArgs) -> Result<String> {
     let mut csv = String::from("seed,method,lap,interventions,undesirable,mean_speed_mps,mean_roughness,duration_s\n");
     for &seed in &args.seeds {
         // For the path pictures: the same world every method of this seed drives in.
-        let (world, vehicle, _) = salon_pipeline::scenario::scenario(args.world, args.vehicle, seed)?;
+        let (world, vehicle, _) = salon_pipeline::scenario::scenario(args.world, &robot, seed)?;
         for &method in &args.methods {
             let t = Instant::now();
             let config = LoopConfig { seed, ..base.clone() };
-            let r = closed_loop::run(&config, method, vision.as_ref(), offline.as_ref(), &mut Observer::default())?;
+            let r =
+                closed_loop::run(&config, &robot, method, vision.as_ref(), offline.as_ref(), &mut Observer::default())?;
             eprintln!(
                 "seed {seed} {:>8}: {} laps in {:.0} s simulated, {:.0} s wall{}",
                 method.name(),
@@ -107,7 +112,7 @@ pub fn run(args: NavBenchArgs) -> Result<String> {
         args.world,
         seeds.join(","),
         args.laps,
-        base.r_max
+        robot.salon.maps.r_max
     );
     if let Some(o) = &offline {
         let _ = writeln!(

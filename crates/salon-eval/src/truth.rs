@@ -1,13 +1,14 @@
 //! What the simulator knows and the methods do not: the true roughness of every class at
 //! every speed, for the judge and the oracle.
 
+use salon_core::roughness::RoughnessConfig;
 use salon_nav::metrics::GroundTruth;
-use salon_pipeline::sim_drive::sim_roughness;
 use salon_sim::vehicle::VehicleConfig;
 use salon_sim::world::World;
 
 /// The simulator's ground truth for the judge and the oracle: true roughness per class,
-/// tabulated over speed, with the same roughness signal the vehicle measures. It holds no
+/// tabulated over speed, with the roughness signal the robot's profile measures (its
+/// `salon.roughness`, the IMU's band power, which is also what the judge averages). It holds no
 /// reference to the world, so it is built once per world; [`SimTruth::on`] pairs it with one.
 pub struct SimTruth {
     speed_step: f64,
@@ -16,13 +17,12 @@ pub struct SimTruth {
 }
 
 impl SimTruth {
-    pub fn new(world: &World, vehicle: &VehicleConfig) -> SimTruth {
-        let roughness = sim_roughness();
+    pub fn new(world: &World, vehicle: &VehicleConfig, roughness: &RoughnessConfig) -> SimTruth {
         let speed_step = vehicle.max_speed_mps / 40.0;
         let table = (0..world.config.classes.len())
             .map(|c| {
                 (0..=41)
-                    .map(|i| salon_sim::sim::expected_roughness(world, vehicle, c, i as f64 * speed_step, &roughness))
+                    .map(|i| salon_sim::sim::expected_roughness(world, vehicle, c, i as f64 * speed_step, roughness))
                     .collect()
             })
             .collect();

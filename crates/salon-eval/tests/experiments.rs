@@ -3,21 +3,23 @@
 
 use salon_eval::closed_loop::{self, LoopConfig, Observer};
 use salon_eval::methods::Method;
+use salon_pipeline::robots::for_world;
 use salon_pipeline::sim_drive::prior_describer;
 use salon_vision::spec::BackboneSpec;
 
 #[test]
 fn the_oracle_drives_smoother_than_the_semantic_baseline() {
-    let config = LoopConfig::default().for_run("offroad", None, 1, 1);
+    let config = LoopConfig::default().for_run("offroad", 1, 1);
+    let atv = for_world("offroad", None).unwrap();
     let lap = |method: Method| {
-        let run = closed_loop::run(&config, method, None, None, &mut Observer::default()).unwrap();
+        let run = closed_loop::run(&config, &atv, method, None, None, &mut Observer::default()).unwrap();
         assert!(run.finished, "{} did not finish its lap", method.name());
         run.laps[0]
     };
     let (oracle, semantic) = (lap(Method::Oracle), lap(Method::Semantic));
     // The oracle plans on the true roughness: below the tolerated R_max, and below the baseline's.
     assert!(
-        oracle.mean_roughness < config.r_max && oracle.mean_roughness < semantic.mean_roughness,
+        oracle.mean_roughness < atv.salon.maps.r_max && oracle.mean_roughness < semantic.mean_roughness,
         "oracle {} vs semantic {}",
         oracle.mean_roughness,
         semantic.mean_roughness
@@ -27,10 +29,17 @@ fn the_oracle_drives_smoother_than_the_semantic_baseline() {
 
 #[test]
 fn the_learned_methods_need_their_inputs() {
-    let config = LoopConfig::default().for_run("offroad", None, 1, 1);
+    let config = LoopConfig::default().for_run("offroad", 1, 1);
     let e = closed_loop::check_inputs(&[Method::Oracle, Method::Salon], None, None).unwrap_err().to_string();
     assert!(e.contains("salon"), "{e}");
-    assert!(closed_loop::run(&config, Method::Salon, None, None, &mut Observer::default()).is_err());
+    let atv = for_world("offroad", None).unwrap();
+    assert!(closed_loop::run(&config, &atv, Method::Salon, None, None, &mut Observer::default()).is_err());
+    // A robot without a planner model cannot be driven.
+    let no_planner = salon_pipeline::profile::Profile { planner: None, ..atv.clone() };
+    let Err(e) = closed_loop::run(&config, &no_planner, Method::Oracle, None, None, &mut Observer::default()) else {
+        panic!("a robot without [planner] was driven")
+    };
+    assert!(e.to_string().contains("[planner]"), "{e}");
     let e = Method::parse_list("oracle,teleport").unwrap_err().to_string();
     assert!(e.contains("teleport"), "{e}");
     assert_eq!(Method::parse_list("all").unwrap().len(), 5);
@@ -65,10 +74,12 @@ fn the_cost_ranking_becomes_right_within_seconds() {
 #[test]
 fn the_wheelchair_and_the_quadruped_learn_with_the_same_engine() {
     for world in ["urban", "park"] {
-        let mut config = LoopConfig::default().for_run(world, None, 0, 1);
+        let mut config = LoopConfig::default().for_run(world, 0, 1);
         config.max_total_s = 20.0;
-        let describer = prior_describer(world, config.prior_seed, config.k, &BackboneSpec::default()).unwrap();
-        let run = closed_loop::run(&config, Method::Salon, Some(&describer), None, &mut Observer::default()).unwrap();
+        let robot = for_world(world, None).unwrap();
+        let describer = prior_describer(world, config.prior_seed, &robot, &BackboneSpec::default()).unwrap();
+        let run =
+            closed_loop::run(&config, &robot, Method::Salon, Some(&describer), None, &mut Observer::default()).unwrap();
         assert!(run.buffer_rows > 5, "{world}: only {} experience rows after 20 s", run.buffer_rows);
     }
 }
@@ -84,10 +95,11 @@ fn driving_the_figure_eight_teaches_the_costmap_what_is_rough() {
     let backbone = BackboneSpec::default();
     let drive = salon_eval::drive::Drive {
         world: "offroad",
+        robot: None,
         seed: 0,
         duration: 40.0,
         speed: None,
-        k: 8,
+        k: None,
         maps_every: 20.0,
         out: None,
         backbone: &backbone,

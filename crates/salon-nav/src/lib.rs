@@ -23,6 +23,8 @@
 //! assert!(plan.control[0] > 0.0); // it sets off towards the target
 //! ```
 
+#![forbid(unsafe_code)]
+
 pub mod error;
 pub mod geometry;
 pub mod metrics;

@@ -9,7 +9,10 @@ use salon_core::codebook::KMeansConfig;
 use salon_core::transform::Rigid;
 use salon_core::SalonConfig;
 use salon_io::error::{IoError, Result};
-use salon_vision::backbone::BuiltinConfig;
+use salon_nav::motion::MotionModel;
+use salon_sim::sim::SensorConfig;
+use salon_sim::vehicle::VehicleConfig;
+use salon_vision::builtin::BuiltinConfig;
 use salon_vision::spec::BackboneSpec;
 use serde::{Deserialize, Serialize};
 
@@ -227,6 +230,16 @@ impl Default for ReplaySettings {
     }
 }
 
+/// The simulator's model of a robot: what `salon sim`, `salon demo`, `salon drive` and the
+/// benchmarks drive. Real robots leave it out.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SimRobot {
+    pub vehicle: VehicleConfig,
+    /// Where the camera and the range sensor sit, and their rates and noise.
+    pub sensors: SensorConfig,
+}
+
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
 #[serde(deny_unknown_fields, default)]
 pub struct Profile {
@@ -238,6 +251,10 @@ pub struct Profile {
     pub vision: VisionSettings,
     pub replay: ReplaySettings,
     pub salon: SalonConfig,
+    /// The planner's motion model (MPPI in the closed loop); absent: the robot is not driven here.
+    pub planner: Option<MotionModel>,
+    /// The simulator's vehicle and sensor mounts; absent: a real robot.
+    pub sim: Option<SimRobot>,
 }
 
 fn invalid(field: &str, reason: impl Into<String>) -> IoError {
@@ -319,6 +336,13 @@ impl Profile {
         }
         if r.describe_every_clouds == 0 {
             return Err(invalid("replay.describe_every_clouds", "must be at least 1"));
+        }
+        if let Some(planner) = &self.planner {
+            planner.validate().map_err(|e| invalid("planner", e.to_string()))?;
+        }
+        if let Some(sim) = &self.sim {
+            sim.vehicle.validate().map_err(|e| invalid("sim", e.to_string()))?;
+            sim.sensors.validate().map_err(|e| invalid("sim", e.to_string()))?;
         }
         Ok(())
     }

@@ -1,28 +1,34 @@
 //! The simulator as a source for the pipeline, shared by `salon drive`, `salon demo` and
 //! the benchmarks: a prior codebook from another world, lidar points described through the
-//! one describer, the engine configuration for a simulated vehicle, and open-loop drives.
+//! one describer, the one click on a tree, and open-loop drives.
 
 use crate::describe::{ood_normaliser, Described, Describer};
+use crate::profile::Profile;
 use anyhow::Result;
-use salon_core::bev::MapConfig;
 use salon_core::camera::Pinhole;
 use salon_core::codebook::KMeansConfig;
-use salon_core::roughness::{RoughnessConfig, Signal, Term};
 use salon_core::transform::Rigid;
-use salon_core::{Label, SalonConfig};
+use salon_core::Label;
 use salon_sim::camera::render_with_classes;
 use salon_sim::sim::{SensorEvent, Simulator};
-use salon_sim::vehicle::{VehicleConfig, VehicleState};
+use salon_sim::vehicle::VehicleState;
 use salon_vision::camera::ProjectionConfig;
 use salon_vision::spec::BackboneSpec;
 
-/// A describer with a codebook of `k` centres from camera frames along the course of *another*
-/// world (`prior_seed`): prior data, as the paper's clusters come from other runs. The OOD
-/// normaliser is set from the fitting data, so that OOD means "farther from every centre
+/// A describer with a codebook of the robot's `vision.kmeans.k` centres from its camera's
+/// frames along the course of *another* world (`prior_seed`, also the k-means seed): prior
+/// data, as the paper's clusters come from other runs. The OOD normaliser is the robot's
+/// `vision.ood_quantile` of the fitting data, so that OOD means "farther from every centre
 /// than almost all training pixels".
-pub fn prior_describer(world_name: &str, prior_seed: u64, k: usize, backbone: &BackboneSpec) -> Result<Describer> {
+pub fn prior_describer(
+    world_name: &str,
+    prior_seed: u64,
+    robot: &Profile,
+    backbone: &BackboneSpec,
+) -> Result<Describer> {
     let backbone = backbone.build()?;
-    let (world, vehicle, sensors) = crate::scenario::scenario(world_name, None, prior_seed)?;
+    let vision = &robot.vision;
+    let (world, vehicle, sensors) = crate::scenario::scenario(world_name, robot, prior_seed)?;
     let course = world.course.clone();
     let mut frames = vec![];
     let sim = Simulator::new(world, vehicle, sensors, VehicleState::default(), 0)?;
@@ -37,10 +43,10 @@ pub fn prior_describer(world_name: &str, prior_seed: u64, k: usize, backbone: &B
     let codebook = salon_vision::labels::fit_codebook(
         &frames,
         backbone.as_ref(),
-        3000,
-        &KMeansConfig { k, seed: prior_seed, ..KMeansConfig::default() },
+        vision.codebook_samples_per_image,
+        &KMeansConfig { seed: prior_seed, ..vision.kmeans.clone() },
     )?;
-    let residual_max = ood_normaliser(&frames, backbone.as_ref(), &codebook, 0.995)?;
+    let residual_max = ood_normaliser(&frames, backbone.as_ref(), &codebook, vision.ood_quantile)?;
     Ok(Describer { backbone, codebook, residual_max: Some(residual_max), projection: ProjectionConfig::default() })
 }
 
@@ -71,38 +77,6 @@ pub fn click_tree(describer: &Describer, sim: &Simulator) -> Result<Option<Label
     Ok(Some(Label { name: "tree".into(), descriptor, cost: 1.0 }))
 }
 
-/// The vertical-vibration roughness of the simulated vehicles: `az` band power over 2–30 Hz,
-/// scaled so that rough gravel at 4 m/s on the ATV is near 1.
-pub fn sim_roughness() -> RoughnessConfig {
-    RoughnessConfig {
-        terms: vec![Term::band(Signal::Az, 1.0, 2.0, 30.0)],
-        ..RoughnessConfig::vertical_only(2.0, 30.0, 15.0)
-    }
-}
-
-/// The map every method builds in the simulator: 50 m around the robot in 0.5 m cells.
-pub const SIM_MAP: MapConfig = MapConfig { resolution_m: 0.5, length_m: 50.0 };
-
-/// The engine's configuration for a simulated vehicle.
-pub fn learning_config(vehicle: &VehicleConfig, residual_max: f64, r_max: f64) -> SalonConfig {
-    let mut config = SalonConfig::default();
-    config.map = SIM_MAP;
-    config.roughness = sim_roughness();
-    config.robot.tyre_points_m =
-        vehicle.contact_points_m.iter().map(|p| [p[0], p[1], -vehicle.base_height_m]).collect();
-    config.ood.residual_max = residual_max;
-    config.ood.threshold = 1.0;
-    config.maps.max_velocity_mps = vehicle.max_speed_mps;
-    config.maps.r_max = r_max;
-    config.engine.refit_every_updates = 2;
-    if vehicle.kind == salon_sim::vehicle::VehicleKind::Legged {
-        // Legged robots learn from how well they track the commanded velocity (reference §3.3).
-        config.roughness_source = salon_core::config::RoughnessSource::VelocityTracking;
-        config.velocity_tracking.max_velocity_mps = vehicle.max_speed_mps;
-    }
-    config
-}
-
 /// The commanded (the actuators' targets) and measured twists `[vx, vy, vz, wx, wy, wz]` of a
 /// simulated legged robot, for the velocity-tracking cost.
 pub fn tracking_twists(state: &VehicleState) -> ([f64; 6], [f64; 6]) {
@@ -116,7 +90,7 @@ pub fn tracking_twists(state: &VehicleState) -> ([f64; 6], [f64; 6]) {
 /// change with time, the engine fed with every sensor stream.
 pub struct OpenLoopDrive<'a> {
     pub world: &'a str,
-    pub vehicle: Option<&'a str>,
+    pub robot: &'a Profile,
     pub seed: u64,
     pub duration_s: f64,
     /// Follower speed as a fraction of the top speed, as a function of time (s).
@@ -137,7 +111,7 @@ pub fn open_loop_drive(
     salon: &mut salon_core::Salon,
     on_update: &mut dyn FnMut(f64, &salon_core::MapUpdate, &Simulator) -> Result<()>,
 ) -> Result<Simulator> {
-    let (world, vehicle, sensors) = crate::scenario::scenario(drive.world, drive.vehicle, drive.seed)?;
+    let (world, vehicle, sensors) = crate::scenario::scenario(drive.world, drive.robot, drive.seed)?;
     let v_max = vehicle.max_speed_mps;
     let first = (drive.speed_fraction)(0.0) * v_max;
     let (start, mut follower) = crate::scenario::figure_eight_follower(&world, 3.0 * first.max(1.0), first)?;

@@ -114,8 +114,8 @@ impl SimRecorder {
 pub struct SimRun {
     /// World preset or TOML file.
     pub world: String,
-    /// Vehicle preset or TOML file (default: the world's robot).
-    pub vehicle: Option<String>,
+    /// Robot: built-in name or profile file (default: the world's robot).
+    pub robot: Option<String>,
     pub seed: u64,
     /// Simulated seconds.
     pub duration: f64,
@@ -131,7 +131,7 @@ impl SimRun {
     pub fn recording(world: &str, seed: u64, duration: f64, out: &Path) -> SimRun {
         SimRun {
             world: world.into(),
-            vehicle: None,
+            robot: None,
             seed,
             duration,
             speed: None,
@@ -151,7 +151,8 @@ pub fn simulate(args: &SimRun) -> Result<String> {
         "--duration must be a positive number of seconds"
     );
     anyhow::ensure!(args.camera_every > 0, "--camera-every must be at least 1");
-    let (world, vehicle, sensors) = crate::scenario::scenario(&args.world, args.vehicle.as_deref(), args.seed)?;
+    let robot = crate::robots::for_world(&args.world, args.robot.as_deref())?;
+    let (world, vehicle, sensors) = crate::scenario::scenario(&args.world, &robot, args.seed)?;
     let speed = args.speed.unwrap_or(0.4 * vehicle.max_speed_mps);
     for dir in ["camera", "lidar"] {
         std::fs::create_dir_all(out.join(dir)).with_context(|| format!("cannot create {}", out.join(dir).display()))?;

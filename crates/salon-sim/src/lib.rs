@@ -1,6 +1,8 @@
 //! # salon-sim
 //!
 //! A world to drive in without a robot.
+#![forbid(unsafe_code)]
+
 pub mod camera;
 pub mod course;
 pub mod error;

@@ -8,6 +8,7 @@
 #![forbid(unsafe_code)]
 
 pub mod backbone;
+pub mod builtin;
 pub mod camera;
 #[cfg(feature = "dinov2")]
 pub mod dinov2;

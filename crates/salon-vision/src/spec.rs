@@ -2,7 +2,8 @@
 //! `[vision]` section name. Adding a backbone (RADIO next) means a variant here, its
 //! file beside `dinov2.rs`, and nothing outside this crate.
 
-use crate::backbone::{Backbone, BuiltinBackbone, BuiltinConfig};
+use crate::backbone::Backbone;
+use crate::builtin::{BuiltinBackbone, BuiltinConfig};
 use crate::error::{invalid, Result};
 use std::path::PathBuf;
 

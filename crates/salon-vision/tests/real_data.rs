@@ -6,7 +6,8 @@ use salon_core::codebook::KMeansConfig;
 use salon_core::image::RgbImage;
 use salon_core::transform::Rigid;
 use salon_io::image::read_png;
-use salon_vision::backbone::{Backbone, BuiltinBackbone, BuiltinConfig, FeatureImage};
+use salon_vision::backbone::{Backbone, FeatureImage};
+use salon_vision::builtin::{BuiltinBackbone, BuiltinConfig};
 use salon_vision::camera::{project_points, ProjectionConfig};
 
 /// A row-major 4 × 4 matrix (here the projective `lidar2img`) applied to a point: its first three rows.

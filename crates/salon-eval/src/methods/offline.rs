@@ -7,7 +7,9 @@ use anyhow::{Context, Result};
 use salon_core::buffer::ExperienceBuffer;
 use salon_core::Salon;
 use salon_pipeline::describe::Describer;
-use salon_pipeline::sim_drive::{learning_config, open_loop_drive, OpenLoopDrive};
+use salon_pipeline::profile::Profile;
+use salon_pipeline::robots::engine_config;
+use salon_pipeline::sim_drive::{open_loop_drive, OpenLoopDrive};
 use salon_sim::sim::Simulator;
 
 /// An experience buffer gathered beforehand on other worlds, for the `offline` method.
@@ -21,18 +23,17 @@ pub struct OfflineModel {
 /// the top speed, learning as SALON does; returns the buffer at the end.
 pub fn train_offline(
     config: &LoopConfig,
+    robot: &Profile,
     describer: &Describer,
     worlds: usize,
     seconds_each: f64,
 ) -> Result<OfflineModel> {
-    let vehicle = salon_pipeline::scenario::vehicle_config(&config.world, config.vehicle.as_deref())?;
-    let mut salon =
-        Salon::new(learning_config(&vehicle, describer.residual_max.unwrap_or(1.0), config.r_max), describer.k())?;
+    let mut salon = Salon::new(engine_config(robot, describer.residual_max), describer.k())?;
     for w in 0..worlds {
         let fraction = 0.3 + 0.5 * w as f64 / (worlds.max(2) - 1) as f64;
         let drive = OpenLoopDrive {
             world: &config.world,
-            vehicle: config.vehicle.as_deref(),
+            robot,
             seed: 2000 + w as u64,
             duration_s: seconds_each,
             speed_fraction: &|_| fraction,
