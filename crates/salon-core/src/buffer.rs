@@ -158,7 +158,7 @@ impl ExperienceBuffer {
     /// Applies the admission rules (minimum speed, every n-th offer), then inserts.
     pub fn offer(&mut self, descriptor: &[f32], speed_mps: f64, roughness: f64) -> Result<Admission> {
         self.check(descriptor, speed_mps, roughness)?;
-        let turn = self.offered % self.config.admit_every as u64 == 0;
+        let turn = self.offered.is_multiple_of(self.config.admit_every as u64);
         self.offered += 1;
         if speed_mps < self.config.min_speed_mps {
             return Ok(Admission::TooSlow);

@@ -258,7 +258,7 @@ impl Codebook {
     /// Fits `config.k` centres to `points` (`n × dim`, row-major).
     pub fn fit(points: &[f32], dim: usize, config: &KMeansConfig, metadata: &str) -> Result<Codebook> {
         config.validate()?;
-        if dim == 0 || points.len() % dim != 0 {
+        if dim == 0 || !points.len().is_multiple_of(dim) {
             return Err(CoreError::Dimension {
                 what: "k-means points (length must be a multiple of dim)".into(),
                 expected: dim,
@@ -300,7 +300,7 @@ impl Codebook {
 
     /// Builds a codebook from given centres (for example converted from the reference's `.pt`).
     pub fn from_centres(centres: Vec<f32>, dim: usize, normalise_features: bool) -> Result<Codebook> {
-        if dim == 0 || centres.is_empty() || centres.len() % dim != 0 {
+        if dim == 0 || centres.is_empty() || !centres.len().is_multiple_of(dim) {
             return Err(CoreError::Dimension { what: "codebook centres".into(), expected: dim, got: centres.len() });
         }
         crate::error::check_finite("codebook centres", centres.iter().map(|&x| x as f64))?;
@@ -347,7 +347,7 @@ impl Codebook {
 
     /// Descriptors of many features (`n × dim` in, `n × k` out), in parallel.
     pub fn descriptors(&self, features: &[f32]) -> Result<Vec<f32>> {
-        if features.len() % self.dim != 0 {
+        if !features.len().is_multiple_of(self.dim) {
             return Err(CoreError::Dimension {
                 what: "features (multiple of dim)".into(),
                 expected: self.dim,

@@ -360,8 +360,8 @@ impl Salon {
             }
         }
         self.updates += 1;
-        let due = self.updates % self.config.engine.refit_every_updates == 0;
-        if (self.model.is_none() && self.buffer_changed) || (due && self.buffer_changed) {
+        let due = self.updates.is_multiple_of(self.config.engine.refit_every_updates);
+        if self.buffer_changed && (self.model.is_none() || due) {
             self.model =
                 TraversabilityModel::fit(&self.buffer, &self.config.cost_gp, &self.config.speed_gp, &self.config.maps)?;
             self.buffer_changed = false;

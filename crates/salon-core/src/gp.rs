@@ -352,7 +352,7 @@ impl ExactGp {
 
     /// Predictive means and variances at `x` (`m × dim`).
     pub fn predict(&self, x: &[f64]) -> Result<(Vec<f64>, Vec<f64>)> {
-        if x.len() % self.dim != 0 {
+        if !x.len().is_multiple_of(self.dim) {
             return Err(CoreError::Dimension {
                 what: "GP test inputs (multiple of dim)".into(),
                 expected: self.dim,

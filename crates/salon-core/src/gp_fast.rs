@@ -207,7 +207,7 @@ impl FastGp {
     /// Means and variances at `descriptors` (`cells × k`, already z-scored and divided by the
     /// descriptor lengthscales) for each projection: `out[p] = (means, variances)`.
     pub fn predict(&self, descriptors: &[f32], projections: &[&Projection]) -> Result<Vec<(Vec<f64>, Vec<f64>)>> {
-        if descriptors.len() % self.k != 0 {
+        if !descriptors.len().is_multiple_of(self.k) {
             return Err(CoreError::Dimension {
                 what: "fast GP descriptors (multiple of k)".into(),
                 expected: self.k,

@@ -120,7 +120,7 @@ impl OodConfig {
         if !self.threshold.is_finite() {
             return Err(CoreError::config("ood.threshold", "must be finite"));
         }
-        if self.kernel_cells == 0 || self.kernel_cells % 2 == 0 {
+        if self.kernel_cells == 0 || self.kernel_cells.is_multiple_of(2) {
             return Err(CoreError::config("ood.kernel_cells", "must be odd (the element is centred)"));
         }
         Ok(())
@@ -373,7 +373,7 @@ impl TraversabilityModel {
     }
 
     fn check_descriptors(&self, descriptors: &[f32]) -> Result<()> {
-        if descriptors.len() % self.k != 0 {
+        if !descriptors.len().is_multiple_of(self.k) {
             return Err(CoreError::Dimension {
                 what: "descriptors (multiple of k)".into(),
                 expected: self.k,

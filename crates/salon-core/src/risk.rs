@@ -66,8 +66,8 @@ pub fn normal_cdf(z: f64) -> f64 {
 pub fn normal_ppf(p: f64) -> f64 {
     if !(p > 0.0 && p < 1.0) {
         return match p {
-            p if p == 0.0 => f64::NEG_INFINITY,
-            p if p == 1.0 => f64::INFINITY,
+            0.0 => f64::NEG_INFINITY,
+            1.0 => f64::INFINITY,
             _ => f64::NAN,
         };
     }

@@ -249,8 +249,8 @@ pub fn sum_of_squared_products(
     q: &mut [f32],
 ) {
     assert!(
-        rows % PRODUCT_ROWS == 0
-            && width % PRODUCT_COLUMNS == 0
+        rows.is_multiple_of(PRODUCT_ROWS)
+            && width.is_multiple_of(PRODUCT_COLUMNS)
             && depth <= stride
             && a.len() >= rows * stride
             && w.len() >= depth * width

@@ -65,7 +65,7 @@ fn drive(salon: &mut Salon, seconds: f64) -> Vec<Maps> {
         let stamp_ns = (t * 1e9).round() as i64;
         let speed = [1.0, 2.5, 4.0][(t / 20.0) as usize % 3];
         x += dir * speed * dt;
-        if x > 25.0 || x < -5.0 {
+        if !(-5.0..=25.0).contains(&x) {
             dir = -dir;
         }
         let yaw = if dir > 0.0 { 0.0 } else { std::f64::consts::PI };

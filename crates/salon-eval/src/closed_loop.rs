@@ -48,13 +48,17 @@ pub struct Snapshot {
     pub camera: salon_core::image::RgbImage,
 }
 
+/// Hears the time driven, the laps done and their statistics, now and then.
+pub type ProgressHook<'a> = &'a mut dyn FnMut(f64, usize, &[LapStats]);
+/// Called with the engine and its last maps after the last lap (for the risk pictures).
+pub type AtEndHook<'a> = &'a mut dyn FnMut(&Salon, &Maps) -> Result<()>;
+
 /// Hooks for `salon demo`: maps to keep, and a progress report.
 #[derive(Default)]
 pub struct Observer<'a> {
     pub snapshot_times_s: Vec<f64>,
-    pub progress: Option<&'a mut dyn FnMut(f64, usize, &[LapStats])>,
-    /// Called with the engine after the last lap (for the risk pictures).
-    pub at_end: Option<&'a mut dyn FnMut(&Salon, &Maps) -> Result<()>>,
+    pub progress: Option<ProgressHook<'a>>,
+    pub at_end: Option<AtEndHook<'a>>,
 }
 
 /// Runs one method for `config.laps` laps of the figure-8 with `robot` (a profile with
@@ -154,7 +158,7 @@ pub fn run(
             }
             next_roughness_ns += hop_ns;
         }
-        if step % map_every == 0 || nav_map.is_none() {
+        if step.is_multiple_of(map_every) || nav_map.is_none() {
             let (mut map, maps) = maker.build_map(&sim, now_ns, cost_speeds)?;
             map.inflate_lethal(inflation_m);
             nav_map = Some(map);
@@ -166,7 +170,7 @@ pub fn run(
                 last_maps = Some(maps);
             }
         }
-        if step % control_every != 0 {
+        if !step.is_multiple_of(control_every) {
             continue;
         }
         let s = &sim.state;
@@ -214,7 +218,7 @@ pub fn run(
             lateral_mps: plan.control[2] as f64,
         };
         if let Some(report) = observer.progress.as_mut() {
-            if step % (control_every * 50) == 0 {
+            if step.is_multiple_of(control_every * 50) {
                 report(t, judge.laps().len(), judge.laps());
             }
         }

@@ -54,10 +54,7 @@ impl Pose {
         let lerp = |x: f64, y: f64| x + t * (y - x);
         let dot: f64 = a.rotation.iter().zip(&b.rotation).map(|(x, y)| x * y).sum();
         let s = if dot < 0.0 { -1.0 } else { 1.0 };
-        let mut q = [0.0; 4];
-        for k in 0..4 {
-            q[k] = lerp(a.rotation[k], s * b.rotation[k]);
-        }
+        let q: [f64; 4] = std::array::from_fn(|k| lerp(a.rotation[k], s * b.rotation[k]));
         let n = q.iter().map(|v| v * v).sum::<f64>().sqrt();
         Pose {
             translation: [

@@ -165,7 +165,7 @@ struct Writer<'a> {
 impl Writer<'_> {
     fn align_to(&mut self, size: usize) {
         if self.align && size > 1 {
-            while (self.out.len() - self.origin) % size != 0 {
+            while !(self.out.len() - self.origin).is_multiple_of(size) {
                 self.out.push(0);
             }
         }

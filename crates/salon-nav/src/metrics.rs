@@ -405,7 +405,7 @@ pub fn kendall_tau(a: &[f64], b: &[f64]) -> Option<f64> {
             }
         }
     }
-    let denominator = ((concordant + discordant + ties_a) * (concordant + discordant + ties_b)) as f64;
+    let denominator: f64 = (concordant + discordant + ties_a) * (concordant + discordant + ties_b);
     if denominator <= 0.0 {
         return None;
     }

@@ -110,7 +110,7 @@ fn keeps_under_the_speed_limit() {
     let path = drive(&mut mppi, &m, PlannerState::default(), [45.0, 0.0], 100);
     let late: Vec<f32> = path[40..].iter().map(|s| s.speed).collect();
     let mean = late.iter().sum::<f32>() / late.len() as f32;
-    assert!(mean <= 2.3 && mean >= 1.2, "mean speed {mean:.2} m/s under a 2 m/s limit");
+    assert!((1.2..=2.3).contains(&mean), "mean speed {mean:.2} m/s under a 2 m/s limit");
 }
 
 #[test]

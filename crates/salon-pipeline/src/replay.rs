@@ -321,7 +321,7 @@ impl Replayer<'_> {
 
     fn points(&mut self, m: &RawMessage, v: &Value) -> Result<bool, String> {
         self.clouds += 1;
-        if self.clouds % self.profile.replay.describe_every_clouds != 0 {
+        if !self.clouds.is_multiple_of(self.profile.replay.describe_every_clouds) {
             return Ok(false);
         }
         let Some(vision) = &self.vision else { return Err("no codebook (no camera images to fit one on)".into()) };

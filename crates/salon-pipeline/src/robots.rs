@@ -80,9 +80,7 @@ fn sim_roughness() -> RoughnessConfig {
 
 /// The engine's configuration for a simulated vehicle.
 fn sim_engine_config(vehicle: &VehicleConfig) -> SalonConfig {
-    let mut config = SalonConfig::default();
-    config.map = SIM_MAP;
-    config.roughness = sim_roughness();
+    let mut config = SalonConfig { map: SIM_MAP, roughness: sim_roughness(), ..SalonConfig::default() };
     config.robot.tyre_points_m =
         vehicle.contact_points_m.iter().map(|p| [p[0], p[1], -vehicle.base_height_m]).collect();
     // Replaced by the codebook's own normaliser when it is fitted (the prior codebook, or

@@ -134,11 +134,11 @@ pub fn open_loop_drive(
                 SensorEvent::Odometry(o) => salon.push_odometry(o)?,
                 SensorEvent::RangeDue { stamp_ns } => {
                     scans += 1;
-                    if scans % drive.vision_every_scans.max(1) == 0 {
+                    if scans.is_multiple_of(drive.vision_every_scans.max(1)) {
                         let scan = described_scan(describer, &sim, &camera)?;
                         salon.push_points(stamp_ns, &scan.points_world, &scan.descriptors)?;
                     }
-                    if scans % drive.update_every_scans.max(1) == 0 {
+                    if scans.is_multiple_of(drive.update_every_scans.max(1)) {
                         let update = salon.update(stamp_ns)?;
                         on_update(stamp_ns as f64 * 1e-9, &update, &sim)?;
                     }

@@ -269,7 +269,7 @@ pub fn simulate(args: &SimRun) -> Result<String> {
         std::fs::write(out.join(name), text).with_context(|| format!("cannot write {name}"))?;
     }
     write_truth(&out, &sim)?;
-    write_meta(&args, &out, &sim, speed)?;
+    write_meta(args, &out, &sim, speed)?;
     world_picture(&sim.world, &path, speed.max(0.1))?.save(&out.join("world.png"))?;
     Ok(format!(
         "wrote {} ({} camera frames, {} scans, {} IMU samples)",

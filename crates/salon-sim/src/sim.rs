@@ -129,7 +129,7 @@ pub struct Simulator {
 
 fn due(step: u64, imu_rate: f64, rate: f64) -> bool {
     let every = (imu_rate / rate).round().max(1.0) as u64;
-    step % every == 0
+    step.is_multiple_of(every)
 }
 
 impl Simulator {

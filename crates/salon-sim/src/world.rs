@@ -435,7 +435,7 @@ impl World {
             surface_m[idx] = (h + config.classes[c].visual_height_m) as f32;
         }
         // Objects.
-        let mut rng = salon_core::rng::SeededRng::new(seed ^ 0x0B1E_C75);
+        let mut rng = salon_core::rng::SeededRng::new(seed ^ 0x00B1_EC75);
         let mut objects = vec![];
         let area_100m2 = config.size_m * config.size_m / 100.0;
         for kind in &config.objects {

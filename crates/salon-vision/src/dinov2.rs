@@ -264,8 +264,8 @@ impl Dinov2 {
     pub fn from_tensors(map: HashMap<String, Tensor>, config: Dinov2Config, device: Device) -> Result<Dinov2> {
         if config.input_width == 0
             || config.input_height == 0
-            || config.input_width % PATCH != 0
-            || config.input_height % PATCH != 0
+            || !config.input_width.is_multiple_of(PATCH)
+            || !config.input_height.is_multiple_of(PATCH)
         {
             return Err(invalid(
                 "dinov2.input_width",
@@ -448,8 +448,8 @@ impl Dinov2 {
         let dims = pixels.dims();
         if dims.len() != 3
             || dims[0] != 3
-            || dims[1] % PATCH != 0
-            || dims[2] % PATCH != 0
+            || !dims[1].is_multiple_of(PATCH)
+            || !dims[2].is_multiple_of(PATCH)
             || dims[1] == 0
             || dims[2] == 0
         {

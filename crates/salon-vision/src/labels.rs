@@ -100,7 +100,7 @@ pub fn parse_points(bytes: &[u8], floats_per_point: usize, what: &str) -> Result
         return Err(invalid("floats_per_point", "need at least x, y and z"));
     }
     let record = 4 * floats_per_point;
-    if bytes.len() % record != 0 {
+    if !bytes.len().is_multiple_of(record) {
         return Err(invalid(what, format!("{} bytes are not a whole number of {record}-byte points", bytes.len())));
     }
     Ok(bytes

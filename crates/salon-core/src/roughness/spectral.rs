@@ -96,7 +96,7 @@ impl Welch {
         }
         let scale = 1.0 / (fs_hz * self.window_power * segments as f64);
         let last = bins - 1;
-        let nyquist_present = self.nperseg % 2 == 0;
+        let nyquist_present = self.nperseg.is_multiple_of(2);
         for (i, d) in density.iter_mut().enumerate() {
             *d *= scale;
             if i != 0 && !(nyquist_present && i == last) {

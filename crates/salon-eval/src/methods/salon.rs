@@ -61,7 +61,7 @@ impl MapMethod for Learned<'_> {
 
     fn on_scan(&mut self, sim: &Simulator, stamp_ns: i64) -> Result<()> {
         self.scans += 1;
-        if self.scans % self.vision_every_scans.max(1) == 0 {
+        if self.scans.is_multiple_of(self.vision_every_scans.max(1)) {
             let scan = described_scan(self.describer, sim, &self.camera)?;
             self.engine.push_points(stamp_ns, &scan.points_world, &scan.descriptors)?;
         }
