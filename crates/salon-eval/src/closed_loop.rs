@@ -104,7 +104,7 @@ pub fn run(
         }
         Method::Offline => {
             let (c, describer) = engine_config()?;
-            Box::new(methods::offline::offline(c, describer, offline, &sim, config)?)
+            Box::new(methods::offline::offline(c, describer, offline, config)?)
         }
         Method::Geometry => Box::new(Geometry::new(res, map_cells, config.geometry.clone())?),
         Method::Semantic => {

@@ -38,6 +38,8 @@ pub struct Described {
     pub descriptors: Vec<f32>,
     /// Where each point landed, in feature pixels.
     pub feature_pixels: Vec<[f64; 2]>,
+    /// The camera in feature pixels (to map `feature_pixels` back to the image).
+    pub feature_camera: Pinhole,
 }
 
 impl Describer {
@@ -64,7 +66,7 @@ impl Describer {
             project_points(points, camera_from_points, &features.camera, &features.image, &self.projection)?;
         let descriptors = self.codebook.descriptors(&projected.features)?;
         let points_world = projected.indices.iter().map(|&i| world_from_points.apply(points[i])).collect();
-        Ok(Described { points_world, descriptors, feature_pixels: projected.pixels })
+        Ok(Described { points_world, descriptors, feature_pixels: projected.pixels, feature_camera: features.camera })
     }
 }
 

@@ -13,6 +13,7 @@
 
 pub mod config_file;
 pub mod describe;
+pub mod driver;
 pub mod imu_csv;
 pub mod picture;
 pub mod profile;

@@ -10,12 +10,14 @@
 //! drawn on it); PNG snapshots go to `DIR/snapshots/`, and `DIR/summary.md` says what
 //! was used, what was dropped and why.
 
-use crate::describe::{ood_normaliser, Describer, Features};
+use crate::describe::{ood_normaliser, Describer};
+use crate::driver::{Driver, Fed, RangeScan, Reading};
 use crate::picture::{map_picture, COST_COLD, COST_HOT, SPEED_FAST, SPEED_SLOW};
 use crate::profile::Profile;
 use anyhow::{bail, Context, Result};
 use salon_core::camera::Pinhole;
 use salon_core::codebook::Codebook;
+use salon_core::config::RoughnessSource;
 use salon_core::image::RgbImage;
 use salon_core::maps::Maps;
 use salon_core::pose::Odometry;
@@ -193,12 +195,13 @@ struct ReplayVision {
 
 struct Replayer<'a> {
     profile: &'a Profile,
-    engine: Salon,
-    vision: Option<ReplayVision>,
+    /// The engine, fed through the one driver (which keeps the latest image and its features).
+    driver: Driver<'a>,
+    vision: Option<&'a ReplayVision>,
     tf: TransformBuffer,
     map_frame: String,
-    image: Option<(i64, String, RgbImage)>,
-    features: Option<(i64, Features)>,
+    /// The latest image's stamp and frame id (the image itself is the driver's).
+    image: Option<(i64, String)>,
     measured_twist: Option<[f64; 6]>,
     clouds: usize,
     /// Described points of the latest cloud: image pixel and world (x, y).
@@ -262,7 +265,7 @@ impl Replayer<'_> {
                     s.gyro_rps = r.rotate(s.gyro_rps);
                 }
                 self.advance_clock(s.stamp_ns);
-                self.engine.push_imu(s).map_err(|e| format!("rejected by the engine: {e}"))?;
+                self.driver.feed(Reading::Imu(s))?;
             }
             Role::Odometry => {
                 let (mut odom, frame, _) = msg::odometry(v).map_err(|e| e.to_string())?;
@@ -273,7 +276,7 @@ impl Replayer<'_> {
                 self.advance_clock(odom.stamp_ns);
                 let (l, a) = (odom.linear_velocity_mps, odom.angular_velocity_rps);
                 self.measured_twist = Some([l[0], l[1], l[2], a[0], a[1], a[2]]);
-                self.engine.push_odometry(odom).map_err(|e| format!("rejected by the engine: {e}"))?;
+                self.driver.feed(Reading::Odometry(odom))?;
             }
             Role::Tf | Role::TfStatic => {
                 for t in msg::transforms(v).map_err(|e| e.to_string())? {
@@ -285,34 +288,35 @@ impl Replayer<'_> {
                 let raw = v.f64_at(&profile.topics.shock_field).map_err(|e| e.to_string())?;
                 let stamp = stamp_or_log_time(v, m);
                 self.advance_clock(stamp);
-                let travel = cal.shock_scale * (raw - cal.shock_offset);
-                self.engine.push_shock(stamp, travel).map_err(|e| format!("rejected by the engine: {e}"))?;
+                let travel_m = cal.shock_scale * (raw - cal.shock_offset);
+                self.driver.feed(Reading::Shock { stamp_ns: stamp, travel_m })?;
             }
             Role::Command => {
                 let (stamp, command) = msg::twist_stamped(v).map_err(|e| e.to_string())?;
                 let stamp = if stamp > 0 { stamp } else { m.log_time_ns };
-                if self.engine.config().roughness_source != salon_core::config::RoughnessSource::VelocityTracking {
-                    return Ok(false);
-                }
-                let Some(measured) = self.measured_twist else { return Err("no odometry twist yet".into()) };
+                let velocity_tracking =
+                    self.driver.engine.config().roughness_source == RoughnessSource::VelocityTracking;
+                let Some(measured) = self.measured_twist.filter(|_| velocity_tracking) else {
+                    // Only the velocity-tracking cost uses the commanded twist.
+                    return if velocity_tracking { Err("no odometry twist yet".into()) } else { Ok(false) };
+                };
                 self.advance_clock(stamp);
-                self.engine
-                    .push_velocity_tracking(stamp, &command, &measured)
-                    .map_err(|e| format!("rejected by the engine: {e}"))?;
+                self.driver.feed(Reading::Twists { stamp_ns: stamp, commanded: command, measured })?;
             }
             Role::Image => {
                 let image = decode_image(m, v).map_err(|e| e.to_string())?;
                 let frame = msg::header_frame(v).map(msg::trim_slash).unwrap_or_default();
                 let stamp = stamp_or_log_time(v, m);
-                if let Some(k) = self.vision.as_ref().map(|v| &v.pinhole) {
-                    if (k.width, k.height) != (image.width, image.height) {
-                        return Err(format!(
-                            "image is {} × {}, the profile's camera {} × {}",
-                            image.width, image.height, k.width, k.height
-                        ));
-                    }
+                // The profile names the intrinsics whenever it names an image topic (validated).
+                let Some(camera) = cal.camera else { return Err("calibration.camera is not set".into()) };
+                if (camera.width, camera.height) != (image.width, image.height) {
+                    return Err(format!(
+                        "image is {} × {}, the profile's camera {} × {}",
+                        image.width, image.height, camera.width, camera.height
+                    ));
                 }
-                self.image = Some((stamp, frame, image));
+                self.image = Some((stamp, frame));
+                self.driver.feed(Reading::Camera { stamp_ns: stamp, image, camera })?;
             }
             Role::Points => return self.points(m, v),
         }
@@ -324,13 +328,9 @@ impl Replayer<'_> {
         if !self.clouds.is_multiple_of(self.profile.replay.describe_every_clouds) {
             return Ok(false);
         }
-        let Some(vision) = &self.vision else { return Err("no codebook (no camera images to fit one on)".into()) };
+        let Some(vision) = self.vision else { return Err("no codebook (no camera images to fit one on)".into()) };
         let stamp = stamp_or_log_time(v, m);
-        let Some((image_stamp, image_frame, image)) = &self.image else { return Err("no camera image yet".into()) };
-        let age = (stamp - image_stamp).abs() as f64 * 1e-9;
-        if age > self.profile.replay.max_image_age_s {
-            return Err(format!("no camera image within {} s", self.profile.replay.max_image_age_s));
-        }
+        let Some((_, image_frame)) = &self.image else { return Err("no camera image yet".into()) };
         let frames = &self.profile.frames;
         let points_frame = if frames.points.is_empty() {
             msg::header_frame(v).map(msg::trim_slash).unwrap_or_default()
@@ -343,36 +343,22 @@ impl Replayer<'_> {
             self.fixed_or_tf(cal.points_extrinsic.map(|e| e.rigid()), &frames.base, &points_frame, stamp)?;
         let base_from_camera =
             self.fixed_or_tf(cal.camera_extrinsic.map(|e| e.rigid()), &frames.base, camera_frame, stamp)?;
-        let Some(pose) = self.engine.pose_at(stamp) else { return Err("no odometry at the cloud's time".into()) };
-        let world_from_base = Rigid::from_quaternion(&pose.orientation, pose.position_m);
         let points = msg::point_cloud(v).map_err(|e| e.to_string())?;
         let camera_from_points = base_from_camera.inverse().compose(&base_from_points);
-        // The features of the image, computed once per image and kept for the next cloud.
-        let image_stamp = *image_stamp;
-        let features = match self.features.take() {
-            Some((s, f)) if s == image_stamp => f,
-            _ => vision.describer.features(image, &vision.pinhole).map_err(|e| e.to_string())?,
+        let scan = RangeScan { stamp_ns: stamp, points, camera_from_points, base_from_points, world_from_points: None };
+        let Fed::Described { scan, fused } = self.driver.feed(Reading::Scan(Box::new(scan)))? else {
+            return Err("the scan was not described".into());
         };
-        let world_from_points = world_from_base.compose(&base_from_points);
-        let described = vision
-            .describer
-            .describe(&features, &points, &camera_from_points, &world_from_points)
-            .map_err(|e| e.to_string())?;
         // Feature pixels back to image pixels for the overlay.
-        let (k, k_feat) = (&vision.pinhole, &features.camera);
+        let (k, k_feat) = (&vision.pinhole, &scan.feature_camera);
         let (sx, sy) = (k.width as f64 / k_feat.width as f64, k.height as f64 / k_feat.height as f64);
-        self.overlay_points = described
+        self.overlay_points = scan
             .feature_pixels
             .iter()
-            .zip(&described.points_world)
+            .zip(&scan.points_world)
             .map(|(uv, p)| ([(uv[0] + 0.5) * sx - 0.5, (uv[1] + 0.5) * sy - 0.5], [p[0], p[1]]))
             .collect();
-        self.features = Some((image_stamp, features));
         self.advance_clock(stamp);
-        let fused = self
-            .engine
-            .push_points(stamp, &described.points_world, &described.descriptors)
-            .map_err(|e| format!("rejected: {e}"))?;
         self.report.points_fused += fused;
         Ok(true)
     }
@@ -386,11 +372,11 @@ impl Replayer<'_> {
         let Some(now) = self.clock_ns else { return Ok(()) };
         let period = (self.profile.replay.map_period_s * 1e9) as i64;
         let due = *self.next_update_ns.get_or_insert(now + period);
-        if now < due || self.engine.latest_pose().is_none() {
+        if now < due || self.driver.engine.latest_pose().is_none() {
             return Ok(());
         }
         self.next_update_ns = Some(due + period * ((now - due) / period + 1));
-        match self.engine.update_at(now, self.profile.replay.cost_speed_mps) {
+        match self.driver.engine.update_at(now, self.profile.replay.cost_speed_mps) {
             Ok(update) => {
                 self.report.map_updates += 1;
                 self.report.buffer_rows = update.buffer_rows;
@@ -408,7 +394,7 @@ impl Replayer<'_> {
     }
 
     fn write_maps(&mut self, now: i64, maps: &Maps) -> Result<()> {
-        let z = self.engine.latest_pose().map_or(0.0, |p: &Odometry| p.position_m[2]);
+        let z = self.driver.engine.latest_pose().map_or(0.0, |p: &Odometry| p.position_m[2]);
         // The profile's map frame, else the odometry's, else `odom`.
         let frame = [&self.profile.replay.map_frame, &self.map_frame]
             .into_iter()
@@ -429,7 +415,7 @@ impl Replayer<'_> {
         self.output.write(GRID, now, &grid)?;
         let occupancy = msg::occupancy_value(&layers, &maps.cost, &maps.known, self.profile.replay.occupancy_full_cost);
         self.output.write(OCCUPANCY, now, &occupancy)?;
-        if let Some((_, frame, image)) = &self.image {
+        if let (Some((_, frame)), Some((_, image))) = (&self.image, self.driver.latest_image()) {
             let drawn = overlay(image, &self.overlay_points, maps);
             let v = msg::image_value(now, frame, &drawn);
             self.output.write(OVERLAY, now, &v)?;
@@ -439,7 +425,7 @@ impl Replayer<'_> {
             self.next_snapshot_ns = Some(now + (every * 1e9) as i64);
             let dir = self.out_dir.join("snapshots");
             std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
-            let v_max = self.engine.config().maps.max_velocity_mps;
+            let v_max = self.driver.engine.config().maps.max_velocity_mps;
             let n = self.snapshots;
             map_picture(maps, &maps.cost, 1.0, COST_COLD, COST_HOT).save(&dir.join(format!("cost_{n:04}.png")))?;
             map_picture(maps, &maps.speed_mps, v_max, SPEED_SLOW, SPEED_FAST)
@@ -513,14 +499,15 @@ pub fn replay(bag: &Path, profile: &Profile, out: &Path, progress: ProgressHook)
     }
     let k = vision.as_ref().map_or(profile.vision.kmeans.k, |v| v.describer.k());
     let engine = Salon::new(config.clone(), k)?;
+    let vision = vision.as_ref();
+    let max_image_age_s = Some(profile.replay.max_image_age_s);
     let mut r = Replayer {
         profile,
-        engine,
+        driver: Driver::new(engine, vision.map(|v| &v.describer), max_image_age_s),
         vision,
         tf: TransformBuffer::new(profile.replay.tf_history_s, profile.replay.tf_tolerance_s),
         map_frame: String::new(),
         image: None,
-        features: None,
         measured_twist: None,
         clouds: 0,
         overlay_points: vec![],

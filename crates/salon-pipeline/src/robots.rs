@@ -62,6 +62,12 @@ pub fn engine_config(profile: &Profile, residual_max: Option<f64>) -> SalonConfi
 
 // ---- How the built-in profiles were made -------------------------------------------------
 
+/// The frames of the simulated robots' recordings (`salon sim`'s MCAP) and profiles.
+pub const BASE_FRAME: &str = "base_link";
+pub const CAMERA_FRAME: &str = "camera_optical";
+pub const RANGE_FRAME: &str = "range_sensor";
+pub const ODOM_FRAME: &str = "odom";
+
 /// The roughness the simulated robots tolerate, for their speedmaps (the reference's ATV
 /// uses 0.25 with its own roughness scale; the simulator's band power is scaled so that
 /// rough gravel at 4 m/s on the ATV is near 1).
@@ -155,7 +161,7 @@ pub fn sim_profile(name: &str) -> Result<Profile> {
             commanded_twist: if legged { "/cmd_vel".into() } else { String::new() },
             ..Topics::default()
         },
-        frames: Frames { base: crate::sim_recording::BASE_FRAME.into(), ..Frames::default() },
+        frames: Frames { base: BASE_FRAME.into(), ..Frames::default() },
         calibration: Calibration { camera: Some(sensors.camera.intrinsics()), ..Calibration::default() },
         robot: Shape { footprint_m: vehicle.footprint_m },
         vision: VisionSettings {

@@ -2,13 +2,14 @@
 //! the benchmarks: a prior codebook from another world, lidar points described through the
 //! one describer, the one click on a tree, and open-loop drives.
 
-use crate::describe::{ood_normaliser, Described, Describer};
+use crate::describe::{ood_normaliser, Describer};
+use crate::driver::{Driver, RangeScan, Reading};
 use crate::profile::Profile;
 use anyhow::Result;
-use salon_core::camera::Pinhole;
 use salon_core::codebook::KMeansConfig;
+use salon_core::config::RoughnessSource;
 use salon_core::transform::Rigid;
-use salon_core::Label;
+use salon_core::{Label, Salon};
 use salon_sim::camera::render_with_classes;
 use salon_sim::sim::{SensorEvent, Simulator};
 use salon_sim::vehicle::VehicleState;
@@ -50,15 +51,28 @@ pub fn prior_describer(
     Ok(Describer { backbone, codebook, residual_max: Some(residual_max), projection: ProjectionConfig::default() })
 }
 
-/// The range scan now, as world points with the descriptor of the feature pixel each lands
-/// on (points outside the camera's view, or hidden, are dropped).
-pub fn described_scan(describer: &Describer, sim: &Simulator, camera: &Pinhole) -> Result<Described> {
-    let features = describer.features(&sim.render_camera(), camera)?;
+/// The camera frame and the range scan now, as a source gives them: the scan with its true
+/// pose (the simulator knows where its sensor is; the engine's odometry drifts).
+pub fn scan_readings(sim: &Simulator, stamp_ns: i64) -> [Reading; 2] {
+    let camera = Reading::Camera { stamp_ns, image: sim.render_camera(), camera: sim.sensors.camera.intrinsics() };
     let (points, robot_from_sensor) = sim.range_scan();
     let points: Vec<[f64; 3]> = points.iter().map(|p| [p[0] as f64, p[1] as f64, p[2] as f64]).collect();
-    let camera_from_sensor = sim.sensors.camera.robot_from_camera().inverse().compose(&robot_from_sensor);
-    let world_from_sensor = sim.world_from_robot().compose(&robot_from_sensor);
-    describer.describe(&features, &points, &camera_from_sensor, &world_from_sensor)
+    let camera_from_points = sim.sensors.camera.robot_from_camera().inverse().compose(&robot_from_sensor);
+    let world_from_points = Some(sim.world_from_robot().compose(&robot_from_sensor));
+    let scan =
+        RangeScan { stamp_ns, points, camera_from_points, base_from_points: robot_from_sensor, world_from_points };
+    [camera, Reading::Scan(Box::new(scan))]
+}
+
+/// An IMU sample as a source gives it: the sample, or for a robot that learns from its
+/// velocity tracking, the commanded and measured twists at its time.
+pub fn proprioception(sim: &Simulator, imu: salon_core::ImuSample, velocity_tracking: bool) -> Reading {
+    if velocity_tracking {
+        let (commanded, measured) = tracking_twists(&sim.state);
+        Reading::Twists { stamp_ns: imu.stamp_ns, commanded, measured }
+    } else {
+        Reading::Imu(imu)
+    }
 }
 
 /// The descriptor of the first "tree" pixel in the camera now: the one click.
@@ -116,12 +130,14 @@ pub fn open_loop_drive(
     let first = (drive.speed_fraction)(0.0) * v_max;
     let (start, mut follower) = crate::scenario::figure_eight_follower(&world, 3.0 * first.max(1.0), first)?;
     let mut sim = Simulator::new(world, vehicle, sensors, start, drive.seed)?;
-    let camera = sim.sensors.camera.intrinsics();
     if drive.click_tree {
         if let Some(label) = click_tree(describer, &sim)? {
             salon.add_label(&label)?;
         }
     }
+    let velocity_tracking = salon.config().roughness_source == RoughnessSource::VelocityTracking;
+    let mut driver = Driver::new(salon, Some(describer), None);
+    let feed = |driver: &mut Driver<&mut Salon>, r: Reading| driver.feed(r).map(|_| ()).map_err(anyhow::Error::msg);
     let rate = sim.sensors.imu_rate_hz;
     let steps = (drive.duration_s * rate).round() as usize;
     let mut scans = 0usize;
@@ -130,16 +146,17 @@ pub fn open_loop_drive(
         let command = follower.command(&sim.state, &sim.vehicle);
         for e in sim.advance(&command) {
             match e {
-                SensorEvent::Imu(imu) => feed_proprioception(salon, &sim, imu)?,
-                SensorEvent::Odometry(o) => salon.push_odometry(o)?,
+                SensorEvent::Imu(imu) => feed(&mut driver, proprioception(&sim, imu, velocity_tracking))?,
+                SensorEvent::Odometry(o) => feed(&mut driver, Reading::Odometry(o))?,
                 SensorEvent::RangeDue { stamp_ns } => {
                     scans += 1;
                     if scans.is_multiple_of(drive.vision_every_scans.max(1)) {
-                        let scan = described_scan(describer, &sim, &camera)?;
-                        salon.push_points(stamp_ns, &scan.points_world, &scan.descriptors)?;
+                        for r in scan_readings(&sim, stamp_ns) {
+                            feed(&mut driver, r)?;
+                        }
                     }
                     if scans.is_multiple_of(drive.update_every_scans.max(1)) {
-                        let update = salon.update(stamp_ns)?;
+                        let update = driver.engine.update(stamp_ns)?;
                         on_update(stamp_ns as f64 * 1e-9, &update, &sim)?;
                     }
                 }
@@ -148,15 +165,4 @@ pub fn open_loop_drive(
         }
     }
     Ok(sim)
-}
-
-/// The IMU sample, or for a legged robot its velocity tracking, to the engine.
-pub fn feed_proprioception(engine: &mut salon_core::Salon, sim: &Simulator, imu: salon_core::ImuSample) -> Result<()> {
-    if engine.config().roughness_source == salon_core::config::RoughnessSource::VelocityTracking {
-        let (commanded, measured) = tracking_twists(&sim.state);
-        engine.push_velocity_tracking(imu.stamp_ns, &commanded, &measured)?;
-    } else {
-        engine.push_imu(imu)?;
-    }
-    Ok(())
 }

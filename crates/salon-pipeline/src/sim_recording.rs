@@ -27,10 +27,7 @@ use std::io::BufWriter;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-pub const BASE_FRAME: &str = "base_link";
-pub const CAMERA_FRAME: &str = "camera_optical";
-pub const RANGE_FRAME: &str = "range_sensor";
-pub const ODOM_FRAME: &str = "odom";
+pub use crate::robots::{BASE_FRAME, CAMERA_FRAME, ODOM_FRAME, RANGE_FRAME};
 
 const TOPICS: [(&str, &str); 8] = [
     ("/camera/image", "sensor_msgs/Image"),

@@ -10,7 +10,6 @@ use salon_pipeline::describe::Describer;
 use salon_pipeline::profile::Profile;
 use salon_pipeline::robots::engine_config;
 use salon_pipeline::sim_drive::{open_loop_drive, OpenLoopDrive};
-use salon_sim::sim::Simulator;
 
 /// An experience buffer gathered beforehand on other worlds, for the `offline` method.
 pub struct OfflineModel {
@@ -55,12 +54,11 @@ pub fn offline<'d>(
     mut engine_config: salon_core::SalonConfig,
     describer: &'d Describer,
     model: Option<&OfflineModel>,
-    sim: &Simulator,
     config: &LoopConfig,
 ) -> Result<Learned<'d>> {
     engine_config.engine.learn = false;
     let model = model.context("the offline method needs its trained buffer")?;
     let mut engine = Salon::new(engine_config, describer.k())?;
     engine.replace_buffer(model.buffer.clone())?;
-    Ok(Learned::new(engine, describer, sim, config.vision_every_scans, config.lethal_cost))
+    Ok(Learned::new(engine, describer, config.vision_every_scans, config.lethal_cost))
 }

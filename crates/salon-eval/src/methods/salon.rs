@@ -3,18 +3,19 @@
 
 use super::MapMethod;
 use anyhow::{Context, Result};
-use salon_core::camera::Pinhole;
+use salon_core::config::RoughnessSource;
 use salon_core::{ImuSample, Maps, Odometry, Salon};
 use salon_nav::nav_map::{CellValue, NavMap};
 use salon_pipeline::describe::Describer;
-use salon_pipeline::sim_drive::{click_tree, described_scan, feed_proprioception};
+use salon_pipeline::driver::{Driver, Reading};
+use salon_pipeline::sim_drive::{click_tree, proprioception, scan_readings};
 use salon_sim::sim::Simulator;
 
-/// A learned method: the engine, the describer, and the camera in the describer's convention.
+/// A learned method: the engine fed by the one driver, as every source feeds it.
 pub struct Learned<'d> {
-    pub engine: Salon,
-    describer: &'d Describer,
-    camera: Pinhole,
+    driver: Driver<'d>,
+    /// Whether the engine learns from velocity tracking (legged) instead of the IMU.
+    velocity_tracking: bool,
     scans: usize,
     /// Camera frames are described on every n-th range scan.
     vision_every_scans: usize,
@@ -23,15 +24,14 @@ pub struct Learned<'d> {
 }
 
 impl<'d> Learned<'d> {
-    pub fn new(
-        engine: Salon,
-        describer: &'d Describer,
-        sim: &Simulator,
-        vision_every_scans: usize,
-        lethal_cost: f64,
-    ) -> Learned<'d> {
-        let camera = sim.sensors.camera.intrinsics();
-        Learned { engine, describer, camera, scans: 0, vision_every_scans, lethal_cost }
+    pub fn new(engine: Salon, describer: &'d Describer, vision_every_scans: usize, lethal_cost: f64) -> Learned<'d> {
+        let velocity_tracking = engine.config().roughness_source == RoughnessSource::VelocityTracking;
+        let driver = Driver::new(engine, Some(describer), None);
+        Learned { driver, velocity_tracking, scans: 0, vision_every_scans, lethal_cost }
+    }
+
+    fn feed(&mut self, reading: Reading) -> Result<()> {
+        self.driver.feed(reading).map(|_| ()).map_err(anyhow::Error::msg)
     }
 }
 
@@ -47,39 +47,41 @@ pub fn salon<'d>(
     if let Some(label) = click_tree(describer, sim)? {
         engine.add_label(&label)?;
     }
-    Ok(Learned::new(engine, describer, sim, vision_every_scans, lethal_cost))
+    Ok(Learned::new(engine, describer, vision_every_scans, lethal_cost))
 }
 
 impl MapMethod for Learned<'_> {
     fn on_imu(&mut self, sim: &Simulator, imu: ImuSample) -> Result<()> {
-        feed_proprioception(&mut self.engine, sim, imu)
+        self.feed(proprioception(sim, imu, self.velocity_tracking))
     }
 
     fn on_odometry(&mut self, odometry: Odometry) -> Result<()> {
-        Ok(self.engine.push_odometry(odometry)?)
+        self.feed(Reading::Odometry(odometry))
     }
 
     fn on_scan(&mut self, sim: &Simulator, stamp_ns: i64) -> Result<()> {
         self.scans += 1;
         if self.scans.is_multiple_of(self.vision_every_scans.max(1)) {
-            let scan = described_scan(self.describer, sim, &self.camera)?;
-            self.engine.push_points(stamp_ns, &scan.points_world, &scan.descriptors)?;
+            for reading in scan_readings(sim, stamp_ns) {
+                self.feed(reading)?;
+            }
         }
         Ok(())
     }
 
     fn build_map(&mut self, _sim: &Simulator, now_ns: i64, cost_speeds: [f64; 2]) -> Result<(NavMap, Option<Maps>)> {
         // Both cost speeds from one evaluation of the kernel per changed cell.
-        let mut update = self.engine.update_at_speeds(now_ns, &cost_speeds)?;
+        let engine = &mut self.driver.engine;
+        let mut update = engine.update_at_speeds(now_ns, &cost_speeds)?;
         let (_, high) = update.maps.costs_at.pop().context("the update's costmap at the high speed")?;
         let maps = update.maps;
-        let m = &self.engine.config().maps;
+        let m = &engine.config().maps;
         let unknown = CellValue::flat(m.unknown_cost, m.unknown_speed_mps);
         let nav = NavMap::from_maps(&maps, &high, cost_speeds, self.lethal_cost, unknown)?;
         Ok((nav, Some(maps)))
     }
 
     fn engine(&self) -> Option<&Salon> {
-        Some(&self.engine)
+        Some(&self.driver.engine)
     }
 }

@@ -1,0 +1,88 @@
+//! The one driver: readings in the order a source gives them, into the engine, with scans
+//! described by the latest camera frame. Checked against the describer called directly.
+
+use salon_core::codebook::KMeansConfig;
+use salon_core::transform::Rigid;
+use salon_core::{ImuSample, Salon, SalonConfig};
+use salon_pipeline::describe::Describer;
+use salon_pipeline::driver::{Driver, Fed, Reading};
+use salon_pipeline::robots::{engine_config, for_world};
+use salon_pipeline::scenario::{figure_eight_follower, scenario};
+use salon_pipeline::sim_drive::scan_readings;
+use salon_sim::sim::{SensorEvent, Simulator};
+use salon_sim::vehicle::Command;
+use salon_vision::spec::BackboneSpec;
+
+fn simulator() -> Simulator {
+    let atv = for_world("offroad", None).unwrap();
+    let (world, vehicle, sensors) = scenario("offroad", &atv, 7).unwrap();
+    let (start, _) = figure_eight_follower(&world, 5.0, 1.0).unwrap();
+    Simulator::new(world, vehicle, sensors, start, 7).unwrap()
+}
+
+fn describer(sim: &Simulator) -> Describer {
+    let backbone = BackboneSpec::default().build().unwrap();
+    let frame = sim.render_camera();
+    let kmeans = KMeansConfig { k: 4, ..KMeansConfig::default() };
+    let codebook = salon_vision::labels::fit_codebook(&[frame], backbone.as_ref(), 2000, &kmeans).unwrap();
+    Describer { backbone, codebook, residual_max: None, projection: Default::default() }
+}
+
+#[test]
+fn a_scan_is_described_with_the_latest_frame_and_fused() {
+    let mut sim = simulator();
+    let describer = describer(&sim);
+    let atv = for_world("offroad", None).unwrap();
+    let mut driver = Driver::new(Salon::new(engine_config(&atv, None), 4).unwrap(), Some(&describer), Some(0.15));
+    // Half a second standing still: the engine has its pose (the map centres on it).
+    for _ in 0..50 {
+        for event in sim.advance(&Command::default()) {
+            if let SensorEvent::Odometry(o) = event {
+                assert!(matches!(driver.feed(Reading::Odometry(o)), Ok(Fed::Used)));
+            }
+        }
+    }
+    let stamp = sim.stamp_ns();
+    let [camera, scan] = scan_readings(&sim, stamp);
+    // Before any frame: refused, and nothing stored.
+    let [_, early] = scan_readings(&sim, stamp);
+    assert_eq!(driver.feed(early).err().as_deref(), Some("no camera image yet"));
+    assert!(driver.engine.bev().known_cells().0.is_empty());
+    driver.feed(camera).unwrap();
+    let Reading::Scan(boxed) = &scan else { unreachable!() };
+    let expected = {
+        let frame = sim.render_camera();
+        let features = describer.features(&frame, &sim.sensors.camera.intrinsics()).unwrap();
+        describer
+            .describe(&features, &boxed.points, &boxed.camera_from_points, &boxed.world_from_points.unwrap())
+            .unwrap()
+    };
+    let Ok(Fed::Described { scan: described, fused }) = driver.feed(scan) else { panic!("the scan was not described") };
+    assert_eq!(described.descriptors, expected.descriptors);
+    assert_eq!(described.points_world, expected.points_world);
+    assert!(fused > 100 && !driver.engine.bev().known_cells().0.is_empty(), "{fused} points fused");
+    // A scan a second after the frame is refused (the frame is older than 0.15 s).
+    let [_, late] = scan_readings(&sim, stamp + 1_000_000_000);
+    assert!(driver.feed(late).err().is_some_and(|e| e.contains("within 0.15 s")));
+}
+
+#[test]
+fn proprioception_goes_where_the_engine_learns_from() {
+    let mut imu_driver = Driver::new(Salon::new(SalonConfig::default(), 4).unwrap(), None, None);
+    let twists = || Reading::Twists { stamp_ns: 0, commanded: [1.0, 0.0, 0.0, 0.0, 0.0, 0.0], measured: [0.9; 6] };
+    assert!(matches!(imu_driver.feed(twists()), Ok(Fed::Ignored)));
+    let imu = ImuSample { stamp_ns: 0, accel_mps2: [0.0, 0.0, 9.8], gyro_rps: [0.0; 3] };
+    assert!(matches!(imu_driver.feed(Reading::Imu(imu)), Ok(Fed::Used)));
+    // A sample with NaN is the engine's to refuse; the driver says so.
+    let bad = ImuSample { stamp_ns: 1, accel_mps2: [f64::NAN, 0.0, 9.8], gyro_rps: [0.0; 3] };
+    assert!(imu_driver.feed(Reading::Imu(bad)).err().is_some_and(|e| e.starts_with("rejected by the engine")));
+    // Without a describer, scans are refused.
+    let scan = salon_pipeline::driver::RangeScan {
+        stamp_ns: 2,
+        points: vec![[1.0, 0.0, 0.0]],
+        camera_from_points: Rigid::IDENTITY,
+        base_from_points: Rigid::IDENTITY,
+        world_from_points: None,
+    };
+    assert!(imu_driver.feed(Reading::Scan(Box::new(scan))).err().is_some_and(|e| e.contains("no codebook")));
+}
