@@ -54,6 +54,15 @@ pub enum Reading {
     Scan(Box<RangeScan>),
 }
 
+/// Where readings come from: the simulator ([`crate::sim_drive::SimSource`]), a recording
+/// ([`crate::recording::RecordingSource`]), later a live robot. Each poll takes the source one
+/// event further (a sensor event of the simulator, a message of a recording) and appends that
+/// event's readings, in time order; an event may give none (a message only looked at).
+pub trait Source {
+    /// Ok(false) once the source has ended, with nothing appended.
+    fn poll(&mut self, out: &mut Vec<Reading>) -> anyhow::Result<bool>;
+}
+
 /// What became of a reading.
 pub enum Fed {
     /// Given to the engine (or, a camera frame, kept for the next scan).

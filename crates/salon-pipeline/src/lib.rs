@@ -17,6 +17,7 @@ pub mod driver;
 pub mod imu_csv;
 pub mod picture;
 pub mod profile;
+pub mod recording;
 pub mod replay;
 pub mod robots;
 pub mod scenario;

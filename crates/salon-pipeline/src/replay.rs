@@ -11,9 +11,10 @@
 //! was used, what was dropped and why.
 
 use crate::describe::{ood_normaliser, Describer};
-use crate::driver::{Driver, Fed, RangeScan, Reading};
+use crate::driver::{Driver, Fed, Reading, Source};
 use crate::picture::{map_picture, COST_COLD, COST_HOT, SPEED_FAST, SPEED_SLOW};
 use crate::profile::Profile;
+use crate::recording::{decode_image, Outcome, RecordingSource};
 use anyhow::{bail, Context, Result};
 use salon_core::camera::Pinhole;
 use salon_core::codebook::Codebook;
@@ -21,16 +22,14 @@ use salon_core::config::RoughnessSource;
 use salon_core::image::RgbImage;
 use salon_core::maps::Maps;
 use salon_core::pose::Odometry;
-use salon_core::transform::Rigid;
 use salon_core::Salon;
 use salon_io::mcap::WriteOptions;
 use salon_io::messages::{self as msg, GridLayers};
 use salon_io::schemas::TypedWriter;
-use salon_io::tf::TransformBuffer;
-use salon_io::{RawMessage, Recording, Value};
+use salon_io::{Recording, Value};
 use salon_vision::backbone::Backbone;
 use salon_vision::camera::ProjectionConfig;
-use std::collections::{BTreeMap, BinaryHeap};
+use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -52,51 +51,6 @@ pub struct ReplayReport {
     pub wall_s: f64,
     /// Where reading stopped early (a cut or corrupt file).
     pub stopped: Option<String>,
-}
-
-#[derive(Clone, Copy, PartialEq, Eq, Debug)]
-enum Role {
-    Image,
-    Points,
-    Imu,
-    Odometry,
-    Shock,
-    Command,
-    Tf,
-    TfStatic,
-}
-
-fn role_of(profile: &Profile, topic: &str) -> Option<Role> {
-    let t = &profile.topics;
-    [
-        (&t.image, Role::Image),
-        (&t.points, Role::Points),
-        (&t.imu, Role::Imu),
-        (&t.odometry, Role::Odometry),
-        (&t.shock, Role::Shock),
-        (&t.commanded_twist, Role::Command),
-        (&t.tf, Role::Tf),
-        (&t.tf_static, Role::TfStatic),
-    ]
-    .into_iter()
-    .find(|(name, _)| !name.is_empty() && name.as_str() == topic)
-    .map(|(_, r)| r)
-}
-
-fn decode_image(m: &RawMessage, v: &Value) -> salon_io::Result<RgbImage> {
-    if m.channel.type_name.ends_with("CompressedImage") {
-        msg::compressed_image(v)
-    } else {
-        msg::image(v)
-    }
-}
-
-/// A header stamp, or the log time where the header carries none.
-fn stamp_or_log_time(v: &Value, m: &RawMessage) -> i64 {
-    match msg::header_stamp_ns(v) {
-        Ok(s) if s > 0 => s,
-        _ => m.log_time_ns,
-    }
 }
 
 /// The codebook (and OOD normaliser) the replay describes points with: the profile's
@@ -198,12 +152,6 @@ struct Replayer<'a> {
     /// The engine, fed through the one driver (which keeps the latest image and its features).
     driver: Driver<'a>,
     vision: Option<&'a ReplayVision>,
-    tf: TransformBuffer,
-    map_frame: String,
-    /// The latest image's stamp and frame id (the image itself is the driver's).
-    image: Option<(i64, String)>,
-    measured_twist: Option<[f64; 6]>,
-    clouds: usize,
     /// Described points of the latest cloud: image pixel and world (x, y).
     overlay_points: Vec<([f64; 2], [f64; 2])>,
     clock_ns: Option<i64>,
@@ -221,146 +169,50 @@ impl Replayer<'_> {
         *self.report.dropped.entry(reason).or_default() += 1;
     }
 
-    fn fixed_or_tf(&self, fixed: Option<Rigid>, target: &str, source: &str, stamp_ns: i64) -> Result<Rigid, String> {
-        if let Some(f) = fixed {
-            return Ok(f);
+    /// The readings of one released message into the engine, and what became of the message.
+    fn handle(&mut self, topic: &str, outcome: Outcome, readings: &mut Vec<Reading>) {
+        match outcome {
+            Outcome::LookedAt => {}
+            Outcome::Dropped(reason) => self.drop_message(reason),
+            Outcome::Used => {
+                // A refused reading drops the message; none of its readings come after it.
+                let refused = readings.drain(..).find_map(|reading| self.feed(reading).err());
+                match refused {
+                    Some(reason) => self.drop_message(format!("{topic}: {reason}")),
+                    None => *self.used.entry(topic.to_string()).or_default() += 1,
+                }
+            }
         }
-        self.tf.lookup(target, source, stamp_ns).map_err(|e| e.to_string())
+        readings.clear();
     }
 
-    /// Decodes a message on one of the profile's topics and feeds it; a failure is counted.
-    fn handle(&mut self, role: Role, m: &RawMessage) {
-        let topic = &m.channel.topic;
-        let value = match m.channel.decode(&m.data) {
-            Ok(v) => v,
-            Err(e) => return self.drop_message(format!("{topic}: {e}")),
-        };
-        match self.dispatch(role, m, &value) {
-            Ok(true) => *self.used.entry(topic.clone()).or_default() += 1,
-            Ok(false) => {}
-            Err(reason) => self.drop_message(format!("{topic}: {reason}")),
+    /// One reading to the driver; the clock moves with proprioception as it comes, and with a
+    /// scan once it is described.
+    fn feed(&mut self, reading: Reading) -> Result<(), String> {
+        let scan_stamp = if let Reading::Scan(scan) = &reading { Some(scan.stamp_ns) } else { None };
+        match &reading {
+            Reading::Imu(s) => self.advance_clock(s.stamp_ns),
+            Reading::Odometry(o) => self.advance_clock(o.stamp_ns),
+            Reading::Shock { stamp_ns, .. } | Reading::Twists { stamp_ns, .. } => self.advance_clock(*stamp_ns),
+            Reading::Camera { .. } | Reading::Scan(_) => {}
         }
-    }
-
-    /// Feeds one decoded message; Ok(false) when it was only looked at (a cloud not described).
-    fn dispatch(&mut self, role: Role, m: &RawMessage, v: &Value) -> Result<bool, String> {
-        // The profile outlives `self`'s borrows: no copies of its strings per message.
-        let profile = self.profile;
-        let cal = &profile.calibration;
-        match role {
-            Role::Imu => {
-                let mut s = msg::imu(v).map_err(|e| e.to_string())?;
-                s.stamp_ns = stamp_or_log_time(v, m);
-                let base = &profile.frames.base;
-                let rotation = match cal.imu_extrinsic {
-                    Some(e) => Some(e.rigid()),
-                    None => {
-                        let frame = msg::header_frame(v).map(msg::trim_slash).unwrap_or_default();
-                        let known = !frame.is_empty() && frame != *base && self.tf.has_frame(&frame);
-                        known.then(|| self.tf.lookup(base, &frame, s.stamp_ns).ok()).flatten()
-                    }
-                };
-                if let Some(r) = rotation {
-                    s.accel_mps2 = r.rotate(s.accel_mps2);
-                    s.gyro_rps = r.rotate(s.gyro_rps);
-                }
-                self.advance_clock(s.stamp_ns);
-                self.driver.feed(Reading::Imu(s))?;
-            }
-            Role::Odometry => {
-                let (mut odom, frame, _) = msg::odometry(v).map_err(|e| e.to_string())?;
-                odom.stamp_ns = stamp_or_log_time(v, m);
-                if self.map_frame.is_empty() {
-                    self.map_frame = msg::trim_slash(&frame);
-                }
-                self.advance_clock(odom.stamp_ns);
-                let (l, a) = (odom.linear_velocity_mps, odom.angular_velocity_rps);
-                self.measured_twist = Some([l[0], l[1], l[2], a[0], a[1], a[2]]);
-                self.driver.feed(Reading::Odometry(odom))?;
-            }
-            Role::Tf | Role::TfStatic => {
-                for t in msg::transforms(v).map_err(|e| e.to_string())? {
-                    self.tf.insert(&t, role == Role::TfStatic);
-                }
-            }
-            Role::Shock => {
-                // std_msgs/Float32 `data`, or the named field of another message (Racepak `rear_left`).
-                let raw = v.f64_at(&profile.topics.shock_field).map_err(|e| e.to_string())?;
-                let stamp = stamp_or_log_time(v, m);
-                self.advance_clock(stamp);
-                let travel_m = cal.shock_scale * (raw - cal.shock_offset);
-                self.driver.feed(Reading::Shock { stamp_ns: stamp, travel_m })?;
-            }
-            Role::Command => {
-                let (stamp, command) = msg::twist_stamped(v).map_err(|e| e.to_string())?;
-                let stamp = if stamp > 0 { stamp } else { m.log_time_ns };
-                let velocity_tracking =
-                    self.driver.engine.config().roughness_source == RoughnessSource::VelocityTracking;
-                let Some(measured) = self.measured_twist.filter(|_| velocity_tracking) else {
-                    // Only the velocity-tracking cost uses the commanded twist.
-                    return if velocity_tracking { Err("no odometry twist yet".into()) } else { Ok(false) };
-                };
-                self.advance_clock(stamp);
-                self.driver.feed(Reading::Twists { stamp_ns: stamp, commanded: command, measured })?;
-            }
-            Role::Image => {
-                let image = decode_image(m, v).map_err(|e| e.to_string())?;
-                let frame = msg::header_frame(v).map(msg::trim_slash).unwrap_or_default();
-                let stamp = stamp_or_log_time(v, m);
-                // The profile names the intrinsics whenever it names an image topic (validated).
-                let Some(camera) = cal.camera else { return Err("calibration.camera is not set".into()) };
-                if (camera.width, camera.height) != (image.width, image.height) {
-                    return Err(format!(
-                        "image is {} × {}, the profile's camera {} × {}",
-                        image.width, image.height, camera.width, camera.height
-                    ));
-                }
-                self.image = Some((stamp, frame));
-                self.driver.feed(Reading::Camera { stamp_ns: stamp, image, camera })?;
-            }
-            Role::Points => return self.points(m, v),
-        }
-        Ok(true)
-    }
-
-    fn points(&mut self, m: &RawMessage, v: &Value) -> Result<bool, String> {
-        self.clouds += 1;
-        if !self.clouds.is_multiple_of(self.profile.replay.describe_every_clouds) {
-            return Ok(false);
-        }
-        let Some(vision) = self.vision else { return Err("no codebook (no camera images to fit one on)".into()) };
-        let stamp = stamp_or_log_time(v, m);
-        let Some((_, image_frame)) = &self.image else { return Err("no camera image yet".into()) };
-        let frames = &self.profile.frames;
-        let points_frame = if frames.points.is_empty() {
-            msg::header_frame(v).map(msg::trim_slash).unwrap_or_default()
-        } else {
-            frames.points.clone()
-        };
-        let camera_frame = if frames.camera.is_empty() { image_frame } else { &frames.camera };
-        let cal = &self.profile.calibration;
-        let base_from_points =
-            self.fixed_or_tf(cal.points_extrinsic.map(|e| e.rigid()), &frames.base, &points_frame, stamp)?;
-        let base_from_camera =
-            self.fixed_or_tf(cal.camera_extrinsic.map(|e| e.rigid()), &frames.base, camera_frame, stamp)?;
-        let points = msg::point_cloud(v).map_err(|e| e.to_string())?;
-        let camera_from_points = base_from_camera.inverse().compose(&base_from_points);
-        let scan = RangeScan { stamp_ns: stamp, points, camera_from_points, base_from_points, world_from_points: None };
-        let Fed::Described { scan, fused } = self.driver.feed(Reading::Scan(Box::new(scan)))? else {
-            return Err("the scan was not described".into());
-        };
+        let Fed::Described { scan, fused } = self.driver.feed(reading)? else { return Ok(()) };
         // Feature pixels back to image pixels for the overlay.
-        let (k, k_feat) = (&vision.pinhole, &scan.feature_camera);
-        let (sx, sy) = (k.width as f64 / k_feat.width as f64, k.height as f64 / k_feat.height as f64);
-        self.overlay_points = scan
-            .feature_pixels
-            .iter()
-            .zip(&scan.points_world)
-            .map(|(uv, p)| ([(uv[0] + 0.5) * sx - 0.5, (uv[1] + 0.5) * sy - 0.5], [p[0], p[1]]))
-            .collect();
-        self.advance_clock(stamp);
+        if let Some(vision) = self.vision {
+            let (k, k_feat) = (&vision.pinhole, &scan.feature_camera);
+            let (sx, sy) = (k.width as f64 / k_feat.width as f64, k.height as f64 / k_feat.height as f64);
+            self.overlay_points = scan
+                .feature_pixels
+                .iter()
+                .zip(&scan.points_world)
+                .map(|(uv, p)| ([(uv[0] + 0.5) * sx - 0.5, (uv[1] + 0.5) * sy - 0.5], [p[0], p[1]]))
+                .collect();
+        }
+        if let Some(stamp) = scan_stamp {
+            self.advance_clock(stamp);
+        }
         self.report.points_fused += fused;
-        Ok(true)
+        Ok(())
     }
 
     fn advance_clock(&mut self, stamp_ns: i64) {
@@ -368,7 +220,7 @@ impl Replayer<'_> {
     }
 
     /// Map updates (and snapshots) due by the clock.
-    fn maybe_update(&mut self) -> Result<()> {
+    fn maybe_update(&mut self, source: &RecordingSource) -> Result<()> {
         let Some(now) = self.clock_ns else { return Ok(()) };
         let period = (self.profile.replay.map_period_s * 1e9) as i64;
         let due = *self.next_update_ns.get_or_insert(now + period);
@@ -386,17 +238,17 @@ impl Replayer<'_> {
                 w.windows_with_gaps += s.windows_with_gaps;
                 w.windows_without_pose += s.windows_without_pose;
                 w.windows_over_unknown_cells += s.windows_over_unknown_cells;
-                self.write_maps(now, &update.maps)?;
+                self.write_maps(now, &update.maps, source)?;
             }
             Err(e) => self.drop_message(format!("map update: {e}")),
         }
         Ok(())
     }
 
-    fn write_maps(&mut self, now: i64, maps: &Maps) -> Result<()> {
+    fn write_maps(&mut self, now: i64, maps: &Maps, source: &RecordingSource) -> Result<()> {
         let z = self.driver.engine.latest_pose().map_or(0.0, |p: &Odometry| p.position_m[2]);
         // The profile's map frame, else the odometry's, else `odom`.
-        let frame = [&self.profile.replay.map_frame, &self.map_frame]
+        let frame = [&self.profile.replay.map_frame, &source.odometry_frame]
             .into_iter()
             .find(|f| !f.is_empty())
             .map_or("odom", |f| f.as_str());
@@ -415,7 +267,7 @@ impl Replayer<'_> {
         self.output.write(GRID, now, &grid)?;
         let occupancy = msg::occupancy_value(&layers, &maps.cost, &maps.known, self.profile.replay.occupancy_full_cost);
         self.output.write(OCCUPANCY, now, &occupancy)?;
-        if let (Some((_, frame)), Some((_, image))) = (&self.image, self.driver.latest_image()) {
+        if let (Some(frame), Some((_, image))) = (source.image_frame(), self.driver.latest_image()) {
             let drawn = overlay(image, &self.overlay_points, maps);
             let v = msg::image_value(now, frame, &drawn);
             self.output.write(OVERLAY, now, &v)?;
@@ -433,30 +285,6 @@ impl Replayer<'_> {
             self.snapshots += 1;
         }
         Ok(())
-    }
-}
-
-/// A message waiting in the reorder window, ordered by log time then arrival.
-struct Pending {
-    log_time_ns: i64,
-    arrival: u64,
-    role: Role,
-    message: RawMessage,
-}
-impl PartialEq for Pending {
-    fn eq(&self, o: &Self) -> bool {
-        (self.log_time_ns, self.arrival) == (o.log_time_ns, o.arrival)
-    }
-}
-impl Eq for Pending {}
-impl PartialOrd for Pending {
-    fn partial_cmp(&self, o: &Self) -> Option<std::cmp::Ordering> {
-        Some(self.cmp(o))
-    }
-}
-impl Ord for Pending {
-    fn cmp(&self, o: &Self) -> std::cmp::Ordering {
-        (o.log_time_ns, o.arrival).cmp(&(self.log_time_ns, self.arrival)) // min-heap
     }
 }
 
@@ -501,15 +329,11 @@ pub fn replay(bag: &Path, profile: &Profile, out: &Path, progress: ProgressHook)
     let engine = Salon::new(config.clone(), k)?;
     let vision = vision.as_ref();
     let max_image_age_s = Some(profile.replay.max_image_age_s);
+    let velocity_tracking = engine.config().roughness_source == RoughnessSource::VelocityTracking;
     let mut r = Replayer {
         profile,
         driver: Driver::new(engine, vision.map(|v| &v.describer), max_image_age_s),
         vision,
-        tf: TransformBuffer::new(profile.replay.tf_history_s, profile.replay.tf_tolerance_s),
-        map_frame: String::new(),
-        image: None,
-        measured_twist: None,
-        clouds: 0,
         overlay_points: vec![],
         clock_ns: None,
         next_update_ns: None,
@@ -521,51 +345,23 @@ pub fn replay(bag: &Path, profile: &Profile, out: &Path, progress: ProgressHook)
         snapshots: 0,
     };
     let span = salon_io::recording::time_span(bag);
-    let mut seen: BTreeMap<String, (String, usize)> = BTreeMap::new();
-    let mut heap = BinaryHeap::new();
-    let window = (profile.replay.reorder_window_s * 1e9) as i64;
-    let (mut newest, mut released, mut arrival) = (i64::MIN, i64::MIN, 0u64);
-    let mut first_log = None;
-    let recording = Recording::open(bag)?;
-    let release = |r: &mut Replayer, p: Pending| -> Result<()> {
-        r.handle(p.role, &p.message);
-        r.maybe_update()
-    };
-    for m in recording {
-        let m = match m {
-            Ok(m) => m,
-            Err(e) => {
-                r.report.stopped = Some(e.to_string());
-                break;
-            }
-        };
-        r.report.messages_read += 1;
-        let entry = seen.entry(m.channel.topic.clone()).or_insert_with(|| (m.channel.type_name.clone(), 0));
-        entry.1 += 1;
-        first_log.get_or_insert(m.log_time_ns);
-        let Some(role) = role_of(profile, &m.channel.topic) else { continue };
-        if m.log_time_ns < released {
-            r.drop_message(format!("{}: arrived later than the reorder window", m.channel.topic));
-            continue;
+    let mut source = RecordingSource::open(bag, profile, vision.is_some(), velocity_tracking)?;
+    let mut readings = vec![];
+    while source.poll(&mut readings)? {
+        if let Some((topic, outcome)) = source.last.take() {
+            r.handle(&topic, outcome, &mut readings);
         }
-        newest = newest.max(m.log_time_ns);
-        heap.push(Pending { log_time_ns: m.log_time_ns, arrival, role, message: m });
-        arrival += 1;
-        while let Some(oldest) = heap.peek_mut() {
-            if oldest.log_time_ns > newest - window {
-                break;
-            }
-            let p = std::collections::binary_heap::PeekMut::pop(oldest);
-            released = p.log_time_ns;
-            release(&mut r, p)?;
-        }
-        progress(newest, span);
-    }
-    while let Some(p) = heap.pop() {
-        release(&mut r, p)?;
+        r.maybe_update(&source)?;
+        progress(source.newest_ns, span);
     }
     let Replayer { output, mut report, used, .. } = r;
     output.writer.finish()?;
+    for (reason, n) in std::mem::take(&mut source.dropped) {
+        *report.dropped.entry(reason).or_default() += n;
+    }
+    report.messages_read = source.messages_read;
+    report.stopped = source.stopped.take();
+    let (seen, first_log, newest) = (&source.seen, source.first_log_ns, source.newest_ns);
     report.messages_used = used.values().sum();
     report.wall_s = t0.elapsed().as_secs_f64();
     report.recording_s = match (first_log, newest) {
@@ -598,7 +394,7 @@ pub fn replay(bag: &Path, profile: &Profile, out: &Path, progress: ProgressHook)
             why.join("; ")
         );
     }
-    report.text = summary_text(bag, profile, &report, &seen, &used, &notes);
+    report.text = summary_text(bag, profile, &report, seen, &used, &notes);
     std::fs::write(out.join("summary.md"), &report.text).context("cannot write summary.md")?;
     Ok(report)
 }

@@ -3,15 +3,15 @@
 //! one describer, the one click on a tree, and open-loop drives.
 
 use crate::describe::{ood_normaliser, Describer};
-use crate::driver::{Driver, RangeScan, Reading};
+use crate::driver::{Driver, RangeScan, Reading, Source};
 use crate::profile::Profile;
 use anyhow::Result;
 use salon_core::codebook::KMeansConfig;
 use salon_core::config::RoughnessSource;
 use salon_core::transform::Rigid;
-use salon_core::{Label, Salon};
+use salon_core::Label;
 use salon_sim::camera::render_with_classes;
-use salon_sim::sim::{SensorEvent, Simulator};
+use salon_sim::sim::{SensorEvent, Simulator, WaypointFollower};
 use salon_sim::vehicle::VehicleState;
 use salon_vision::camera::ProjectionConfig;
 use salon_vision::spec::BackboneSpec;
@@ -117,6 +117,79 @@ pub struct OpenLoopDrive<'a> {
     pub click_tree: bool,
 }
 
+/// The simulator driving itself (a follower on the figure-8), as a [`Source`]: each poll is
+/// one of its sensor events, turned into readings. (The closed loop steers the simulator with
+/// its planner instead, and turns the events into readings with the same two functions,
+/// [`proprioception`] and [`scan_readings`].)
+pub struct SimSource<'a> {
+    pub sim: Simulator,
+    follower: WaypointFollower,
+    /// Follower speed as a fraction of the top speed, as a function of time (s).
+    speed_fraction: &'a dyn Fn(f64) -> f64,
+    steps: usize,
+    step: usize,
+    /// Events of the last physics step not yet polled.
+    pending: std::collections::VecDeque<SensorEvent>,
+    velocity_tracking: bool,
+    vision_every_scans: usize,
+    /// Range scans so far (described or not), and the stamp of the last.
+    pub scans: usize,
+    pub last_scan_ns: i64,
+}
+
+impl<'a> SimSource<'a> {
+    /// `drive`'s world and robot, started on the figure-8 (a robot that learns from velocity
+    /// tracking gets its twists instead of its IMU).
+    pub fn new(drive: &OpenLoopDrive<'a>, velocity_tracking: bool) -> Result<SimSource<'a>> {
+        let (world, vehicle, sensors) = crate::scenario::scenario(drive.world, drive.robot, drive.seed)?;
+        let first = (drive.speed_fraction)(0.0) * vehicle.max_speed_mps;
+        let (start, follower) = crate::scenario::figure_eight_follower(&world, 3.0 * first.max(1.0), first)?;
+        let sim = Simulator::new(world, vehicle, sensors, start, drive.seed)?;
+        let steps = (drive.duration_s * sim.sensors.imu_rate_hz).round() as usize;
+        Ok(SimSource {
+            sim,
+            follower,
+            speed_fraction: drive.speed_fraction,
+            steps,
+            step: 0,
+            pending: Default::default(),
+            velocity_tracking,
+            vision_every_scans: drive.vision_every_scans.max(1),
+            scans: 0,
+            last_scan_ns: 0,
+        })
+    }
+}
+
+impl Source for SimSource<'_> {
+    fn poll(&mut self, out: &mut Vec<Reading>) -> Result<bool> {
+        while self.pending.is_empty() {
+            if self.step == self.steps {
+                return Ok(false);
+            }
+            let rate = self.sim.sensors.imu_rate_hz;
+            self.follower.speed_mps = (self.speed_fraction)(self.step as f64 / rate) * self.sim.vehicle.max_speed_mps;
+            let command = self.follower.command(&self.sim.state, &self.sim.vehicle);
+            self.pending.extend(self.sim.advance(&command));
+            self.step += 1;
+        }
+        match self.pending.pop_front() {
+            Some(SensorEvent::Imu(imu)) => out.push(proprioception(&self.sim, imu, self.velocity_tracking)),
+            Some(SensorEvent::Odometry(o)) => out.push(Reading::Odometry(o)),
+            Some(SensorEvent::RangeDue { stamp_ns }) => {
+                self.scans += 1;
+                self.last_scan_ns = stamp_ns;
+                if self.scans.is_multiple_of(self.vision_every_scans) {
+                    out.extend(scan_readings(&self.sim, stamp_ns));
+                }
+            }
+            // The simulated robots learn from `az` alone: their shock travel is not fed.
+            _ => {}
+        }
+        Ok(true)
+    }
+}
+
 /// Runs `drive` with `salon` (whose configuration the caller chose), calling `on_update` after
 /// every map update with the time, the update and the simulator. Returns the simulator at the end.
 pub fn open_loop_drive(
@@ -125,44 +198,26 @@ pub fn open_loop_drive(
     salon: &mut salon_core::Salon,
     on_update: &mut dyn FnMut(f64, &salon_core::MapUpdate, &Simulator) -> Result<()>,
 ) -> Result<Simulator> {
-    let (world, vehicle, sensors) = crate::scenario::scenario(drive.world, drive.robot, drive.seed)?;
-    let v_max = vehicle.max_speed_mps;
-    let first = (drive.speed_fraction)(0.0) * v_max;
-    let (start, mut follower) = crate::scenario::figure_eight_follower(&world, 3.0 * first.max(1.0), first)?;
-    let mut sim = Simulator::new(world, vehicle, sensors, start, drive.seed)?;
+    let velocity_tracking = salon.config().roughness_source == RoughnessSource::VelocityTracking;
+    let mut source = SimSource::new(drive, velocity_tracking)?;
     if drive.click_tree {
-        if let Some(label) = click_tree(describer, &sim)? {
+        if let Some(label) = click_tree(describer, &source.sim)? {
             salon.add_label(&label)?;
         }
     }
-    let velocity_tracking = salon.config().roughness_source == RoughnessSource::VelocityTracking;
     let mut driver = Driver::new(salon, Some(describer), None);
-    let feed = |driver: &mut Driver<&mut Salon>, r: Reading| driver.feed(r).map(|_| ()).map_err(anyhow::Error::msg);
-    let rate = sim.sensors.imu_rate_hz;
-    let steps = (drive.duration_s * rate).round() as usize;
-    let mut scans = 0usize;
-    for step in 0..steps {
-        follower.speed_mps = (drive.speed_fraction)(step as f64 / rate) * v_max;
-        let command = follower.command(&sim.state, &sim.vehicle);
-        for e in sim.advance(&command) {
-            match e {
-                SensorEvent::Imu(imu) => feed(&mut driver, proprioception(&sim, imu, velocity_tracking))?,
-                SensorEvent::Odometry(o) => feed(&mut driver, Reading::Odometry(o))?,
-                SensorEvent::RangeDue { stamp_ns } => {
-                    scans += 1;
-                    if scans.is_multiple_of(drive.vision_every_scans.max(1)) {
-                        for r in scan_readings(&sim, stamp_ns) {
-                            feed(&mut driver, r)?;
-                        }
-                    }
-                    if scans.is_multiple_of(drive.update_every_scans.max(1)) {
-                        let update = driver.engine.update(stamp_ns)?;
-                        on_update(stamp_ns as f64 * 1e-9, &update, &sim)?;
-                    }
-                }
-                _ => {}
+    let (mut readings, mut scans) = (vec![], 0);
+    while source.poll(&mut readings)? {
+        for r in readings.drain(..) {
+            driver.feed(r).map_err(anyhow::Error::msg)?;
+        }
+        if source.scans > scans {
+            scans = source.scans;
+            if scans.is_multiple_of(drive.update_every_scans.max(1)) {
+                let update = driver.engine.update(source.last_scan_ns)?;
+                on_update(source.last_scan_ns as f64 * 1e-9, &update, &source.sim)?;
             }
         }
     }
-    Ok(sim)
+    Ok(source.sim)
 }
