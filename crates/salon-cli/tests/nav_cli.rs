@@ -62,3 +62,20 @@ fn bad_arguments_are_refused_with_their_name() {
     let out = salon(&["demo", "--world", "moon", "--out", d]);
     assert!(!out.status.success() && String::from_utf8_lossy(&out.stderr).contains("moon"));
 }
+
+/// `salon config | head`: the reader goes away before the output is written; the command ends
+/// quietly instead of panicking.
+#[test]
+fn a_closed_pipe_ends_the_output_without_a_panic() {
+    use std::process::{Command, Stdio};
+    let mut child = Command::new(env!("CARGO_BIN_EXE_salon"))
+        .arg("config")
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("salon runs");
+    drop(child.stdout.take());
+    let out = child.wait_with_output().unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success() && !stderr.contains("panicked"), "{:?}: {stderr}", out.status);
+}
