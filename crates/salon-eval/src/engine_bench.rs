@@ -30,9 +30,12 @@ pub const COST_SPEEDS_MPS: [f64; 2] = [3.0, 8.0];
 pub const ALPHA_S: f64 = 0.3;
 
 /// The speedmap's R_max: the ATV's (its profile's `salon.maps.r_max`; `tools/bench/gp_sklearn.py`
-/// holds the same number).
+/// holds the same number). Read once: the timed updates must not parse the profile.
 pub fn r_max() -> f64 {
-    salon_pipeline::robots::load("atv").map_or(SalonConfig::default().maps.r_max, |atv| atv.salon.maps.r_max)
+    static R_MAX: std::sync::OnceLock<f64> = std::sync::OnceLock::new();
+    *R_MAX.get_or_init(|| {
+        salon_pipeline::robots::load("atv").map_or(SalonConfig::default().maps.r_max, |atv| atv.salon.maps.r_max)
+    })
 }
 
 /// The engine's settings for the benchmark: the engine's defaults at the ATV's R_max and top speed.

@@ -16,7 +16,6 @@ use crate::picture::{map_picture, COST_COLD, COST_HOT, SPEED_FAST, SPEED_SLOW};
 use crate::profile::Profile;
 use crate::recording::{decode_image, Outcome, RecordingSource};
 use anyhow::{bail, Context, Result};
-use salon_core::camera::Pinhole;
 use salon_core::codebook::Codebook;
 use salon_core::config::RoughnessSource;
 use salon_core::image::RgbImage;
@@ -141,17 +140,10 @@ fn overlay(image: &RgbImage, points: &[([f64; 2], [f64; 2])], maps: &Maps) -> Rg
     out
 }
 
-/// How clouds get their descriptors: the describer, and the camera's intrinsics.
-struct ReplayVision {
-    describer: Describer,
-    pinhole: Pinhole,
-}
-
 struct Replayer<'a> {
     profile: &'a Profile,
     /// The engine, fed through the one driver (which keeps the latest image and its features).
     driver: Driver<'a>,
-    vision: Option<&'a ReplayVision>,
     /// Described points of the latest cloud: image pixel and world (x, y).
     overlay_points: Vec<([f64; 2], [f64; 2])>,
     clock_ns: Option<i64>,
@@ -197,9 +189,10 @@ impl Replayer<'_> {
             Reading::Camera { .. } | Reading::Scan(_) => {}
         }
         let Fed::Described { scan, fused } = self.driver.feed(reading)? else { return Ok(()) };
-        // Feature pixels back to image pixels for the overlay.
-        if let Some(vision) = self.vision {
-            let (k, k_feat) = (&vision.pinhole, &scan.feature_camera);
+        // Feature pixels back to image pixels for the overlay (a scan is described only with
+        // the profile's camera, so it is there).
+        if let Some(k) = &self.profile.calibration.camera {
+            let k_feat = &scan.feature_camera;
             let (sx, sy) = (k.width as f64 / k_feat.width as f64, k.height as f64 / k_feat.height as f64);
             self.overlay_points = scan
                 .feature_pixels
@@ -299,41 +292,33 @@ pub fn replay(bag: &Path, profile: &Profile, out: &Path, progress: ProgressHook)
     std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
     let mut notes = vec![];
     let uses_vision = !profile.topics.image.is_empty() && !profile.topics.points.is_empty();
-    let (vision, residual) = if uses_vision {
-        let k = profile.calibration.camera.context("calibration.camera: an image topic needs the intrinsics")?;
+    let describer = if uses_vision {
+        profile.calibration.camera.context("calibration.camera: an image topic needs the intrinsics")?;
         let backbone = profile.vision.backbone_spec()?.build()?;
         match codebook(profile, bag, backbone.as_ref())? {
-            Some((codebook, residual)) => {
-                let pinhole = k;
-                let describer =
-                    Describer { backbone, codebook, residual_max: residual, projection: ProjectionConfig::default() };
-                (Some(ReplayVision { describer, pinhole }), residual)
+            Some((codebook, residual_max)) => {
+                Some(Describer { backbone, codebook, residual_max, projection: ProjectionConfig::default() })
             }
             None => {
                 notes.push(format!(
                     "no decodable image on `{}`: no codebook, the maps stay unknown",
                     profile.topics.image
                 ));
-                (None, None)
+                None
             }
         }
     } else {
         notes.push("the profile names no image and point topics: the maps stay unknown".to_string());
-        (None, None)
+        None
     };
-    let mut config = profile.salon.clone();
-    if let Some(r) = residual {
-        config.ood.residual_max = r;
-    }
-    let k = vision.as_ref().map_or(profile.vision.kmeans.k, |v| v.describer.k());
-    let engine = Salon::new(config.clone(), k)?;
-    let vision = vision.as_ref();
+    let config = crate::robots::engine_config(profile, describer.as_ref().and_then(|d| d.residual_max));
+    let k = describer.as_ref().map_or(profile.vision.kmeans.k, |d| d.k());
+    let engine = Salon::new(config, k)?;
     let max_image_age_s = Some(profile.replay.max_image_age_s);
     let velocity_tracking = engine.config().roughness_source == RoughnessSource::VelocityTracking;
     let mut r = Replayer {
         profile,
-        driver: Driver::new(engine, vision.map(|v| &v.describer), max_image_age_s),
-        vision,
+        driver: Driver::new(engine, describer.as_ref(), max_image_age_s),
         overlay_points: vec![],
         clock_ns: None,
         next_update_ns: None,
@@ -345,7 +330,7 @@ pub fn replay(bag: &Path, profile: &Profile, out: &Path, progress: ProgressHook)
         snapshots: 0,
     };
     let span = salon_io::recording::time_span(bag);
-    let mut source = RecordingSource::open(bag, profile, vision.is_some(), velocity_tracking)?;
+    let mut source = RecordingSource::open(bag, profile, describer.is_some(), velocity_tracking)?;
     let mut readings = vec![];
     while source.poll(&mut readings)? {
         if let Some((topic, outcome)) = source.last.take() {

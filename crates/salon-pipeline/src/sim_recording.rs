@@ -27,7 +27,7 @@ use std::io::BufWriter;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-pub use crate::robots::{BASE_FRAME, CAMERA_FRAME, ODOM_FRAME, RANGE_FRAME};
+use crate::robots::{BASE_FRAME, CAMERA_FRAME, ODOM_FRAME, RANGE_FRAME};
 
 const TOPICS: [(&str, &str); 8] = [
     ("/camera/image", "sensor_msgs/Image"),
