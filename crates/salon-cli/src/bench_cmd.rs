@@ -121,6 +121,29 @@ enum BenchWhat {
         #[arg(long, default_value = "bench-replay")]
         out: std::path::PathBuf,
     },
+    /// An hour of running, watched: resident memory every `--every` seconds and the map rate
+    /// of each minute, for the closed loop or a replay of a long simulated recording.
+    Soak {
+        /// `closed-loop` (SALON driving the figure-8) or `replay` (a simulated recording of
+        /// `--duration` seconds, written under `--out`, then replayed).
+        #[arg(long, default_value = "closed-loop")]
+        mode: String,
+        #[arg(long, default_value = "offroad")]
+        world: String,
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Simulated (closed loop) or recorded (replay) seconds.
+        #[arg(long, default_value_t = 3600.0)]
+        duration: f64,
+        /// Seconds of wall time between samples.
+        #[arg(long, default_value_t = 10.0)]
+        every: f64,
+        /// Wall seconds before memory is taken as settled.
+        #[arg(long, default_value_t = 300.0)]
+        warmup: f64,
+        #[arg(long, default_value = "soak-out")]
+        out: std::path::PathBuf,
+    },
     /// A backbone (the built-in one by default) on simulated 320 × 240 frames.
     Backbone {
         #[arg(long, default_value_t = 50)]
@@ -141,6 +164,17 @@ pub fn run(args: BenchArgs) -> Result<()> {
         }
         BenchWhat::Engine { repeats, exact_repeats, json, rows } => {
             salon_eval::engine_bench::run(repeats, exact_repeats, json, &rows)?
+        }
+        BenchWhat::Soak { mode, world, seed, duration, every, warmup, out } => {
+            std::fs::create_dir_all(&out)?;
+            let report = match mode.as_str() {
+                "closed-loop" => salon_eval::soak::closed_loop(&world, seed, duration, every, warmup)?,
+                "replay" => salon_eval::soak::replay(&world, seed, duration, &out, every, warmup)?,
+                other => anyhow::bail!("--mode must be closed-loop or replay, not `{other}`"),
+            };
+            let text = report.text();
+            salon_io::atomic::write(out.join(format!("soak-{mode}.md")), &text)?;
+            print!("{text}");
         }
         BenchWhat::Mppi { iterations } => salon_eval::mppi_bench::bench_mppi(iterations)?,
         BenchWhat::Buffer { seconds, capacity, backbone } => {

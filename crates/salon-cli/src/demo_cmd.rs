@@ -79,11 +79,11 @@ pub fn run(args: DemoArgs) -> Result<()> {
     let save_state = args.save_state;
     let mut risk_pictures = |engine: &Salon, maps: &Maps| -> Result<()> {
         if save_state {
-            std::fs::write(out.join("experience.bin"), engine.buffer().to_bytes())
+            salon_io::atomic::write(out.join("experience.bin"), engine.buffer().to_bytes())
                 .context("cannot write experience.bin")?;
             let (_, descriptors) = engine.bev().known_cells();
             let bytes = salon_core::maps::descriptors_to_bytes(&descriptors, engine.bev().descriptor_len());
-            std::fs::write(out.join("descriptors.bin"), bytes).context("cannot write descriptors.bin")?;
+            salon_io::atomic::write(out.join("descriptors.bin"), bytes).context("cannot write descriptors.bin")?;
         }
         for f in [0.2, 0.4, 0.6, 0.8] {
             let speed = f * v_max;
@@ -118,7 +118,7 @@ pub fn run(args: DemoArgs) -> Result<()> {
     let (world, _, _) = salon_pipeline::scenario::scenario(&args.world, &robot, args.seed)?;
     salon_eval::tables::path_picture(&world, &result, v_max)?.save(&args.out.join("path.png"))?;
     let table = salon_eval::tables::table(std::slice::from_ref(&result), &[Method::Salon], args.laps, None);
-    std::fs::write(args.out.join("laps.md"), &table).context("cannot write laps.md")?;
+    salon_io::atomic::write(args.out.join("laps.md"), &table).context("cannot write laps.md")?;
     let mut text = String::new();
     let _ = writeln!(text, "# salon demo --world {} --seed {} --laps {}\n", args.world, args.seed, args.laps);
     let _ = writeln!(
@@ -152,7 +152,7 @@ pub fn run(args: DemoArgs) -> Result<()> {
         text,
         "- `path.png`: the path, blue (slow) to red (fast); white rings: interventions; yellow: take-overs when stuck"
     );
-    std::fs::write(args.out.join("summary.md"), &text).context("cannot write summary.md")?;
+    salon_io::atomic::write(args.out.join("summary.md"), &text).context("cannot write summary.md")?;
     print!("{text}");
     Ok(())
 }

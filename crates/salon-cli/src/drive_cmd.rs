@@ -53,7 +53,7 @@ pub fn run(args: DriveArgs) -> Result<()> {
         out: Some(&args.out),
         backbone: &backbone,
     })?;
-    std::fs::write(args.out.join("summary.md"), &report.text).context("cannot write summary.md")?;
+    salon_io::atomic::write(args.out.join("summary.md"), &report.text).context("cannot write summary.md")?;
     print!("{}", report.text);
     Ok(())
 }

@@ -7,6 +7,7 @@ mod backbone_args;
 mod bench_cmd;
 mod demo_cmd;
 mod drive_cmd;
+mod fuzz_cmd;
 mod profile_cmd;
 mod replay_cmd;
 mod roughness_cmd;
@@ -52,6 +53,9 @@ enum Command {
     Bench(bench_cmd::BenchArgs),
     /// Print the full default configuration as TOML (every constant, with its default).
     Config(ConfigArgs),
+    /// Mutation fuzzing of every parser (bags, MCAP, CDR, message definitions, TOML, PNG, JPEG),
+    /// seeded from the real data; crashing inputs are saved.
+    Fuzz(fuzz_cmd::FuzzArgs),
 }
 
 #[derive(clap::Args)]
@@ -93,6 +97,7 @@ fn main() -> ExitCode {
         Command::Drive(args) => drive_cmd::run(args),
         Command::Codebook(args) => vision_cmd::run_codebook(args),
         Command::Label(args) => vision_cmd::run_label(args),
+        Command::Fuzz(args) => fuzz_cmd::run(args),
         Command::Config(args) if args.nav => {
             toml::to_string(&salon_eval::config::LoopConfig::default()).map(|text| print!("{text}")).map_err(Into::into)
         }

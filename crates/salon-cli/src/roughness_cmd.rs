@@ -116,7 +116,9 @@ fn run_compute(args: ComputeArgs) -> Result<()> {
         text.push_str(&format!("{:.9},{}\n", s.end_ns as f64 * 1e-9, s.roughness));
     }
     match &args.out {
-        Some(path) => std::fs::write(path, &text).with_context(|| format!("cannot write {}", path.display()))?,
+        Some(path) => {
+            salon_io::atomic::write(path, &text).with_context(|| format!("cannot write {}", path.display()))?
+        }
         None => std::io::stdout().write_all(text.as_bytes())?,
     }
     eprintln!(

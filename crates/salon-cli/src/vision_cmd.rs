@@ -103,7 +103,7 @@ pub fn run_codebook(args: CodebookArgs) -> Result<()> {
         }
         _ => bail!("--points and --calib go together"),
     };
-    std::fs::write(&out, codebook.to_bytes()).with_context(|| format!("cannot write {}", out.display()))?;
+    salon_io::atomic::write(&out, codebook.to_bytes()).with_context(|| format!("cannot write {}", out.display()))?;
     println!(
         "fitted {k} centres on {} images ({} channels, backbone `{}`): inertia {:.4}, {} iterations → {}",
         loaded.len(),
@@ -158,7 +158,7 @@ pub fn run_label(args: LabelArgs) -> Result<()> {
     let descriptor = click_descriptor(&image, backbone.as_ref(), &codebook, pixel, args.radius)?;
     let mut file = if args.out.exists() {
         let text = std::fs::read_to_string(&args.out).with_context(|| format!("cannot read {}", args.out.display()))?;
-        toml::from_str::<LabelFile>(&text).map_err(|e| anyhow::anyhow!("{}: {e}", args.out.display()))?
+        LabelFile::from_toml(&text, &args.out.display().to_string())?
     } else {
         LabelFile::default()
     };
@@ -169,7 +169,7 @@ pub fn run_label(args: LabelArgs) -> Result<()> {
         backbone: backbone.id(),
         source: format!("{} pixel {},{}", args.image.display(), pixel[0], pixel[1]),
     });
-    std::fs::write(&args.out, toml::to_string(&file)?)
+    salon_io::atomic::write(&args.out, file.to_toml()?)
         .with_context(|| format!("cannot write {}", args.out.display()))?;
     println!(
         "label `{}` (cost {}) at pixel {:?}: descriptor {:?} → {} ({} labels)",

@@ -32,12 +32,22 @@ impl MapConfig {
         crate::error::check_positive("map.resolution_m", self.resolution_m)?;
         crate::error::check_positive("map.length_m", self.length_m)?;
         let n = (self.length_m / self.resolution_m).round();
-        if !(1.0..=20_000.0).contains(&n) {
-            return Err(CoreError::config("map.length_m", format!("gives {n} cells per side; allowed 1 to 20000")));
+        if !(1.0..=MAX_CELLS_PER_SIDE as f64).contains(&n) {
+            return Err(CoreError::config(
+                "map.length_m",
+                format!(
+                    "gives {n} cells per side; the limit is {MAX_CELLS_PER_SIDE} (each cell holds k + 3 \
+                     floats in every map, so a larger grid needs gigabytes)"
+                ),
+            ));
         }
         Ok(n as usize)
     }
 }
+
+/// The largest map a configuration may ask for, in cells per side (4096² cells of 11 floats
+/// are 740 MB; the ATV's reference map is 250).
+pub const MAX_CELLS_PER_SIDE: usize = 4096;
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]

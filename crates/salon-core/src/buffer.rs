@@ -53,10 +53,20 @@ impl Default for BufferConfig {
     }
 }
 
+/// The most rows a buffer may be configured to hold.
+pub const MAX_CAPACITY: usize = 10_000;
+
 impl BufferConfig {
     pub fn validate(&self) -> Result<()> {
-        if self.capacity == 0 {
-            return Err(CoreError::config("buffer.capacity", "must be at least 1"));
+        if self.capacity == 0 || self.capacity > MAX_CAPACITY {
+            return Err(CoreError::config(
+                "buffer.capacity",
+                format!(
+                    "{} rows: must lie in 1..={MAX_CAPACITY} (the GPs keep an n × n kernel matrix: {MAX_CAPACITY} \
+                     rows take 0.8 GB each)",
+                    self.capacity
+                ),
+            ));
         }
         if self.admit_every == 0 {
             return Err(CoreError::config("buffer.admit_every", "must be at least 1"));
@@ -296,9 +306,10 @@ impl ExperienceBuffer {
     }
 
     const MAGIC: &'static [u8; 8] = b"SALONXB\0";
-    const VERSION: u32 = 1;
+    /// Version 2 adds the CRC-32 trailer; version 1 files (no trailer) still load.
+    const VERSION: u32 = 2;
 
-    /// Serialises rows, counters and the random state (`docs/formats.md`).
+    /// Serialises rows, counters and the random state, sealed with a CRC-32 (`docs/formats.md`).
     pub fn to_bytes(&self) -> Vec<u8> {
         let mut out = vec![];
         out.extend_from_slice(Self::MAGIC);
@@ -320,18 +331,20 @@ impl ExperienceBuffer {
             out.extend_from_slice(&r.class.to_le_bytes());
             out.extend_from_slice(&r.sequence.to_le_bytes());
         }
-        out
+        crate::bytes::seal(out)
     }
 
     /// Restores a buffer saved by [`to_bytes`](Self::to_bytes) under `config`.
     /// Refuses a file whose descriptor length differs or whose data rows exceed the capacity.
     pub fn from_bytes(bytes: &[u8], config: BufferConfig) -> Result<Self> {
-        let mut r = crate::bytes::Reader::new(bytes, "experience buffer");
-        if r.take(8)? != Self::MAGIC {
+        if bytes.get(..8) != Some(&Self::MAGIC[..]) {
             return Err(CoreError::decode("experience buffer", "not a salon buffer (bad magic)"));
         }
+        let mut r =
+            crate::bytes::Reader::new(crate::bytes::body_of(bytes, "experience buffer", 2)?, "experience buffer");
+        r.take(8)?;
         let version = r.u32()?;
-        if version != Self::VERSION {
+        if version == 0 || version > Self::VERSION {
             return Err(CoreError::decode("experience buffer", format!("unsupported version {version}")));
         }
         let k = r.u32()? as usize;
@@ -349,6 +362,9 @@ impl ExperienceBuffer {
             let sequence = r.u64()?;
             if class as usize >= k {
                 return Err(CoreError::decode("experience buffer", format!("class {class} out of range for k = {k}")));
+            }
+            if !descriptor.iter().chain([&speed_mps, &roughness]).all(|v| v.is_finite()) {
+                return Err(CoreError::decode("experience buffer", "a row holds a NaN or infinite value"));
             }
             buffer.rows.push(BufferRow { descriptor, speed_mps, roughness, is_label, class, sequence });
         }

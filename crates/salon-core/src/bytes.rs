@@ -53,3 +53,92 @@ impl<'a> Reader<'a> {
         }
     }
 }
+
+/// CRC-32 (IEEE 802.3, the polynomial of zlib, PNG and MCAP), bitwise over a 256-entry table.
+pub fn crc32(bytes: &[u8]) -> u32 {
+    const TABLE: [u32; 256] = {
+        let mut table = [0u32; 256];
+        let mut i = 0;
+        while i < 256 {
+            let mut c = i as u32;
+            let mut bit = 0;
+            while bit < 8 {
+                c = if c & 1 != 0 { 0xEDB8_8320 ^ (c >> 1) } else { c >> 1 };
+                bit += 1;
+            }
+            table[i] = c;
+            i += 1;
+        }
+        table
+    };
+    let mut c = !0u32;
+    for &b in bytes {
+        c = TABLE[((c ^ b as u32) & 0xFF) as usize] ^ (c >> 8);
+    }
+    !c
+}
+
+/// Appends the CRC-32 of everything written so far: the last four bytes of a saved file.
+pub(crate) fn seal(mut bytes: Vec<u8>) -> Vec<u8> {
+    let crc = crc32(&bytes);
+    bytes.extend_from_slice(&crc.to_le_bytes());
+    bytes
+}
+
+/// The body of a sealed file, once its trailing CRC-32 matches; a named error when it does not
+/// (a file cut off, or changed on disk).
+pub(crate) fn unseal<'a>(bytes: &'a [u8], what: &'static str) -> Result<&'a [u8]> {
+    let Some(split) = bytes.len().checked_sub(4) else {
+        return Err(CoreError::decode(what, format!("truncated: {} bytes, too short for its checksum", bytes.len())));
+    };
+    let (body, tail) = bytes.split_at(split);
+    let stored = u32::from_le_bytes([tail[0], tail[1], tail[2], tail[3]]);
+    let computed = crc32(body);
+    if stored != computed {
+        return Err(CoreError::decode(
+            what,
+            format!(
+                "checksum mismatch (stored {stored:08x}, computed {computed:08x}): the file is cut off \
+                 or was changed after it was written"
+            ),
+        ));
+    }
+    Ok(body)
+}
+
+/// The part of a saved file to parse: for `version` ≥ `sealed_from` (read from the bytes after
+/// the 8-byte magic) the body without its checked CRC-32 trailer, else the bytes as they are.
+pub(crate) fn body_of<'a>(bytes: &'a [u8], what: &'static str, sealed_from: u32) -> Result<&'a [u8]> {
+    match bytes.get(8..12) {
+        Some(v) if u32::from_le_bytes([v[0], v[1], v[2], v[3]]) >= sealed_from => unseal(bytes, what),
+        _ => Ok(bytes),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn crc32_matches_the_standard_check_value() {
+        // The check value of CRC-32/ISO-HDLC for the ASCII digits 1–9 (the catalogue's `check`).
+        assert_eq!(crc32(b"123456789"), 0xCBF4_3926);
+        assert_eq!(crc32(b""), 0);
+    }
+
+    #[test]
+    fn a_sealed_file_refuses_any_flipped_bit_and_any_cut() {
+        let sealed = seal(b"some saved state".to_vec());
+        assert_eq!(unseal(&sealed, "test").unwrap(), b"some saved state");
+        for byte in 0..sealed.len() {
+            for bit in 0..8 {
+                let mut bad = sealed.clone();
+                bad[byte] ^= 1 << bit;
+                assert!(unseal(&bad, "test").is_err(), "flip at byte {byte} bit {bit} accepted");
+            }
+        }
+        for cut in 0..sealed.len() {
+            assert!(unseal(&sealed[..cut], "test").is_err(), "cut at {cut} accepted");
+        }
+    }
+}

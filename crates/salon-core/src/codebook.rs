@@ -363,7 +363,8 @@ impl Codebook {
     }
 
     const MAGIC: &'static [u8; 8] = b"SALONCB\0";
-    const VERSION: u32 = 1;
+    /// Version 2 adds the CRC-32 trailer; version 1 files (no trailer) still load.
+    const VERSION: u32 = 2;
 
     /// Serialises to the versioned little-endian format documented in `docs/formats.md`.
     pub fn to_bytes(&self) -> Vec<u8> {
@@ -383,16 +384,17 @@ impl Codebook {
         for c in &self.centres {
             out.extend_from_slice(&c.to_le_bytes());
         }
-        out
+        crate::bytes::seal(out)
     }
 
     pub fn from_bytes(bytes: &[u8]) -> Result<Codebook> {
-        let mut r = crate::bytes::Reader::new(bytes, "codebook");
-        if r.take(8)? != Self::MAGIC {
+        if bytes.get(..8) != Some(&Self::MAGIC[..]) {
             return Err(CoreError::decode("codebook", "not a salon codebook (bad magic)"));
         }
+        let mut r = crate::bytes::Reader::new(crate::bytes::body_of(bytes, "codebook", 2)?, "codebook");
+        r.take(8)?;
         let version = r.u32()?;
-        if version != Self::VERSION {
+        if version == 0 || version > Self::VERSION {
             return Err(CoreError::decode("codebook", format!("unsupported version {version}")));
         }
         let k = r.u32()? as usize;
@@ -412,6 +414,9 @@ impl Codebook {
         }
         let centres = r.f32_vec(k.checked_mul(dim).ok_or_else(|| CoreError::decode("codebook", "size overflow"))?)?;
         r.finish()?;
+        if !centres.iter().all(|c| c.is_finite()) {
+            return Err(CoreError::decode("codebook", "a centre holds a NaN or infinite value"));
+        }
         Ok(Codebook { centres, k, dim, metric, normalise_features, metadata, inertia, iterations: 0 })
     }
 }

@@ -153,6 +153,18 @@ impl Salon {
         Ok(())
     }
 
+    /// Forgets every time series (IMU, shock, velocity tracking, poses and the roughness
+    /// windows' position), keeping what was learned (the map, the buffer, the model): for a
+    /// clock that jumped, whose old stamps no longer compare with the new.
+    pub fn restart_clock(&mut self) -> Result<()> {
+        self.samples = SampleHistory::new(&self.config.roughness);
+        self.poses = PoseHistory::new(self.config.engine.pose_history_s, self.config.engine.max_pose_gap_s)?;
+        self.external.clear();
+        self.last_tracking_emit_ns = None;
+        self.next_window_end_ns = None;
+        Ok(())
+    }
+
     pub fn push_odometry(&mut self, odom: Odometry) -> Result<()> {
         self.poses.push(odom)?;
         self.alpha.observe_speed(odom.speed_mps());

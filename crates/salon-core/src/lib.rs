@@ -30,6 +30,7 @@ pub mod simd;
 pub mod transform;
 pub mod vecmath;
 
+pub use bytes::crc32;
 pub use config::SalonConfig;
 pub use engine::{ImuSample, Label, MapUpdate, Salon};
 pub use error::{CoreError, Result};

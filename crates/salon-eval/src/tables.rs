@@ -98,7 +98,7 @@ pub fn run(args: NavBenchArgs) -> Result<String> {
                 );
             }
             // Written after every run, so an interrupted benchmark keeps what it measured.
-            std::fs::write(args.out.join("laps.csv"), &csv).context("cannot write laps.csv")?;
+            salon_io::atomic::write(args.out.join("laps.csv"), &csv).context("cannot write laps.csv")?;
             path_picture(&world, &r, vehicle.max_speed_mps)?
                 .save(&args.out.join(format!("path_seed{seed}_{}.png", method.name())))?;
             results.push(r);
@@ -129,7 +129,7 @@ pub fn run(args: NavBenchArgs) -> Result<String> {
         let _ = writeln!(text, "\n## Seed {seed}\n");
         text.push_str(&table(&results, &args.methods, args.laps, Some(seed)));
     }
-    std::fs::write(args.out.join("table.md"), &text).context("cannot write table.md")?;
+    salon_io::atomic::write(args.out.join("table.md"), &text).context("cannot write table.md")?;
     Ok(text)
 }
 

@@ -72,10 +72,11 @@ impl BagSource {
         if n > MAX_RECORD_BYTES {
             return Err(self.corrupt(at, format!("{what} claims {n} bytes")));
         }
-        let mut buf = vec![0u8; n];
-        let got = read_up_to(&mut self.reader, &mut buf).map_err(|e| self.corrupt(at, e.to_string()))?;
+        // Grown as the bytes arrive, so that a corrupt length cannot allocate what is not there.
+        let mut buf = vec![];
+        let got =
+            (&mut self.reader).take(n as u64).read_to_end(&mut buf).map_err(|e| self.corrupt(at, e.to_string()))?;
         if got < n {
-            buf.truncate(got);
             return Ok(Err(buf));
         }
         Ok(Ok(buf))
@@ -230,9 +231,9 @@ impl RecordReader {
         if n > MAX_RECORD_BYTES {
             return None;
         }
-        let mut bytes = vec![0u8; n];
-        self.file.read_exact(&mut bytes).ok()?;
-        Some(bytes)
+        let mut bytes = vec![];
+        (&mut self.file).take(n as u64).read_to_end(&mut bytes).ok()?;
+        (bytes.len() == n).then_some(bytes)
     }
 
     /// The next record's header fields and data.

@@ -91,26 +91,32 @@ impl Compression {
     }
 }
 
-/// Decompresses `data`. With `expected` the size must match. On an error the
-/// bytes decoded before it are returned with the reason, so that a cut-off chunk
-/// still gives back its complete records.
+/// Decompressed chunks larger than this are taken for corruption (or a decompression bomb).
+pub(crate) const MAX_DECOMPRESSED_BYTES: usize = 1 << 31;
+
+/// Decompresses `data`. With `expected` the size must match, and decoding stops once it is
+/// passed. On an error the bytes decoded before it are returned with the reason, so that a
+/// cut-off chunk still gives back its complete records.
 pub(crate) fn decompress(
     data: &[u8],
     compression: Compression,
     expected: Option<usize>,
 ) -> std::result::Result<Vec<u8>, (Vec<u8>, String)> {
-    let mut out = Vec::with_capacity(expected.unwrap_or(data.len() * 3).min(1 << 30));
+    // The record's size is only a hint for the allocation: a corrupt one must not reserve
+    // memory the data cannot fill.
+    let limit = expected.unwrap_or(MAX_DECOMPRESSED_BYTES).min(MAX_DECOMPRESSED_BYTES);
+    let mut out = Vec::with_capacity(limit.min(data.len().saturating_mul(4)).min(1 << 26));
     let result = match compression {
         Compression::None => {
             out.extend_from_slice(data);
             Ok(())
         }
         Compression::Zstd => match ruzstd::decoding::StreamingDecoder::new(data) {
-            Ok(mut d) => read_all(&mut d, &mut out),
+            Ok(mut d) => read_all(&mut d, &mut out, limit),
             Err(e) => Err(format!("zstd: {e}")),
         },
-        Compression::Lz4 => read_all(&mut lz4_flex::frame::FrameDecoder::new(data), &mut out),
-        Compression::Bz2 => read_all(&mut bzip2::read::BzDecoder::new(data), &mut out),
+        Compression::Lz4 => read_all(&mut lz4_flex::frame::FrameDecoder::new(data), &mut out, limit),
+        Compression::Bz2 => read_all(&mut bzip2::read::BzDecoder::new(data), &mut out, limit),
     };
     match result {
         Err(e) => Err((out, e)),
@@ -124,12 +130,16 @@ pub(crate) fn decompress(
     }
 }
 
-/// Reads until the end or the first error, keeping what came before it.
-fn read_all(r: &mut dyn Read, out: &mut Vec<u8>) -> std::result::Result<(), String> {
+/// Reads until the end or the first error, keeping what came before it; more than `limit`
+/// bytes is an error.
+fn read_all(r: &mut dyn Read, out: &mut Vec<u8>, limit: usize) -> std::result::Result<(), String> {
     let mut buf = vec![0u8; 1 << 16];
     loop {
         match r.read(&mut buf) {
             Ok(0) => return Ok(()),
+            Ok(n) if out.len() + n > limit => {
+                return Err(format!("decompresses to more than {limit} bytes"));
+            }
             Ok(n) => out.extend_from_slice(&buf[..n]),
             Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
             Err(e) => return Err(e.to_string()),

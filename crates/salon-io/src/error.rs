@@ -7,6 +7,8 @@ use thiserror::Error;
 pub enum IoError {
     #[error("cannot read {path}: {source}")]
     File { path: String, source: std::io::Error },
+    #[error("cannot write {path}: {source}")]
+    Write { path: String, source: std::io::Error },
     /// The file is not a recording we can read (bad magic, unknown version).
     #[error("{path}: {reason}")]
     Format { path: String, reason: String },

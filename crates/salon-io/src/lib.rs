@@ -8,9 +8,11 @@
 //! - [`mcap::McapWriter`] writes MCAP that Foxglove opens without plugins.
 //! - [`tf::TransformBuffer`] looks transforms up between frames at any time.
 //! - [`image`] decodes PNG to the shared image type.
+//! - [`atomic`] saves files so that a crash mid-save loses nothing.
 
 #![forbid(unsafe_code)]
 
+pub mod atomic;
 pub mod bag;
 mod bytes;
 pub mod channel;

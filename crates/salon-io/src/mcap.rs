@@ -1,7 +1,10 @@
-//! MCAP (https://mcap.dev/spec), read linearly and written chunked with a summary.
+//! MCAP (https://mcap.dev/spec), read in log-time order and written chunked with a summary.
 //!
-//! The reader walks the data section record by record, so it needs no summary and
-//! reads files that were cut off; chunks may be uncompressed, zstd or LZ4.
+//! A file with a summary (chunk indexes) is read in log-time order, as the official readers
+//! do: chunks are opened by their start time and their messages merged, so messages written
+//! out of order (which MCAP allows) come out sorted. A file without one (cut off, or written
+//! without a summary) is read linearly, record by record, in file order; chunks may be
+//! uncompressed, zstd or LZ4.
 //! The writer puts schemas and channels into the chunk where they are first used,
 //! writes a message index after each chunk, and a summary (schemas, channels,
 //! statistics, chunk indexes, offsets) that Foxglove uses to seek.
@@ -33,6 +36,8 @@ const MAX_RECORD_BYTES: u64 = 1 << 33;
 
 pub(crate) struct McapSource {
     reader: Box<dyn Read>,
+    /// Reading by the summary's chunk indexes, in log-time order (else linearly).
+    indexed: Option<Indexed>,
     what: String,
     /// File offset of the next record.
     offset: u64,
@@ -45,12 +50,106 @@ impl McapSource {
     pub fn new(reader: Box<dyn Read>, what: &str) -> McapSource {
         McapSource {
             reader,
+            indexed: None,
             what: what.to_string(),
             offset: 8,
             schemas: HashMap::new(),
             channels: HashMap::new(),
             queue: Queue::default(),
         }
+    }
+
+    /// A file read in log-time order by its summary's chunk indexes, when it has them; None
+    /// (read it linearly) when it has no usable summary.
+    pub fn indexed(mut file: Box<dyn ReadSeek>, what: &str) -> Option<McapSource> {
+        use std::io::{Seek, SeekFrom};
+        let len = file.seek(SeekFrom::End(0)).ok()?;
+        let read_at = |f: &mut Box<dyn ReadSeek>, at: u64, n: u64| -> Option<Vec<u8>> {
+            f.seek(SeekFrom::Start(at)).ok()?;
+            let mut b = vec![];
+            f.take(n).read_to_end(&mut b).ok()?;
+            (b.len() as u64 == n).then_some(b)
+        };
+        let tail = read_at(&mut file, len.checked_sub(8 + 29)?, 29 + 8)?;
+        if tail[29..] != MAGIC || tail[0] != OP_FOOTER {
+            return None;
+        }
+        let summary_start = u64::from_le_bytes(tail[9..17].try_into().ok()?);
+        let footer_start = len - 8 - 29;
+        if summary_start < 8 || summary_start >= footer_start {
+            return None;
+        }
+        let summary = read_at(&mut file, summary_start, footer_start - summary_start)?;
+        let mut source = McapSource::new(Box::new(std::io::empty()), what);
+        let mut chunks = vec![];
+        let mut c = Cursor::new(&summary, "MCAP summary", summary_start);
+        while c.buf.len() - c.pos >= 9 {
+            let (op, n) = (c.u8().ok()?, c.u64().ok()?);
+            let at = summary_start + c.pos as u64;
+            let body = c.take(usize::try_from(n).ok()?).ok()?;
+            match op {
+                OP_SCHEMA | OP_CHANNEL => source.record(op, body, at).ok()?,
+                OP_CHUNK_INDEX => {
+                    let mut r = Cursor::new(body, "MCAP chunk index", at);
+                    let start_ns = r.u64().ok()?;
+                    let _end_ns = r.u64().ok()?;
+                    let offset = r.u64().ok()?;
+                    let length = r.u64().ok()?;
+                    if offset.checked_add(length)? > summary_start || length < 9 {
+                        return None;
+                    }
+                    chunks.push(IndexedChunk { start_ns, offset, length });
+                }
+                _ => {}
+            }
+        }
+        if chunks.is_empty() {
+            return None;
+        }
+        // By start time; equal starts in file order, so that ties keep the writer's order.
+        chunks.sort_by_key(|k| (k.start_ns, k.offset));
+        chunks.reverse();
+        source.indexed = Some(Indexed { file, chunks, heap: std::collections::BinaryHeap::new() });
+        Some(source)
+    }
+
+    /// The next message in log-time order: from the merged chunks, opening the next chunk first
+    /// whenever it may hold an earlier message than any already open.
+    fn read_indexed(&mut self) -> Result<bool> {
+        use std::io::{Seek, SeekFrom};
+        let Some(state) = self.indexed.as_mut() else { return Ok(false) };
+        let earliest_open = state.heap.peek().map(|m| m.0.log_time_ns);
+        let next_start = state.chunks.last().map(|k| k.start_ns as i64);
+        let open_next = match (earliest_open, next_start) {
+            (_, None) => false,
+            (None, Some(_)) => true,
+            (Some(t), Some(start)) => start <= t,
+        };
+        if !open_next {
+            let Some(std::cmp::Reverse(m)) = state.heap.pop() else { return Ok(false) };
+            self.queue.pending.push_back(Ok(m.message));
+            return Ok(true);
+        }
+        let chunk = state.chunks.pop().expect("checked above");
+        let mut body = vec![];
+        let read = state
+            .file
+            .seek(SeekFrom::Start(chunk.offset))
+            .and_then(|_| (&mut state.file).take(chunk.length).read_to_end(&mut body));
+        if let Err(e) = read {
+            return Err(self.corrupt(chunk.offset, e.to_string()));
+        }
+        if body.len() as u64 != chunk.length || body[0] != OP_CHUNK {
+            return Err(self.corrupt(chunk.offset, "the chunk index points at no chunk"));
+        }
+        self.chunk(&body[9..], chunk.offset + 9, false)?;
+        let state = self.indexed.as_mut().expect("indexed");
+        for (i, m) in self.queue.pending.drain(..).enumerate() {
+            let message = m?;
+            let file_order = (chunk.offset, i as u64);
+            state.heap.push(std::cmp::Reverse(Ordered { log_time_ns: message.log_time_ns, file_order, message }));
+        }
+        Ok(true)
     }
 
     fn corrupt(&self, offset: u64, reason: impl Into<String>) -> IoError {
@@ -73,9 +172,11 @@ impl McapSource {
         if len > MAX_RECORD_BYTES {
             return Err(self.corrupt(start, format!("record 0x{op:02x} claims {len} bytes")));
         }
-        let mut body = vec![0u8; len as usize];
-        let got = read_up_to(&mut self.reader, &mut body).map_err(|e| self.corrupt(start, e.to_string()))?;
-        if got < body.len() {
+        // Grown as the bytes arrive, so that a corrupt length cannot allocate what is not there.
+        let mut body = vec![];
+        let got =
+            (&mut self.reader).take(len).read_to_end(&mut body).map_err(|e| self.corrupt(start, e.to_string()))?;
+        if (got as u64) < len {
             let reason = format!("record 0x{op:02x} of {len} bytes is cut off after {got} (the file ends here)");
             if op == OP_CHUNK {
                 body.truncate(got);
@@ -183,8 +284,55 @@ impl McapSource {
     }
 }
 
+/// A file, or bytes in memory, read by seeking.
+pub(crate) trait ReadSeek: Read + std::io::Seek {}
+impl<T: Read + std::io::Seek> ReadSeek for T {}
+
+/// Where an indexed file's chunks are.
+struct IndexedChunk {
+    start_ns: u64,
+    offset: u64,
+    /// The whole chunk record, opcode and length included.
+    length: u64,
+}
+
+/// The state of reading by the index: the file, the chunks not yet opened (latest start first,
+/// so the next is popped from the end), and the messages of the open ones.
+struct Indexed {
+    file: Box<dyn ReadSeek>,
+    chunks: Vec<IndexedChunk>,
+    heap: std::collections::BinaryHeap<std::cmp::Reverse<Ordered>>,
+}
+
+/// A message ordered by log time, then by its place in the file (its chunk's offset and its
+/// rank in the chunk): messages of equal time come out in the order they were written.
+struct Ordered {
+    log_time_ns: i64,
+    file_order: (u64, u64),
+    message: RawMessage,
+}
+impl PartialEq for Ordered {
+    fn eq(&self, o: &Self) -> bool {
+        (self.log_time_ns, self.file_order) == (o.log_time_ns, o.file_order)
+    }
+}
+impl Eq for Ordered {}
+impl PartialOrd for Ordered {
+    fn partial_cmp(&self, o: &Self) -> Option<std::cmp::Ordering> {
+        Some(self.cmp(o))
+    }
+}
+impl Ord for Ordered {
+    fn cmp(&self, o: &Self) -> std::cmp::Ordering {
+        (self.log_time_ns, self.file_order).cmp(&(o.log_time_ns, o.file_order))
+    }
+}
+
 impl Source for McapSource {
     fn read_record(&mut self) -> Result<bool> {
+        if self.indexed.is_some() {
+            return self.read_indexed();
+        }
         self.read_top_record()
     }
     fn queue(&mut self) -> &mut Queue {

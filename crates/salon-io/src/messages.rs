@@ -87,9 +87,10 @@ pub fn trim_slash(frame: &str) -> String {
 
 /// sensor_msgs/Image in rgb8, bgr8, rgba8, bgra8 or mono8, to RGB.
 pub fn image(v: &Value) -> Result<RgbImage> {
-    let width = v.i64_at("width")? as usize;
-    let height = v.i64_at("height")? as usize;
-    let step = v.i64_at("step")? as usize;
+    let what = "sensor_msgs/Image";
+    let width = size_at(v, "width", what)?;
+    let height = size_at(v, "height", what)?;
+    let step = size_at(v, "step", what)?;
     let encoding = v.str_at("encoding")?;
     let data = v.bytes_at("data")?;
     let (channels, order): (usize, [usize; 3]) = match encoding {
@@ -129,16 +130,7 @@ pub fn compressed_image(v: &Value) -> Result<RgbImage> {
         return crate::image::decode_png(data, what).map_err(|e| message_error(what, e.to_string()));
     }
     if data.starts_with(&[0xFF, 0xD8]) {
-        let mut decoder = jpeg_decoder::Decoder::new(data);
-        let pixels = decoder.decode().map_err(|e| message_error(what, format!("JPEG: {e}")))?;
-        let info = decoder.info().ok_or_else(|| message_error(what, "JPEG without a header"))?;
-        let (w, h) = (info.width as usize, info.height as usize);
-        let rgb = match info.pixel_format {
-            jpeg_decoder::PixelFormat::RGB24 => pixels,
-            jpeg_decoder::PixelFormat::L8 => pixels.iter().flat_map(|&g| [g, g, g]).collect(),
-            other => return Err(message_error(what, format!("JPEG pixel format {other:?} is not supported"))),
-        };
-        return RgbImage::new(w, h, rgb).map_err(|e| message_error(what, e.to_string()));
+        return crate::image::decode_jpeg(data, what);
     }
     Err(message_error(what, format!("format `{format}` is neither JPEG nor PNG")))
 }
@@ -146,21 +138,33 @@ pub fn compressed_image(v: &Value) -> Result<RgbImage> {
 const POINT_FIELD_FLOAT32: i64 = 7;
 const POINT_FIELD_FLOAT64: i64 = 8;
 
+/// A size or offset field: a whole number that fits a u32 (the ROS types' own), whatever
+/// integer type the file's schema declares it as, so that arithmetic on it cannot overflow.
+fn size_at(v: &Value, path: &str, what: &str) -> Result<usize> {
+    let n = v.i64_at(path)?;
+    u32::try_from(n).map(|n| n as usize).map_err(|_| message_error(what, format!("`{path}` = {n} is not a size")))
+}
+
 /// sensor_msgs/PointCloud2's x, y, z (float32 or float64 at any offset and point
 /// step; other fields ignored). Points with a non-finite coordinate are dropped.
 pub fn point_cloud(v: &Value) -> Result<Vec<[f64; 3]>> {
+    point_cloud_counted(v).map(|(points, _)| points)
+}
+
+/// [`point_cloud`], and how many points were left out for a NaN or infinite coordinate.
+pub fn point_cloud_counted(v: &Value) -> Result<(Vec<[f64; 3]>, usize)> {
     let what = "sensor_msgs/PointCloud2";
-    let width = v.i64_at("width")? as usize;
-    let height = v.i64_at("height")? as usize;
-    let point_step = v.i64_at("point_step")? as usize;
-    let row_step = v.i64_at("row_step")? as usize;
+    let width = size_at(v, "width", what)?;
+    let height = size_at(v, "height", what)?;
+    let point_step = size_at(v, "point_step", what)?;
+    let row_step = size_at(v, "row_step", what)?;
     let big_endian = v.at("is_bigendian")?.as_i64().unwrap_or(0) != 0;
     let data = v.bytes_at("data")?;
     let mut xyz = [None; 3];
     for f in v.list_at("fields")? {
         let name = f.str_at("name")?;
         let Some(axis) = ["x", "y", "z"].iter().position(|&n| n == name) else { continue };
-        let offset = f.i64_at("offset")? as usize;
+        let offset = size_at(f, "offset", what)?;
         let size = match f.i64_at("datatype")? {
             POINT_FIELD_FLOAT32 => 4,
             POINT_FIELD_FLOAT64 => 8,
@@ -203,16 +207,19 @@ pub fn point_cloud(v: &Value) -> Result<Vec<[f64; 3]>> {
         }
     };
     let mut points = Vec::with_capacity(width * height);
+    let mut non_finite = 0;
     for r in 0..height {
         let row = &data[r * row_step..r * row_step + width * point_step];
         for p in row.chunks_exact(point_step) {
             let q = [read(p, x), read(p, y), read(p, z)];
             if q.iter().all(|c| c.is_finite()) {
                 points.push(q);
+            } else {
+                non_finite += 1;
             }
         }
     }
-    Ok(points)
+    Ok((points, non_finite))
 }
 
 // ---- building the messages we write -------------------------------------------------------
@@ -449,9 +456,12 @@ pub fn grid_map_layer(v: &Value, name: &str) -> Result<Vec<f32>> {
     if dims.len() != 2 || dims[0].str_at("label")? != "column_index" {
         return Err(message_error(what, "layout is not column_index, row_index"));
     }
-    let (ny, nx) = (dims[0].i64_at("size")? as usize, dims[1].i64_at("size")? as usize);
+    let size = |d: &Value| -> Result<usize> {
+        usize::try_from(d.i64_at("size")?).map_err(|_| message_error(what, "a negative layer size"))
+    };
+    let (ny, nx) = (size(&dims[0])?, size(&dims[1])?);
     let flat = array.list_at("data")?;
-    if flat.len() != nx * ny {
+    if nx.checked_mul(ny) != Some(flat.len()) {
         return Err(message_error(what, format!("layer `{name}` has {} values for {nx} × {ny}", flat.len())));
     }
     let mut out = vec![0f32; nx * ny];

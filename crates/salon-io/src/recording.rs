@@ -1,5 +1,5 @@
-//! Reading a recording, ROS 1 bag or MCAP, as one stream of raw messages in file
-//! order. Each message carries its channel: topic, type, and the schema text the
+//! Reading a recording, ROS 1 bag or MCAP, as one stream of raw messages: an MCAP file
+//! with a summary in log-time order (by its chunk indexes), anything else in file order. Each message carries its channel: topic, type, and the schema text the
 //! file gave for it, from which [`crate::channel::Channel::decode`] decodes it.
 //!
 //! A cut-off or corrupt file gives back every complete message before the damage,
@@ -29,7 +29,32 @@ impl Recording {
         let file_error = |source| IoError::File { path: shown.clone(), source };
         let path = if path.is_dir() { single_mcap_in(path)? } else { path.to_path_buf() };
         let file = std::fs::File::open(&path).map_err(file_error)?;
-        Recording::from_reader(Box::new(BufReader::with_capacity(1 << 20, file)), &path.display().to_string())
+        let shown = path.display().to_string();
+        if let Some(indexed) = Recording::indexed(Box::new(BufReader::with_capacity(1 << 20, file)), &shown) {
+            return Ok(indexed);
+        }
+        let file = std::fs::File::open(&path).map_err(file_error)?;
+        Recording::from_reader(Box::new(BufReader::with_capacity(1 << 20, file)), &shown)
+    }
+
+    /// Reads a recording held in memory: an MCAP file with a summary in log-time order, any
+    /// other as [`Recording::from_reader`] does.
+    pub fn from_bytes(bytes: Vec<u8>, what: &str) -> Result<Recording> {
+        if let Some(indexed) = Recording::indexed(Box::new(std::io::Cursor::new(bytes.clone())), what) {
+            return Ok(indexed);
+        }
+        Recording::from_reader(Box::new(std::io::Cursor::new(bytes)), what)
+    }
+
+    /// An MCAP file read by its summary's chunk indexes, when it has them.
+    fn indexed(mut reader: Box<dyn crate::mcap::ReadSeek>, what: &str) -> Option<Recording> {
+        let mut magic = [0u8; 8];
+        reader.read_exact(&mut magic).ok()?;
+        if magic != crate::mcap::MAGIC {
+            return None;
+        }
+        let source = crate::mcap::McapSource::indexed(reader, what)?;
+        Some(Recording { source: Box::new(source), format: Format::Mcap })
     }
 
     /// Reads a recording from any byte stream (`what` names it in errors).
@@ -101,7 +126,7 @@ pub fn time_span(path: &Path) -> Option<(i64, i64)> {
         if footer[0] != 0x02 || summary_start == 0 {
             return None;
         }
-        let summary = read_at(&mut f, summary_start, (len - 8 - 29 - summary_start) as usize)?;
+        let summary = read_at(&mut f, summary_start, usize::try_from(len.checked_sub(8 + 29 + summary_start)?).ok()?)?;
         let mut at = 0;
         while at + 9 <= summary.len() {
             let n = u64_at(&summary, at + 1)? as usize;

@@ -102,6 +102,9 @@ impl Default for MppiConfig {
     }
 }
 
+/// The most rollout steps (samples × horizon) one MPPI iteration may hold: 4,096 × 75 is 307,200.
+pub const MAX_ROLLOUT_STEPS: usize = 1 << 24;
+
 impl MppiConfig {
     pub fn validate(&self) -> Result<()> {
         if self.samples < 2 {
@@ -109,6 +112,12 @@ impl MppiConfig {
         }
         if self.horizon_steps == 0 {
             return Err(config_error("mppi.horizon_steps", "must be at least 1"));
+        }
+        if self.samples.saturating_mul(self.horizon_steps) > MAX_ROLLOUT_STEPS {
+            return Err(config_error(
+                "mppi.samples",
+                format!("samples × horizon_steps may be at most {MAX_ROLLOUT_STEPS} (the rollouts are kept in memory)"),
+            ));
         }
         positive("mppi.dt_s", self.dt_s)?;
         positive("mppi.temperature", self.temperature)?;

@@ -4,13 +4,16 @@ use anyhow::{Context, Result};
 use std::path::Path;
 
 pub fn write_rgb_png(path: &Path, width: usize, height: usize, rgb: &[u8]) -> Result<()> {
-    let file = std::fs::File::create(path).with_context(|| format!("cannot create {}", path.display()))?;
-    let mut encoder = png::Encoder::new(std::io::BufWriter::new(file), width as u32, height as u32);
-    encoder.set_color(png::ColorType::Rgb);
-    encoder.set_depth(png::BitDepth::Eight);
-    let mut writer = encoder.write_header().with_context(|| format!("cannot write {}", path.display()))?;
-    writer.write_image_data(rgb).with_context(|| format!("cannot write {}", path.display()))?;
-    Ok(())
+    let mut file = salon_io::atomic::AtomicFile::create(path)?;
+    {
+        let mut encoder = png::Encoder::new(&mut file, width as u32, height as u32);
+        encoder.set_color(png::ColorType::Rgb);
+        encoder.set_depth(png::BitDepth::Eight);
+        let mut writer = encoder.write_header().with_context(|| format!("cannot write {}", path.display()))?;
+        writer.write_image_data(rgb).with_context(|| format!("cannot write {}", path.display()))?;
+        writer.finish().with_context(|| format!("cannot write {}", path.display()))?;
+    }
+    Ok(file.commit()?)
 }
 
 /// An RGB canvas with y pointing up in world terms (row 0 is the top of the picture).

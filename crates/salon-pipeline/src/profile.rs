@@ -211,6 +211,12 @@ pub struct ReplaySettings {
     pub tf_tolerance_s: f64,
     /// The map frame written in the output (default: the odometry's frame).
     pub map_frame: String,
+    /// A stamp this far (s) from the replay's clock, either way, is a clock jump: the engine's
+    /// time series restart from it (what it learned is kept), and the jump is counted.
+    pub clock_jump_s: f64,
+    /// A topic of the profile that sends nothing for longer than this (s) is counted as silent
+    /// in the summary.
+    pub silence_s: f64,
 }
 
 impl Default for ReplaySettings {
@@ -226,6 +232,8 @@ impl Default for ReplaySettings {
             tf_history_s: 30.0,
             tf_tolerance_s: 0.1,
             map_frame: String::new(),
+            clock_jump_s: 10.0,
+            silence_s: 0.5,
         }
     }
 }
@@ -315,6 +323,8 @@ impl Profile {
             ("replay.max_image_age_s", r.max_image_age_s),
             ("replay.occupancy_full_cost", r.occupancy_full_cost),
             ("replay.tf_history_s", r.tf_history_s),
+            ("replay.clock_jump_s", r.clock_jump_s),
+            ("replay.silence_s", r.silence_s),
             ("vision.codebook_every_s", self.vision.codebook_every_s),
         ] {
             if !(v > 0.0 && v.is_finite()) {
@@ -328,6 +338,15 @@ impl Profile {
         ] {
             if !(v >= 0.0 && v.is_finite()) {
                 return Err(invalid(name, "must be zero or positive"));
+            }
+        }
+        // The window and the TF history hold messages in memory: bounded so that a profile
+        // cannot make a long replay grow without limit.
+        for (name, v, limit) in
+            [("replay.reorder_window_s", r.reorder_window_s, 60.0), ("replay.tf_history_s", r.tf_history_s, 3600.0)]
+        {
+            if v > limit {
+                return Err(invalid(name, format!("{v} s is more than the limit of {limit} s (held in memory)")));
             }
         }
         let [x0, x1, y0, y1] = self.robot.footprint_m;

@@ -123,11 +123,22 @@ pub struct RecordingSource<'p> {
     pub newest_ns: i64,
     /// Messages refused before release (later than the reorder window), by reason.
     pub dropped: BTreeMap<String, usize>,
+    /// Messages used after a repair (a cloud's NaN points left out), by what was repaired.
+    pub repaired: BTreeMap<String, usize>,
+    /// Per topic of the profile: silences longer than `replay.silence_s` (count, longest in s).
+    pub silences: BTreeMap<String, (usize, f64)>,
+    last_log_ns: BTreeMap<String, i64>,
     /// Where reading stopped early (a cut or corrupt file).
     pub stopped: Option<String>,
     /// The odometry's frame (the map frame unless the profile names one).
     pub odometry_frame: String,
+    /// Per topic, the log time and content hash of its latest messages: a message seen
+    /// again (a recorder that wrote it twice, a relay that replayed it) is dropped once counted.
+    recent: BTreeMap<String, std::collections::VecDeque<(i64, u64)>>,
 }
+
+/// Messages remembered per topic to recognise a duplicate.
+const DUPLICATE_MEMORY: usize = 64;
 
 impl<'p> RecordingSource<'p> {
     /// `describes`: the caller has a codebook for clouds; `velocity_tracking`: the engine learns
@@ -158,8 +169,12 @@ impl<'p> RecordingSource<'p> {
             first_log_ns: None,
             newest_ns: i64::MIN,
             dropped: BTreeMap::new(),
+            repaired: BTreeMap::new(),
+            silences: BTreeMap::new(),
+            last_log_ns: BTreeMap::new(),
             stopped: None,
             odometry_frame: String::new(),
+            recent: BTreeMap::new(),
         })
     }
 
@@ -191,6 +206,14 @@ impl<'p> RecordingSource<'p> {
         entry.1 += 1;
         self.first_log_ns.get_or_insert(m.log_time_ns);
         let Some(role) = role_of(self.profile, &m.channel.topic) else { return true };
+        if role != Role::TfStatic {
+            self.note_silence(&m);
+        }
+        if self.is_duplicate(&m) {
+            let reason = format!("{}: duplicate (same log time and bytes as an earlier message)", m.channel.topic);
+            *self.dropped.entry(reason).or_default() += 1;
+            return true;
+        }
         if m.log_time_ns < self.released_ns {
             let reason = format!("{}: arrived later than the reorder window", m.channel.topic);
             *self.dropped.entry(reason).or_default() += 1;
@@ -200,6 +223,38 @@ impl<'p> RecordingSource<'p> {
         self.heap.push(Pending { log_time_ns: m.log_time_ns, arrival: self.arrival, role, message: m });
         self.arrival += 1;
         true
+    }
+
+    /// Counts the silence before `m` on its topic, when longer than `replay.silence_s`.
+    fn note_silence(&mut self, m: &RawMessage) {
+        let silence_ns = (self.profile.replay.silence_s * 1e9) as i64;
+        let previous = self.last_log_ns.insert(m.channel.topic.clone(), m.log_time_ns);
+        if let Some(gap) = previous.map(|p| m.log_time_ns - p).filter(|&g| g > silence_ns) {
+            let entry = self.silences.entry(m.channel.topic.clone()).or_insert((0, 0.0));
+            entry.0 += 1;
+            entry.1 = entry.1.max(gap as f64 * 1e-9);
+        }
+    }
+
+    /// Whether `m` repeats one of its topic's latest messages (and remembers it if not).
+    fn is_duplicate(&mut self, m: &RawMessage) -> bool {
+        use std::hash::{Hash, Hasher};
+        // SipHash with fixed keys: the same bytes hash alike in every run.
+        let mut h = std::collections::hash_map::DefaultHasher::new();
+        m.data.hash(&mut h);
+        let key = (m.log_time_ns, h.finish());
+        let recent = match self.recent.get_mut(&m.channel.topic) {
+            Some(r) => r,
+            None => self.recent.entry(m.channel.topic.clone()).or_default(),
+        };
+        if recent.contains(&key) {
+            return true;
+        }
+        if recent.len() == DUPLICATE_MEMORY {
+            recent.pop_front();
+        }
+        recent.push_back(key);
+        false
     }
 
     fn fixed_or_tf(&self, fixed: Option<Rigid>, target: &str, source: &str, stamp_ns: i64) -> Result<Rigid, String> {
@@ -305,7 +360,11 @@ impl<'p> RecordingSource<'p> {
             self.fixed_or_tf(cal.points_extrinsic.map(|e| e.rigid()), &frames.base, &points_frame, stamp_ns)?;
         let base_from_camera =
             self.fixed_or_tf(cal.camera_extrinsic.map(|e| e.rigid()), &frames.base, camera_frame, stamp_ns)?;
-        let points = msg::point_cloud(v).map_err(|e| e.to_string())?;
+        let (points, non_finite) = msg::point_cloud_counted(v).map_err(|e| e.to_string())?;
+        if non_finite > 0 {
+            let what = format!("{}: points with a NaN or infinite coordinate left out", m.channel.topic);
+            *self.repaired.entry(what).or_default() += 1;
+        }
         let camera_from_points = base_from_camera.inverse().compose(&base_from_points);
         let scan = RangeScan { stamp_ns, points, camera_from_points, base_from_points, world_from_points: None };
         out.push(Reading::Scan(Box::new(scan)));

@@ -41,6 +41,10 @@ pub struct ReplayReport {
     pub messages_used: usize,
     /// Dropped messages by reason.
     pub dropped: BTreeMap<String, usize>,
+    /// Messages used after a repair, by what was repaired.
+    pub repaired: BTreeMap<String, usize>,
+    /// Topics silent for longer than `replay.silence_s`: how often, and the longest (s).
+    pub silences: BTreeMap<String, (usize, f64)>,
     pub map_updates: usize,
     pub buffer_rows: usize,
     pub points_fused: usize,
@@ -90,7 +94,7 @@ fn codebook(profile: &Profile, bag: &Path, backbone: &dyn Backbone) -> Result<Op
 /// The output file: maps as GridMap and OccupancyGrid, and the camera with the costmap on it.
 struct MapOutput {
     /// Topics indexed by [`GRID`], [`OCCUPANCY`], [`OVERLAY`].
-    writer: TypedWriter<std::io::BufWriter<std::fs::File>>,
+    writer: TypedWriter<salon_io::atomic::AtomicFile>,
 }
 
 const GRID: usize = 0;
@@ -99,13 +103,13 @@ const OVERLAY: usize = 2;
 
 impl MapOutput {
     fn create(path: &Path) -> Result<MapOutput> {
-        let file = std::fs::File::create(path).with_context(|| format!("cannot create {}", path.display()))?;
+        let file = salon_io::atomic::AtomicFile::create(path)?;
         let topics = [
             ("/salon/maps", "grid_map_msgs/GridMap"),
             ("/salon/costmap", "nav_msgs/OccupancyGrid"),
             ("/salon/camera_costmap", "sensor_msgs/Image"),
         ];
-        let writer = TypedWriter::new(std::io::BufWriter::new(file), WriteOptions::default(), &topics)?;
+        let writer = TypedWriter::new(file, WriteOptions::default(), &topics)?;
         Ok(MapOutput { writer })
     }
 
@@ -209,6 +213,20 @@ impl Replayer<'_> {
     }
 
     fn advance_clock(&mut self, stamp_ns: i64) {
+        let jump_ns = (self.profile.replay.clock_jump_s * 1e9) as i64;
+        if let Some(clock) = self.clock_ns.filter(|&c| (stamp_ns - c).abs() > jump_ns) {
+            // A clock jump: the old stamps mean nothing to the new ones. Start the time series
+            // and the map schedule again from here; what was learned stays.
+            let direction = if stamp_ns > clock { "forward" } else { "back" };
+            *self.report.repaired.entry(format!("clock jumps {direction} (time series restarted)")).or_default() += 1;
+            if let Err(e) = self.driver.engine.restart_clock() {
+                self.drop_message(format!("clock jump: {e}"));
+            }
+            self.clock_ns = Some(stamp_ns);
+            self.next_update_ns = None;
+            self.next_snapshot_ns = None;
+            return;
+        }
         self.clock_ns = Some(self.clock_ns.map_or(stamp_ns, |c| c.max(stamp_ns)));
     }
 
@@ -340,10 +358,12 @@ pub fn replay(bag: &Path, profile: &Profile, out: &Path, progress: ProgressHook)
         progress(source.newest_ns, span);
     }
     let Replayer { output, mut report, used, .. } = r;
-    output.writer.finish()?;
+    output.writer.finish()?.commit()?;
     for (reason, n) in std::mem::take(&mut source.dropped) {
         *report.dropped.entry(reason).or_default() += n;
     }
+    report.repaired.append(&mut source.repaired);
+    report.silences = std::mem::take(&mut source.silences);
     report.messages_read = source.messages_read;
     report.stopped = source.stopped.take();
     let (seen, first_log, newest) = (&source.seen, source.first_log_ns, source.newest_ns);
@@ -380,7 +400,7 @@ pub fn replay(bag: &Path, profile: &Profile, out: &Path, progress: ProgressHook)
         );
     }
     report.text = summary_text(bag, profile, &report, seen, &used, &notes);
-    std::fs::write(out.join("summary.md"), &report.text).context("cannot write summary.md")?;
+    salon_io::atomic::write(out.join("summary.md"), &report.text).context("cannot write summary.md")?;
     Ok(report)
 }
 
@@ -409,6 +429,22 @@ fn summary_text(
         t += "\nDropped, by reason:\n\n| reason | messages |\n|---|---:|\n";
         for (reason, n) in &r.dropped {
             let _ = writeln!(t, "| {reason} | {n} |");
+        }
+    }
+    if !r.silences.is_empty() {
+        let _ = writeln!(
+            t,
+            "\nSilences (a topic with nothing for more than {} s):\n\n| topic | silences | longest (s) |\n|---|---:|---:|",
+            profile.replay.silence_s
+        );
+        for (topic, (n, longest)) in &r.silences {
+            let _ = writeln!(t, "| `{topic}` | {n} | {longest:.2} |");
+        }
+    }
+    if !r.repaired.is_empty() {
+        t += "\nUsed after a repair:\n\n| repair | messages |\n|---|---:|\n";
+        for (what, n) in &r.repaired {
+            let _ = writeln!(t, "| {what} | {n} |");
         }
     }
     let _ = writeln!(

@@ -24,6 +24,11 @@ const BUILT_IN: [(&str, &str, &str); 3] = [
     ("quadruped", "park", include_str!("../../../profiles/quadruped.toml")),
 ];
 
+/// The built-in robots' profile files, as compiled in: (name, TOML text).
+pub fn built_in_texts() -> impl Iterator<Item = (&'static str, &'static str)> {
+    BUILT_IN.iter().map(|(name, _, text)| (*name, *text))
+}
+
 /// A robot by built-in name (atv, wheelchair, quadruped) or profile file (`*.toml`).
 pub fn load(name_or_file: &str) -> Result<Profile> {
     if name_or_file.ends_with(".toml") {

@@ -23,7 +23,6 @@ use salon_io::Value;
 use salon_sim::sim::{expected_band_power, SensorEvent, Simulator, WaypointFollower};
 use salon_sim::world::World;
 use std::fmt::Write as _;
-use std::io::BufWriter;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -54,7 +53,7 @@ pub enum Topic {
 
 pub struct SimRecorder {
     /// Topics indexed by [`Topic`].
-    writer: TypedWriter<BufWriter<std::fs::File>>,
+    writer: TypedWriter<salon_io::atomic::AtomicFile>,
 }
 
 fn transform(stamp_ns: i64, parent: &str, child: &str, f: &Rigid) -> StampedTransform {
@@ -70,10 +69,10 @@ fn transform(stamp_ns: i64, parent: &str, child: &str, f: &Rigid) -> StampedTran
 impl SimRecorder {
     /// Creates the file and writes the static transforms of the sensor mounts.
     pub fn create(path: &Path, robot_from_camera: &Rigid, robot_from_range: &Rigid) -> Result<SimRecorder> {
-        let file = std::fs::File::create(path).with_context(|| format!("cannot create {}", path.display()))?;
+        let file = salon_io::atomic::AtomicFile::create(path)?;
         // LZ4: camera frames dominate the file, and zstd in pure Rust would slow the simulator several-fold.
         let options = WriteOptions { compression: salon_io::Compression::Lz4, ..WriteOptions::default() };
-        let mut r = SimRecorder { writer: TypedWriter::new(BufWriter::new(file), options, &TOPICS)? };
+        let mut r = SimRecorder { writer: TypedWriter::new(file, options, &TOPICS)? };
         let statics = [
             transform(0, BASE_FRAME, CAMERA_FRAME, robot_from_camera),
             transform(0, BASE_FRAME, RANGE_FRAME, robot_from_range),
@@ -101,7 +100,7 @@ impl SimRecorder {
     }
 
     pub fn finish(self) -> Result<()> {
-        self.writer.finish()?;
+        self.writer.finish()?.commit()?;
         Ok(())
     }
 }
@@ -228,7 +227,7 @@ pub fn simulate(args: &SimRun) -> Result<String> {
                     )?;
                     let name = format!("lidar/{scans:06}.bin");
                     let bytes: Vec<u8> = points.iter().flat_map(|p| p.iter().flat_map(|v| v.to_le_bytes())).collect();
-                    std::fs::write(out.join(&name), bytes).with_context(|| format!("cannot write {name}"))?;
+                    salon_io::atomic::write(out.join(&name), bytes).with_context(|| format!("cannot write {name}"))?;
                     let _ = writeln!(lidar, "{:.6},{name},{}", *stamp_ns as f64 * 1e-9, points.len());
                     scans += 1;
                 }
@@ -263,7 +262,7 @@ pub fn simulate(args: &SimRun) -> Result<String> {
         args.duration / wall
     );
     for (name, text) in [("imu.csv", &imu), ("odometry.csv", &odom), ("camera.csv", &cam), ("lidar.csv", &lidar)] {
-        std::fs::write(out.join(name), text).with_context(|| format!("cannot write {name}"))?;
+        salon_io::atomic::write(out.join(name), text).with_context(|| format!("cannot write {name}"))?;
     }
     write_truth(&out, &sim)?;
     write_meta(args, &out, &sim, speed)?;
@@ -291,7 +290,7 @@ fn write_truth(out: &Path, sim: &Simulator) -> Result<()> {
             );
         }
     }
-    std::fs::write(out.join("truth.csv"), text).context("cannot write truth.csv")
+    salon_io::atomic::write(out.join("truth.csv"), text).context("cannot write truth.csv")
 }
 
 fn write_meta(args: &SimRun, out: &Path, sim: &Simulator, speed: f64) -> Result<()> {
@@ -303,7 +302,7 @@ fn write_meta(args: &SimRun, out: &Path, sim: &Simulator, speed: f64) -> Result<
     );
     text += &matrix_toml("robot_from_camera", &sim.sensors.camera.robot_from_camera());
     text += &matrix_toml("robot_from_range_sensor", &range_frame);
-    std::fs::write(out.join("meta.toml"), text).context("cannot write meta.toml")?;
+    salon_io::atomic::write(out.join("meta.toml"), text).context("cannot write meta.toml")?;
     // The calibration `salon codebook fit --points` reads: range-sensor points into the camera.
     let camera_from_sensor = sim.sensors.camera.robot_from_camera().inverse().compose(&range_frame);
     let calib = salon_vision::labels::PointCalibration {
@@ -311,7 +310,7 @@ fn write_meta(args: &SimRun, out: &Path, sim: &Simulator, speed: f64) -> Result<
         camera_from_sensor: camera_from_sensor.to_rows(),
         floats_per_point: 3,
     };
-    std::fs::write(out.join("calib.toml"), toml::to_string(&calib)?).context("cannot write calib.toml")
+    salon_io::atomic::write(out.join("calib.toml"), toml::to_string(&calib)?).context("cannot write calib.toml")
 }
 
 /// Top-down albedo with the driven path coloured from blue (slow) to red (fast).

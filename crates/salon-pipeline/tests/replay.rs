@@ -232,3 +232,101 @@ fn bad_input_is_reported_and_the_replay_goes_on_where_it_can() {
     let err = replay(&junk, &repo().join("profiles/atv.toml"), &dir.join("junk")).unwrap_err();
     assert!(err.contains("neither an MCAP file nor a ROS 1 bag"), "{err}");
 }
+
+/// The recording written again with each second's messages in reverse order of their log
+/// times (MCAP allows any order; equal times keep theirs) and every IMU message written twice.
+fn shuffled_with_duplicates(source: &Path, out: &Path) -> usize {
+    let messages: Vec<_> = Recording::open(source).unwrap().map(|m| m.unwrap()).collect();
+    let mut writer = salon_io::mcap::McapWriter::new(
+        std::io::BufWriter::new(std::fs::File::create(out).unwrap()),
+        salon_io::mcap::WriteOptions { chunk_bytes: 1 << 18, ..Default::default() },
+    )
+    .unwrap();
+    let mut channels = std::collections::BTreeMap::new();
+    for m in &messages {
+        let c = &m.channel;
+        channels.entry(c.topic.clone()).or_insert_with(|| writer.add_channel(&c.topic, &c.type_name, &c.schema));
+    }
+    let mut written = 0;
+    let mut start = 0;
+    while start < messages.len() {
+        let second = messages[start].log_time_ns.div_euclid(1_000_000_000);
+        let end =
+            start + messages[start..].iter().take_while(|m| m.log_time_ns.div_euclid(1_000_000_000) == second).count();
+        // Runs of equal log time, latest run first, each run in its own order.
+        let mut runs: Vec<&[salon_io::RawMessage]> =
+            messages[start..end].chunk_by(|a, b| a.log_time_ns == b.log_time_ns).collect();
+        runs.reverse();
+        for m in runs.into_iter().flatten() {
+            let copies = if m.channel.topic == "/imu/data" { 2 } else { 1 };
+            for _ in 0..copies {
+                writer.write(channels[&m.channel.topic], m.log_time_ns as u64, &m.data).unwrap();
+                written += 1;
+            }
+        }
+        start = end;
+    }
+    writer.finish().unwrap();
+    written
+}
+
+#[test]
+fn messages_written_out_of_order_and_twice_replay_like_the_ordered_recording() {
+    let dir = temp("replay-shuffled");
+    let shuffled = dir.join("shuffled.mcap");
+    let written = shuffled_with_duplicates(recording(), &shuffled);
+    let original: Vec<_> = Recording::open(recording()).unwrap().map(|m| m.unwrap()).collect();
+    let imu = original.iter().filter(|m| m.channel.topic == "/imu/data").count();
+    assert_eq!(written, original.len() + imu);
+    // Read by its index, the file comes out in log-time order.
+    let read: Vec<_> = Recording::open(&shuffled).unwrap().map(|m| m.unwrap()).collect();
+    assert_eq!(read.len(), written);
+    assert!(read.windows(2).all(|w| w[0].log_time_ns <= w[1].log_time_ns), "not in log-time order");
+    // The replay drops exactly the copies and makes the same maps, byte for byte.
+    let profile = repo().join("profiles/atv.toml");
+    let ordered = ok(&replay(recording(), &profile, &dir.join("ordered")));
+    let summary = ok(&replay(&shuffled, &profile, &dir.join("shuffled")));
+    assert!(!summary.contains("reorder window"), "{summary}");
+    assert_eq!(
+        number_after(&summary, "/imu/data: duplicate (same log time and bytes as an earlier message) | "),
+        imu,
+        "{summary}"
+    );
+    assert_eq!(number_after(&summary, "Buffer: "), number_after(&ordered, "Buffer: "));
+    assert!(number_after(&ordered, "Buffer: ") > 0, "{ordered}");
+    let maps = |d: &str| std::fs::read(dir.join(d).join("maps.mcap")).unwrap();
+    assert!(maps("ordered") == maps("shuffled"), "the maps differ");
+}
+
+/// `maps.mcap` of a replay run on a pool of `threads` threads.
+fn maps_with_threads(bag: &Path, profile: &Path, threads: usize, out: &Path) -> Vec<u8> {
+    let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+    let dir = out.join(format!("threads-{threads}"));
+    pool.install(|| ok(&replay(bag, profile, &dir)));
+    std::fs::read(dir.join("maps.mcap")).unwrap()
+}
+
+#[test]
+fn replays_are_bit_identical_at_one_two_and_four_threads() {
+    let mut cases = vec![(recording().to_path_buf(), repo().join("profiles/atv.toml"))];
+    if have_real_data() {
+        let real = repo().join("../shared/data/real");
+        cases.push((real.join("rosbag2_mcap_converted/husky_outdoor_gps_test1"), repo().join("profiles/husky.toml")));
+        cases.push((
+            real.join("rosbag1/robot_localization/husky_outdoor_gps_test1.bag"),
+            repo().join("profiles/husky.toml"),
+        ));
+    }
+    for (i, (bag, profile)) in cases.iter().enumerate() {
+        let out = temp(&format!("threads-{i}"));
+        let one = maps_with_threads(bag, profile, 1, &out);
+        assert!(!one.is_empty());
+        for threads in [2, 4] {
+            assert!(
+                maps_with_threads(bag, profile, threads, &out) == one,
+                "{}: {threads} threads differ",
+                bag.display()
+            );
+        }
+    }
+}

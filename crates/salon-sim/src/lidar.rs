@@ -37,10 +37,19 @@ impl Default for LidarConfig {
     }
 }
 
+/// The most rays a simulated scan may cast (a 128-beam lidar at 0.1° has 460,800).
+pub const MAX_POINTS_PER_SCAN: usize = 1 << 22;
+
 impl LidarConfig {
     pub fn validate(&self) -> Result<()> {
         if self.beams == 0 || self.azimuth_steps == 0 {
             return Err(config_error("lidar.beams", "beams and azimuth_steps must be at least 1"));
+        }
+        if self.beams.saturating_mul(self.azimuth_steps) > MAX_POINTS_PER_SCAN {
+            return Err(config_error(
+                "lidar.beams",
+                format!("beams × azimuth_steps may be at most {MAX_POINTS_PER_SCAN} points a scan"),
+            ));
         }
         if !(self.min_elevation_deg <= self.max_elevation_deg) {
             return Err(config_error("lidar.min_elevation_deg", "must not exceed max_elevation_deg"));

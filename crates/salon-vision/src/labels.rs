@@ -167,11 +167,46 @@ pub struct LabelEntry {
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct LabelFile {
+    /// `crc32:XXXXXXXX` of the labels as salon writes them: a file cut off between two labels,
+    /// or changed by a flipped digit, is refused. Delete the line after editing the file by hand.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub checksum: Option<String>,
     #[serde(default)]
     pub labels: Vec<LabelEntry>,
 }
 
 impl LabelFile {
+    /// The labels as TOML, sealed with their checksum.
+    pub fn to_toml(&self) -> Result<String> {
+        let body = Self::labels_toml(&self.labels)?;
+        Ok(format!("checksum = \"crc32:{:08x}\"\n{body}", salon_core::crc32(body.as_bytes())))
+    }
+
+    /// Reads a label file (`what` names it in errors); a checksum, where the file has one, must
+    /// match its labels.
+    pub fn from_toml(text: &str, what: &str) -> Result<LabelFile> {
+        let file: LabelFile = toml::from_str(text).map_err(|e| invalid(what, e.to_string()))?;
+        if let Some(stored) = &file.checksum {
+            let computed = format!("crc32:{:08x}", salon_core::crc32(Self::labels_toml(&file.labels)?.as_bytes()));
+            if *stored != computed {
+                return Err(invalid(
+                    what,
+                    format!(
+                        "checksum {stored} does not match its {} labels ({computed}): the file is cut off or \
+                         corrupt (after editing it by hand, delete the checksum line)",
+                        file.labels.len()
+                    ),
+                ));
+            }
+        }
+        Ok(file)
+    }
+
+    fn labels_toml(labels: &[LabelEntry]) -> Result<String> {
+        let file = LabelFile { checksum: None, labels: labels.to_vec() };
+        toml::to_string(&file).map_err(|e| invalid("label file", e.to_string()))
+    }
+
     /// Engine labels, refusing entries made with another backbone or of another length.
     pub fn engine_labels(&self, backbone_id: &str, k: usize) -> Result<Vec<salon_core::Label>> {
         self.labels

@@ -1,0 +1,197 @@
+//! `salon bench soak`: an hour of running, watched. The closed loop (SALON learning while MPPI
+//! drives) or a replay of a long simulated recording runs while a second thread samples the
+//! process's resident memory (`VmRSS` in `/proc/self/status`) and how far the run has come,
+//! every `every_s` seconds of wall time. From the samples: memory after the warm-up against
+//! its value then, and the map rate (map updates per wall-clock second) of each minute against
+//! the first minute's.
+
+use crate::closed_loop::{self, LoopConfig, Observer};
+use crate::methods::Method;
+use anyhow::{Context, Result};
+use std::fmt::Write as _;
+use std::path::Path;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+/// One sample: wall seconds since the start, resident memory, and run seconds done (simulated
+/// seconds driven, or recording seconds replayed).
+#[derive(Debug, Clone, Copy)]
+pub struct Sample {
+    pub wall_s: f64,
+    pub rss_mb: f64,
+    pub run_s: f64,
+}
+
+/// The resident memory of this process (MB), where the platform says (Linux).
+pub fn resident_mb() -> Option<f64> {
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = status.lines().find(|l| l.starts_with("VmRSS:"))?;
+    let kb: f64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kb / 1024.0)
+}
+
+/// Samples memory and `progress` (f64 bits) every `every` until `stop`.
+fn sampler(progress: Arc<AtomicU64>, every: Duration, stop: Arc<AtomicBool>) -> std::thread::JoinHandle<Vec<Sample>> {
+    std::thread::spawn(move || {
+        let start = Instant::now();
+        let mut samples = vec![];
+        let mut next = Duration::ZERO;
+        while !stop.load(Ordering::Relaxed) {
+            if start.elapsed() >= next {
+                samples.push(Sample {
+                    wall_s: start.elapsed().as_secs_f64(),
+                    rss_mb: resident_mb().unwrap_or(f64::NAN),
+                    run_s: f64::from_bits(progress.load(Ordering::Relaxed)),
+                });
+                next += every;
+            }
+            std::thread::sleep(Duration::from_millis(100));
+        }
+        samples.push(Sample {
+            wall_s: start.elapsed().as_secs_f64(),
+            rss_mb: resident_mb().unwrap_or(f64::NAN),
+            run_s: f64::from_bits(progress.load(Ordering::Relaxed)),
+        });
+        samples
+    })
+}
+
+/// What a soak measured.
+pub struct SoakReport {
+    pub what: String,
+    pub samples: Vec<Sample>,
+    pub warmup_s: f64,
+    /// Seconds of run time per map update (to turn run seconds into map updates).
+    pub map_period_s: f64,
+}
+
+impl SoakReport {
+    /// Memory at the end of the warm-up, and the largest relative deviation from it after.
+    pub fn memory(&self) -> Option<(f64, f64)> {
+        let base = self.samples.iter().find(|s| s.wall_s >= self.warmup_s)?.rss_mb;
+        let worst = self
+            .samples
+            .iter()
+            .filter(|s| s.wall_s >= self.warmup_s)
+            .map(|s| (s.rss_mb - base).abs() / base)
+            .fold(0.0, f64::max);
+        Some((base, worst))
+    }
+
+    /// Map updates per wall-clock second in each whole minute of wall time.
+    pub fn rate_per_minute(&self) -> Vec<f64> {
+        let mut out = vec![];
+        let mut minute = 1;
+        let mut from = self.samples.first().copied();
+        for s in &self.samples {
+            if s.wall_s >= 60.0 * minute as f64 {
+                if let Some(f) = from {
+                    out.push((s.run_s - f.run_s) / self.map_period_s / (s.wall_s - f.wall_s));
+                }
+                from = Some(*s);
+                minute += 1;
+            }
+        }
+        out
+    }
+
+    pub fn text(&self) -> String {
+        let mut t = format!("# salon bench soak: {}\n\n", self.what);
+        let last = self.samples.last().copied().unwrap_or(Sample { wall_s: 0.0, rss_mb: 0.0, run_s: 0.0 });
+        let _ = writeln!(
+            t,
+            "{:.0} s of run time in {:.0} s of wall time; {} samples.\n",
+            last.run_s,
+            last.wall_s,
+            self.samples.len()
+        );
+        if let Some((base, worst)) = self.memory() {
+            let _ = writeln!(
+                t,
+                "Resident memory after the {:.0} s warm-up: {base:.1} MB; largest deviation after it: {:.2} % (goal: within 5 %).",
+                self.warmup_s,
+                100.0 * worst
+            );
+        }
+        let rates = self.rate_per_minute();
+        if let Some(&first) = rates.first() {
+            let worst = rates.iter().map(|r| (r - first).abs() / first).fold(0.0, f64::max);
+            let last = rates.last().copied().unwrap_or(first);
+            let _ = writeln!(
+                t,
+                "Map rate: first minute {first:.2} updates/s, last minute {last:.2}; largest deviation from the first: {:.1} % over {} minutes (goal: within 10 %).",
+                100.0 * worst,
+                rates.len()
+            );
+        }
+        t += "\n| wall (s) | run (s) | resident (MB) |\n|---:|---:|---:|\n";
+        for s in &self.samples {
+            let _ = writeln!(t, "| {:.0} | {:.0} | {:.1} |", s.wall_s, s.run_s, s.rss_mb);
+        }
+        t
+    }
+}
+
+/// The closed loop on `world`, SALON driving, for `duration_s` simulated seconds.
+pub fn closed_loop(world: &str, seed: u64, duration_s: f64, every_s: f64, warmup_s: f64) -> Result<SoakReport> {
+    let mut config = LoopConfig::new(world, seed, usize::MAX);
+    config.max_total_s = duration_s;
+    config.max_lap_s = f64::INFINITY;
+    let robot = salon_pipeline::robots::for_world(world, None)?;
+    let spec = robot.vision.backbone_spec()?;
+    let describer = salon_pipeline::sim_drive::prior_describer(world, config.prior_seed, &robot, &spec)?;
+    let progress = Arc::new(AtomicU64::new(0f64.to_bits()));
+    let stop = Arc::new(AtomicBool::new(false));
+    let watcher = sampler(progress.clone(), Duration::from_secs_f64(every_s), stop.clone());
+    let mut report =
+        |t: f64, _: usize, _: &[salon_nav::metrics::LapStats]| progress.store(t.to_bits(), Ordering::Relaxed);
+    let mut observer = Observer { progress: Some(&mut report), ..Default::default() };
+    let result = closed_loop::run(&config, &robot, Method::Salon, Some(&describer), None, &mut observer);
+    stop.store(true, Ordering::Relaxed);
+    let samples = watcher.join().map_err(|_| anyhow::anyhow!("the sampler panicked"))?;
+    let result = result?;
+    Ok(SoakReport {
+        what: format!(
+            "closed loop, {world}, seed {seed}: {:.0} s driven, {} laps, buffer {} rows",
+            result.sim_s,
+            result.laps.len(),
+            result.buffer_rows
+        ),
+        samples,
+        warmup_s,
+        map_period_s: config.map_period_s,
+    })
+}
+
+/// A `duration_s` simulated recording of `world`, written to `dir`, then replayed with the
+/// world's robot profile.
+pub fn replay(world: &str, seed: u64, duration_s: f64, dir: &Path, every_s: f64, warmup_s: f64) -> Result<SoakReport> {
+    use salon_pipeline::sim_recording::{simulate, SimRun};
+    let recording_dir = dir.join("recording");
+    let run = SimRun { camera_every: usize::MAX, ..SimRun::recording(world, seed, duration_s, &recording_dir) };
+    simulate(&run).context("the soak's recording")?;
+    let profile = salon_pipeline::robots::for_world(world, None)?;
+    let progress = Arc::new(AtomicU64::new(0f64.to_bits()));
+    let stop = Arc::new(AtomicBool::new(false));
+    let watcher = sampler(progress.clone(), Duration::from_secs_f64(every_s), stop.clone());
+    let mut first: Option<i64> = None;
+    let mut hook = |newest_ns: i64, _: Option<(i64, i64)>| {
+        let start = *first.get_or_insert(newest_ns);
+        progress.store(((newest_ns - start) as f64 * 1e-9).to_bits(), Ordering::Relaxed);
+    };
+    let bag = recording_dir.join("recording.mcap");
+    let result = salon_pipeline::replay::replay(&bag, &profile, &dir.join("replay"), &mut hook);
+    stop.store(true, Ordering::Relaxed);
+    let samples = watcher.join().map_err(|_| anyhow::anyhow!("the sampler panicked"))?;
+    let result = result?;
+    Ok(SoakReport {
+        what: format!(
+            "replay of a {duration_s:.0} s simulated {world} recording: {} map updates, buffer {} rows",
+            result.map_updates, result.buffer_rows
+        ),
+        samples,
+        warmup_s,
+        map_period_s: profile.replay.map_period_s,
+    })
+}
