@@ -2,8 +2,9 @@
 //! drives) or a replay of a long simulated recording runs while a second thread samples the
 //! process's resident memory (`VmRSS` in `/proc/self/status`) and how far the run has come,
 //! every `every_s` seconds of wall time. From the samples: memory after the warm-up against
-//! its value then, and the map rate (map updates per wall-clock second) of each minute against
-//! the first minute's.
+//! its value then, and the map rate of each minute against the first minute's, both per
+//! wall-clock second and per second of the process's own CPU time (which other work on a shared
+//! machine does not change).
 
 use crate::closed_loop::{self, LoopConfig, Observer};
 use crate::methods::Method;
@@ -21,6 +22,19 @@ pub struct Sample {
     pub wall_s: f64,
     pub rss_mb: f64,
     pub run_s: f64,
+    /// CPU seconds this process has used (user and system, all threads).
+    pub cpu_s: f64,
+}
+
+/// The CPU time this process has used (s), where the platform says (Linux: `/proc/self/stat`,
+/// in clock ticks of 1/100 s).
+pub fn cpu_seconds() -> Option<f64> {
+    let stat = std::fs::read_to_string("/proc/self/stat").ok()?;
+    // The fields after the command name (which is in parentheses and may hold spaces).
+    let rest = stat.rsplit_once(')')?.1;
+    let fields: Vec<&str> = rest.split_whitespace().collect();
+    let (user, system): (f64, f64) = (fields.get(11)?.parse().ok()?, fields.get(12)?.parse().ok()?);
+    Some((user + system) / 100.0)
 }
 
 /// The resident memory of this process (MB), where the platform says (Linux).
@@ -43,6 +57,7 @@ fn sampler(progress: Arc<AtomicU64>, every: Duration, stop: Arc<AtomicBool>) -> 
                     wall_s: start.elapsed().as_secs_f64(),
                     rss_mb: resident_mb().unwrap_or(f64::NAN),
                     run_s: f64::from_bits(progress.load(Ordering::Relaxed)),
+                    cpu_s: cpu_seconds().unwrap_or(f64::NAN),
                 });
                 next += every;
             }
@@ -52,6 +67,7 @@ fn sampler(progress: Arc<AtomicU64>, every: Duration, stop: Arc<AtomicBool>) -> 
             wall_s: start.elapsed().as_secs_f64(),
             rss_mb: resident_mb().unwrap_or(f64::NAN),
             run_s: f64::from_bits(progress.load(Ordering::Relaxed)),
+            cpu_s: cpu_seconds().unwrap_or(f64::NAN),
         });
         samples
     })
@@ -79,15 +95,16 @@ impl SoakReport {
         Some((base, worst))
     }
 
-    /// Map updates per wall-clock second in each whole minute of wall time.
-    pub fn rate_per_minute(&self) -> Vec<f64> {
+    /// Map updates per wall-clock second and per CPU second in each whole minute of wall time.
+    pub fn rate_per_minute(&self) -> Vec<(f64, f64)> {
         let mut out = vec![];
         let mut minute = 1;
         let mut from = self.samples.first().copied();
         for s in &self.samples {
             if s.wall_s >= 60.0 * minute as f64 {
                 if let Some(f) = from {
-                    out.push((s.run_s - f.run_s) / self.map_period_s / (s.wall_s - f.wall_s));
+                    let updates = (s.run_s - f.run_s) / self.map_period_s;
+                    out.push((updates / (s.wall_s - f.wall_s), updates / (s.cpu_s - f.cpu_s).max(1e-9)));
                 }
                 from = Some(*s);
                 minute += 1;
@@ -98,7 +115,7 @@ impl SoakReport {
 
     pub fn text(&self) -> String {
         let mut t = format!("# salon bench soak: {}\n\n", self.what);
-        let last = self.samples.last().copied().unwrap_or(Sample { wall_s: 0.0, rss_mb: 0.0, run_s: 0.0 });
+        let last = self.samples.last().copied().unwrap_or(Sample { wall_s: 0.0, rss_mb: 0.0, run_s: 0.0, cpu_s: 0.0 });
         let _ = writeln!(
             t,
             "{:.0} s of run time in {:.0} s of wall time; {} samples.\n",
@@ -115,19 +132,28 @@ impl SoakReport {
             );
         }
         let rates = self.rate_per_minute();
-        if let Some(&first) = rates.first() {
-            let worst = rates.iter().map(|r| (r - first).abs() / first).fold(0.0, f64::max);
-            let last = rates.last().copied().unwrap_or(first);
+        for (name, unit, pick) in
+            [("wall-clock", "updates per wall second", 0), ("CPU", "updates per CPU second of this process", 1)]
+        {
+            let series: Vec<f64> = rates.iter().map(|r| if pick == 0 { r.0 } else { r.1 }).collect();
+            let Some(&first) = series.first() else { continue };
+            let worst = series.iter().map(|r| (r - first).abs() / first).fold(0.0, f64::max);
+            let last = series.last().copied().unwrap_or(first);
             let _ = writeln!(
                 t,
-                "Map rate: first minute {first:.2} updates/s, last minute {last:.2}; largest deviation from the first: {:.1} % over {} minutes (goal: within 10 %).",
+                "Map rate ({name}): first minute {first:.3} {unit}, last minute {last:.3}; largest deviation from the \
+                 first: {:.1} % over {} minutes (goal: within 10 %).",
                 100.0 * worst,
-                rates.len()
+                series.len()
             );
         }
-        t += "\n| wall (s) | run (s) | resident (MB) |\n|---:|---:|---:|\n";
+        t += "\n| minute | updates per wall second | updates per CPU second |\n|---:|---:|---:|\n";
+        for (m, (w, c)) in rates.iter().enumerate() {
+            let _ = writeln!(t, "| {} | {w:.3} | {c:.3} |", m + 1);
+        }
+        t += "\n| wall (s) | run (s) | CPU (s) | resident (MB) |\n|---:|---:|---:|---:|\n";
         for s in &self.samples {
-            let _ = writeln!(t, "| {:.0} | {:.0} | {:.1} |", s.wall_s, s.run_s, s.rss_mb);
+            let _ = writeln!(t, "| {:.0} | {:.0} | {:.0} | {:.1} |", s.wall_s, s.run_s, s.cpu_s, s.rss_mb);
         }
         t
     }

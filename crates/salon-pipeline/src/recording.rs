@@ -123,8 +123,8 @@ pub struct RecordingSource<'p> {
     pub newest_ns: i64,
     /// Messages refused before release (later than the reorder window), by reason.
     pub dropped: BTreeMap<String, usize>,
-    /// Messages used after a repair (a cloud's NaN points left out), by what was repaired.
-    pub repaired: BTreeMap<String, usize>,
+    /// Faults ridden through (a cloud's NaN points left out, an empty cloud), by kind.
+    pub faults: BTreeMap<String, usize>,
     /// Per topic of the profile: silences longer than `replay.silence_s` (count, longest in s).
     pub silences: BTreeMap<String, (usize, f64)>,
     last_log_ns: BTreeMap<String, i64>,
@@ -169,7 +169,7 @@ impl<'p> RecordingSource<'p> {
             first_log_ns: None,
             newest_ns: i64::MIN,
             dropped: BTreeMap::new(),
-            repaired: BTreeMap::new(),
+            faults: BTreeMap::new(),
             silences: BTreeMap::new(),
             last_log_ns: BTreeMap::new(),
             stopped: None,
@@ -363,7 +363,10 @@ impl<'p> RecordingSource<'p> {
         let (points, non_finite) = msg::point_cloud_counted(v).map_err(|e| e.to_string())?;
         if non_finite > 0 {
             let what = format!("{}: points with a NaN or infinite coordinate left out", m.channel.topic);
-            *self.repaired.entry(what).or_default() += 1;
+            *self.faults.entry(what).or_default() += 1;
+        }
+        if points.is_empty() {
+            *self.faults.entry(format!("{}: empty clouds (nothing to fuse)", m.channel.topic)).or_default() += 1;
         }
         let camera_from_points = base_from_camera.inverse().compose(&base_from_points);
         let scan = RangeScan { stamp_ns, points, camera_from_points, base_from_points, world_from_points: None };

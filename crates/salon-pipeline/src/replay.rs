@@ -41,8 +41,8 @@ pub struct ReplayReport {
     pub messages_used: usize,
     /// Dropped messages by reason.
     pub dropped: BTreeMap<String, usize>,
-    /// Messages used after a repair, by what was repaired.
-    pub repaired: BTreeMap<String, usize>,
+    /// Faults ridden through (clock jumps, NaN points, empty clouds), by kind.
+    pub faults: BTreeMap<String, usize>,
     /// Topics silent for longer than `replay.silence_s`: how often, and the longest (s).
     pub silences: BTreeMap<String, (usize, f64)>,
     pub map_updates: usize,
@@ -218,7 +218,7 @@ impl Replayer<'_> {
             // A clock jump: the old stamps mean nothing to the new ones. Start the time series
             // and the map schedule again from here; what was learned stays.
             let direction = if stamp_ns > clock { "forward" } else { "back" };
-            *self.report.repaired.entry(format!("clock jumps {direction} (time series restarted)")).or_default() += 1;
+            *self.report.faults.entry(format!("clock jumps {direction} (time series restarted)")).or_default() += 1;
             if let Err(e) = self.driver.engine.restart_clock() {
                 self.drop_message(format!("clock jump: {e}"));
             }
@@ -362,7 +362,7 @@ pub fn replay(bag: &Path, profile: &Profile, out: &Path, progress: ProgressHook)
     for (reason, n) in std::mem::take(&mut source.dropped) {
         *report.dropped.entry(reason).or_default() += n;
     }
-    report.repaired.append(&mut source.repaired);
+    report.faults.append(&mut source.faults);
     report.silences = std::mem::take(&mut source.silences);
     report.messages_read = source.messages_read;
     report.stopped = source.stopped.take();
@@ -441,9 +441,9 @@ fn summary_text(
             let _ = writeln!(t, "| `{topic}` | {n} | {longest:.2} |");
         }
     }
-    if !r.repaired.is_empty() {
-        t += "\nUsed after a repair:\n\n| repair | messages |\n|---|---:|\n";
-        for (what, n) in &r.repaired {
+    if !r.faults.is_empty() {
+        t += "\nFaults ridden through, by kind:\n\n| fault | times |\n|---|---:|\n";
+        for (what, n) in &r.faults {
             let _ = writeln!(t, "| {what} | {n} |");
         }
     }

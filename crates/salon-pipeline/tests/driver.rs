@@ -94,30 +94,37 @@ fn a_recording_comes_out_in_log_time_order_within_its_window_and_late_messages_a
     use salon_pipeline::recording::{Outcome, RecordingSource};
     let dir = std::env::temp_dir().join(format!("salon-pipeline-window-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
-    let path = dir.join("imu.mcap");
-    // Log times (s), as written: 0.2 before 0.1 (inside the 0.5 s window), then 2.0, which
-    // releases everything up to 1.5, then 0.05, too late.
+    // Log times (s), as written: 1.2 before 1.1 (inside the 0.5 s window), then 3.0, which
+    // releases everything up to 2.5, then 1.05, too late for the window.
     let written = [1.0, 1.2, 1.1, 3.0, 1.05];
-    let file = std::fs::File::create(&path).unwrap();
-    let mut w = TypedWriter::new(file, Default::default(), &[("/imu/data", "sensor_msgs/Imu")]).unwrap();
-    for t in written {
-        let stamp_ns = (t * 1e9) as i64;
-        let sample = ImuSample { stamp_ns, accel_mps2: [0.0, 0.0, 9.8], gyro_rps: [0.0; 3] };
-        w.write(0, stamp_ns, &salon_io::messages::imu_value(&sample, "base_link")).unwrap();
-    }
-    w.finish().unwrap();
-    let profile = salon_pipeline::profile::Profile::default();
-    assert_eq!(profile.replay.reorder_window_s, 0.5);
-    let mut source = RecordingSource::open(&path, &profile, false, false).unwrap();
-    let (mut out, mut stamps) = (vec![], vec![]);
-    while source.poll(&mut out).unwrap() {
-        assert_eq!(source.last.take().map(|(_, o)| o), Some(Outcome::Used));
-        for r in out.drain(..) {
-            let Reading::Imu(s) = r else { panic!("an IMU message gave another reading") };
-            stamps.push(s.stamp_ns);
+    let stamps_of = |summary: bool| {
+        let path = dir.join(format!("imu-{summary}.mcap"));
+        let file = std::fs::File::create(&path).unwrap();
+        let options = salon_io::mcap::WriteOptions { summary, ..Default::default() };
+        let mut w = TypedWriter::new(file, options, &[("/imu/data", "sensor_msgs/Imu")]).unwrap();
+        for t in written {
+            let stamp_ns = (t * 1e9) as i64;
+            let sample = ImuSample { stamp_ns, accel_mps2: [0.0, 0.0, 9.8], gyro_rps: [0.0; 3] };
+            w.write(0, stamp_ns, &salon_io::messages::imu_value(&sample, "base_link")).unwrap();
         }
-    }
-    assert_eq!(stamps, [1.0, 1.1, 1.2, 3.0].map(|t: f64| (t * 1e9) as i64));
-    assert_eq!(source.messages_read, 5);
-    assert_eq!(source.dropped.get("/imu/data: arrived later than the reorder window"), Some(&1));
+        w.finish().unwrap();
+        let profile = salon_pipeline::profile::Profile::default();
+        assert_eq!(profile.replay.reorder_window_s, 0.5);
+        let mut source = RecordingSource::open(&path, &profile, false, false).unwrap();
+        let (mut out, mut stamps) = (vec![], vec![]);
+        while source.poll(&mut out).unwrap() {
+            assert_eq!(source.last.take().map(|(_, o)| o), Some(Outcome::Used));
+            for r in out.drain(..) {
+                let Reading::Imu(s) = r else { panic!("an IMU message gave another reading") };
+                stamps.push(s.stamp_ns);
+            }
+        }
+        assert_eq!(source.messages_read, 5);
+        (stamps, source.dropped.get("/imu/data: arrived later than the reorder window").copied())
+    };
+    // Without a summary the file is read in its own order, sorted within the window.
+    let ns = |t: &[f64]| t.iter().map(|t| (t * 1e9) as i64).collect::<Vec<_>>();
+    assert_eq!(stamps_of(false), (ns(&[1.0, 1.1, 1.2, 3.0]), Some(1)));
+    // With one, by its index: every message, in log-time order.
+    assert_eq!(stamps_of(true), (ns(&[1.0, 1.05, 1.1, 1.2, 3.0]), None));
 }

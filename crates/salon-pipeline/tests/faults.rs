@@ -302,7 +302,7 @@ fn empty_clouds_and_a_cloud_of_ten_million_points() {
             )]
         })
     });
-    assert!(summary.contains("Map updates:"), "{summary}");
+    assert!(count(&summary, "/lidar/points: empty clouds (nothing to fuse)") >= 15, "{summary}");
     let summary = inject("huge-cloud", 6.1, &|m, t| {
         (m.channel.topic == "/lidar/points" && within(t, 6.0, 6.1)).then(|| {
             vec![(
