@@ -73,6 +73,17 @@ fn sampler(progress: Arc<AtomicU64>, every: Duration, stop: Arc<AtomicBool>) -> 
     })
 }
 
+/// Runs `run` while the sampler watches; `run` stores its progress (run seconds, f64 bits).
+fn watched<T>(every_s: f64, run: impl FnOnce(&AtomicU64) -> Result<T>) -> Result<(T, Vec<Sample>)> {
+    let progress = Arc::new(AtomicU64::new(0f64.to_bits()));
+    let stop = Arc::new(AtomicBool::new(false));
+    let watcher = sampler(progress.clone(), Duration::from_secs_f64(every_s), stop.clone());
+    let result = run(&progress);
+    stop.store(true, Ordering::Relaxed);
+    let samples = watcher.join().map_err(|_| anyhow::anyhow!("the sampler panicked"))?;
+    Ok((result?, samples))
+}
+
 /// What a soak measured.
 pub struct SoakReport {
     pub what: String,
@@ -167,16 +178,12 @@ pub fn closed_loop(world: &str, seed: u64, duration_s: f64, every_s: f64, warmup
     let robot = salon_pipeline::robots::for_world(world, None)?;
     let spec = robot.vision.backbone_spec()?;
     let describer = salon_pipeline::sim_drive::prior_describer(world, config.prior_seed, &robot, &spec)?;
-    let progress = Arc::new(AtomicU64::new(0f64.to_bits()));
-    let stop = Arc::new(AtomicBool::new(false));
-    let watcher = sampler(progress.clone(), Duration::from_secs_f64(every_s), stop.clone());
-    let mut report =
-        |t: f64, _: usize, _: &[salon_nav::metrics::LapStats]| progress.store(t.to_bits(), Ordering::Relaxed);
-    let mut observer = Observer { progress: Some(&mut report), ..Default::default() };
-    let result = closed_loop::run(&config, &robot, Method::Salon, Some(&describer), None, &mut observer);
-    stop.store(true, Ordering::Relaxed);
-    let samples = watcher.join().map_err(|_| anyhow::anyhow!("the sampler panicked"))?;
-    let result = result?;
+    let (result, samples) = watched(every_s, |progress| {
+        let mut report =
+            |t: f64, _: usize, _: &[salon_nav::metrics::LapStats]| progress.store(t.to_bits(), Ordering::Relaxed);
+        let mut observer = Observer { progress: Some(&mut report), ..Default::default() };
+        closed_loop::run(&config, &robot, Method::Salon, Some(&describer), None, &mut observer)
+    })?;
     Ok(SoakReport {
         what: format!(
             "closed loop, {world}, seed {seed}: {:.0} s driven, {} laps, buffer {} rows",
@@ -198,19 +205,15 @@ pub fn replay(world: &str, seed: u64, duration_s: f64, dir: &Path, every_s: f64,
     let run = SimRun { camera_every: usize::MAX, ..SimRun::recording(world, seed, duration_s, &recording_dir) };
     simulate(&run).context("the soak's recording")?;
     let profile = salon_pipeline::robots::for_world(world, None)?;
-    let progress = Arc::new(AtomicU64::new(0f64.to_bits()));
-    let stop = Arc::new(AtomicBool::new(false));
-    let watcher = sampler(progress.clone(), Duration::from_secs_f64(every_s), stop.clone());
-    let mut first: Option<i64> = None;
-    let mut hook = |newest_ns: i64, _: Option<(i64, i64)>| {
-        let start = *first.get_or_insert(newest_ns);
-        progress.store(((newest_ns - start) as f64 * 1e-9).to_bits(), Ordering::Relaxed);
-    };
     let bag = recording_dir.join("recording.mcap");
-    let result = salon_pipeline::replay::replay(&bag, &profile, &dir.join("replay"), &mut hook);
-    stop.store(true, Ordering::Relaxed);
-    let samples = watcher.join().map_err(|_| anyhow::anyhow!("the sampler panicked"))?;
-    let result = result?;
+    let (result, samples) = watched(every_s, |progress| {
+        let mut first: Option<i64> = None;
+        let mut hook = |newest_ns: i64, _: Option<(i64, i64)>| {
+            let start = *first.get_or_insert(newest_ns);
+            progress.store(((newest_ns - start) as f64 * 1e-9).to_bits(), Ordering::Relaxed);
+        };
+        salon_pipeline::replay::replay(&bag, &profile, &dir.join("replay"), &mut hook)
+    })?;
     Ok(SoakReport {
         what: format!(
             "replay of a {duration_s:.0} s simulated {world} recording: {} map updates, buffer {} rows",
@@ -220,4 +223,46 @@ pub fn replay(world: &str, seed: u64, duration_s: f64, dir: &Path, every_s: f64,
         warmup_s,
         map_period_s: profile.replay.map_period_s,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn memory_and_rates_come_from_the_samples() {
+        // 3 minutes sampled every 10 s: 2 run seconds per wall second at 1.5 CPU seconds per
+        // wall second for two minutes, then half as fast; memory flat at 100 MB, one 104 MB.
+        let samples: Vec<Sample> = (0..=18)
+            .map(|i| {
+                let w = 10.0 * i as f64;
+                let slow = (w - 120.0).max(0.0);
+                Sample { wall_s: w, rss_mb: if i == 15 { 104.0 } else { 100.0 }, run_s: 2.0 * w - slow, cpu_s: 1.5 * w }
+            })
+            .collect();
+        let report = SoakReport { what: "test".into(), samples, warmup_s: 30.0, map_period_s: 0.5 };
+        let (base, worst) = report.memory().unwrap();
+        assert_eq!(base, 100.0);
+        assert!((worst - 0.04).abs() < 1e-12);
+        let rates = report.rate_per_minute();
+        assert_eq!(rates.len(), 3);
+        // 2 run s per wall s at 0.5 s a map: 4 maps per wall second, 4 / 1.5 per CPU second.
+        assert!((rates[0].0 - 4.0).abs() < 1e-12 && (rates[0].1 - 4.0 / 1.5).abs() < 1e-12);
+        assert!((rates[2].0 - 2.0).abs() < 1e-12);
+        assert!(report.text().contains("largest deviation from the first: 50.0 %"));
+    }
+
+    #[test]
+    fn this_process_reports_its_memory_and_cpu_time() {
+        if cfg!(target_os = "linux") {
+            assert!(resident_mb().unwrap() > 1.0);
+            let before = cpu_seconds().unwrap();
+            let mut x = 0u64;
+            for i in 0..50_000_000u64 {
+                x = x.wrapping_mul(6364136223846793005).wrapping_add(i);
+            }
+            std::hint::black_box(x);
+            assert!(cpu_seconds().unwrap() >= before);
+        }
+    }
 }
