@@ -1,11 +1,13 @@
 //! A writer killed (SIGKILL) in the middle of a save leaves the previous file intact, and a
 //! file cut off or corrupted on disk is refused with a named error.
 //!
-//! The writer is this test binary itself, started again with `SALON_SAVE_CHILD` set: it saves a
-//! 16 MB codebook over and over, each generation named in its metadata. The parent kills it at
-//! varied moments and loads what is on disk.
+//! The writer is this test binary itself, started again with `SALON_SAVE_CHILD` set: it saves
+//! two 16 MB codebooks in turn. In the middle of each save after the first (half the bytes
+//! written) it leaves a marker file and pauses; the parent waits for the marker and kills it
+//! there, so every kill lands mid-save, then loads what is on disk.
 
 use salon_core::codebook::Codebook;
+use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
@@ -21,21 +23,35 @@ fn codebook(generation: u64) -> Codebook {
     c
 }
 
-/// The writer: with `SALON_SAVE_CHILD` set, saves forever (until killed); else nothing.
+fn marker(path: &Path) -> PathBuf {
+    path.with_extension("halfway")
+}
+
+/// The writer: with `SALON_SAVE_CHILD` set, saves until killed; else nothing.
 #[test]
 fn save_forever_when_asked() {
     let Some(path) = std::env::var_os(CHILD) else { return };
     let path = PathBuf::from(path);
     let naive = std::env::var_os(NAIVE).is_some();
-    for generation in 1.. {
-        let bytes = codebook(generation).to_bytes();
+    let generations = [codebook(1).to_bytes(), codebook(2).to_bytes()];
+    for (i, bytes) in generations.iter().cycle().enumerate() {
+        let (head, tail) = bytes.split_at(bytes.len() / 2);
+        let halfway = |out: &mut dyn Write| {
+            out.write_all(head).unwrap();
+            out.flush().unwrap();
+            if i > 0 {
+                std::fs::write(marker(&path), b"").unwrap();
+                std::thread::sleep(Duration::from_millis(500));
+            }
+            out.write_all(tail).unwrap();
+        };
         if naive {
-            std::fs::write(&path, &bytes).unwrap();
+            halfway(&mut std::fs::File::create(&path).unwrap());
         } else {
-            salon_io::atomic::write(&path, &bytes).unwrap();
+            let mut file = salon_io::atomic::AtomicFile::create(&path).unwrap();
+            halfway(&mut file);
+            file.commit().unwrap();
         }
-        // The parent waits for this line before it starts killing.
-        println!("saved {generation}");
     }
 }
 
@@ -46,8 +62,10 @@ fn folder(name: &str) -> PathBuf {
     dir
 }
 
-/// Starts the writer, lets it finish its first save, kills it `delay` later; what is on disk.
-fn kill_mid_save(path: &Path, delay: Duration, naive: bool) -> Vec<u8> {
+/// Starts the writer, kills it halfway through its second save; what is on disk then.
+fn kill_mid_save(path: &Path, naive: bool) -> Vec<u8> {
+    let _ = std::fs::remove_file(path);
+    let _ = std::fs::remove_file(marker(path));
     let mut command = Command::new(std::env::current_exe().unwrap());
     command.args(["--exact", "save_forever_when_asked", "--nocapture", "--test-threads", "1"]);
     command.env(CHILD, path).stdout(Stdio::null()).stderr(Stdio::null());
@@ -56,11 +74,10 @@ fn kill_mid_save(path: &Path, delay: Duration, naive: bool) -> Vec<u8> {
     }
     let mut child = command.spawn().unwrap();
     let started = Instant::now();
-    while !path.exists() || (!naive && Codebook::from_bytes(&std::fs::read(path).unwrap_or_default()).is_err()) {
-        assert!(started.elapsed() < Duration::from_secs(120), "the writer never saved");
+    while !marker(path).exists() {
+        assert!(started.elapsed() < Duration::from_secs(120), "the writer never reached its second save");
         std::thread::sleep(Duration::from_millis(2));
     }
-    std::thread::sleep(delay);
     child.kill().unwrap(); // SIGKILL on Unix: no destructor, no flush
     child.wait().unwrap();
     std::fs::read(path).unwrap()
@@ -70,42 +87,35 @@ fn kill_mid_save(path: &Path, delay: Duration, naive: bool) -> Vec<u8> {
 fn a_writer_killed_mid_save_leaves_the_previous_file() {
     let dir = folder("atomic");
     let path = dir.join("codebook.bin");
-    let mut partial_left = 0;
-    for trial in 0..12u64 {
-        let bytes = kill_mid_save(&path, Duration::from_millis(3 + 7 * trial), false);
+    let first = codebook(1).to_bytes();
+    for trial in 0..3 {
+        let bytes = kill_mid_save(&path, false);
         let loaded = Codebook::from_bytes(&bytes).unwrap_or_else(|e| panic!("trial {trial}: {e}"));
-        let generation: u64 = loaded.metadata.trim_start_matches("generation ").parse().unwrap();
-        assert!(bytes == codebook(generation).to_bytes(), "trial {trial}: generation {generation} differs");
-        // Killed during a save, the writer leaves its temporary file behind: the kill did land
-        // mid-save, and the destination did not see it.
-        let leftovers: Vec<_> = std::fs::read_dir(&dir)
+        assert_eq!(loaded.metadata, "generation 1", "trial {trial}");
+        assert!(bytes == first, "trial {trial}: the first save is not intact");
+        // The killed save's temporary file is left behind, beside the intact destination.
+        let partial = std::fs::read_dir(&dir)
             .unwrap()
             .filter_map(|e| e.ok())
             .filter(|e| e.file_name().to_string_lossy().ends_with(".partial"))
-            .collect();
-        partial_left += leftovers.len().min(1);
-        leftovers.iter().for_each(|e| std::fs::remove_file(e.path()).unwrap());
+            .map(|e| e.path())
+            .collect::<Vec<_>>();
+        assert_eq!(partial.len(), 1, "trial {trial}: {partial:?}");
+        std::fs::remove_file(&partial[0]).unwrap();
     }
-    assert!(partial_left >= 3, "only {partial_left} of 12 kills landed mid-save: the test proves nothing");
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
 #[test]
 fn a_plain_write_killed_mid_save_is_refused_by_name() {
-    // The same kill with a plain `fs::write`: the file on disk is cut off at least once, and the
-    // loader says so instead of loading half a codebook.
+    // The same kill with a plain `File::create`: the file on disk is cut in half, and the loader
+    // says so instead of loading half a codebook.
     let dir = folder("naive");
     let path = dir.join("codebook.bin");
-    let mut refused = 0;
-    for trial in 0..12u64 {
-        let bytes = kill_mid_save(&path, Duration::from_millis(3 + 7 * trial), true);
-        if let Err(e) = Codebook::from_bytes(&bytes) {
-            let e = e.to_string();
-            assert!(e.contains("codebook") && (e.contains("checksum") || e.contains("truncated")), "{e}");
-            refused += 1;
-        }
-    }
-    assert!(refused >= 1, "no plain write was ever caught mid-save");
+    let bytes = kill_mid_save(&path, true);
+    assert_eq!(bytes.len(), codebook(2).to_bytes().len() / 2);
+    let e = Codebook::from_bytes(&bytes).unwrap_err().to_string();
+    assert!(e.contains("codebook") && (e.contains("checksum") || e.contains("truncated")), "{e}");
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
