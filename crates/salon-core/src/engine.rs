@@ -374,8 +374,12 @@ impl Salon {
         self.updates += 1;
         let due = self.updates.is_multiple_of(self.config.engine.refit_every_updates);
         if self.buffer_changed && (self.model.is_none() || due) {
-            self.model =
+            let model =
                 TraversabilityModel::fit(&self.buffer, &self.config.cost_gp, &self.config.speed_gp, &self.config.maps)?;
+            if let (Some(new), Some(old)) = (&model, &self.model) {
+                new.reuse_cache_of(old);
+            }
+            self.model = model;
             self.buffer_changed = false;
             stats.refitted = true;
         }
@@ -385,6 +389,12 @@ impl Salon {
         }
         let speed_now = pose.map_or(0.0, |p| p.speed_mps());
         let speeds = if cost_speeds_mps.is_empty() { vec![speed_now] } else { cost_speeds_mps.to_vec() };
+        if stats.refitted {
+            if let Some(model) = &self.model {
+                // The three projections in parallel, rather than one by one inside the update.
+                model.prepare(&speeds, self.config.maps.r_max)?;
+            }
+        }
         let maps = predict_maps_at(
             &self.bev,
             self.model.as_ref(),

@@ -5,8 +5,8 @@
 //! and a condition part. At a fixed condition `c`, write `dᵢ = s² k_S(c, cᵢ)` for the training
 //! rows; then for a cell with descriptor `o`:
 //!
-//! * **mean**: `m + Σᵢ k_O(o, oᵢ) dᵢ αᵢ`, from the exact kernel row (single precision, summed
-//!   in double), so it is accurate to about 1e-5 in z-units;
+//! * **mean**: `m + Σᵢ k_O(o, oᵢ) dᵢ αᵢ`, from the exact kernel row (single precision, sixteen
+//!   running sums), so it is accurate to about 1e-4 in z-units;
 //! * **variance**: `s² − ‖L⁻¹ (d ∘ k_O(o, ·))‖²` needs an `n`-dimensional solve per cell in the
 //!   exact path. Here a pivoted Cholesky factorisation of the descriptor kernel over the training
 //!   rows, `K_O ≈ F Fᵀ` with `r` pivot rows `Z`, gives every cell coordinates
@@ -16,6 +16,15 @@
 //!   QR of `B`), stopped after `t` columns, turns it into `‖W_cᵀ k_O(Z, o)‖²` with one `r × t`
 //!   matrix per condition. Per cell that is an `r × t` product
 //!   instead of an `n²/2` solve.
+//!
+//! **Two GPs, one pass** ([`predict_together`]). The cost and the speed GP are fitted on the
+//! same buffer rows, and with the defaults their descriptor lengthscales are proportional
+//! (3 and 1.5, so `k_speed = k_cost⁴`). The speed GP's rows are ordered after the cost GP's
+//! pivots, the cost GP takes that order, and one pass over the training rows computes each
+//! cell's squared distance once, both kernel rows from it, and every condition's mean on the
+//! way (`simd::kernel_tile`), keeping only the leading `depth` entries of each row that the
+//! variance products read. GPs that do not share rows or whose lengthscales are not
+//! proportional (fitted hyperparameters) are predicted one by one, with the same code.
 //!
 //! Both cuts err on the safe side: the dropped terms of a PSD form are ≥ 0, so the variance is
 //! at least the exact one (up to rounding). `GpConfig::pivot_tolerance` and
@@ -29,7 +38,8 @@ use rayon::prelude::*;
 
 /// Cells predicted together: a fixed block, so a cell's arithmetic never depends on its
 /// neighbours, on the thread count or on how many cells are asked for.
-const BLOCK: usize = 64;
+const BLOCK: usize = 120;
+const _: () = assert!(BLOCK.is_multiple_of(simd::PRODUCT_ROWS) && BLOCK.is_multiple_of(simd::TILE_CELLS));
 
 /// A fitted GP, factorised for fast prediction at fixed conditions.
 #[derive(Debug, Clone)]
@@ -37,11 +47,19 @@ pub struct FastGp {
     /// Descriptor inputs (all but the last input).
     k: usize,
     n: usize,
-    /// Training descriptors scaled by their lengthscales, transposed (`k × n`), single precision,
-    /// in `order`: the pivots first, so that a cell's kernel row starts with `k_O(Z, o)`.
+    /// `n` rounded up to [`simd::TILE_LANES`]: the padded columns of `points_t` and the weights.
+    columns: usize,
+    /// The descriptor lengthscales (z-scored units).
+    lengthscales: Vec<f64>,
+    /// Training descriptors scaled by their lengthscales, transposed (`k × columns`, zero
+    /// padding), single precision, in `order`.
     points_t: Vec<f32>,
-    /// Training row of each column of `points_t`.
+    /// Training row of each column of `points_t`. Its first `depth` columns hold every pivot,
+    /// so that the variance needs only the leading `depth` entries of a cell's kernel row.
     order: Vec<usize>,
+    depth: usize,
+    /// Column of each pivot in `order`.
+    pivot_columns: Vec<usize>,
     /// Training conditions scaled by their lengthscale.
     conditions: Vec<f64>,
     /// The pivot rows `Z` of the descriptor kernel's factorisation.
@@ -60,9 +78,12 @@ pub struct FastGp {
 pub struct Projection {
     /// The condition, in the GP's (z-scored) input units.
     pub condition: f64,
-    /// `dᵢ αᵢ`, so that the mean is `m + k_O(o, ·) · weights`.
+    /// `dᵢ αᵢ` in the GP's column order (zero-padded), so that the mean is
+    /// `m + k_O(o, ·) · weights`.
     weights: Vec<f32>,
-    /// `W_c` (`r × width`, row-major, zero-padded to [`simd::PRODUCT_COLUMNS`]).
+    /// `W_c` (`depth × width`, zero-padded to [`simd::PRODUCT_COLUMNS`], laid out by
+    /// [`simd::panel_major`]), by column: zero rows for the leading columns that are not this
+    /// GP's pivots.
     projection: Vec<f32>,
     width: usize,
     /// Columns of the variance factorisation kept (`t`).
@@ -70,8 +91,10 @@ pub struct Projection {
 }
 
 impl FastGp {
-    /// Factorises `gp`, whose last input is the condition.
-    pub fn new(gp: &ExactGp, config: &GpConfig) -> Result<FastGp> {
+    /// Factorises `gp`, whose last input is the condition. Its training rows are put in the
+    /// order `leading` (for example another GP's pivots, so that the two share kernel rows),
+    /// then its own pivots, then the rest.
+    pub fn new(gp: &ExactGp, config: &GpConfig, leading: &[usize]) -> Result<FastGp> {
         let dim = gp.dim();
         if dim < 2 {
             return Err(CoreError::Dimension {
@@ -97,16 +120,6 @@ impl FastGp {
             max_rank,
         );
         let r = pivots.len();
-        let mut order = pivots.clone();
-        let mut is_pivot = vec![false; n];
-        pivots.iter().for_each(|&p| is_pivot[p] = true);
-        order.extend((0..n).filter(|&i| !is_pivot[i]));
-        let mut points_t = vec![0.0f32; k * n];
-        for (column, &i) in order.iter().enumerate() {
-            for d in 0..k {
-                points_t[d * n + column] = scaled[i * dim + d] as f32;
-            }
-        }
         let mut factor = vec![0.0; n * r];
         for (j, column) in columns.iter().enumerate() {
             for i in 0..n {
@@ -119,11 +132,23 @@ impl FastGp {
                 pivot_factor[a * r + b] = factor[p * r + b];
             }
         }
-        Ok(FastGp {
+        let mut order: Vec<usize> = vec![];
+        let mut placed = vec![false; n];
+        for &i in leading.iter().chain(&pivots).chain(&(0..n).collect::<Vec<_>>()) {
+            if i < n && !placed[i] {
+                placed[i] = true;
+                order.push(i);
+            }
+        }
+        let mut fast = FastGp {
             k,
             n,
-            points_t,
-            order,
+            columns: n.div_ceil(simd::TILE_LANES) * simd::TILE_LANES,
+            lengthscales: gp.hyperparameters().lengthscales[..k].to_vec(),
+            points_t: vec![],
+            order: vec![],
+            depth: 0,
+            pivot_columns: vec![],
             conditions,
             pivots,
             factor,
@@ -131,12 +156,54 @@ impl FastGp {
             condition_lengthscale: gp.hyperparameters().lengthscales[k],
             variance_tolerance: config.variance_tolerance,
             exact: gp.clone(),
-        })
+        };
+        fast.set_order(order);
+        Ok(fast)
+    }
+
+    /// Lays the training rows out in `order` (a permutation of `0..n`).
+    fn set_order(&mut self, order: Vec<usize>) {
+        let (k, n, columns) = (self.k, self.n, self.columns);
+        let scaled = self.exact.scaled_inputs();
+        let dim = k + 1;
+        let mut column_of = vec![0; n];
+        for (column, &i) in order.iter().enumerate() {
+            column_of[i] = column;
+        }
+        self.pivot_columns = self.pivots.iter().map(|&p| column_of[p]).collect();
+        self.depth = self.pivot_columns.iter().map(|&c| c + 1).max().unwrap_or(0);
+        self.points_t = vec![0.0f32; k * columns];
+        for (column, &i) in order.iter().enumerate() {
+            for d in 0..k {
+                self.points_t[d * columns + column] = scaled[i * dim + d] as f32;
+            }
+        }
+        self.order = order;
+    }
+
+    /// Takes the column order of `other` (fitted on the same training rows), so that the two
+    /// can share one pass over the kernel rows ([`predict_together`]).
+    pub fn share_order_of(&mut self, other: &FastGp) -> Result<()> {
+        if other.n != self.n || other.k != self.k {
+            return Err(CoreError::Dimension { what: "shared GP rows".into(), expected: self.n, got: other.n });
+        }
+        self.set_order(other.order.clone());
+        Ok(())
     }
 
     /// The rank `r` of the descriptor kernel's factorisation.
     pub fn rank(&self) -> usize {
         self.pivots.len()
+    }
+
+    /// The pivot rows of the descriptor kernel's factorisation.
+    pub fn pivots(&self) -> &[usize] {
+        &self.pivots
+    }
+
+    /// Leading kernel-row entries the variance reads (every pivot lies among them).
+    pub fn depth(&self) -> usize {
+        self.depth
     }
 
     /// Everything that depends on the condition (z-scored units), computed once per condition.
@@ -147,7 +214,10 @@ impl FastGp {
         let d: Vec<f64> =
             self.conditions.iter().map(|&ci| hyper.signal_variance * (-0.5 * (c - ci) * (c - ci)).exp()).collect();
         let alpha = self.exact.alpha();
-        let weights: Vec<f32> = self.order.iter().map(|&i| (d[i] * alpha[i]) as f32).collect();
+        let mut weights = vec![0.0f32; self.columns];
+        for (w, &i) in weights.iter_mut().zip(&self.order) {
+            *w = (d[i] * alpha[i]) as f32;
+        }
         // B = L⁻¹ (d ∘ F), by forward substitution over whole rows of r; the columns in two
         // fixed halves, one per thread (the split does not depend on the thread count).
         let chol = self.exact.cholesky();
@@ -195,65 +265,174 @@ impl FastGp {
             }
         }
         back_substitute_transposed(lz, r, &mut w, t);
-        let mut projection = vec![0.0f32; r * width];
-        for a in 0..r {
+        // Row `a` of W belongs to pivot `a`, whose entry sits at column `pivot_columns[a]`.
+        let mut projection = vec![0.0f32; self.depth * width];
+        for (a, &column) in self.pivot_columns.iter().enumerate() {
             for j in 0..t {
-                projection[a * width + j] = w[a * t + j] as f32;
+                projection[column * width + j] = w[a * t + j] as f32;
             }
         }
+        let projection = simd::panel_major(&projection, self.depth, width);
         Projection { condition, weights, projection, width, rank: t }
     }
 
-    /// Means and variances at `descriptors` (`cells × k`, already z-scored and divided by the
-    /// descriptor lengthscales) for each projection: `out[p] = (means, variances)`.
-    pub fn predict(&self, descriptors: &[f32], projections: &[&Projection]) -> Result<Vec<(Vec<f64>, Vec<f64>)>> {
-        if !descriptors.len().is_multiple_of(self.k) {
-            return Err(CoreError::Dimension {
-                what: "fast GP descriptors (multiple of k)".into(),
-                expected: self.k,
-                got: descriptors.len(),
-            });
+    /// The power that turns `base`'s descriptor kernel into this one's, when the two share
+    /// their training rows, their order and proportional lengthscales.
+    fn power_from(&self, base: &FastGp) -> Option<simd::KernelPower> {
+        if base.n != self.n || base.k != self.k || base.order != self.order {
+            return None;
         }
-        let cells = descriptors.len() / self.k;
-        let np = projections.len();
-        let hyper = self.exact.hyperparameters();
-        let (prior, noise) = (hyper.signal_variance, hyper.noise_variance);
-        let include_noise = self.exact.includes_noise();
-        let mut results = vec![(0.0f64, 0.0f64); cells * np];
-        let (n, r) = (self.n, self.rank());
-        // Scratch per worker, reused across its blocks: every value read is written first
-        // (padding rows are zeroed), so reuse cannot change a result.
-        let scratch = || (vec![0.0f32; BLOCK * n], vec![0.0f64; BLOCK * np], vec![0.0f32; BLOCK]);
-        let blocks = results.par_chunks_mut(BLOCK * np).zip(descriptors.par_chunks(BLOCK * self.k));
-        blocks.for_each_init(scratch, |(kernel, means, q), (out, block)| {
-            let rows = block.len() / self.k;
-            let padded = rows.div_ceil(simd::PRODUCT_ROWS) * simd::PRODUCT_ROWS;
-            // Kernel rows against the training rows, pivots first (rows × n, zero rows as padding).
-            kernel[rows * n..padded * n].fill(0.0);
-            for (c, x) in block.chunks_exact(self.k).enumerate() {
-                let row = &mut kernel[c * n..(c + 1) * n];
-                simd::kernel_row(x, &self.points_t, n, row);
-                for (pi, proj) in projections.iter().enumerate() {
-                    means[c * np + pi] = hyper.mean + simd::dot_f32(row, &proj.weights) as f64;
-                }
-            }
-            for (pi, proj) in projections.iter().enumerate() {
-                if r > 0 && proj.rank > 0 {
-                    simd::sum_of_squared_products(kernel, padded, n, r, &proj.projection, proj.width, q);
-                } else {
-                    q.fill(0.0);
-                }
-                for c in 0..rows {
-                    let mut var = (prior - q[c] as f64).max(0.0);
-                    if include_noise {
-                        var += noise;
-                    }
-                    out[c * np + pi] = (means[c * np + pi], var);
-                }
-            }
-        });
-        Ok((0..np).map(|pi| (0..cells).map(|c| results[c * np + pi]).unzip()).collect())
+        let p = (base.lengthscales[0] / self.lengthscales[0]).powi(2);
+        let proportional =
+            base.lengthscales.iter().zip(&self.lengthscales).all(|(&b, &s)| ((b / s).powi(2) - p).abs() <= 1e-9 * p);
+        if !proportional || !p.is_finite() || p <= 0.0 {
+            return None;
+        }
+        let whole = p.round();
+        Some(if (p - whole).abs() <= 1e-9 * p && (1.0..=16.0).contains(&whole) {
+            simd::KernelPower::Whole(whole as u32)
+        } else {
+            simd::KernelPower::Scaled(p as f32)
+        })
     }
+}
+
+/// One GP's predictions at each of its projections: `(means, variances)` in z-units.
+pub type Predictions = Vec<(Vec<f64>, Vec<f64>)>;
+
+/// Means and variances of several GPs at the same cells, each at its projections:
+/// `out[g][p] = (means, variances)` for GP `g`'s projection `p`. `descriptors` are z-scored
+/// (`cells × k`). When the GPs share their training rows, order and proportional
+/// lengthscales (the cost and the speed GP of the defaults), one pass over the kernel rows
+/// serves them all; otherwise each GP is predicted on its own.
+pub fn predict_together(parts: &[(&FastGp, &[&Projection])], descriptors: &[f32]) -> Result<Vec<Predictions>> {
+    let Some(&(base, _)) = parts.first() else {
+        return Ok(vec![]);
+    };
+    let powers: Option<Vec<simd::KernelPower>> = parts.iter().map(|(gp, _)| gp.power_from(base)).collect();
+    match powers {
+        Some(powers) => predict_shared(parts, &powers, descriptors),
+        None => parts
+            .iter()
+            .map(|&part| Ok(predict_shared(&[part], &[simd::KernelPower::Whole(1)], descriptors)?.remove(0)))
+            .collect(),
+    }
+}
+
+fn predict_shared(
+    parts: &[(&FastGp, &[&Projection])],
+    powers: &[simd::KernelPower],
+    descriptors: &[f32],
+) -> Result<Vec<Predictions>> {
+    let base = parts[0].0;
+    let (k, columns) = (base.k, base.columns);
+    if !descriptors.len().is_multiple_of(k) {
+        return Err(CoreError::Dimension {
+            what: "fast GP descriptors (multiple of k)".into(),
+            expected: k,
+            got: descriptors.len(),
+        });
+    }
+    let cells = descriptors.len() / k;
+    let scaled: Vec<f32> = descriptors
+        .chunks_exact(k)
+        .flat_map(|d| d.iter().zip(&base.lengthscales).map(|(&v, &l)| (v as f64 / l) as f32))
+        .collect();
+    let stored: Vec<usize> =
+        parts.iter().map(|(gp, _)| gp.depth.div_ceil(simd::TILE_LANES) * simd::TILE_LANES).collect();
+    let outputs: Vec<simd::TileOutput> =
+        powers.iter().zip(&stored).map(|(&power, &stored)| simd::TileOutput { power, stored }).collect();
+    // The weight vectors, GP after GP, and each one's (GP, projection).
+    let mut weights = vec![];
+    let mut weight_gp = vec![];
+    let mut slots = vec![];
+    for (g, (_, projections)) in parts.iter().enumerate() {
+        for (p, proj) in projections.iter().enumerate() {
+            weights.extend_from_slice(&proj.weights);
+            weight_gp.push(g);
+            slots.push((g, p));
+        }
+    }
+    let nw = slots.len();
+    let mut results = vec![(0.0f64, 0.0f64); cells * nw];
+    let stored_total: usize = stored.iter().sum();
+    const C: usize = simd::TILE_CELLS;
+    const L: usize = simd::TILE_LANES;
+    // Scratch per worker, reused across its blocks: every value read is written first
+    // (padding rows are zeroed), so reuse cannot change a result.
+    let scratch = || {
+        (
+            vec![0.0f32; C * k],
+            vec![0.0f32; C * stored_total],
+            vec![0.0f32; C * nw * L],
+            stored.iter().map(|&s| vec![0.0f32; BLOCK * s]).collect::<Vec<_>>(),
+            vec![0.0f64; BLOCK * nw],
+            vec![0.0f32; BLOCK],
+        )
+    };
+    // A worker's scratch is made once per piece of work rayon hands out: a few long pieces
+    // per thread rather than one per block (fresh scratch is fresh pages, and page faults).
+    let pieces = 4 * rayon::current_num_threads();
+    let min_len = cells.div_ceil(BLOCK).div_ceil(pieces).max(1);
+    let blocks = results.par_chunks_mut(BLOCK * nw).zip(scaled.par_chunks(BLOCK * k)).with_min_len(min_len);
+    blocks.for_each_init(scratch, |(x, tile, sums, kernels, means, q), (out, block)| {
+        let rows = block.len() / k;
+        let padded = rows.div_ceil(simd::PRODUCT_ROWS) * simd::PRODUCT_ROWS;
+        for first in (0..rows).step_by(C) {
+            let here = C.min(rows - first);
+            x.fill(0.0);
+            x[..here * k].copy_from_slice(&block[first * k..(first + here) * k]);
+            simd::kernel_tile(x, &base.points_t, columns, &outputs, tile, &weights, &weight_gp, sums);
+            let mut offset = 0;
+            for (g, &s) in stored.iter().enumerate() {
+                for c in 0..here {
+                    kernels[g][(first + c) * s..(first + c + 1) * s]
+                        .copy_from_slice(&tile[offset + c * s..offset + (c + 1) * s]);
+                }
+                offset += C * s;
+            }
+            for c in 0..here {
+                for (w, &(g, _)) in slots.iter().enumerate() {
+                    let mean = parts[g].0.exact.hyperparameters().mean;
+                    means[(first + c) * nw + w] = mean + simd::reduce_lanes(&sums[(c * nw + w) * L..]) as f64;
+                }
+            }
+        }
+        for (g, kernel) in kernels.iter_mut().enumerate() {
+            kernel[rows * stored[g]..padded * stored[g]].fill(0.0);
+        }
+        for (w, &(g, p)) in slots.iter().enumerate() {
+            let (gp, projections) = parts[g];
+            let proj = projections[p];
+            if gp.depth > 0 && proj.rank > 0 {
+                simd::sum_of_squared_products(
+                    &kernels[g],
+                    padded,
+                    stored[g],
+                    gp.depth,
+                    &proj.projection,
+                    proj.width,
+                    q,
+                );
+            } else {
+                q.fill(0.0);
+            }
+            let hyper = gp.exact.hyperparameters();
+            let include_noise = gp.exact.includes_noise();
+            for c in 0..rows {
+                let mut var = (hyper.signal_variance - q[c] as f64).max(0.0);
+                if include_noise {
+                    var += hyper.noise_variance;
+                }
+                out[c * nw + w] = (means[c * nw + w], var);
+            }
+        }
+    });
+    let mut out: Vec<Predictions> = parts.iter().map(|(_, p)| Vec::with_capacity(p.len())).collect();
+    for (w, &(g, _)) in slots.iter().enumerate() {
+        out[g].push((0..cells).map(|c| results[c * nw + w]).unzip());
+    }
+    Ok(out)
 }
 
 simd::dispatch!(

@@ -12,10 +12,11 @@ use crate::bev::BevMap;
 use crate::buffer::ExperienceBuffer;
 use crate::error::{check_positive, CoreError, Result};
 use crate::gp::{ExactGp, GpConfig, Hyperparameters, ZScore};
-use crate::gp_fast::FastGp;
+use crate::gp_fast::{self, FastGp, Predictions, Projection};
 use crate::risk::{cvar_factor, cvar_with_factor, CvarForm};
+use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
-use std::sync::Mutex;
+use std::sync::{Arc, Mutex};
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -128,55 +129,61 @@ impl OodConfig {
 }
 
 /// Binary erosion (`erode = true`) or dilation with a centred square of side `kernel`.
-/// Outside the map counts as neutral: it neither erodes nor dilates.
+/// Outside the map counts as neutral: it neither erodes nor dilates. The square is a row
+/// window times a column window, so it runs as a pass along rows and one along columns.
 pub fn morphology(mask: &[bool], size: [usize; 2], kernel: usize, erode: bool) -> Vec<bool> {
+    // An empty mask stays empty either way, and a full one stays full.
+    if mask.iter().all(|&v| v == erode) {
+        return mask.to_vec();
+    }
     let [nx, ny] = size;
-    let r = (kernel / 2) as i64;
+    let r = kernel / 2;
+    // Erosion is an AND over the window, dilation an OR.
+    fn combine(erode: bool, mut window: impl Iterator<Item = bool>) -> bool {
+        if erode {
+            window.all(|v| v)
+        } else {
+            window.any(|v| v)
+        }
+    }
+    let mut rows = vec![false; mask.len()];
+    for j in 0..ny {
+        let line = &mask[j * nx..(j + 1) * nx];
+        for i in 0..nx {
+            let (lo, hi) = (i.saturating_sub(r), (i + r).min(nx - 1));
+            rows[j * nx + i] = combine(erode, line[lo..=hi].iter().copied());
+        }
+    }
     let mut out = vec![false; mask.len()];
     for j in 0..ny {
+        let (lo, hi) = (j.saturating_sub(r), (j + r).min(ny - 1));
         for i in 0..nx {
-            let mut acc = erode;
-            'scan: for dj in -r..=r {
-                for di in -r..=r {
-                    let (x, y) = (i as i64 + di, j as i64 + dj);
-                    if x < 0 || y < 0 || x >= nx as i64 || y >= ny as i64 {
-                        continue;
-                    }
-                    let v = mask[y as usize * nx + x as usize];
-                    if erode && !v {
-                        acc = false;
-                        break 'scan;
-                    }
-                    if !erode && v {
-                        acc = true;
-                        break 'scan;
-                    }
-                }
-            }
-            out[j * nx + i] = acc;
+            out[j * nx + i] = combine(erode, (lo..=hi).map(|y| rows[y * nx + i]));
         }
     }
     out
 }
 
-/// 3 × 3 max-pool over known cells only (unknown cells neither give nor take).
+/// 3 × 3 max-pool over known cells only (unknown cells neither give nor take): a pass along
+/// rows, then one along columns, unknown cells entering as −∞.
 pub fn maxpool_known(values: &[f32], known: &[bool], size: [usize; 2]) -> Vec<f32> {
     let [nx, ny] = size;
+    let entry: Vec<f32> = values.iter().zip(known).map(|(&v, &k)| if k { v } else { f32::NEG_INFINITY }).collect();
+    let mut rows = vec![f32::NEG_INFINITY; values.len()];
+    for j in 0..ny {
+        let line = &entry[j * nx..(j + 1) * nx];
+        for i in 0..nx {
+            let (lo, hi) = (i.saturating_sub(1), (i + 1).min(nx - 1));
+            rows[j * nx + i] = line[lo..=hi].iter().fold(f32::NEG_INFINITY, |a, &b| a.max(b));
+        }
+    }
     let mut out = values.to_vec();
     for j in 0..ny {
+        let (lo, hi) = (j.saturating_sub(1), (j + 1).min(ny - 1));
         for i in 0..nx {
-            if !known[j * nx + i] {
-                continue;
+            if known[j * nx + i] {
+                out[j * nx + i] = (lo..=hi).map(|y| rows[y * nx + i]).fold(f32::NEG_INFINITY, f32::max);
             }
-            let mut m = values[j * nx + i];
-            for y in j.saturating_sub(1)..=(j + 1).min(ny - 1) {
-                for x in i.saturating_sub(1)..=(i + 1).min(nx - 1) {
-                    if known[y * nx + x] {
-                        m = m.max(values[y * nx + x]);
-                    }
-                }
-            }
-            out[j * nx + i] = m;
         }
     }
     out
@@ -254,7 +261,6 @@ const CACHED_CONDITIONS: usize = 4;
 struct CacheSlot {
     which: Which,
     condition_bits: u64,
-    projection: Option<crate::gp_fast::Projection>,
     descriptors: Vec<u32>,
     values: Vec<(f64, f64)>,
     valid: Vec<bool>,
@@ -267,6 +273,10 @@ struct PredictionCache {
     clock: u64,
 }
 
+/// The fast path's projections of one fitted model, by GP and condition: they depend on the
+/// model only, so clones share them.
+type Projections = Arc<Mutex<Vec<(Which, u64, Arc<Projection>)>>>;
+
 /// The two GPs conditioned on one snapshot of the buffer.
 #[derive(Debug)]
 pub struct TraversabilityModel {
@@ -276,13 +286,15 @@ pub struct TraversabilityModel {
     speed_gp: Option<ExactGp>,
     cost_fast: Option<FastGp>,
     speed_fast: Option<FastGp>,
+    projections: Projections,
     cache: Mutex<PredictionCache>,
     pub data_rows: usize,
     pub label_rows: usize,
 }
 
 impl Clone for TraversabilityModel {
-    /// A clone starts with an empty prediction cache (it may predict on another map).
+    /// A clone starts with an empty prediction cache (it may predict on another map); it shares
+    /// the projections, which depend on the model only.
     fn clone(&self) -> Self {
         TraversabilityModel {
             k: self.k,
@@ -291,12 +303,16 @@ impl Clone for TraversabilityModel {
             speed_gp: self.speed_gp.clone(),
             cost_fast: self.cost_fast.clone(),
             speed_fast: self.speed_fast.clone(),
+            projections: Arc::clone(&self.projections),
             cache: Mutex::new(PredictionCache::default()),
             data_rows: self.data_rows,
             label_rows: self.label_rows,
         }
     }
 }
+
+/// Risk-adjusted costmaps, one per cost speed, and the speedmap once there is a speed GP.
+pub type CostsAndSpeed = (Vec<Vec<f64>>, Option<Vec<f64>>);
 
 impl TraversabilityModel {
     /// Fits both GPs from the buffer, or returns `None` while it holds fewer
@@ -333,22 +349,38 @@ impl TraversabilityModel {
             cost_y.push(r[k + 1]);
             speed_y.push(r[k]);
         }
-        let fit_one = |x: &[f64], y: &[f64], cfg: &GpConfig| -> Result<(ExactGp, Option<FastGp>)> {
+        let fit_one = |x: &[f64], y: &[f64], cfg: &GpConfig| -> Result<ExactGp> {
             let h = Hyperparameters::from_config(cfg, k + 1)?;
-            let gp = if cfg.fit_hyperparameters {
-                ExactGp::fit_hyperparameters(x, y, k + 1, h, cfg)?
+            if cfg.fit_hyperparameters {
+                ExactGp::fit_hyperparameters(x, y, k + 1, h, cfg)
             } else {
-                ExactGp::fit(x, y, k + 1, h, cfg)?
-            };
-            let fast = if cfg.fast { Some(FastGp::new(&gp, cfg)?) } else { None };
-            Ok((gp, fast))
+                ExactGp::fit(x, y, k + 1, h, cfg)
+            }
         };
-        let (cost_gp, cost_fast) = fit_one(&cost_x, &cost_y, cost)?;
-        let (speed_gp, speed_fast) = if data_rows >= maps.min_rows_for_speed {
-            let (gp, fast) = fit_one(&speed_x, &speed_y, speed)?;
-            (Some(gp), fast)
-        } else {
-            (None, None)
+        // The two fits are independent: one per thread, the cost GP's factorisation beside the
+        // speed GP's fit. The speed GP's rows then go after the cost GP's pivots, and the cost
+        // GP takes that order, so that one pass over the kernel rows serves both
+        // (`gp_fast::predict_together`).
+        let with_speed = data_rows >= maps.min_rows_for_speed;
+        let (cost_part, speed_gp) = rayon::join(
+            || -> Result<(ExactGp, Option<FastGp>)> {
+                let gp = fit_one(&cost_x, &cost_y, cost)?;
+                let fast = if cost.fast { Some(FastGp::new(&gp, cost, &[])?) } else { None };
+                Ok((gp, fast))
+            },
+            || if with_speed { fit_one(&speed_x, &speed_y, speed).map(Some) } else { Ok(None) },
+        );
+        let ((cost_gp, mut cost_fast), speed_gp) = (cost_part?, speed_gp?);
+        let speed_fast = match (&speed_gp, speed.fast) {
+            (Some(gp), true) => {
+                let leading = cost_fast.as_ref().map_or(&[][..], |c| c.pivots());
+                let fast = FastGp::new(gp, speed, leading)?;
+                if let Some(c) = cost_fast.as_mut() {
+                    c.share_order_of(&fast)?;
+                }
+                Some(fast)
+            }
+            _ => None,
         };
         Ok(Some(TraversabilityModel {
             k,
@@ -357,6 +389,7 @@ impl TraversabilityModel {
             speed_gp,
             cost_fast,
             speed_fast,
+            projections: Projections::default(),
             cache: Mutex::new(PredictionCache::default()),
             data_rows,
             label_rows: buffer.label_count(),
@@ -370,6 +403,55 @@ impl TraversabilityModel {
     /// The fast path's factorisations (cost GP, speed GP), when configured: for reports.
     pub fn fast_ranks(&self) -> (Option<usize>, Option<usize>) {
         (self.cost_fast.as_ref().map(FastGp::rank), self.speed_fast.as_ref().map(FastGp::rank))
+    }
+
+    /// Makes the fast path's projections for the cost GP at `cost_speeds_mps` and the speed
+    /// GP at `r_max` now (in parallel), so that the map updates after a refit do not: the
+    /// refit's part of the work, which the first update would otherwise do.
+    pub fn prepare(&self, cost_speeds_mps: &[f64], r_max: f64) -> Result<()> {
+        crate::error::check_finite("GP condition", cost_speeds_mps.iter().copied().chain([r_max]))?;
+        let mut wanted: Vec<(Which, f64)> = cost_speeds_mps.iter().map(|&s| (Which::Cost, s)).collect();
+        if self.speed_gp.is_some() {
+            wanted.push((Which::Speed, r_max));
+        }
+        let _ = wanted.par_iter().map(|&(which, c)| self.projection(which, c)).collect::<Vec<_>>();
+        Ok(())
+    }
+
+    /// The fast path's projection of one GP at a condition (raw units), made once per model.
+    fn projection(&self, which: Which, condition: f64) -> Option<Arc<Projection>> {
+        let (_, fast, column) = self.parts(which)?;
+        let fast = fast?;
+        let bits = condition.to_bits();
+        let find = |list: &[(Which, u64, Arc<Projection>)]| {
+            list.iter().find(|(w, b, _)| *w == which && *b == bits).map(|(_, _, p)| Arc::clone(p))
+        };
+        if let Some(p) = find(&self.projections.lock().unwrap_or_else(|e| e.into_inner())) {
+            return Some(p);
+        }
+        // Made outside the lock (it takes milliseconds); a race makes the same value twice.
+        let made = Arc::new(fast.projection(self.zscore.apply(column, condition)));
+        let mut list = self.projections.lock().unwrap_or_else(|e| e.into_inner());
+        if let Some(p) = find(&list) {
+            return Some(p);
+        }
+        // Keep the planner's few conditions; a caller sweeping speeds must not grow it forever.
+        if list.len() >= 4 * CACHED_CONDITIONS {
+            list.remove(0);
+        }
+        list.push((which, bits, Arc::clone(&made)));
+        Some(made)
+    }
+
+    /// Takes over the prediction cache's memory from the model this one replaces, every entry
+    /// invalid (they belong to the old model): a refit then does not pay for fresh pages.
+    pub fn reuse_cache_of(&self, old: &TraversabilityModel) {
+        let mut theirs = old.cache.lock().unwrap_or_else(|e| e.into_inner());
+        let mut mine = self.cache.lock().unwrap_or_else(|e| e.into_inner());
+        if mine.slots.is_empty() {
+            mine.slots = std::mem::take(&mut theirs.slots);
+            mine.slots.iter_mut().for_each(|slot| slot.valid.fill(false));
+        }
     }
 
     fn check_descriptors(&self, descriptors: &[f32]) -> Result<()> {
@@ -405,29 +487,29 @@ impl TraversabilityModel {
         }
     }
 
-    /// Z-scored means and variances of one GP at `descriptors` for each condition (raw units:
-    /// m/s for the cost GP, roughness for the speed GP). With `keys` (each cell's storage
-    /// index, all below `key_space`), cells whose descriptor is unchanged since the last call at
-    /// the same condition are taken from the cache.
+    /// Z-scored means and variances at `descriptors`, for each request (a GP and its
+    /// conditions in raw units: m/s for the cost GP, roughness for the speed GP):
+    /// `out[request][condition]`. With `keys` (each cell's storage index, all below
+    /// `key_space`), cells whose descriptor is unchanged since the last call at the same
+    /// condition are taken from the cache; the others are predicted for every request at once.
     fn predict(
         &self,
-        which: Which,
+        requests: &[(Which, &[f64])],
         descriptors: &[f32],
-        conditions: &[f64],
         keys: Option<(&[usize], usize)>,
-    ) -> Result<Vec<(Vec<f64>, Vec<f64>)>> {
+    ) -> Result<Vec<Predictions>> {
         self.check_descriptors(descriptors)?;
         crate::error::check_finite("GP descriptors", descriptors.iter().map(|&v| v as f64))?;
-        crate::error::check_finite("GP condition", conditions.iter().copied())?;
-        let Some((gp, fast, column)) = self.parts(which) else {
-            return Err(CoreError::Empty("no speed GP yet".into()));
-        };
+        for (which, conditions) in requests {
+            crate::error::check_finite("GP condition", conditions.iter().copied())?;
+            if self.parts(*which).is_none() {
+                return Err(CoreError::Empty("no speed GP yet".into()));
+            }
+        }
         let k = self.k;
         let cells = descriptors.len() / k;
         let Some((keys, key_space)) = keys else {
-            let projections: Vec<_> =
-                conditions.iter().map(|&c| fast.map(|f| f.projection(self.zscore.apply(column, c)))).collect();
-            return self.compute(gp, fast, column, descriptors, conditions, &projections);
+            return self.compute(requests, descriptors);
         };
         if keys.len() != cells || keys.iter().any(|&key| key >= key_space) {
             return Err(CoreError::Dimension { what: "cell keys".into(), expected: cells, got: keys.len() });
@@ -435,56 +517,62 @@ impl TraversabilityModel {
         let mut cache = self.cache.lock().unwrap_or_else(|e| e.into_inner());
         cache.clock += 1;
         let clock = cache.clock;
-        // One slot per condition: found, or made (evicting the least recently used).
+        // One slot per (GP, condition): found, or made (evicting the least recently used).
         let mut slot_of = vec![];
-        for &c in conditions {
-            let bits = c.to_bits();
-            let found = cache.slots.iter().position(|s| s.which == which && s.condition_bits == bits);
-            let index = match found {
-                Some(i) => i,
-                None => {
-                    let slot = CacheSlot {
-                        which,
-                        condition_bits: bits,
-                        projection: fast.map(|f| f.projection(self.zscore.apply(column, c))),
-                        descriptors: vec![0; key_space * k],
-                        values: vec![(0.0, 0.0); key_space],
-                        valid: vec![false; key_space],
-                        last_used: clock,
-                    };
-                    if cache.slots.len() < CACHED_CONDITIONS * 2 {
-                        cache.slots.push(slot);
+        for &(which, conditions) in requests {
+            for &c in conditions {
+                let bits = c.to_bits();
+                let found = cache.slots.iter().position(|s| s.which == which && s.condition_bits == bits);
+                let fresh = || CacheSlot {
+                    which,
+                    condition_bits: bits,
+                    descriptors: vec![0; key_space * k],
+                    values: vec![(0.0, 0.0); key_space],
+                    valid: vec![false; key_space],
+                    last_used: clock,
+                };
+                let index = match found {
+                    Some(i) if cache.slots[i].values.len() == key_space => i,
+                    Some(i) => {
+                        cache.slots[i] = fresh();
+                        i
+                    }
+                    None if cache.slots.len() < CACHED_CONDITIONS * 2 => {
+                        cache.slots.push(fresh());
                         cache.slots.len() - 1
-                    } else {
-                        let oldest = (0..cache.slots.len()).min_by_key(|&i| cache.slots[i].last_used).unwrap_or(0);
-                        cache.slots[oldest] = slot;
+                    }
+                    None => {
+                        let used = |i: usize| if slot_of.contains(&i) { u64::MAX } else { cache.slots[i].last_used };
+                        let oldest = (0..cache.slots.len()).min_by_key(|&i| used(i)).unwrap_or(0);
+                        cache.slots[oldest] = fresh();
                         oldest
                     }
-                }
-            };
-            if cache.slots[index].values.len() != key_space {
-                let slot = &mut cache.slots[index];
-                slot.descriptors = vec![0; key_space * k];
-                slot.values = vec![(0.0, 0.0); key_space];
-                slot.valid = vec![false; key_space];
+                };
+                cache.slots[index].last_used = clock;
+                slot_of.push(index);
             }
-            cache.slots[index].last_used = clock;
-            slot_of.push(index);
         }
-        let same = |slot: &CacheSlot, key: usize, d: &[f32]| {
-            slot.valid[key] && slot.descriptors[key * k..(key + 1) * k].iter().zip(d).all(|(&a, b)| a == b.to_bits())
-        };
-        let todo: Vec<usize> = (0..cells)
-            .filter(|&c| {
-                let d = &descriptors[c * k..(c + 1) * k];
-                slot_of.iter().any(|&s| !same(&cache.slots[s], keys[c], d))
-            })
-            .collect();
+        // A cell is predicted again when any slot lacks it or holds it for another descriptor.
+        let mut todo = vec![];
+        for (c, (d, &key)) in descriptors.chunks_exact(k).zip(keys).enumerate() {
+            let stale = slot_of.iter().any(|&s| {
+                let slot = &cache.slots[s];
+                !slot.valid[key]
+                    || slot.descriptors[key * k..(key + 1) * k].iter().zip(d).any(|(&a, b)| a != b.to_bits())
+            });
+            if stale {
+                todo.push(c);
+            }
+        }
         if !todo.is_empty() {
-            let subset: Vec<f32> = todo.iter().flat_map(|&c| descriptors[c * k..(c + 1) * k].iter().copied()).collect();
-            let projections: Vec<_> = slot_of.iter().map(|&s| cache.slots[s].projection.clone()).collect();
-            let fresh = self.compute(gp, fast, column, &subset, conditions, &projections)?;
-            for (&s, (means, vars)) in slot_of.iter().zip(fresh) {
+            let fresh = if todo.len() == cells {
+                self.compute(requests, descriptors)?
+            } else {
+                let subset: Vec<f32> =
+                    todo.iter().flat_map(|&c| descriptors[c * k..(c + 1) * k].iter().copied()).collect();
+                self.compute(requests, &subset)?
+            };
+            for (&s, (means, vars)) in slot_of.iter().zip(fresh.into_iter().flatten()) {
                 let slot = &mut cache.slots[s];
                 for (t, &c) in todo.iter().enumerate() {
                     let key = keys[c];
@@ -496,37 +584,55 @@ impl TraversabilityModel {
                 }
             }
         }
-        Ok(slot_of.iter().map(|&s| keys.iter().map(|&key| cache.slots[s].values[key]).unzip()).collect())
+        let mut slots = slot_of.iter();
+        Ok(requests
+            .iter()
+            .map(|(_, conditions)| {
+                conditions
+                    .iter()
+                    .filter_map(|_| slots.next())
+                    .map(|&s| keys.iter().map(|&key| cache.slots[s].values[key]).unzip())
+                    .collect()
+            })
+            .collect())
     }
 
-    /// The fast or the exact prediction, without a cache.
-    fn compute(
-        &self,
-        gp: &ExactGp,
-        fast: Option<&FastGp>,
-        column: usize,
-        descriptors: &[f32],
-        conditions: &[f64],
-        projections: &[Option<crate::gp_fast::Projection>],
-    ) -> Result<Vec<(Vec<f64>, Vec<f64>)>> {
-        match fast {
-            Some(fast) => {
-                let lengthscales = &gp.hyperparameters().lengthscales;
-                let scaled: Vec<f32> = descriptors
-                    .chunks_exact(self.k)
-                    .flat_map(|d| {
-                        d.iter().enumerate().map(|(c, &v)| (self.zscore.apply(c, v as f64) / lengthscales[c]) as f32)
-                    })
-                    .collect();
-                // Both callers make a projection per condition whenever there is a fast path.
-                let refs: Vec<&crate::gp_fast::Projection> = projections.iter().flatten().collect();
-                if refs.len() != conditions.len() {
-                    return Err(CoreError::Empty("fast GP prediction without its projections".into()));
+    /// The fast or the exact predictions, without a cache: the requests whose GP has a fast
+    /// path together (one pass over the kernel rows), the others exactly.
+    fn compute(&self, requests: &[(Which, &[f64])], descriptors: &[f32]) -> Result<Vec<Predictions>> {
+        let mut out: Vec<Option<Predictions>> = vec![None; requests.len()];
+        let mut fast_parts = vec![];
+        for (r, &(which, conditions)) in requests.iter().enumerate() {
+            let Some((gp, fast, column)) = self.parts(which) else {
+                return Err(CoreError::Empty("no speed GP yet".into()));
+            };
+            match fast {
+                Some(fast) => {
+                    let projections: Vec<Arc<Projection>> =
+                        conditions.iter().filter_map(|&c| self.projection(which, c)).collect();
+                    fast_parts.push((r, fast, projections));
                 }
-                fast.predict(&scaled, &refs)
+                None => {
+                    let exact: Result<Predictions> =
+                        conditions.iter().map(|&c| gp.predict(&self.inputs(descriptors, c, column)?)).collect();
+                    out[r] = Some(exact?);
+                }
             }
-            None => conditions.iter().map(|&c| gp.predict(&self.inputs(descriptors, c, column)?)).collect(),
         }
+        if !fast_parts.is_empty() {
+            let z: Vec<f32> = descriptors
+                .chunks_exact(self.k)
+                .flat_map(|d| d.iter().enumerate().map(|(c, &v)| self.zscore.apply(c, v as f64) as f32))
+                .collect();
+            let refs: Vec<Vec<&Projection>> =
+                fast_parts.iter().map(|(_, _, p)| p.iter().map(|p| &**p).collect()).collect();
+            let parts: Vec<(&FastGp, &[&Projection])> =
+                fast_parts.iter().zip(&refs).map(|((_, fast, _), p)| (*fast, p.as_slice())).collect();
+            for ((r, _, _), predictions) in fast_parts.iter().zip(gp_fast::predict_together(&parts, &z)?) {
+                out[*r] = Some(predictions);
+            }
+        }
+        out.into_iter().map(|o| o.ok_or_else(|| CoreError::Empty("a GP prediction is missing".into()))).collect()
     }
 
     fn risk_adjusted(
@@ -551,7 +657,7 @@ impl TraversabilityModel {
     /// Risk-adjusted roughness of each descriptor at `speed_mps`: mean and (z-scored) variance
     /// through CVaR at `alpha`, then back to roughness units.
     pub fn cost(&self, descriptors: &[f32], speed_mps: f64, alpha: f64, form: CvarForm) -> Result<Vec<f64>> {
-        let p = self.predict(Which::Cost, descriptors, &[speed_mps], None)?;
+        let p = self.predict(&[(Which::Cost, &[speed_mps])], descriptors, None)?.remove(0);
         Ok(self.risk_adjusted(p, self.k + 1, alpha, form).remove(0))
     }
 
@@ -565,7 +671,7 @@ impl TraversabilityModel {
         form: CvarForm,
         keys: Option<(&[usize], usize)>,
     ) -> Result<Vec<Vec<f64>>> {
-        let p = self.predict(Which::Cost, descriptors, speeds_mps, keys)?;
+        let p = self.predict(&[(Which::Cost, speeds_mps)], descriptors, keys)?.remove(0);
         Ok(self.risk_adjusted(p, self.k + 1, alpha, form))
     }
 
@@ -586,8 +692,33 @@ impl TraversabilityModel {
         if self.speed_gp.is_none() {
             return Ok(None);
         }
-        let p = self.predict(Which::Speed, descriptors, &[r_max], keys)?;
+        let p = self.predict(&[(Which::Speed, &[r_max])], descriptors, keys)?.remove(0);
         Ok(Some(self.risk_adjusted(p, self.k, alpha, form).remove(0)))
+    }
+
+    /// [`costs`](Self::costs) and [`speed_keyed`](Self::speed_keyed) in one pass over the
+    /// kernel rows: the costs at `speeds_mps` (CVaR at `cost_alpha`) and, once there is a
+    /// speed GP, the speed at `r_max` (CVaR at `speed_alpha`).
+    #[allow(clippy::too_many_arguments)]
+    pub fn costs_and_speed(
+        &self,
+        descriptors: &[f32],
+        speeds_mps: &[f64],
+        cost_alpha: f64,
+        r_max: f64,
+        speed_alpha: f64,
+        form: CvarForm,
+        keys: Option<(&[usize], usize)>,
+    ) -> Result<CostsAndSpeed> {
+        let r_max = [r_max];
+        let mut requests: Vec<(Which, &[f64])> = vec![(Which::Cost, speeds_mps)];
+        if self.speed_gp.is_some() {
+            requests.push((Which::Speed, &r_max));
+        }
+        let mut p = self.predict(&requests, descriptors, keys)?.into_iter();
+        let costs = self.risk_adjusted(p.next().unwrap_or_default(), self.k + 1, cost_alpha, form);
+        let speed = p.next().map(|s| self.risk_adjusted(s, self.k, speed_alpha, form).remove(0));
+        Ok((costs, speed))
     }
 }
 
@@ -688,8 +819,15 @@ pub fn predict_maps_at(
     let mut speed = vec![maps.unknown_speed_mps as f32; cells];
     if let Some(model) = model {
         let keyed = Some((keys.as_slice(), cells));
-        let c = model.costs(&known_desc, cost_speeds_mps, maps.cost_alpha, maps.cvar_form, keyed)?;
-        let s = model.speed_keyed(&known_desc, maps.r_max, alpha_s, maps.cvar_form, keyed)?;
+        let (c, s) = model.costs_and_speed(
+            &known_desc,
+            cost_speeds_mps,
+            maps.cost_alpha,
+            maps.r_max,
+            alpha_s,
+            maps.cvar_form,
+            keyed,
+        )?;
         for (n, &idx) in known_idx.iter().enumerate() {
             for (map, predicted) in costs.iter_mut().zip(&c) {
                 let v = maps.cost_scale * predicted[n];
@@ -755,6 +893,46 @@ mod tests {
         let opened = morphology(&eroded, size, 3, false);
         // The 3 × 3 blob survives exactly where it was (no shift); the speck is gone.
         assert_eq!(opened, mask(&["........", ".###....", ".###....", ".###....", "........"]).0);
+    }
+
+    /// The window by its definition: every in-map cell of the square around each cell.
+    fn brute_window<T: Copy>(size: [usize; 2], r: usize, cell: [usize; 2], get: impl Fn(usize) -> T) -> Vec<T> {
+        let [nx, ny] = size;
+        let mut out = vec![];
+        for y in cell[1].saturating_sub(r)..=(cell[1] + r).min(ny - 1) {
+            for x in cell[0].saturating_sub(r)..=(cell[0] + r).min(nx - 1) {
+                out.push(get(y * nx + x));
+            }
+        }
+        out
+    }
+
+    #[test]
+    fn the_separable_passes_match_the_windows_by_definition() {
+        let mut rng = crate::rng::SeededRng::new(3);
+        for (size, kernel) in [([17, 9], 3), ([5, 23], 5), ([1, 6], 3), ([12, 12], 7)] {
+            let cells = size[0] * size[1];
+            let mask: Vec<bool> = (0..cells).map(|_| rng.uniform() < 0.6).collect();
+            let values: Vec<f32> = (0..cells).map(|_| rng.uniform() as f32).collect();
+            let known: Vec<bool> = (0..cells).map(|_| rng.uniform() < 0.7).collect();
+            let (eroded, dilated) = (morphology(&mask, size, kernel, true), morphology(&mask, size, kernel, false));
+            let pooled = maxpool_known(&values, &known, size);
+            for j in 0..size[1] {
+                for i in 0..size[0] {
+                    let idx = j * size[0] + i;
+                    let window = brute_window(size, kernel / 2, [i, j], |c| mask[c]);
+                    assert_eq!(eroded[idx], window.iter().all(|&v| v), "erosion at {i},{j}");
+                    assert_eq!(dilated[idx], window.iter().any(|&v| v), "dilation at {i},{j}");
+                    let near = brute_window(size, 1, [i, j], |c| (known[c], values[c]));
+                    let expected = if known[idx] {
+                        near.iter().filter(|(k, _)| *k).map(|&(_, v)| v).fold(f32::NEG_INFINITY, f32::max)
+                    } else {
+                        values[idx]
+                    };
+                    assert_eq!(pooled[idx], expected, "max-pool at {i},{j}");
+                }
+            }
+        }
     }
 
     #[test]

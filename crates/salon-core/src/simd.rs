@@ -4,9 +4,10 @@
 //! The workspace builds for the baseline target (SSE2), so that a binary runs on any x86-64
 //! machine; these few loops are where wider vectors pay. Each loop body is written once, in
 //! plain Rust, and instantiated inside `#[target_feature]` functions, where the compiler
-//! vectorises it with the wider registers. The one exception is the variance product
-//! ([`sum_of_squared_products`]), whose AVX-512 version uses intrinsics to keep an 8 × 32 tile
-//! of accumulators in registers.
+//! vectorises it with the wider registers. The two exceptions are the variance product
+//! ([`sum_of_squared_products`]), whose AVX-512 version uses intrinsics to keep a 12 × 32 tile
+//! of accumulators in registers, and the kernel rows of the GPs ([`kernel_tile`]), whose
+//! AVX-512 version keeps eight cells' distances and exponentials in registers.
 //!
 //! Determinism: every output value is computed by the same operations in the same order
 //! whatever the block or thread it falls in, so results do not depend on the thread count. They
@@ -111,61 +112,276 @@ pub fn exp_neg_half(s: f32) -> f32 {
     p * scale
 }
 
-dispatch!(
-    /// `out[i] = exp(−½ Σ_d (x[d] − points[d·n + i])²)` for `i < n`: one row of an RBF kernel
-    /// matrix, against points stored transposed (`x.len()` rows of `n`).
-    kernel_row => kernel_row_checked(x: &[f32], points_t: &[f32], n: usize, out: &mut [f32]) -> ()
-);
+/// Cells handled together by [`kernel_tile`].
+pub const TILE_CELLS: usize = 8;
+/// Training columns per step of [`kernel_tile`] (one 512-bit vector of `f32`); the columns of
+/// its inputs are zero-padded to a multiple.
+pub const TILE_LANES: usize = 16;
 
-#[inline(always)]
-fn kernel_row_checked(x: &[f32], points_t: &[f32], n: usize, out: &mut [f32]) {
-    assert!(points_t.len() >= x.len() * n && out.len() >= n, "kernel_row: slices too short");
-    kernel_row_body(x, points_t, n, out)
+/// How one GP's descriptor kernel follows from the squared distance `D` that [`kernel_tile`]
+/// computes in the first GP's units (their lengthscales proportional, `ℓ_g = ℓ_0 / √p`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum KernelPower {
+    /// `exp(−D/2)^p`, by `p − 1` multiplications (the second GP of the defaults: `p = 4`).
+    Whole(u32),
+    /// `exp(−p·D/2)`.
+    Scaled(f32),
+}
+
+/// What [`kernel_tile`] computes for one GP.
+#[derive(Debug, Clone, Copy)]
+pub struct TileOutput {
+    pub power: KernelPower,
+    /// Leading columns of the kernel rows to store (a multiple of [`TILE_LANES`]).
+    pub stored: usize,
+}
+
+/// For [`TILE_CELLS`] cells `x` (`TILE_CELLS × k`) against training points stored transposed
+/// (`k × columns`, `columns` a multiple of [`TILE_LANES`]): the squared distances `D`, then
+/// for each GP `g` of `outputs` its kernel values, of which the first `stored` columns go
+/// to `kernels` (GP after GP, each `TILE_CELLS` rows of `stored`), and the running sums of
+/// each weight vector `w` (`columns` long, belonging to GP `weight_gp[w]`) times its GP's
+/// kernel row, lane by lane, into `sums` (`TILE_CELLS × weights × TILE_LANES`, overwritten).
+/// One pass over the training points serves every GP and every weight vector: the shared
+/// distance is computed once, and the kernel values never leave the registers for the sums.
+#[allow(clippy::too_many_arguments)]
+pub fn kernel_tile(
+    x: &[f32],
+    points_t: &[f32],
+    columns: usize,
+    outputs: &[TileOutput],
+    kernels: &mut [f32],
+    weights: &[f32],
+    weight_gp: &[usize],
+    sums: &mut [f32],
+) {
+    check_tile_shapes(x, points_t, columns, outputs, kernels, weights, weight_gp, sums);
+    match isa() {
+        // Safe: each variant runs only where `isa()` found its instructions, and the shapes
+        // were checked above.
+        #[cfg(target_arch = "x86_64")]
+        Isa::Avx512 => unsafe { kernel_tile_avx512(x, points_t, columns, outputs, kernels, weights, weight_gp, sums) },
+        #[cfg(target_arch = "x86_64")]
+        Isa::Avx2 => unsafe { kernel_tile_avx2(x, points_t, columns, outputs, kernels, weights, weight_gp, sums) },
+        _ => kernel_tile_body(x, points_t, columns, outputs, kernels, weights, weight_gp, sums),
+    }
+}
+
+#[allow(clippy::too_many_arguments)]
+fn check_tile_shapes(
+    x: &[f32],
+    points_t: &[f32],
+    columns: usize,
+    outputs: &[TileOutput],
+    kernels: &[f32],
+    weights: &[f32],
+    weight_gp: &[usize],
+    sums: &[f32],
+) {
+    const L: usize = TILE_LANES;
+    let k = x.len() / TILE_CELLS;
+    let stored_total: usize = outputs.iter().map(|o| o.stored).sum();
+    assert!(
+        columns.is_multiple_of(L)
+            && x.len() == TILE_CELLS * k
+            && points_t.len() >= k * columns
+            && outputs.iter().all(|o| o.stored.is_multiple_of(L) && o.stored <= columns)
+            && kernels.len() >= TILE_CELLS * stored_total
+            && weights.len() >= weight_gp.len() * columns
+            && weight_gp.iter().all(|&g| g < outputs.len())
+            && sums.len() >= TILE_CELLS * weight_gp.len() * L,
+        "kernel_tile: shapes do not fit"
+    );
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+#[allow(clippy::too_many_arguments)]
+fn kernel_tile_avx2(
+    x: &[f32],
+    points_t: &[f32],
+    columns: usize,
+    outputs: &[TileOutput],
+    kernels: &mut [f32],
+    weights: &[f32],
+    weight_gp: &[usize],
+    sums: &mut [f32],
+) {
+    kernel_tile_body(x, points_t, columns, outputs, kernels, weights, weight_gp, sums)
+}
+
+/// `exp(−s/2)` for sixteen `s ≥ 0` at once: the same reduction as [`exp_neg_half`], with fused
+/// multiply-adds for the polynomial and `vscalefps` for the power of two.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+fn exp_neg_half_avx512(s: std::arch::x86_64::__m512) -> std::arch::x86_64::__m512 {
+    use std::arch::x86_64::*;
+    let t = _mm512_max_ps(_mm512_mul_ps(s, _mm512_set1_ps(-0.5 * std::f32::consts::LOG2_E)), _mm512_set1_ps(-126.0));
+    let r = _mm512_roundscale_ps::<{ _MM_FROUND_TO_NEAREST_INT | _MM_FROUND_NO_EXC }>(t);
+    let f = _mm512_mul_ps(_mm512_sub_ps(t, r), _mm512_set1_ps(std::f32::consts::LN_2));
+    let mut p = _mm512_set1_ps(1.0 / 720.0);
+    for c in [1.0 / 120.0, 1.0 / 24.0, 1.0 / 6.0, 0.5, 1.0, 1.0] {
+        p = _mm512_fmadd_ps(p, f, _mm512_set1_ps(c));
+    }
+    _mm512_scalef_ps(p, r)
+}
+
+/// [`kernel_tile`] with the four cells' distances, exponentials and sums in registers.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+#[allow(clippy::too_many_arguments)]
+fn kernel_tile_avx512(
+    x: &[f32],
+    points_t: &[f32],
+    columns: usize,
+    outputs: &[TileOutput],
+    kernels: &mut [f32],
+    weights: &[f32],
+    weight_gp: &[usize],
+    sums: &mut [f32],
+) {
+    use std::arch::x86_64::*;
+    const L: usize = TILE_LANES;
+    const C: usize = TILE_CELLS;
+    let k = x.len() / C;
+    let nw = weight_gp.len();
+    sums[..C * nw * L].fill(0.0);
+    let (pp, kp, wp, sp) = (points_t.as_ptr(), kernels.as_mut_ptr(), weights.as_ptr(), sums.as_mut_ptr());
+    for chunk in (0..columns).step_by(L) {
+        let mut dist = [_mm512_setzero_ps(); C];
+        for d in 0..k {
+            // In bounds: d < k, chunk + 16 ≤ columns (checked by `check_tile_shapes`).
+            let p = unsafe { _mm512_loadu_ps(pp.add(d * columns + chunk)) };
+            for (c, dc) in dist.iter_mut().enumerate() {
+                let e = _mm512_sub_ps(_mm512_set1_ps(x[c * k + d]), p);
+                *dc = _mm512_fmadd_ps(e, e, *dc);
+            }
+        }
+        let base = dist.map(|dc| exp_neg_half_avx512(dc));
+        let mut offset = 0;
+        for (g, output) in outputs.iter().enumerate() {
+            let e: [__m512; C] = match output.power {
+                KernelPower::Whole(p) => {
+                    let mut e = base;
+                    for _ in 1..p {
+                        for (ec, bc) in e.iter_mut().zip(&base) {
+                            *ec = _mm512_mul_ps(*ec, *bc);
+                        }
+                    }
+                    e
+                }
+                KernelPower::Scaled(f) => dist.map(|dc| exp_neg_half_avx512(_mm512_mul_ps(_mm512_set1_ps(f), dc))),
+            };
+            if chunk < output.stored {
+                for (c, ec) in e.iter().enumerate() {
+                    // In bounds: offset + (c + 1) · stored ≤ C · Σ stored ≤ kernels.len().
+                    unsafe { _mm512_storeu_ps(kp.add(offset + c * output.stored + chunk), *ec) };
+                }
+            }
+            offset += C * output.stored;
+            for (w, _) in weight_gp.iter().enumerate().filter(|&(_, &wg)| wg == g) {
+                // In bounds: w < nw, chunk + 16 ≤ columns, (c · nw + w + 1) · 16 ≤ sums.len().
+                let wv = unsafe { _mm512_loadu_ps(wp.add(w * columns + chunk)) };
+                for (c, ec) in e.iter().enumerate() {
+                    unsafe {
+                        let at = sp.add((c * nw + w) * L);
+                        _mm512_storeu_ps(at, _mm512_fmadd_ps(*ec, wv, _mm512_loadu_ps(at)));
+                    }
+                }
+            }
+        }
+    }
 }
 
 #[inline(always)]
-fn kernel_row_body(x: &[f32], points_t: &[f32], n: usize, out: &mut [f32]) {
-    let out = &mut out[..n];
-    out.fill(0.0);
-    for (d, &xd) in x.iter().enumerate() {
-        for (o, &p) in out.iter_mut().zip(&points_t[d * n..(d + 1) * n]) {
-            let e = xd - p;
-            *o += e * e;
+#[allow(clippy::too_many_arguments)]
+fn kernel_tile_body(
+    x: &[f32],
+    points_t: &[f32],
+    columns: usize,
+    outputs: &[TileOutput],
+    kernels: &mut [f32],
+    weights: &[f32],
+    weight_gp: &[usize],
+    sums: &mut [f32],
+) {
+    const L: usize = TILE_LANES;
+    let k = x.len() / TILE_CELLS;
+    let nw = weight_gp.len();
+    sums[..TILE_CELLS * nw * L].fill(0.0);
+    for chunk in (0..columns).step_by(L) {
+        let mut dist = [[0.0f32; L]; TILE_CELLS];
+        for d in 0..k {
+            let p = &points_t[d * columns + chunk..d * columns + chunk + L];
+            for (c, row) in dist.iter_mut().enumerate() {
+                let xd = x[c * k + d];
+                for l in 0..L {
+                    let e = xd - p[l];
+                    row[l] += e * e;
+                }
+            }
         }
-    }
-    for o in out.iter_mut() {
-        *o = exp_neg_half(*o);
+        // Every cell's exponential in one loop nest: four independent chains, not one after
+        // another (each is a dozen dependent operations).
+        let mut base = [[0.0f32; L]; TILE_CELLS];
+        for (b, row) in base.iter_mut().zip(&dist) {
+            for l in 0..L {
+                b[l] = exp_neg_half(row[l]);
+            }
+        }
+        let mut offset = 0;
+        for (g, output) in outputs.iter().enumerate() {
+            let mut e = base;
+            match output.power {
+                KernelPower::Whole(p) => {
+                    for _ in 1..p {
+                        for (ec, bc) in e.iter_mut().zip(&base) {
+                            for l in 0..L {
+                                ec[l] *= bc[l];
+                            }
+                        }
+                    }
+                }
+                KernelPower::Scaled(f) => {
+                    for (ec, row) in e.iter_mut().zip(&dist) {
+                        for l in 0..L {
+                            ec[l] = exp_neg_half(f * row[l]);
+                        }
+                    }
+                }
+            }
+            if chunk < output.stored {
+                for (c, ec) in e.iter().enumerate() {
+                    let at = offset + c * output.stored + chunk;
+                    kernels[at..at + L].copy_from_slice(ec);
+                }
+            }
+            offset += TILE_CELLS * output.stored;
+            for (w, _) in weight_gp.iter().enumerate().filter(|&(_, &wg)| wg == g) {
+                let wv = &weights[w * columns + chunk..w * columns + chunk + L];
+                for (c, ec) in e.iter().enumerate() {
+                    let s = &mut sums[(c * nw + w) * L..(c * nw + w + 1) * L];
+                    for l in 0..L {
+                        s[l] += ec[l] * wv[l];
+                    }
+                }
+            }
+        }
     }
 }
 
-dispatch!(
-    /// `Σ a[i] · b[i]` in single precision over sixteen running sums in a fixed order.
-    dot_f32 => dot_f32_body(a: &[f32], b: &[f32]) -> f32
-);
-
-#[inline(always)]
-fn dot_f32_body(a: &[f32], b: &[f32]) -> f32 {
-    const LANES: usize = 16;
-    let n = a.len().min(b.len());
-    let whole = n - n % LANES;
-    let mut acc = [0.0f32; LANES];
-    for (x, y) in a[..whole].chunks_exact(LANES).zip(b[..whole].chunks_exact(LANES)) {
-        for l in 0..LANES {
-            acc[l] += x[l] * y[l];
-        }
-    }
-    let mut width = LANES;
+/// The sum of one lane set of [`kernel_tile`]'s running sums, halving in a fixed order.
+pub fn reduce_lanes(lanes: &[f32]) -> f32 {
+    let mut acc = [0.0f32; TILE_LANES];
+    acc.copy_from_slice(&lanes[..TILE_LANES]);
+    let mut width = TILE_LANES;
     while width > 1 {
         width /= 2;
         for l in 0..width {
             acc[l] += acc[l + width];
         }
     }
-    let mut s = acc[0];
-    for i in whole..n {
-        s += a[i] * b[i];
-    }
-    s
+    acc[0]
 }
 
 /// `y[i] −= c · x[i]` in double precision (the row update of a triangular solve).
@@ -232,13 +448,28 @@ fn gram_rows_body(b: &[f64], n: usize, m: usize, first: usize, out: &mut [f64]) 
 }
 
 /// Rows handled together by [`sum_of_squared_products`]; callers pad blocks to a multiple.
-pub const PRODUCT_ROWS: usize = 8;
+pub const PRODUCT_ROWS: usize = 12;
 /// Column multiple of the right-hand matrix of [`sum_of_squared_products`] (zero-padded).
 pub const PRODUCT_COLUMNS: usize = 32;
 
-/// `q[i] = Σ_j (Σ_p a[i·depth + p] · w[p·width + j])²` for `i < rows`: the squared norm of each
-/// row of the product `A · W`, without storing the product. `rows` must be a multiple of
-/// [`PRODUCT_ROWS`] and `width` of [`PRODUCT_COLUMNS`].
+/// `W` (`depth × width`, row-major) in the layout [`sum_of_squared_products`] reads: panels of
+/// [`PRODUCT_COLUMNS`] columns one after another, each `depth × PRODUCT_COLUMNS` row-major, so
+/// that the product streams through memory in order.
+pub fn panel_major(w: &[f32], depth: usize, width: usize) -> Vec<f32> {
+    let mut out = vec![0.0f32; depth * width];
+    for p in 0..depth {
+        for j in 0..width {
+            let (panel, within) = (j / PRODUCT_COLUMNS, j % PRODUCT_COLUMNS);
+            out[panel * depth * PRODUCT_COLUMNS + p * PRODUCT_COLUMNS + within] = w[p * width + j];
+        }
+    }
+    out
+}
+
+/// `q[i] = Σ_j (Σ_p a[i·stride + p] · W[p, j])²` for `i < rows`: the squared norm of each row
+/// of the product `A · W`, without storing the product, with `W` (`depth × width`) laid out by
+/// [`panel_major`]. `rows` must be a multiple of [`PRODUCT_ROWS`] and `width` of
+/// [`PRODUCT_COLUMNS`].
 pub fn sum_of_squared_products(
     a: &[f32],
     rows: usize,
@@ -282,8 +513,9 @@ fn sum_of_squared_products_body(
         let mut total = 0.0f32;
         for j in (0..width).step_by(COLS) {
             let mut acc = [0.0f32; COLS];
+            let panel = (j / PRODUCT_COLUMNS) * depth * PRODUCT_COLUMNS + j % PRODUCT_COLUMNS;
             for (p, &av) in row.iter().enumerate() {
-                let wr = &w[p * width + j..p * width + j + COLS];
+                let wr = &w[panel + p * PRODUCT_COLUMNS..panel + p * PRODUCT_COLUMNS + COLS];
                 for l in 0..COLS {
                     acc[l] += av * wr[l];
                 }
@@ -310,8 +542,9 @@ fn sum_of_squared_products_avx2(
     sum_of_squared_products_body(a, rows, stride, depth, w, width, q)
 }
 
-/// An 8-row × 32-column tile of accumulators (16 of the 32 zmm registers) per step of `p`:
-/// two loads of `W`, eight broadcasts of `A`, sixteen fused multiply-adds.
+/// A 12-row × 32-column tile of accumulators (24 of the 32 zmm registers) per step of `p`:
+/// two loads of `W`, twelve broadcasts of `A`, twenty-four fused multiply-adds (an 8-row tile
+/// has fewer multiply-adds per load and ran slower).
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
 fn sum_of_squared_products_avx512(
@@ -325,28 +558,43 @@ fn sum_of_squared_products_avx512(
 ) {
     use std::arch::x86_64::*;
     let (ap, wp) = (a.as_ptr(), w.as_ptr());
-    for i in (0..rows).step_by(PRODUCT_ROWS) {
-        let mut row_totals = [0.0f32; PRODUCT_ROWS];
-        for j in (0..width).step_by(PRODUCT_COLUMNS) {
-            let mut acc = [[_mm512_setzero_ps(); 2]; PRODUCT_ROWS];
-            for p in 0..depth {
-                // In bounds: p < depth, j + 32 ≤ width, i + 8 ≤ rows (checked by the caller's assert).
-                let (b0, b1) = unsafe {
-                    let base = wp.add(p * width + j);
-                    (_mm512_loadu_ps(base), _mm512_loadu_ps(base.add(16)))
-                };
-                for (r, acc_r) in acc.iter_mut().enumerate() {
-                    let av = _mm512_set1_ps(unsafe { *ap.add((i + r) * stride + p) });
-                    acc_r[0] = _mm512_fmadd_ps(av, b0, acc_r[0]);
-                    acc_r[1] = _mm512_fmadd_ps(av, b1, acc_r[1]);
+    // Column panels outermost, and within a panel the depth in slices of DEPTH_SLICE: a slice
+    // of the panel (DEPTH_SLICE × 32) and of the rows stays in the L1 cache while every row
+    // group passes over it, its accumulators parked in `state` between slices. Each
+    // accumulator still adds its terms in ascending `p`, and each row's total the panels in
+    // ascending order, so the slicing changes no result.
+    const DEPTH_SLICE: usize = 64;
+    let groups = rows / PRODUCT_ROWS;
+    let mut state = vec![[_mm512_setzero_ps(); 2]; rows];
+    q[..rows].fill(0.0);
+    for j in (0..width).step_by(PRODUCT_COLUMNS) {
+        let panel = j * depth;
+        state.iter_mut().for_each(|s| *s = [_mm512_setzero_ps(); 2]);
+        for first in (0..depth).step_by(DEPTH_SLICE) {
+            let last = (first + DEPTH_SLICE).min(depth);
+            for g in 0..groups {
+                let i = g * PRODUCT_ROWS;
+                let mut acc = [[_mm512_setzero_ps(); 2]; PRODUCT_ROWS];
+                acc.copy_from_slice(&state[i..i + PRODUCT_ROWS]);
+                for p in first..last {
+                    // In bounds: p < depth, j + 32 ≤ width, i + 12 ≤ rows (checked by the caller's assert).
+                    let (b0, b1) = unsafe {
+                        let base = wp.add(panel + p * PRODUCT_COLUMNS);
+                        (_mm512_loadu_ps(base), _mm512_loadu_ps(base.add(16)))
+                    };
+                    for (r, acc_r) in acc.iter_mut().enumerate() {
+                        let av = _mm512_set1_ps(unsafe { *ap.add((i + r) * stride + p) });
+                        acc_r[0] = _mm512_fmadd_ps(av, b0, acc_r[0]);
+                        acc_r[1] = _mm512_fmadd_ps(av, b1, acc_r[1]);
+                    }
                 }
-            }
-            for (r, acc_r) in acc.iter().enumerate() {
-                let s = _mm512_fmadd_ps(acc_r[1], acc_r[1], _mm512_mul_ps(acc_r[0], acc_r[0]));
-                row_totals[r] += _mm512_reduce_add_ps(s);
+                state[i..i + PRODUCT_ROWS].copy_from_slice(&acc);
             }
         }
-        q[i..i + PRODUCT_ROWS].copy_from_slice(&row_totals);
+        for (total, acc_r) in q.iter_mut().zip(&state) {
+            let s = _mm512_fmadd_ps(acc_r[1], acc_r[1], _mm512_mul_ps(acc_r[0], acc_r[0]));
+            *total += _mm512_reduce_add_ps(s);
+        }
     }
 }
 
@@ -374,13 +622,14 @@ mod tests {
 
     #[test]
     fn the_product_matches_a_plain_double_precision_sum() {
-        let (rows, depth, width) = (16, 37, 64);
+        let (rows, depth, width) = (2 * PRODUCT_ROWS, 37, 64);
         let a: Vec<f32> = (0..rows * depth).map(|i| ((i * 7919) % 113) as f32 / 113.0 - 0.5).collect();
         let w: Vec<f32> = (0..depth * width).map(|i| ((i * 104_729) % 97) as f32 / 97.0 - 0.5).collect();
         let mut q = vec![0.0; rows];
-        sum_of_squared_products(&a, rows, depth, depth, &w, width, &mut q);
+        let panels = panel_major(&w, depth, width);
+        sum_of_squared_products(&a, rows, depth, depth, &panels, width, &mut q);
         let mut base = vec![0.0; rows];
-        sum_of_squared_products_body(&a, rows, depth, depth, &w, width, &mut base);
+        sum_of_squared_products_body(&a, rows, depth, depth, &panels, width, &mut base);
         for i in 0..rows {
             let mut exact = 0.0f64;
             for j in 0..width {
@@ -393,18 +642,60 @@ mod tests {
     }
 
     #[test]
-    fn kernel_rows_and_dots_match_double_precision() {
-        let (k, n) = (3, 21);
-        let pts: Vec<f32> = (0..k * n).map(|i| (i % 11) as f32 * 0.3 - 1.0).collect();
-        let x = [0.2f32, -0.4, 0.9];
-        let mut row = vec![0.0; n];
-        kernel_row(&x, &pts, n, &mut row);
-        for i in 0..n {
-            let s: f64 = (0..k).map(|d| (x[d] as f64 - pts[d * n + i] as f64).powi(2)).sum();
-            assert!((row[i] as f64 - (-0.5 * s).exp()).abs() < 1e-6);
+    fn the_kernel_tile_matches_double_precision_for_each_power() {
+        let (k, n) = (5usize, 37usize);
+        let columns = n.div_ceil(TILE_LANES) * TILE_LANES;
+        let mut pts = vec![0.0f32; k * columns];
+        for d in 0..k {
+            for i in 0..n {
+                pts[d * columns + i] = ((d * 31 + i * 17) % 23) as f32 * 0.15 - 1.6;
+            }
         }
-        let b: Vec<f32> = (0..n).map(|i| i as f32 - 10.0).collect();
-        let exact: f64 = row.iter().zip(&b).map(|(&a, &b)| a as f64 * b as f64).sum();
-        assert!((dot_f32(&row, &b) as f64 - exact).abs() < 1e-5);
+        let x: Vec<f32> = (0..TILE_CELLS * k).map(|i| ((i * 13) % 19) as f32 * 0.12 - 1.0).collect();
+        let outputs = [
+            TileOutput { power: KernelPower::Whole(1), stored: 16 },
+            TileOutput { power: KernelPower::Whole(4), stored: 32 },
+            TileOutput { power: KernelPower::Scaled(0.3), stored: 48 },
+        ];
+        let weight_gp = [0usize, 1, 1, 2];
+        let weights: Vec<f32> = (0..weight_gp.len() * columns)
+            .map(|i| if i % columns < n { ((i * 7) % 11) as f32 * 0.2 - 1.0 } else { 0.0 })
+            .collect();
+        let stored: usize = outputs.iter().map(|o| o.stored).sum();
+        let (mut kernels, mut sums) =
+            (vec![0.0; TILE_CELLS * stored], vec![0.0; TILE_CELLS * weight_gp.len() * TILE_LANES]);
+        let (mut kernels_base, mut sums_base) = (kernels.clone(), sums.clone());
+        kernel_tile(&x, &pts, columns, &outputs, &mut kernels, &weights, &weight_gp, &mut sums);
+        kernel_tile_body(&x, &pts, columns, &outputs, &mut kernels_base, &weights, &weight_gp, &mut sums_base);
+        let exact = |c: usize, g: usize, i: usize| -> f64 {
+            let dist: f64 = (0..k).map(|d| (x[c * k + d] as f64 - pts[d * columns + i] as f64).powi(2)).sum();
+            match outputs[g].power {
+                KernelPower::Whole(p) => (-0.5 * dist).exp().powi(p as i32),
+                KernelPower::Scaled(f) => (-0.5 * f as f64 * dist).exp(),
+            }
+        };
+        for (got_k, got_s) in [(&kernels, &sums), (&kernels_base, &sums_base)] {
+            let mut offset = 0;
+            for (g, o) in outputs.iter().enumerate() {
+                for c in 0..TILE_CELLS {
+                    for i in 0..o.stored.min(n) {
+                        let got = got_k[offset + c * o.stored + i] as f64;
+                        assert!((got - exact(c, g, i)).abs() < 2e-6, "GP {g} cell {c} column {i}: {got}");
+                    }
+                }
+                offset += TILE_CELLS * o.stored;
+            }
+            for c in 0..TILE_CELLS {
+                for (w, &g) in weight_gp.iter().enumerate() {
+                    let expected: f64 = (0..n).map(|i| exact(c, g, i) * weights[w * columns + i] as f64).sum();
+                    let lanes = &got_s[(c * weight_gp.len() + w) * TILE_LANES..];
+                    let got = reduce_lanes(lanes) as f64;
+                    assert!(
+                        (got - expected).abs() < 1e-5 * expected.abs().max(1.0),
+                        "sum {w} of cell {c}: {got} vs {expected}"
+                    );
+                }
+            }
+        }
     }
 }

@@ -150,3 +150,18 @@ fn the_fast_maps_are_the_same_at_any_thread_count_and_when_updated_incrementally
     assert_eq!(incremental, cold);
     assert_ne!(incremental.cost, one.cost, "the re-observed cells changed");
 }
+
+#[test]
+fn a_model_that_takes_over_an_old_cache_predicts_as_a_fresh_one() {
+    let (small, descriptors) = recorded("closed_loop_state", 400);
+    let (large, _) = recorded("closed_loop_state_1562", 2000);
+    let bev = map(&descriptors, 60);
+    let old = model(&small, true);
+    let before = maps(&bev, &old);
+    // Another model (another buffer) on the same map: none of the old cache's values may leak.
+    let new = model(&large, true);
+    new.reuse_cache_of(&old);
+    let reused = maps(&bev, &new);
+    assert_eq!(reused, maps(&bev, &model(&large, true)));
+    assert_ne!(reused.cost, before.cost, "the two models differ, so a stale cache would show");
+}

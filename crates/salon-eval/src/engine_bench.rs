@@ -125,9 +125,14 @@ pub fn fuse_frame(bev: &mut BevMap, frame: usize) -> Result<usize> {
     Ok(points.len())
 }
 
+/// Fits both GPs and makes the fast path's projections at the benchmark's conditions (the
+/// refit's work, timed as the refit).
 pub fn fit(buffer: &ExperienceBuffer, fast: bool) -> Result<TraversabilityModel> {
     let (cost, speed, maps, _) = settings(fast);
-    TraversabilityModel::fit(buffer, &cost, &speed, &maps)?.context("the benchmark buffer is too small to fit")
+    let model =
+        TraversabilityModel::fit(buffer, &cost, &speed, &maps)?.context("the benchmark buffer is too small to fit")?;
+    model.prepare(&COST_SPEEDS_MPS, maps.r_max)?;
+    Ok(model)
 }
 
 pub fn update(bev: &BevMap, model: &TraversabilityModel) -> Result<Maps> {
@@ -184,21 +189,21 @@ pub fn run(repeats: usize, exact_repeats: usize, json: bool, row_counts: &[usize
         let buffer = buffer_with_rows(rows)?;
         let n = buffer.data_count();
         let fast = fit(&buffer, true)?;
-        let ms = time(repeats, || Ok(fast.clone()), |m| update(&bev, &m).map(drop))?;
+        // Each repeat is the first update of a freshly fitted model (every cell predicted),
+        // which takes over the cache memory of the model before it, as the engine's refit does.
+        let mut previous = fast.clone();
+        let mut ms = vec![];
+        for _ in 0..repeats.max(1) {
+            let model = fast.clone();
+            model.reuse_cache_of(&previous);
+            let t = Instant::now();
+            update(&bev, &model)?;
+            ms.push(t.elapsed().as_secs_f64() * 1e3);
+            previous = model;
+        }
         timings.push(Timing { setting: "full update, fast".into(), cells, rows: n, ms });
         if rows == 400 {
-            let ms = time(
-                repeats,
-                || Ok(()),
-                |_| {
-                    let m = fit(&buffer, true)?;
-                    let (_, _, maps, _) = settings(true);
-                    let keys = Some((&[][..], cells));
-                    m.costs(&[], &COST_SPEEDS_MPS, maps.cost_alpha, maps.cvar_form, keys)?;
-                    m.speed_keyed(&[], r_max(), ALPHA_S, maps.cvar_form, keys)?;
-                    Ok(())
-                },
-            )?;
+            let ms = time(repeats, || Ok(()), |_| fit(&buffer, true).map(drop))?;
             timings.push(Timing {
                 setting: "refit (both GPs and the fast path's projections)".into(),
                 cells: 0,
