@@ -226,7 +226,7 @@ fn exp_neg_half_avx512(s: std::arch::x86_64::__m512) -> std::arch::x86_64::__m51
     _mm512_scalef_ps(p, r)
 }
 
-/// [`kernel_tile`] with the four cells' distances, exponentials and sums in registers.
+/// [`kernel_tile`] with the tile's cells' distances and exponentials in registers.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
 #[allow(clippy::too_many_arguments)]
@@ -543,8 +543,8 @@ fn sum_of_squared_products_avx2(
 }
 
 /// A 12-row × 32-column tile of accumulators (24 of the 32 zmm registers) per step of `p`:
-/// two loads of `W`, twelve broadcasts of `A`, twenty-four fused multiply-adds (an 8-row tile
-/// has fewer multiply-adds per load and ran slower).
+/// two loads of `W`, twelve broadcasts of `A`, twenty-four fused multiply-adds (an 8-row tile,
+/// with fewer multiply-adds per load, was no faster in any run here).
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
 fn sum_of_squared_products_avx512(
