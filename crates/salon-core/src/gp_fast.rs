@@ -134,7 +134,7 @@ impl FastGp {
         }
         let mut order: Vec<usize> = vec![];
         let mut placed = vec![false; n];
-        for &i in leading.iter().chain(&pivots).chain(&(0..n).collect::<Vec<_>>()) {
+        for i in leading.iter().chain(&pivots).copied().chain(0..n) {
             if i < n && !placed[i] {
                 placed[i] = true;
                 order.push(i);
@@ -354,6 +354,14 @@ fn predict_shared(
         }
     }
     let nw = slots.len();
+    let spec = simd::TileSpec {
+        points_t: &base.points_t,
+        columns,
+        outputs: &outputs,
+        weights: &weights,
+        weight_gp: &weight_gp,
+    };
+    let prior_means: Vec<f64> = slots.iter().map(|&(g, _)| parts[g].0.exact.hyperparameters().mean).collect();
     let mut results = vec![(0.0f64, 0.0f64); cells * nw];
     let stored_total: usize = stored.iter().sum();
     const C: usize = simd::TILE_CELLS;
@@ -382,7 +390,7 @@ fn predict_shared(
             let here = C.min(rows - first);
             x.fill(0.0);
             x[..here * k].copy_from_slice(&block[first * k..(first + here) * k]);
-            simd::kernel_tile(x, &base.points_t, columns, &outputs, tile, &weights, &weight_gp, sums);
+            simd::kernel_tile(&spec, x, tile, sums);
             let mut offset = 0;
             for (g, &s) in stored.iter().enumerate() {
                 for c in 0..here {
@@ -392,8 +400,7 @@ fn predict_shared(
                 offset += C * s;
             }
             for c in 0..here {
-                for (w, &(g, _)) in slots.iter().enumerate() {
-                    let mean = parts[g].0.exact.hyperparameters().mean;
+                for (w, &mean) in prior_means.iter().enumerate() {
                     means[(first + c) * nw + w] = mean + simd::reduce_lanes(&sums[(c * nw + w) * L..]) as f64;
                 }
             }

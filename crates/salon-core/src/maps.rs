@@ -414,7 +414,9 @@ impl TraversabilityModel {
         if self.speed_gp.is_some() {
             wanted.push((Which::Speed, r_max));
         }
-        let _ = wanted.par_iter().map(|&(which, c)| self.projection(which, c)).collect::<Vec<_>>();
+        wanted.par_iter().for_each(|&(which, c)| {
+            self.projection(which, c);
+        });
         Ok(())
     }
 

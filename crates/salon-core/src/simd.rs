@@ -136,48 +136,43 @@ pub struct TileOutput {
     pub stored: usize,
 }
 
-/// For [`TILE_CELLS`] cells `x` (`TILE_CELLS × k`) against training points stored transposed
-/// (`k × columns`, `columns` a multiple of [`TILE_LANES`]): the squared distances `D`, then
-/// for each GP `g` of `outputs` its kernel values, of which the first `stored` columns go
+/// What stays the same across the tiles of one prediction: the training points, the GPs and
+/// the weight vectors.
+#[derive(Debug, Clone, Copy)]
+pub struct TileSpec<'a> {
+    /// Training points stored transposed (`k × columns`, `columns` a multiple of [`TILE_LANES`]).
+    pub points_t: &'a [f32],
+    pub columns: usize,
+    /// One per GP.
+    pub outputs: &'a [TileOutput],
+    /// Weight vectors, `columns` long each, one after another.
+    pub weights: &'a [f32],
+    /// The GP (index into `outputs`) of each weight vector.
+    pub weight_gp: &'a [usize],
+}
+
+/// For [`TILE_CELLS`] cells `x` (`TILE_CELLS × k`) against the training points of `spec`:
+/// the squared distances `D`, then for each GP `g` of `outputs` its kernel values, of which the first `stored` columns go
 /// to `kernels` (GP after GP, each `TILE_CELLS` rows of `stored`), and the running sums of
 /// each weight vector `w` (`columns` long, belonging to GP `weight_gp[w]`) times its GP's
 /// kernel row, lane by lane, into `sums` (`TILE_CELLS × weights × TILE_LANES`, overwritten).
 /// One pass over the training points serves every GP and every weight vector: the shared
 /// distance is computed once, and the kernel values never leave the registers for the sums.
-#[allow(clippy::too_many_arguments)]
-pub fn kernel_tile(
-    x: &[f32],
-    points_t: &[f32],
-    columns: usize,
-    outputs: &[TileOutput],
-    kernels: &mut [f32],
-    weights: &[f32],
-    weight_gp: &[usize],
-    sums: &mut [f32],
-) {
-    check_tile_shapes(x, points_t, columns, outputs, kernels, weights, weight_gp, sums);
+pub fn kernel_tile(spec: &TileSpec, x: &[f32], kernels: &mut [f32], sums: &mut [f32]) {
+    check_tile_shapes(spec, x, kernels, sums);
     match isa() {
         // Safe: each variant runs only where `isa()` found its instructions, and the shapes
         // were checked above.
         #[cfg(target_arch = "x86_64")]
-        Isa::Avx512 => unsafe { kernel_tile_avx512(x, points_t, columns, outputs, kernels, weights, weight_gp, sums) },
+        Isa::Avx512 => unsafe { kernel_tile_avx512(spec, x, kernels, sums) },
         #[cfg(target_arch = "x86_64")]
-        Isa::Avx2 => unsafe { kernel_tile_avx2(x, points_t, columns, outputs, kernels, weights, weight_gp, sums) },
-        _ => kernel_tile_body(x, points_t, columns, outputs, kernels, weights, weight_gp, sums),
+        Isa::Avx2 => unsafe { kernel_tile_avx2(spec, x, kernels, sums) },
+        _ => kernel_tile_body(spec, x, kernels, sums),
     }
 }
 
-#[allow(clippy::too_many_arguments)]
-fn check_tile_shapes(
-    x: &[f32],
-    points_t: &[f32],
-    columns: usize,
-    outputs: &[TileOutput],
-    kernels: &[f32],
-    weights: &[f32],
-    weight_gp: &[usize],
-    sums: &[f32],
-) {
+fn check_tile_shapes(spec: &TileSpec, x: &[f32], kernels: &[f32], sums: &[f32]) {
+    let TileSpec { points_t, columns, outputs, weights, weight_gp } = *spec;
     const L: usize = TILE_LANES;
     let k = x.len() / TILE_CELLS;
     let stored_total: usize = outputs.iter().map(|o| o.stored).sum();
@@ -196,18 +191,8 @@ fn check_tile_shapes(
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
-#[allow(clippy::too_many_arguments)]
-fn kernel_tile_avx2(
-    x: &[f32],
-    points_t: &[f32],
-    columns: usize,
-    outputs: &[TileOutput],
-    kernels: &mut [f32],
-    weights: &[f32],
-    weight_gp: &[usize],
-    sums: &mut [f32],
-) {
-    kernel_tile_body(x, points_t, columns, outputs, kernels, weights, weight_gp, sums)
+fn kernel_tile_avx2(spec: &TileSpec, x: &[f32], kernels: &mut [f32], sums: &mut [f32]) {
+    kernel_tile_body(spec, x, kernels, sums)
 }
 
 /// `exp(−s/2)` for sixteen `s ≥ 0` at once: the same reduction as [`exp_neg_half`], with fused
@@ -229,17 +214,8 @@ fn exp_neg_half_avx512(s: std::arch::x86_64::__m512) -> std::arch::x86_64::__m51
 /// [`kernel_tile`] with the tile's cells' distances and exponentials in registers.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
-#[allow(clippy::too_many_arguments)]
-fn kernel_tile_avx512(
-    x: &[f32],
-    points_t: &[f32],
-    columns: usize,
-    outputs: &[TileOutput],
-    kernels: &mut [f32],
-    weights: &[f32],
-    weight_gp: &[usize],
-    sums: &mut [f32],
-) {
+fn kernel_tile_avx512(spec: &TileSpec, x: &[f32], kernels: &mut [f32], sums: &mut [f32]) {
+    let TileSpec { points_t, columns, outputs, weights, weight_gp } = *spec;
     use std::arch::x86_64::*;
     const L: usize = TILE_LANES;
     const C: usize = TILE_CELLS;
@@ -294,17 +270,8 @@ fn kernel_tile_avx512(
 }
 
 #[inline(always)]
-#[allow(clippy::too_many_arguments)]
-fn kernel_tile_body(
-    x: &[f32],
-    points_t: &[f32],
-    columns: usize,
-    outputs: &[TileOutput],
-    kernels: &mut [f32],
-    weights: &[f32],
-    weight_gp: &[usize],
-    sums: &mut [f32],
-) {
+fn kernel_tile_body(spec: &TileSpec, x: &[f32], kernels: &mut [f32], sums: &mut [f32]) {
+    let TileSpec { points_t, columns, outputs, weights, weight_gp } = *spec;
     const L: usize = TILE_LANES;
     let k = x.len() / TILE_CELLS;
     let nw = weight_gp.len();
@@ -665,8 +632,9 @@ mod tests {
         let (mut kernels, mut sums) =
             (vec![0.0; TILE_CELLS * stored], vec![0.0; TILE_CELLS * weight_gp.len() * TILE_LANES]);
         let (mut kernels_base, mut sums_base) = (kernels.clone(), sums.clone());
-        kernel_tile(&x, &pts, columns, &outputs, &mut kernels, &weights, &weight_gp, &mut sums);
-        kernel_tile_body(&x, &pts, columns, &outputs, &mut kernels_base, &weights, &weight_gp, &mut sums_base);
+        let spec = TileSpec { points_t: &pts, columns, outputs: &outputs, weights: &weights, weight_gp: &weight_gp };
+        kernel_tile(&spec, &x, &mut kernels, &mut sums);
+        kernel_tile_body(&spec, &x, &mut kernels_base, &mut sums_base);
         let exact = |c: usize, g: usize, i: usize| -> f64 {
             let dist: f64 = (0..k).map(|d| (x[c * k + d] as f64 - pts[d * columns + i] as f64).powi(2)).sum();
             match outputs[g].power {
