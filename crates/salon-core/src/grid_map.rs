@@ -148,6 +148,16 @@ impl GridMap {
         by * self.size[0] + bx
     }
 
+    /// The storage positions of map row `j` in order (`buffer_index([i, j])` for each `i`), as
+    /// at most two contiguous runs: `(start, len)` of the first, then the second from the
+    /// row's beginning (the storage wraps around).
+    pub fn buffer_row(&self, j: usize) -> [(usize, usize); 2] {
+        let by = (self.start[1] + j) % self.size[1];
+        let bx = self.start[0] % self.size[0];
+        let row = by * self.size[0];
+        [(row + bx, self.size[0] - bx), (row, bx)]
+    }
+
     pub fn get(&self, layer: usize, cell: [usize; 2]) -> f32 {
         self.layers[layer].data[self.buffer_index(cell)]
     }
@@ -306,6 +316,19 @@ mod tests {
                 }
             }
             assert_eq!(m.cell_of(pos), Some([5, 3]), "robot not at the map centre cell");
+        }
+    }
+
+    #[test]
+    fn row_runs_list_the_same_positions_as_the_cell_index() {
+        let mut m = stamped(10, 7);
+        for pos in [[0.0, 0.0], [1.6, -1.1], [-2.3, 2.4], [5.1, 3.3]] {
+            m.move_to(pos).unwrap();
+            for j in 0..7 {
+                let runs: Vec<usize> = m.buffer_row(j).iter().flat_map(|&(start, len)| start..start + len).collect();
+                let by_cell: Vec<usize> = (0..10).map(|i| m.buffer_index([i, j])).collect();
+                assert_eq!(runs, by_cell, "row {j} after a move to {pos:?}");
+            }
         }
     }
 

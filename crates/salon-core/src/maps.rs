@@ -146,21 +146,21 @@ pub fn morphology(mask: &[bool], size: [usize; 2], kernel: usize, erode: bool) -
             window.any(|v| v)
         }
     }
+    // Rows in parallel, then columns (each output row reads the window of rows around it).
     let mut rows = vec![false; mask.len()];
-    for j in 0..ny {
-        let line = &mask[j * nx..(j + 1) * nx];
-        for i in 0..nx {
+    rows.par_chunks_mut(nx).zip(mask.par_chunks(nx)).for_each(|(out, line)| {
+        for (i, v) in out.iter_mut().enumerate() {
             let (lo, hi) = (i.saturating_sub(r), (i + r).min(nx - 1));
-            rows[j * nx + i] = combine(erode, line[lo..=hi].iter().copied());
+            *v = combine(erode, line[lo..=hi].iter().copied());
         }
-    }
+    });
     let mut out = vec![false; mask.len()];
-    for j in 0..ny {
+    out.par_chunks_mut(nx).enumerate().for_each(|(j, line)| {
         let (lo, hi) = (j.saturating_sub(r), (j + r).min(ny - 1));
-        for i in 0..nx {
-            out[j * nx + i] = combine(erode, (lo..=hi).map(|y| rows[y * nx + i]));
+        for (i, v) in line.iter_mut().enumerate() {
+            *v = combine(erode, (lo..=hi).map(|y| rows[y * nx + i]));
         }
-    }
+    });
     out
 }
 
@@ -170,22 +170,21 @@ pub fn maxpool_known(values: &[f32], known: &[bool], size: [usize; 2]) -> Vec<f3
     let [nx, ny] = size;
     let entry: Vec<f32> = values.iter().zip(known).map(|(&v, &k)| if k { v } else { f32::NEG_INFINITY }).collect();
     let mut rows = vec![f32::NEG_INFINITY; values.len()];
-    for j in 0..ny {
-        let line = &entry[j * nx..(j + 1) * nx];
-        for i in 0..nx {
+    rows.par_chunks_mut(nx).zip(entry.par_chunks(nx)).for_each(|(out, line)| {
+        for (i, v) in out.iter_mut().enumerate() {
             let (lo, hi) = (i.saturating_sub(1), (i + 1).min(nx - 1));
-            rows[j * nx + i] = line[lo..=hi].iter().fold(f32::NEG_INFINITY, |a, &b| a.max(b));
+            *v = line[lo..=hi].iter().fold(f32::NEG_INFINITY, |a, &b| a.max(b));
         }
-    }
+    });
     let mut out = values.to_vec();
-    for j in 0..ny {
+    out.par_chunks_mut(nx).zip(known.par_chunks(nx)).enumerate().for_each(|(j, (line, known_line))| {
         let (lo, hi) = (j.saturating_sub(1), (j + 1).min(ny - 1));
-        for i in 0..nx {
-            if known[j * nx + i] {
-                out[j * nx + i] = (lo..=hi).map(|y| rows[y * nx + i]).fold(f32::NEG_INFINITY, f32::max);
+        for (i, (v, &kn)) in line.iter_mut().zip(known_line).enumerate() {
+            if kn {
+                *v = (lo..=hi).map(|y| rows[y * nx + i]).fold(f32::NEG_INFINITY, f32::max);
             }
         }
-    }
+    });
     out
 }
 
@@ -195,8 +194,9 @@ pub fn ood_mask(descriptors: &[f32], k: usize, known: &[bool], size: [usize; 2],
         return vec![false; known.len()];
     }
     let raw: Vec<bool> = descriptors
-        .chunks_exact(k)
+        .par_chunks_exact(k)
         .zip(known)
+        .with_min_len(1024)
         .map(|(d, &kn)| {
             kn && (d.iter().fold(f32::INFINITY, |a, &b| a.min(b)) as f64 / config.residual_max) > config.threshold
         })
@@ -254,21 +254,25 @@ enum Which {
 /// speeds, the speedmap's R_max and one more.
 const CACHED_CONDITIONS: usize = 4;
 
-/// One GP's predictions at one condition for the cells of a map, by the cell's storage index,
-/// with the descriptor they were made from: a cell whose descriptor has not changed since is
-/// not predicted again. Valid for one fitted model only (a refit makes a new model).
+/// One GP's predictions at one condition for the cells of a map, by the cell's storage index.
+/// `valid[key]` says the values were made from the descriptor the cache holds for `key`.
 #[derive(Debug)]
 struct CacheSlot {
     which: Which,
     condition_bits: u64,
-    descriptors: Vec<u32>,
-    values: Vec<(f64, f64)>,
+    means: Vec<f64>,
+    variances: Vec<f64>,
     valid: Vec<bool>,
     last_used: u64,
 }
 
+/// The predictions of one fitted model for the cells of a map, with the descriptor each cell
+/// had when they were made: a cell whose descriptor has not changed since is not predicted
+/// again. Valid for one fitted model only (a refit makes a new model).
 #[derive(Debug, Default)]
 struct PredictionCache {
+    /// `key_space × k` descriptor bits, shared by every slot.
+    descriptors: Vec<u32>,
     slots: Vec<CacheSlot>,
     clock: u64,
 }
@@ -453,6 +457,7 @@ impl TraversabilityModel {
         if mine.slots.is_empty() {
             mine.slots = std::mem::take(&mut theirs.slots);
             mine.slots.iter_mut().for_each(|slot| slot.valid.fill(false));
+            mine.descriptors = std::mem::take(&mut theirs.descriptors);
         }
     }
 
@@ -516,7 +521,13 @@ impl TraversabilityModel {
         if keys.len() != cells || keys.iter().any(|&key| key >= key_space) {
             return Err(CoreError::Dimension { what: "cell keys".into(), expected: cells, got: keys.len() });
         }
-        let mut cache = self.cache.lock().unwrap_or_else(|e| e.into_inner());
+        let mut guard = self.cache.lock().unwrap_or_else(|e| e.into_inner());
+        let cache = &mut *guard;
+        if cache.descriptors.len() != key_space * k {
+            // Another map size: nothing stored applies.
+            cache.descriptors = vec![0; key_space * k];
+            cache.slots.iter_mut().for_each(|slot| slot.valid.clear());
+        }
         cache.clock += 1;
         let clock = cache.clock;
         // One slot per (GP, condition): found, or made (evicting the least recently used).
@@ -525,64 +536,81 @@ impl TraversabilityModel {
             for &c in conditions {
                 let bits = c.to_bits();
                 let found = cache.slots.iter().position(|s| s.which == which && s.condition_bits == bits);
-                let fresh = || CacheSlot {
-                    which,
-                    condition_bits: bits,
-                    descriptors: vec![0; key_space * k],
-                    values: vec![(0.0, 0.0); key_space],
-                    valid: vec![false; key_space],
-                    last_used: clock,
-                };
                 let index = match found {
-                    Some(i) if cache.slots[i].values.len() == key_space => i,
-                    Some(i) => {
-                        cache.slots[i] = fresh();
-                        i
-                    }
+                    Some(i) => i,
                     None if cache.slots.len() < CACHED_CONDITIONS * 2 => {
-                        cache.slots.push(fresh());
+                        cache.slots.push(CacheSlot {
+                            which,
+                            condition_bits: bits,
+                            means: vec![],
+                            variances: vec![],
+                            valid: vec![],
+                            last_used: clock,
+                        });
                         cache.slots.len() - 1
                     }
                     None => {
                         let used = |i: usize| if slot_of.contains(&i) { u64::MAX } else { cache.slots[i].last_used };
                         let oldest = (0..cache.slots.len()).min_by_key(|&i| used(i)).unwrap_or(0);
-                        cache.slots[oldest] = fresh();
+                        let slot = &mut cache.slots[oldest];
+                        (slot.which, slot.condition_bits) = (which, bits);
+                        slot.valid.fill(false);
                         oldest
                     }
                 };
-                cache.slots[index].last_used = clock;
+                let slot = &mut cache.slots[index];
+                slot.last_used = clock;
+                if slot.valid.len() != key_space {
+                    slot.means = vec![0.0; key_space];
+                    slot.variances = vec![0.0; key_space];
+                    slot.valid = vec![false; key_space];
+                }
                 slot_of.push(index);
             }
         }
-        // A cell is predicted again when any slot lacks it or holds it for another descriptor.
-        let mut todo = vec![];
-        for (c, (d, &key)) in descriptors.chunks_exact(k).zip(keys).enumerate() {
-            let stale = slot_of.iter().any(|&s| {
-                let slot = &cache.slots[s];
-                !slot.valid[key]
-                    || slot.descriptors[key * k..(key + 1) * k].iter().zip(d).any(|(&a, b)| a != b.to_bits())
-            });
-            if stale {
-                todo.push(c);
-            }
-        }
+        // A cell is predicted again when its descriptor changed or a requested slot lacks it.
+        let same_descriptor = |stored: &[u32], key: usize, d: &[f32]| {
+            stored[key * k..(key + 1) * k].iter().zip(d).all(|(&a, b)| a == b.to_bits())
+        };
+        let stale: Vec<bool> = descriptors
+            .par_chunks_exact(k)
+            .zip(keys.par_iter())
+            .with_min_len(1024)
+            .map(|(d, &key)| {
+                !same_descriptor(&cache.descriptors, key, d) || slot_of.iter().any(|&s| !cache.slots[s].valid[key])
+            })
+            .collect();
+        let todo: Vec<usize> = (0..cells).filter(|&c| stale[c]).collect();
         if !todo.is_empty() {
             let fresh = if todo.len() == cells {
                 self.compute(requests, descriptors)?
             } else {
-                let subset: Vec<f32> =
-                    todo.iter().flat_map(|&c| descriptors[c * k..(c + 1) * k].iter().copied()).collect();
+                let mut subset = Vec::with_capacity(todo.len() * k);
+                for &c in &todo {
+                    subset.extend_from_slice(&descriptors[c * k..(c + 1) * k]);
+                }
                 self.compute(requests, &subset)?
             };
+            // A changed descriptor makes the slots not asked for now stale at that cell.
+            for &c in &todo {
+                let (key, d) = (keys[c], &descriptors[c * k..(c + 1) * k]);
+                if !same_descriptor(&cache.descriptors, key, d) {
+                    for (dst, v) in cache.descriptors[key * k..(key + 1) * k].iter_mut().zip(d) {
+                        *dst = v.to_bits();
+                    }
+                    for (s, slot) in cache.slots.iter_mut().enumerate() {
+                        if !slot_of.contains(&s) && slot.valid.len() == key_space {
+                            slot.valid[key] = false;
+                        }
+                    }
+                }
+            }
             for (&s, (means, vars)) in slot_of.iter().zip(fresh.into_iter().flatten()) {
                 let slot = &mut cache.slots[s];
                 for (t, &c) in todo.iter().enumerate() {
                     let key = keys[c];
-                    slot.values[key] = (means[t], vars[t]);
+                    (slot.means[key], slot.variances[key]) = (means[t], vars[t]);
                     slot.valid[key] = true;
-                    for (dst, v) in slot.descriptors[key * k..(key + 1) * k].iter_mut().zip(&descriptors[c * k..]) {
-                        *dst = v.to_bits();
-                    }
                 }
             }
         }
@@ -593,7 +621,12 @@ impl TraversabilityModel {
                 conditions
                     .iter()
                     .filter_map(|_| slots.next())
-                    .map(|&s| keys.iter().map(|&key| cache.slots[s].values[key]).unzip())
+                    .map(|&s| {
+                        let slot = &cache.slots[s];
+                        let means = keys.par_iter().map(|&key| slot.means[key]).collect();
+                        let variances = keys.par_iter().map(|&key| slot.variances[key]).collect();
+                        (means, variances)
+                    })
                     .collect()
             })
             .collect())
@@ -648,8 +681,9 @@ impl TraversabilityModel {
         predictions
             .into_iter()
             .map(|(m, v)| {
-                m.iter()
+                m.par_iter()
                     .zip(&v)
+                    .with_min_len(1024)
                     .map(|(&m, &v)| self.zscore.invert(column, cvar_with_factor(m, v, factor, form)))
                     .collect()
             })
@@ -793,28 +827,35 @@ pub fn predict_maps_at(
     let known_layer = grid
         .layer_index(crate::bev::KNOWN_LAYER)
         .ok_or_else(|| CoreError::Empty("BEV map lacks its known layer".into()))?;
+    // Map order from the circular storage, row by row in parallel; each row is at most two
+    // contiguous runs of the storage.
+    let nx = size[0];
     let mut descriptors = vec![0.0f32; cells * k];
     let mut known = vec![false; cells];
-    let mut known_idx = vec![];
-    let mut keys = vec![];
+    let mut storage = vec![0usize; cells];
     let layers: Vec<&[f32]> = (0..k).map(|c| grid.raw(c)).collect();
     let known_raw = grid.raw(known_layer);
-    for j in 0..size[1] {
-        for i in 0..size[0] {
-            let idx = j * size[0] + i;
-            let b = grid.buffer_index([i, j]);
-            known[idx] = known_raw[b] > 0.5;
-            for (c, layer) in layers.iter().enumerate() {
-                descriptors[idx * k + c] = layer[b];
+    descriptors
+        .par_chunks_mut(nx * k)
+        .zip(known.par_chunks_mut(nx))
+        .zip(storage.par_chunks_mut(nx))
+        .enumerate()
+        .for_each(|(j, ((row_descriptors, row_known), row_storage))| {
+            let positions = grid.buffer_row(j).into_iter().flat_map(|(start, len)| start..start + len);
+            for (i, b) in positions.enumerate() {
+                row_storage[i] = b;
+                row_known[i] = known_raw[b] > 0.5;
+                for (c, layer) in layers.iter().enumerate() {
+                    row_descriptors[i * k + c] = layer[b];
+                }
             }
-            if known[idx] {
-                known_idx.push(idx);
-                keys.push(b);
-            }
-        }
+        });
+    let known_idx: Vec<usize> = (0..cells).filter(|&idx| known[idx]).collect();
+    let keys: Vec<usize> = known_idx.iter().map(|&idx| storage[idx]).collect();
+    let mut known_desc = Vec::with_capacity(known_idx.len() * k);
+    for &idx in &known_idx {
+        known_desc.extend_from_slice(&descriptors[idx * k..(idx + 1) * k]);
     }
-    let known_desc: Vec<f32> =
-        known_idx.iter().flat_map(|&i| descriptors[i * k..(i + 1) * k].iter().copied()).collect();
 
     let n_costs = cost_speeds_mps.len();
     let mut costs = vec![vec![maps.unknown_cost as f32; cells]; n_costs];
@@ -830,17 +871,16 @@ pub fn predict_maps_at(
             maps.cvar_form,
             keyed,
         )?;
-        for (n, &idx) in known_idx.iter().enumerate() {
-            for (map, predicted) in costs.iter_mut().zip(&c) {
-                let v = maps.cost_scale * predicted[n];
-                // A non-finite prediction is treated as unknown (the reference writes 0, i.e. free).
-                map[idx] = if v.is_finite() { v as f32 } else { maps.unknown_cost as f32 };
+        // A non-finite prediction is treated as unknown (the reference writes 0, i.e. free).
+        let finite_or = |v: f64, unknown: f64| if v.is_finite() { v as f32 } else { unknown as f32 };
+        for (map, predicted) in costs.iter_mut().zip(&c) {
+            for (&idx, &v) in known_idx.iter().zip(predicted) {
+                map[idx] = finite_or(maps.cost_scale * v, maps.unknown_cost);
             }
-            speed[idx] = match &s {
-                Some(s) if s[n].is_finite() => s[n] as f32,
-                Some(_) => maps.unknown_speed_mps as f32,
-                None => maps.warmup_speed_mps as f32,
-            };
+        }
+        match &s {
+            Some(s) => known_idx.iter().zip(s).for_each(|(&idx, &v)| speed[idx] = finite_or(v, maps.unknown_speed_mps)),
+            None => known_idx.iter().for_each(|&idx| speed[idx] = maps.warmup_speed_mps as f32),
         }
         if maps.maxpool_speedmap && model.has_speed_model() {
             speed = maxpool_known(&speed, &known, size);

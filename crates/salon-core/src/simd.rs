@@ -189,10 +189,87 @@ fn check_tile_shapes(spec: &TileSpec, x: &[f32], kernels: &[f32], sums: &[f32]) 
     );
 }
 
+/// `exp(−s/2)` for eight `s ≥ 0` at once: the same reduction as [`exp_neg_half`] (the
+/// rounding constant, then the exponent bits), with fused multiply-adds for the polynomial.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+fn exp_neg_half_avx2(s: std::arch::x86_64::__m256) -> std::arch::x86_64::__m256 {
+    use std::arch::x86_64::*;
+    const ROUND: f32 = 12_582_912.0;
+    let t = _mm256_max_ps(_mm256_mul_ps(s, _mm256_set1_ps(-0.5 * std::f32::consts::LOG2_E)), _mm256_set1_ps(-126.0));
+    let big = _mm256_add_ps(t, _mm256_set1_ps(ROUND));
+    let r = _mm256_sub_ps(big, _mm256_set1_ps(ROUND));
+    let exponent = _mm256_sub_epi32(_mm256_castps_si256(big), _mm256_set1_epi32(ROUND.to_bits() as i32));
+    let f = _mm256_mul_ps(_mm256_sub_ps(t, r), _mm256_set1_ps(std::f32::consts::LN_2));
+    let mut p = _mm256_set1_ps(1.0 / 720.0);
+    for c in [1.0 / 120.0, 1.0 / 24.0, 1.0 / 6.0, 0.5, 1.0, 1.0] {
+        p = _mm256_fmadd_ps(p, f, _mm256_set1_ps(c));
+    }
+    let scale = _mm256_slli_epi32::<23>(_mm256_add_epi32(exponent, _mm256_set1_epi32(127)));
+    _mm256_mul_ps(p, _mm256_castsi256_ps(scale))
+}
+
+/// [`kernel_tile`] with AVX2: each sixteen-column step as two halves of eight, the tile's
+/// eight cells' distances and exponentials of a half in registers.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
 fn kernel_tile_avx2(spec: &TileSpec, x: &[f32], kernels: &mut [f32], sums: &mut [f32]) {
-    kernel_tile_body(spec, x, kernels, sums)
+    let TileSpec { points_t, columns, outputs, weights, weight_gp } = *spec;
+    use std::arch::x86_64::*;
+    const L: usize = TILE_LANES;
+    const C: usize = TILE_CELLS;
+    const HALF: usize = 8;
+    let k = x.len() / C;
+    let nw = weight_gp.len();
+    sums[..C * nw * L].fill(0.0);
+    let (pp, kp, wp, sp) = (points_t.as_ptr(), kernels.as_mut_ptr(), weights.as_ptr(), sums.as_mut_ptr());
+    for chunk in (0..columns).step_by(L) {
+        for half in [0, HALF] {
+            let column = chunk + half;
+            let mut dist = [_mm256_setzero_ps(); C];
+            for d in 0..k {
+                // In bounds: d < k, column + 8 ≤ columns (checked by `check_tile_shapes`).
+                let p = unsafe { _mm256_loadu_ps(pp.add(d * columns + column)) };
+                for (c, dc) in dist.iter_mut().enumerate() {
+                    let e = _mm256_sub_ps(_mm256_set1_ps(x[c * k + d]), p);
+                    *dc = _mm256_fmadd_ps(e, e, *dc);
+                }
+            }
+            let base = dist.map(|dc| exp_neg_half_avx2(dc));
+            let mut offset = 0;
+            for (g, output) in outputs.iter().enumerate() {
+                let e: [__m256; C] = match output.power {
+                    KernelPower::Whole(p) => {
+                        let mut e = base;
+                        for _ in 1..p {
+                            for (ec, bc) in e.iter_mut().zip(&base) {
+                                *ec = _mm256_mul_ps(*ec, *bc);
+                            }
+                        }
+                        e
+                    }
+                    KernelPower::Scaled(f) => dist.map(|dc| exp_neg_half_avx2(_mm256_mul_ps(_mm256_set1_ps(f), dc))),
+                };
+                if chunk < output.stored {
+                    for (c, ec) in e.iter().enumerate() {
+                        // In bounds: offset + (c + 1) · stored ≤ C · Σ stored ≤ kernels.len().
+                        unsafe { _mm256_storeu_ps(kp.add(offset + c * output.stored + column), *ec) };
+                    }
+                }
+                offset += C * output.stored;
+                for (w, _) in weight_gp.iter().enumerate().filter(|&(_, &wg)| wg == g) {
+                    // In bounds: w < nw, column + 8 ≤ columns, (c · nw + w) · 16 + half + 8 ≤ sums.len().
+                    let wv = unsafe { _mm256_loadu_ps(wp.add(w * columns + column)) };
+                    for (c, ec) in e.iter().enumerate() {
+                        unsafe {
+                            let at = sp.add((c * nw + w) * L + half);
+                            _mm256_storeu_ps(at, _mm256_fmadd_ps(*ec, wv, _mm256_loadu_ps(at)));
+                        }
+                    }
+                }
+            }
+        }
+    }
 }
 
 /// `exp(−s/2)` for sixteen `s ≥ 0` at once: the same reduction as [`exp_neg_half`], with fused
@@ -495,6 +572,14 @@ fn sum_of_squared_products_body(
     }
 }
 
+/// Depth of the slices of `W` that the intrinsics versions of [`sum_of_squared_products`] keep
+/// in the L1 cache while every row group of a block passes over them.
+const DEPTH_SLICE: usize = 64;
+
+/// A 6-row × 16-column tile of accumulators (12 of the 16 ymm registers) per step of `p`: two
+/// loads of `W`, six broadcasts of `A`, twelve fused multiply-adds. The auto-vectorised body
+/// keeps one row's accumulators only, so it loads `W` once per multiply-add and runs at a fifth
+/// of the machine's peak; this tile reuses each load six times.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
 fn sum_of_squared_products_avx2(
@@ -506,7 +591,51 @@ fn sum_of_squared_products_avx2(
     width: usize,
     q: &mut [f32],
 ) {
-    sum_of_squared_products_body(a, rows, stride, depth, w, width, q)
+    use std::arch::x86_64::*;
+    const TILE_ROWS: usize = 6;
+    const HALF: usize = PRODUCT_COLUMNS / 2;
+    const _: () = assert!(PRODUCT_ROWS.is_multiple_of(TILE_ROWS) && HALF == 16);
+    let (ap, wp) = (a.as_ptr(), w.as_ptr());
+    // The same traversal as the AVX-512 version (see there), with each 32-column panel taken
+    // as two halves of sixteen columns.
+    let groups = rows / TILE_ROWS;
+    let mut state = vec![[_mm256_setzero_ps(); 2]; rows];
+    q[..rows].fill(0.0);
+    for j in (0..width).step_by(PRODUCT_COLUMNS) {
+        for half in 0..2 {
+            let panel = j * depth + half * HALF;
+            state.iter_mut().for_each(|s| *s = [_mm256_setzero_ps(); 2]);
+            for first in (0..depth).step_by(DEPTH_SLICE) {
+                let last = (first + DEPTH_SLICE).min(depth);
+                for g in 0..groups {
+                    let i = g * TILE_ROWS;
+                    let mut acc = [[_mm256_setzero_ps(); 2]; TILE_ROWS];
+                    acc.copy_from_slice(&state[i..i + TILE_ROWS]);
+                    for p in first..last {
+                        // In bounds: p < depth, j + 32 ≤ width, i + 6 ≤ rows (checked by the caller's assert).
+                        let (b0, b1) = unsafe {
+                            let base = wp.add(panel + p * PRODUCT_COLUMNS);
+                            (_mm256_loadu_ps(base), _mm256_loadu_ps(base.add(8)))
+                        };
+                        for (r, acc_r) in acc.iter_mut().enumerate() {
+                            let av = _mm256_set1_ps(unsafe { *ap.add((i + r) * stride + p) });
+                            acc_r[0] = _mm256_fmadd_ps(av, b0, acc_r[0]);
+                            acc_r[1] = _mm256_fmadd_ps(av, b1, acc_r[1]);
+                        }
+                    }
+                    state[i..i + TILE_ROWS].copy_from_slice(&acc);
+                }
+            }
+            for (total, acc_r) in q.iter_mut().zip(&state) {
+                let s = _mm256_fmadd_ps(acc_r[1], acc_r[1], _mm256_mul_ps(acc_r[0], acc_r[0]));
+                // A fixed halving order: 8 → 4 → 2 → 1 lanes.
+                let s4 = _mm_add_ps(_mm256_castps256_ps128(s), _mm256_extractf128_ps::<1>(s));
+                let s2 = _mm_add_ps(s4, _mm_movehl_ps(s4, s4));
+                let s1 = _mm_add_ss(s2, _mm_shuffle_ps::<1>(s2, s2));
+                *total += _mm_cvtss_f32(s1);
+            }
+        }
+    }
 }
 
 /// A 12-row × 32-column tile of accumulators (24 of the 32 zmm registers) per step of `p`:
@@ -530,7 +659,6 @@ fn sum_of_squared_products_avx512(
     // group passes over it, its accumulators parked in `state` between slices. Each
     // accumulator still adds its terms in ascending `p`, and each row's total the panels in
     // ascending order, so the slicing changes no result.
-    const DEPTH_SLICE: usize = 64;
     let groups = rows / PRODUCT_ROWS;
     let mut state = vec![[_mm512_setzero_ps(); 2]; rows];
     q[..rows].fill(0.0);
