@@ -5,9 +5,10 @@
 //! machine; these few loops are where wider vectors pay. Each loop body is written once, in
 //! plain Rust, and instantiated inside `#[target_feature]` functions, where the compiler
 //! vectorises it with the wider registers. The two exceptions are the variance product
-//! ([`sum_of_squared_products`]), whose AVX-512 version uses intrinsics to keep a 12 × 32 tile
-//! of accumulators in registers, and the kernel rows of the GPs ([`kernel_tile`]), whose
-//! AVX-512 version keeps eight cells' distances and exponentials in registers.
+//! ([`sum_of_squared_products`]), whose AVX-512 and AVX2 versions use intrinsics to keep a
+//! 12 × 32 (6 × 16) tile of accumulators in registers, and the kernel rows of the GPs
+//! ([`kernel_tile`]), whose AVX-512 and AVX2 versions keep eight cells' distances and
+//! exponentials in registers (the auto-vectorised bodies run at about a fifth of the FMA peak).
 //!
 //! Determinism: every output value is computed by the same operations in the same order
 //! whatever the block or thread it falls in, so results do not depend on the thread count. They
@@ -733,6 +734,26 @@ mod tests {
             }
             assert!((q[i] as f64 - exact).abs() < 1e-5 * exact.max(1.0), "row {i}: {} vs {exact}", q[i]);
             assert!((base[i] as f64 - exact).abs() < 1e-5 * exact.max(1.0));
+        }
+    }
+
+    #[test]
+    fn the_gram_matrix_is_the_row_by_row_sum_bit_for_bit() {
+        for (n, m) in [(9usize, 3usize), (31, 21), (40, 37)] {
+            let b: Vec<f64> =
+                (0..n * m).map(|i| if i % 11 == 0 { 0.0 } else { ((i * 7919) % 97) as f64 / 48.0 - 1.0 }).collect();
+            let g = gram(&b, n, m);
+            for a in 0..m {
+                for c in 0..m {
+                    let mut v = 0.0;
+                    for row in b.chunks_exact(m) {
+                        if row[a] != 0.0 {
+                            v += row[a] * row[c];
+                        }
+                    }
+                    assert_eq!(g[a * m + c].to_bits(), v.to_bits(), "({a}, {c}) of {n} x {m}");
+                }
+            }
         }
     }
 
