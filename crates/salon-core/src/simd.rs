@@ -716,24 +716,52 @@ mod tests {
         assert!(exp_neg_half(1e6) < 1e-37);
     }
 
+    /// The product by every version this machine can run (the dispatch picks one only).
+    fn product_by_every_isa(
+        a: &[f32],
+        rows: usize,
+        depth: usize,
+        w: &[f32],
+        width: usize,
+    ) -> Vec<(&'static str, Vec<f32>)> {
+        let mut out = vec![];
+        let mut q = vec![0.0; rows];
+        sum_of_squared_products_body(a, rows, depth, depth, w, width, &mut q);
+        out.push(("baseline", q.clone()));
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
+                unsafe { sum_of_squared_products_avx2(a, rows, depth, depth, w, width, &mut q) };
+                out.push(("avx2", q.clone()));
+            }
+            if std::is_x86_feature_detected!("avx512f") {
+                unsafe { sum_of_squared_products_avx512(a, rows, depth, depth, w, width, &mut q) };
+                out.push(("avx512", q.clone()));
+            }
+        }
+        out
+    }
+
     #[test]
     fn the_product_matches_a_plain_double_precision_sum() {
-        let (rows, depth, width) = (2 * PRODUCT_ROWS, 37, 64);
+        // Three depth slices (the last one short) and three column panels.
+        let (rows, depth, width) = (2 * PRODUCT_ROWS, 150, 3 * PRODUCT_COLUMNS);
         let a: Vec<f32> = (0..rows * depth).map(|i| ((i * 7919) % 113) as f32 / 113.0 - 0.5).collect();
         let w: Vec<f32> = (0..depth * width).map(|i| ((i * 104_729) % 97) as f32 / 97.0 - 0.5).collect();
-        let mut q = vec![0.0; rows];
         let panels = panel_major(&w, depth, width);
-        sum_of_squared_products(&a, rows, depth, depth, &panels, width, &mut q);
-        let mut base = vec![0.0; rows];
-        sum_of_squared_products_body(&a, rows, depth, depth, &panels, width, &mut base);
-        for i in 0..rows {
-            let mut exact = 0.0f64;
-            for j in 0..width {
-                let s: f64 = (0..depth).map(|p| a[i * depth + p] as f64 * w[p * width + j] as f64).sum();
-                exact += s * s;
+        let mut dispatched = vec![0.0; rows];
+        sum_of_squared_products(&a, rows, depth, depth, &panels, width, &mut dispatched);
+        let mut versions = product_by_every_isa(&a, rows, depth, &panels, width);
+        versions.push(("dispatched", dispatched));
+        for (name, q) in &versions {
+            for i in 0..rows {
+                let mut exact = 0.0f64;
+                for j in 0..width {
+                    let s: f64 = (0..depth).map(|p| a[i * depth + p] as f64 * w[p * width + j] as f64).sum();
+                    exact += s * s;
+                }
+                assert!((q[i] as f64 - exact).abs() < 1e-5 * exact.max(1.0), "{name}, row {i}: {} vs {exact}", q[i]);
             }
-            assert!((q[i] as f64 - exact).abs() < 1e-5 * exact.max(1.0), "row {i}: {} vs {exact}", q[i]);
-            assert!((base[i] as f64 - exact).abs() < 1e-5 * exact.max(1.0));
         }
     }
 
@@ -784,6 +812,20 @@ mod tests {
         let spec = TileSpec { points_t: &pts, columns, outputs: &outputs, weights: &weights, weight_gp: &weight_gp };
         kernel_tile(&spec, &x, &mut kernels, &mut sums);
         kernel_tile_body(&spec, &x, &mut kernels_base, &mut sums_base);
+        let mut versions = vec![(kernels, sums), (kernels_base, sums_base)];
+        // Every version this machine can run, not only the one the dispatch picks.
+        #[cfg(target_arch = "x86_64")]
+        {
+            let (mut k2, mut s2) = (versions[1].0.clone(), versions[1].1.clone());
+            if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
+                unsafe { kernel_tile_avx2(&spec, &x, &mut k2, &mut s2) };
+                versions.push((k2.clone(), s2.clone()));
+            }
+            if std::is_x86_feature_detected!("avx512f") {
+                unsafe { kernel_tile_avx512(&spec, &x, &mut k2, &mut s2) };
+                versions.push((k2, s2));
+            }
+        }
         let exact = |c: usize, g: usize, i: usize| -> f64 {
             let dist: f64 = (0..k).map(|d| (x[c * k + d] as f64 - pts[d * columns + i] as f64).powi(2)).sum();
             match outputs[g].power {
@@ -791,7 +833,7 @@ mod tests {
                 KernelPower::Scaled(f) => (-0.5 * f as f64 * dist).exp(),
             }
         };
-        for (got_k, got_s) in [(&kernels, &sums), (&kernels_base, &sums_base)] {
+        for (got_k, got_s) in &versions {
             let mut offset = 0;
             for (g, o) in outputs.iter().enumerate() {
                 for c in 0..TILE_CELLS {

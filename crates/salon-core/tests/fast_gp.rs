@@ -165,3 +165,29 @@ fn a_model_that_takes_over_an_old_cache_predicts_as_a_fresh_one() {
     assert_eq!(reused, maps(&bev, &model(&large, true)));
     assert_ne!(reused.cost, before.cost, "the two models differ, so a stale cache would show");
 }
+
+#[test]
+fn a_condition_not_asked_for_while_cells_changed_is_predicted_afresh_later() {
+    let (buffer, descriptors) = recorded("closed_loop_state", 400);
+    let fitted = model(&buffer, true);
+    let c = SalonConfig::default();
+    let mut bev = map(&descriptors, 60);
+    let (alpha, form) = (c.maps.cost_alpha, c.maps.cvar_form);
+    let keyed = |bev: &BevMap, warm: &TraversabilityModel, speeds: &[f64]| {
+        let (cells, d) = bev.known_cells();
+        let keys: Vec<usize> = cells.iter().map(|&cell| bev.grid().buffer_index(cell)).collect();
+        warm.costs(&d, speeds, alpha, form, Some((&keys, bev.grid().cell_count()))).unwrap()
+    };
+    // Both speeds cached; then cells change while only 3 m/s is asked for; then 8 m/s again.
+    let warm = fitted.clone();
+    keyed(&bev, &warm, &[3.0, 8.0]);
+    let points: Vec<[f64; 3]> =
+        (0..100).map(|i| [0.1 + 0.2 * (i % 10) as f64, 0.1 + 0.2 * (i / 10) as f64, 0.0]).collect();
+    let d: Vec<f32> =
+        (0..100).flat_map(|i| descriptors[(i * 37 % 4000) * 8..(i * 37 % 4000) * 8 + 8].to_vec()).collect();
+    bev.fuse(1.0, &points, &d, 0.0).unwrap();
+    keyed(&bev, &warm, &[3.0]);
+    let later = keyed(&bev, &warm, &[8.0]);
+    let cold = keyed(&bev, &fitted.clone(), &[8.0]);
+    assert_eq!(later, cold, "the 8 m/s values of the changed cells must not be the old ones");
+}
