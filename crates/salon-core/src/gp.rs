@@ -130,6 +130,27 @@ crate::simd::dispatch!(
     cholesky_in_place => cholesky_columns(a: &mut [f64], n: usize) -> bool
 );
 
+/// Lower Cholesky factor as [`cholesky_in_place`], by faer's blocked factorisation on one
+/// thread: several times faster at a few hundred rows, but its sums follow faer's blocking and
+/// the machine's vector width, so its last bits are not the reference's.
+fn cholesky_blocked(a: &mut [f64], n: usize) -> bool {
+    use faer::dyn_stack::{MemBuffer, MemStack};
+    use faer::linalg::cholesky::llt::factor;
+    use faer::{MatMut, Par};
+    let mut memory = MemBuffer::new(factor::cholesky_in_place_scratch::<f64>(n, Par::Seq, Default::default()));
+    let matrix = MatMut::from_row_major_slice_mut(a, n, n);
+    let factored =
+        factor::cholesky_in_place(matrix, Default::default(), Par::Seq, MemStack::new(&mut memory), Default::default());
+    // faer reports a non-positive pivot; a NaN anywhere shows on the diagonal.
+    if factored.is_err() || (0..n).any(|i| !(a[i * n + i] > 0.0) || !a[i * n + i].is_finite()) {
+        return false;
+    }
+    for i in 0..n {
+        a[i * n + i + 1..(i + 1) * n].fill(0.0);
+    }
+    true
+}
+
 /// Rows whose entries of one column [`cholesky_columns`] computes together.
 const CHOLESKY_TILE: usize = 4;
 
@@ -262,12 +283,18 @@ impl ExactGp {
             x.chunks_exact(dim).flat_map(|r| r.iter().zip(&hyper.lengthscales).map(|(v, l)| v / l)).collect();
         let mut k = vec![0.0; n * n];
         for i in 0..n {
-            for j in 0..=i {
-                let v = hyper.signal_variance
-                    * (-0.5 * squared_distance(&scaled_x[i * dim..(i + 1) * dim], &scaled_x[j * dim..(j + 1) * dim]))
-                        .exp();
-                k[i * n + j] = v;
+            let row = &mut k[i * n..i * n + i + 1];
+            for (j, v) in row.iter_mut().enumerate() {
+                *v = squared_distance(&scaled_x[i * dim..(i + 1) * dim], &scaled_x[j * dim..(j + 1) * dim]);
             }
+            // The fast path's GPs take the vectorised exponential (within 1e-15 of libm's);
+            // the exact path keeps libm's, the same bits on every machine.
+            if config.fast {
+                crate::simd::kernel_of_squared_distances(row);
+            } else {
+                row.iter_mut().for_each(|v| *v = (-0.5 * *v).exp());
+            }
+            row.iter_mut().for_each(|v| *v *= hyper.signal_variance);
             k[i * n + i] += hyper.noise_variance;
         }
         let mean_diag = (hyper.signal_variance + hyper.noise_variance).max(f64::MIN_POSITIVE);
@@ -278,7 +305,10 @@ impl ExactGp {
             for i in 0..n {
                 a[i * n + i] += jitter * mean_diag;
             }
-            if cholesky_in_place(&mut a, n) {
+            // The fast path's GPs take faer's blocked factor; the exact path keeps the
+            // reference factor, the same bits on every machine.
+            let factored = if config.fast { cholesky_blocked(&mut a, n) } else { cholesky_in_place(&mut a, n) };
+            if factored {
                 break a;
             }
             if next > config.jitter_max * (1.0 + 1e-12) {
@@ -549,6 +579,28 @@ mod tests {
             let differing = tiled.iter().zip(&rows).filter(|(p, q)| p.to_bits() != q.to_bits()).count();
             assert_eq!(differing, 0, "n = {n}: {differing} entries differ");
         }
+    }
+
+    #[test]
+    fn the_blocked_factor_agrees_with_the_reference_and_refuses_the_same_matrices() {
+        let n = 300;
+        let x: Vec<f64> = (0..n).map(|i| ((i * 7919) % 1009) as f64 / 97.0).collect();
+        let mut a = vec![0.0; n * n];
+        for i in 0..n {
+            for j in 0..n {
+                a[i * n + j] = (-0.5 * (x[i] - x[j]).powi(2)).exp() + if i == j { 1e-2 } else { 0.0 };
+            }
+        }
+        let (mut blocked, mut reference) = (a.clone(), a.clone());
+        assert!(cholesky_blocked(&mut blocked, n) && cholesky_in_place(&mut reference, n));
+        let worst = blocked.iter().zip(&reference).map(|(p, q)| (p - q).abs()).fold(0.0, f64::max);
+        assert!(worst < 1e-10, "largest difference {worst}");
+        let mut singular = [1.0, 1.0, 1.0, 1.0];
+        assert!(!cholesky_blocked(&mut singular, 2));
+        let mut indefinite = [1.0, 2.0, 2.0, 1.0];
+        assert!(!cholesky_blocked(&mut indefinite, 2));
+        let mut nan = [1.0, f64::NAN, f64::NAN, 1.0];
+        assert!(!cholesky_blocked(&mut nan, 2));
     }
 
     #[test]

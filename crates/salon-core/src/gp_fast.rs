@@ -108,17 +108,15 @@ impl FastGp {
         let conditions: Vec<f64> = scaled.chunks_exact(dim).map(|row| row[k]).collect();
         // Pivoted Cholesky of the descriptor kernel (unit diagonal), in double precision.
         let max_rank = config.max_rank.min(n).max(1);
-        let kernel = |a: usize, b: usize| -> f64 {
-            let (ra, rb) = (&scaled[a * dim..a * dim + k], &scaled[b * dim..b * dim + k]);
-            let s: f64 = ra.iter().zip(rb).map(|(x, y)| (x - y) * (x - y)).sum();
-            (-0.5 * s).exp()
+        let column_of = |p: usize| -> Vec<f64> {
+            let rp = &scaled[p * dim..p * dim + k];
+            let mut column: Vec<f64> = (0..n)
+                .map(|i| scaled[i * dim..i * dim + k].iter().zip(rp).map(|(x, y)| (x - y) * (x - y)).sum())
+                .collect();
+            simd::kernel_of_squared_distances(&mut column);
+            column
         };
-        let (pivots, columns) = pivoted_cholesky(
-            vec![1.0; n],
-            &|p| (0..n).map(|i| kernel(i, p)).collect(),
-            config.pivot_tolerance,
-            max_rank,
-        );
+        let (pivots, columns) = pivoted_cholesky(vec![1.0; n], &column_of, config.pivot_tolerance, max_rank);
         let r = pivots.len();
         let mut factor = vec![0.0; n * r];
         for (j, column) in columns.iter().enumerate() {
@@ -130,14 +128,6 @@ impl FastGp {
         for (a, &p) in pivots.iter().enumerate() {
             for b in 0..=a {
                 pivot_factor[a * r + b] = factor[p * r + b];
-            }
-        }
-        let mut order: Vec<usize> = vec![];
-        let mut placed = vec![false; n];
-        for i in leading.iter().chain(&pivots).copied().chain(0..n) {
-            if i < n && !placed[i] {
-                placed[i] = true;
-                order.push(i);
             }
         }
         let mut fast = FastGp {
@@ -157,8 +147,24 @@ impl FastGp {
             variance_tolerance: config.variance_tolerance,
             exact: gp.clone(),
         };
-        fast.set_order(order);
+        fast.put_first(leading);
         Ok(fast)
+    }
+
+    /// Orders the training rows as `leading` (for example another GP's pivots, so that the two
+    /// share kernel rows), then this GP's pivots, then the rest. The factorisation does not
+    /// depend on the order, so it can be made before the other GP's pivots are known.
+    pub fn put_first(&mut self, leading: &[usize]) {
+        let n = self.n;
+        let mut order: Vec<usize> = vec![];
+        let mut placed = vec![false; n];
+        for i in leading.iter().chain(&self.pivots).copied().chain(0..n) {
+            if i < n && !placed[i] {
+                placed[i] = true;
+                order.push(i);
+            }
+        }
+        self.set_order(order);
     }
 
     /// Lays the training rows out in `order` (a permutation of `0..n`).
@@ -218,33 +224,25 @@ impl FastGp {
         for (w, &i) in weights.iter_mut().zip(&self.order) {
             *w = (d[i] * alpha[i]) as f32;
         }
-        // B = L⁻¹ (d ∘ F), by forward substitution over whole rows of r; the columns in two
-        // fixed halves, one per thread (the split does not depend on the thread count).
-        let chol = self.exact.cholesky();
-        let half = r / 2;
-        let solve = |columns: std::ops::Range<usize>| {
-            let m = columns.len();
-            let mut b = vec![0.0f64; n * m];
-            for i in 0..n {
-                for (v, &f) in
-                    b[i * m..(i + 1) * m].iter_mut().zip(&self.factor[i * r + columns.start..i * r + columns.end])
-                {
-                    *v = d[i] * f;
-                }
-            }
-            if m > 0 {
-                simd::forward_substitute_rows(chol, n, &mut b, m);
-            }
-            b
-        };
-        let (left, right) = rayon::join(|| solve(0..half), || solve(half..r));
-        // G = Bᵀ B, from the two halves' columns: [[LᵀL, LᵀR], [RᵀL, RᵀR]].
+        // B = L⁻¹ (d ∘ F) and G = Bᵀ B, by faer's blocked triangular solve and matrix product
+        // (one thread: the conditions' projections are made in parallel by the caller, and a
+        // fixed sequential order keeps the result independent of the thread count).
         let mut b = vec![0.0f64; n * r];
-        for i in 0..n {
-            b[i * r..i * r + half].copy_from_slice(&left[i * half..(i + 1) * half]);
-            b[i * r + half..(i + 1) * r].copy_from_slice(&right[i * (r - half)..(i + 1) * (r - half)]);
+        for (i, row) in b.chunks_exact_mut(r.max(1)).enumerate().take(n) {
+            for (v, &f) in row.iter_mut().zip(&self.factor[i * r..(i + 1) * r]) {
+                *v = d[i] * f;
+            }
         }
-        let g = simd::gram(&b, n, r);
+        let mut g = vec![0.0f64; r * r];
+        if r > 0 {
+            use faer::{linalg, Accum, MatMut, MatRef, Par};
+            let chol = MatRef::from_row_major_slice(self.exact.cholesky(), n, n);
+            let mut rhs = MatMut::from_row_major_slice_mut(&mut b, n, r);
+            linalg::triangular_solve::solve_lower_triangular_in_place(chol, rhs.as_mut(), Par::Seq);
+            let solved = rhs.as_ref();
+            let gram = MatMut::from_row_major_slice_mut(&mut g, r, r);
+            linalg::matmul::matmul(gram, Accum::Replace, solved.transpose(), solved, 1.0, Par::Seq);
+        }
         // Pivoted Cholesky of G, cut when the largest remaining column norm is small: G ≈ C Cᵀ,
         // C = [c₁ … c_t] (r × t); the variance reduction of ξ is ‖Cᵀ ξ‖².
         let tolerance = self.variance_tolerance * self.variance_tolerance;

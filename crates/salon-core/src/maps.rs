@@ -361,31 +361,27 @@ impl TraversabilityModel {
                 ExactGp::fit(x, y, k + 1, h, cfg)
             }
         };
-        // The two fits are independent: one per thread, the cost GP's factorisation beside the
-        // speed GP's fit. The speed GP's rows then go after the cost GP's pivots, and the cost
-        // GP takes that order, so that one pass over the kernel rows serves both
-        // (`gp_fast::predict_together`).
+        // The two GPs are independent: one per thread, each fitted and factorised. Then the
+        // speed GP's rows go after the cost GP's pivots, and the cost GP takes that order, so
+        // that one pass over the kernel rows serves both (`gp_fast::predict_together`).
         let with_speed = data_rows >= maps.min_rows_for_speed;
-        let (cost_part, speed_gp) = rayon::join(
-            || -> Result<(ExactGp, Option<FastGp>)> {
-                let gp = fit_one(&cost_x, &cost_y, cost)?;
-                let fast = if cost.fast { Some(FastGp::new(&gp, cost, &[])?) } else { None };
-                Ok((gp, fast))
-            },
-            || if with_speed { fit_one(&speed_x, &speed_y, speed).map(Some) } else { Ok(None) },
-        );
-        let ((cost_gp, mut cost_fast), speed_gp) = (cost_part?, speed_gp?);
-        let speed_fast = match (&speed_gp, speed.fast) {
-            (Some(gp), true) => {
-                let leading = cost_fast.as_ref().map_or(&[][..], |c| c.pivots());
-                let fast = FastGp::new(gp, speed, leading)?;
-                if let Some(c) = cost_fast.as_mut() {
-                    c.share_order_of(&fast)?;
-                }
-                Some(fast)
-            }
-            _ => None,
+        let fit_and_factor = |x: &[f64], y: &[f64], cfg: &GpConfig| -> Result<(ExactGp, Option<FastGp>)> {
+            let gp = fit_one(x, y, cfg)?;
+            let fast = if cfg.fast { Some(FastGp::new(&gp, cfg, &[])?) } else { None };
+            Ok((gp, fast))
         };
+        let (cost_part, speed_part) = rayon::join(
+            || fit_and_factor(&cost_x, &cost_y, cost),
+            || if with_speed { fit_and_factor(&speed_x, &speed_y, speed).map(Some) } else { Ok(None) },
+        );
+        let (cost_gp, mut cost_fast) = cost_part?;
+        let (speed_gp, mut speed_fast) = speed_part?.map_or((None, None), |(gp, fast)| (Some(gp), fast));
+        if let Some(fast) = speed_fast.as_mut() {
+            fast.put_first(cost_fast.as_ref().map_or(&[][..], |c| c.pivots()));
+            if let Some(c) = cost_fast.as_mut() {
+                c.share_order_of(fast)?;
+            }
+        }
         Ok(Some(TraversabilityModel {
             k,
             zscore,

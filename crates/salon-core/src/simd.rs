@@ -113,6 +113,54 @@ pub fn exp_neg_half(s: f32) -> f32 {
     p * scale
 }
 
+/// `exp(x)` for `x ≤ 0` in double precision (relative error below 1e-15; e⁻⁷⁰⁸ below −708),
+/// branch-free so that it vectorises: `2^round(x log₂e)` from the exponent bits, times a
+/// degree-12 Taylor polynomial on the remainder (|f| ≤ ln 2 / 2, reduced with ln 2 in two parts).
+#[inline(always)]
+pub fn exp_nonpositive(x: f64) -> f64 {
+    const ROUND: f64 = 6_755_399_441_055_744.0; // 1.5 · 2⁵²: adding and subtracting it rounds
+                                                // ln 2 in two parts: the high one with its low 32 bits zero, the low one the rest (fdlibm's).
+    const LN2_HI: f64 = f64::from_bits(0x3FE6_2E42_FEE0_0000);
+    const LN2_LO: f64 = f64::from_bits(0x3DEA_39EF_3579_3C76);
+    let x = x.clamp(-708.0, 0.0);
+    let big = x * std::f64::consts::LOG2_E + ROUND;
+    let r = big - ROUND;
+    let exponent = big.to_bits() as i64 - ROUND.to_bits() as i64;
+    // r has at most ten bits, so r · LN2_HI is exact.
+    let f = (x - r * LN2_HI) - r * LN2_LO;
+    let mut p = 1.0 / 479_001_600.0; // 1 / 12!
+    for c in [
+        1.0 / 39_916_800.0,
+        1.0 / 3_628_800.0,
+        1.0 / 362_880.0,
+        1.0 / 40_320.0,
+        1.0 / 5_040.0,
+        1.0 / 720.0,
+        1.0 / 120.0,
+        1.0 / 24.0,
+        1.0 / 6.0,
+        0.5,
+        1.0,
+        1.0,
+    ] {
+        p = p * f + c;
+    }
+    p * f64::from_bits(((exponent + 1023) as u64) << 52)
+}
+
+dispatch!(
+    /// `v ← exp(−v / 2)` for each `v ≥ 0` of `values` ([`exp_nonpositive`]): the RBF kernel of
+    /// squared scaled distances, for the fast path's factorisations.
+    kernel_of_squared_distances => kernel_of_squared_distances_body(values: &mut [f64]) -> ()
+);
+
+#[inline(always)]
+fn kernel_of_squared_distances_body(values: &mut [f64]) {
+    for v in values.iter_mut() {
+        *v = exp_nonpositive(-0.5 * *v);
+    }
+}
+
 /// Cells handled together by [`kernel_tile`].
 pub const TILE_CELLS: usize = 8;
 /// Training columns per step of [`kernel_tile`] (one 512-bit vector of `f32`); the columns of
@@ -429,69 +477,6 @@ pub fn reduce_lanes(lanes: &[f32]) -> f32 {
     acc[0]
 }
 
-/// `y[i] −= c · x[i]` in double precision (the row update of a triangular solve).
-#[inline(always)]
-fn axpy_neg_body(c: f64, x: &[f64], y: &mut [f64]) {
-    for (v, &u) in y.iter_mut().zip(x) {
-        *v -= c * u;
-    }
-}
-
-dispatch!(
-    /// Solves `L X = B` in place for lower-triangular `L` (`n × n`, row-major) and `B` with `m`
-    /// columns (`n × m`, row-major), by row updates over whole rows of `X`.
-    forward_substitute_rows => forward_substitute_rows_body(l: &[f64], n: usize, b: &mut [f64], m: usize) -> ()
-);
-
-#[inline(always)]
-fn forward_substitute_rows_body(l: &[f64], n: usize, b: &mut [f64], m: usize) {
-    for i in 0..n {
-        let (done, rest) = b.split_at_mut(i * m);
-        let row = &mut rest[..m];
-        for (j, done_row) in done.chunks_exact(m).enumerate() {
-            let lij = l[i * n + j];
-            if lij != 0.0 {
-                axpy_neg_body(lij, done_row, row);
-            }
-        }
-        let inv = 1.0 / l[i * n + i];
-        row.iter_mut().for_each(|v| *v *= inv);
-    }
-}
-
-/// `G = Bᵀ B` for `B` (`n × m`, row-major): `G` is `m × m`, row-major, each entry summed over
-/// the rows of `B` in order. Rows of `G` in blocks over the threads (the sums do not depend on the
-/// split).
-pub fn gram(b: &[f64], n: usize, m: usize) -> Vec<f64> {
-    use rayon::prelude::*;
-    const ROWS: usize = 16;
-    let mut g = vec![0.0; m * m];
-    if m > 0 {
-        g.par_chunks_mut(ROWS * m).enumerate().for_each(|(block, out)| gram_rows(b, n, m, block * ROWS, out));
-    }
-    g
-}
-
-dispatch!(
-    /// Rows `first..` of `Bᵀ B` into `out` (as many rows as it holds).
-    gram_rows => gram_rows_body(b: &[f64], n: usize, m: usize, first: usize, out: &mut [f64]) -> ()
-);
-
-#[inline(always)]
-fn gram_rows_body(b: &[f64], n: usize, m: usize, first: usize, out: &mut [f64]) {
-    let rows = out.len() / m;
-    for row in b[..n * m].chunks_exact(m) {
-        for a in 0..rows {
-            let ra = row[first + a];
-            if ra != 0.0 {
-                for (v, &rb) in out[a * m..(a + 1) * m].iter_mut().zip(row) {
-                    *v += ra * rb;
-                }
-            }
-        }
-    }
-}
-
 /// Rows handled together by [`sum_of_squared_products`]; callers pad blocks to a multiple.
 pub const PRODUCT_ROWS: usize = 12;
 /// Column multiple of the right-hand matrix of [`sum_of_squared_products`] (zero-padded).
@@ -743,6 +728,26 @@ mod tests {
     }
 
     #[test]
+    fn exp_nonpositive_matches_libm() {
+        let mut worst = 0.0f64;
+        for i in 0..400_000 {
+            let x = -(i as f64) * 1.77e-3;
+            let exact = x.exp();
+            if exact > 1e-300 {
+                worst = worst.max(((exp_nonpositive(x) - exact) / exact).abs());
+            }
+        }
+        assert!(worst < 1e-15, "worst relative error {worst}");
+        assert_eq!(exp_nonpositive(0.0), 1.0);
+        assert!(exp_nonpositive(-1e6) < 1e-300);
+        let mut values = vec![0.0, 1.0, 4.0, 50.0];
+        kernel_of_squared_distances(&mut values);
+        for (v, s) in values.iter().zip([0.0f64, 1.0, 4.0, 50.0]) {
+            assert!((v - (-0.5 * s).exp()).abs() <= 1e-15 * (-0.5 * s).exp());
+        }
+    }
+
+    #[test]
     fn the_product_matches_a_plain_double_precision_sum() {
         // Three depth slices (the last one short) and three column panels.
         let (rows, depth, width) = (2 * PRODUCT_ROWS, 150, 3 * PRODUCT_COLUMNS);
@@ -761,26 +766,6 @@ mod tests {
                     exact += s * s;
                 }
                 assert!((q[i] as f64 - exact).abs() < 1e-5 * exact.max(1.0), "{name}, row {i}: {} vs {exact}", q[i]);
-            }
-        }
-    }
-
-    #[test]
-    fn the_gram_matrix_is_the_row_by_row_sum_bit_for_bit() {
-        for (n, m) in [(9usize, 3usize), (31, 21), (40, 37)] {
-            let b: Vec<f64> =
-                (0..n * m).map(|i| if i % 11 == 0 { 0.0 } else { ((i * 7919) % 97) as f64 / 48.0 - 1.0 }).collect();
-            let g = gram(&b, n, m);
-            for a in 0..m {
-                for c in 0..m {
-                    let mut v = 0.0;
-                    for row in b.chunks_exact(m) {
-                        if row[a] != 0.0 {
-                            v += row[a] * row[c];
-                        }
-                    }
-                    assert_eq!(g[a * m + c].to_bits(), v.to_bits(), "({a}, {c}) of {n} x {m}");
-                }
             }
         }
     }
