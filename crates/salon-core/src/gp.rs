@@ -39,6 +39,8 @@ pub struct GpConfig {
     pub include_noise_in_variance: bool,
     /// Predict maps with the fast path (`gp_fast`: exact mean, low-rank variance) instead of the
     /// exact per-cell solve. The exact path stays the reference (`--exact`, the golden tests).
+    /// A fast GP is also factorised by faer's blocked Cholesky and a vectorised `exp`, whose
+    /// last bits follow the machine's vector width; an exact one by the reference factor.
     pub fast: bool,
     /// Fast path: the pivoted Cholesky of the descriptor kernel stops when every training row's
     /// residual variance (relative to s²) is at most this.
@@ -562,18 +564,25 @@ mod tests {
         true
     }
 
+    /// The unit RBF kernel matrix of 1-D points, plus `noise` on the diagonal.
+    fn rbf_matrix(x: &[f64], noise: f64) -> Vec<f64> {
+        let n = x.len();
+        let mut a = vec![0.0; n * n];
+        for i in 0..n {
+            for j in 0..n {
+                a[i * n + j] = (-0.5 * (x[i] - x[j]).powi(2)).exp() + if i == j { noise } else { 0.0 };
+            }
+        }
+        a
+    }
+
     #[test]
     fn the_column_tiled_factor_is_the_row_by_row_one_bit_for_bit() {
         // An RBF kernel matrix with noise, of a size that leaves tails in both the tile of rows
         // and the lanes of the sums.
         for n in [1usize, 5, 37, 70] {
             let x: Vec<f64> = (0..n).map(|i| ((i * 7919) % 101) as f64 / 17.0).collect();
-            let mut a = vec![0.0; n * n];
-            for i in 0..n {
-                for j in 0..n {
-                    a[i * n + j] = (-0.5 * (x[i] - x[j]).powi(2)).exp() + if i == j { 1e-3 } else { 0.0 };
-                }
-            }
+            let a = rbf_matrix(&x, 1e-3);
             let (mut tiled, mut rows) = (a.clone(), a.clone());
             assert!(cholesky_in_place(&mut tiled, n) && cholesky_by_rows(&mut rows, n));
             let differing = tiled.iter().zip(&rows).filter(|(p, q)| p.to_bits() != q.to_bits()).count();
@@ -585,12 +594,7 @@ mod tests {
     fn the_blocked_factor_agrees_with_the_reference_and_refuses_the_same_matrices() {
         let n = 300;
         let x: Vec<f64> = (0..n).map(|i| ((i * 7919) % 1009) as f64 / 97.0).collect();
-        let mut a = vec![0.0; n * n];
-        for i in 0..n {
-            for j in 0..n {
-                a[i * n + j] = (-0.5 * (x[i] - x[j]).powi(2)).exp() + if i == j { 1e-2 } else { 0.0 };
-            }
-        }
+        let a = rbf_matrix(&x, 1e-2);
         let (mut blocked, mut reference) = (a.clone(), a.clone());
         assert!(cholesky_blocked(&mut blocked, n) && cholesky_in_place(&mut reference, n));
         let worst = blocked.iter().zip(&reference).map(|(p, q)| (p - q).abs()).fold(0.0, f64::max);
