@@ -129,7 +129,7 @@ crate::simd::dispatch!(
     /// In-place lower Cholesky factor of a symmetric `n × n` row-major matrix (only the lower
     /// triangle is read). Returns false if not positive definite. The same fixed-order sums at
     /// any vector width, so the factor is bit-identical on every machine.
-    cholesky_in_place => cholesky_columns(a: &mut [f64], n: usize) -> bool
+    cholesky_in_place => cholesky_rows(a: &mut [f64], n: usize) -> bool
 );
 
 /// Lower Cholesky factor as [`cholesky_in_place`], by faer's blocked factorisation on one
@@ -153,68 +153,27 @@ fn cholesky_blocked(a: &mut [f64], n: usize) -> bool {
     true
 }
 
-/// Rows whose entries of one column [`cholesky_columns`] computes together.
-const CHOLESKY_TILE: usize = 4;
-
-/// Column by column: `L[j][j] = √(A[j][j] − Σ_{p<j} L[j][p]²)`, then for every `i > j`
-/// `L[i][j] = (A[i][j] − Σ_{p<j} L[i][p] L[j][p]) / L[j][j]`, each sum by [`dot_f64`]. The
-/// entries are the same numbers as row by row (each is one `dot_f64` of the same two
-/// prefixes), but the rows below the diagonal share the loads of row `j`, four at a time.
 #[inline(always)]
-fn cholesky_columns(a: &mut [f64], n: usize) -> bool {
-    for j in 0..n {
-        let row_j = j * n;
-        let v = a[row_j + j] - dot_f64(&a[row_j..row_j + j], &a[row_j..row_j + j]);
-        if !(v > 0.0) || !v.is_finite() {
-            return false;
-        }
-        let diagonal = v.sqrt();
-        a[row_j + j] = diagonal;
-        let mut i = j + 1;
-        while i + CHOLESKY_TILE <= n {
-            let sums = dots_with_row(a, n, j, i);
-            for (t, s) in sums.iter().enumerate() {
-                let at = (i + t) * n + j;
-                a[at] = (a[at] - s) / diagonal;
-            }
-            i += CHOLESKY_TILE;
-        }
-        for i in i..n {
-            let at = i * n + j;
-            a[at] = (a[at] - dot_f64(&a[i * n..at], &a[row_j..row_j + j])) / diagonal;
-        }
-    }
+fn cholesky_rows(a: &mut [f64], n: usize) -> bool {
     for i in 0..n {
-        a[i * n + i + 1..(i + 1) * n].fill(0.0);
+        for j in 0..=i {
+            let (row_i, row_j) = (i * n, j * n);
+            let s = dot_f64(&a[row_i..row_i + j], &a[row_j..row_j + j]);
+            let v = a[row_i + j] - s;
+            if i == j {
+                if !(v > 0.0) || !v.is_finite() {
+                    return false;
+                }
+                a[row_i + i] = v.sqrt();
+            } else {
+                a[row_i + j] = v / a[row_j + j];
+            }
+        }
+        for j in i + 1..n {
+            a[i * n + j] = 0.0;
+        }
     }
     true
-}
-
-/// `dot_f64(row_{i+t}[..j], row_j[..j])` for the [`CHOLESKY_TILE`] rows from `i`, each summed
-/// exactly as `dot_f64` sums it.
-#[inline(always)]
-fn dots_with_row(a: &[f64], n: usize, j: usize, i: usize) -> [f64; CHOLESKY_TILE] {
-    const LANES: usize = crate::vecmath::DOT_LANES;
-    let whole = j - j % LANES;
-    let row_j = &a[j * n..j * n + j];
-    let rows: [&[f64]; CHOLESKY_TILE] = std::array::from_fn(|t| &a[(i + t) * n..(i + t) * n + j]);
-    let mut acc = [[0.0f64; LANES]; CHOLESKY_TILE];
-    for c in (0..whole).step_by(LANES) {
-        let y = &row_j[c..c + LANES];
-        for (acc_t, row) in acc.iter_mut().zip(&rows) {
-            let x = &row[c..c + LANES];
-            for l in 0..LANES {
-                acc_t[l] += x[l] * y[l];
-            }
-        }
-    }
-    std::array::from_fn(|t| {
-        let mut s = crate::vecmath::fold_dot_lanes(&acc[t]);
-        for (x, y) in rows[t][whole..].iter().zip(&row_j[whole..]) {
-            s += x * y;
-        }
-        s
-    })
 }
 
 /// Solves `L x = b` for lower-triangular row-major `L`.
@@ -545,25 +504,6 @@ mod tests {
         assert!(!cholesky_in_place(&mut singular, 2));
     }
 
-    /// Cholesky row by row, as its definition reads (and as this crate factored before).
-    fn cholesky_by_rows(a: &mut [f64], n: usize) -> bool {
-        for i in 0..n {
-            for j in 0..=i {
-                let v = a[i * n + j] - dot_f64(&a[i * n..i * n + j], &a[j * n..j * n + j]);
-                if i == j {
-                    if !(v > 0.0) || !v.is_finite() {
-                        return false;
-                    }
-                    a[i * n + i] = v.sqrt();
-                } else {
-                    a[i * n + j] = v / a[j * n + j];
-                }
-            }
-            a[i * n + i + 1..(i + 1) * n].fill(0.0);
-        }
-        true
-    }
-
     /// The unit RBF kernel matrix of 1-D points, plus `noise` on the diagonal.
     fn rbf_matrix(x: &[f64], noise: f64) -> Vec<f64> {
         let n = x.len();
@@ -574,20 +514,6 @@ mod tests {
             }
         }
         a
-    }
-
-    #[test]
-    fn the_column_tiled_factor_is_the_row_by_row_one_bit_for_bit() {
-        // An RBF kernel matrix with noise, of a size that leaves tails in both the tile of rows
-        // and the lanes of the sums.
-        for n in [1usize, 5, 37, 70] {
-            let x: Vec<f64> = (0..n).map(|i| ((i * 7919) % 101) as f64 / 17.0).collect();
-            let a = rbf_matrix(&x, 1e-3);
-            let (mut tiled, mut rows) = (a.clone(), a.clone());
-            assert!(cholesky_in_place(&mut tiled, n) && cholesky_by_rows(&mut rows, n));
-            let differing = tiled.iter().zip(&rows).filter(|(p, q)| p.to_bits() != q.to_bits()).count();
-            assert_eq!(differing, 0, "n = {n}: {differing} entries differ");
-        }
     }
 
     #[test]

@@ -227,15 +227,11 @@ impl FastGp {
         // B = L⁻¹ (d ∘ F) and G = Bᵀ B, by faer's blocked triangular solve and matrix product
         // (one thread: the conditions' projections are made in parallel by the caller, and a
         // fixed sequential order keeps the result independent of the thread count).
-        let mut b = vec![0.0f64; n * r];
-        for (i, row) in b.chunks_exact_mut(r.max(1)).enumerate().take(n) {
-            for (v, &f) in row.iter_mut().zip(&self.factor[i * r..(i + 1) * r]) {
-                *v = d[i] * f;
-            }
-        }
         let mut g = vec![0.0f64; r * r];
         if r > 0 {
             use faer::{linalg, Accum, MatMut, MatRef, Par};
+            let mut b: Vec<f64> =
+                self.factor.chunks_exact(r).zip(&d).flat_map(|(row, &di)| row.iter().map(move |&f| di * f)).collect();
             let chol = MatRef::from_row_major_slice(self.exact.cholesky(), n, n);
             let mut rhs = MatMut::from_row_major_slice_mut(&mut b, n, r);
             linalg::triangular_solve::solve_lower_triangular_in_place(chol, rhs.as_mut(), Par::Seq);

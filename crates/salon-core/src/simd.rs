@@ -118,8 +118,9 @@ pub fn exp_neg_half(s: f32) -> f32 {
 /// degree-12 Taylor polynomial on the remainder (|f| ≤ ln 2 / 2, reduced with ln 2 in two parts).
 #[inline(always)]
 pub fn exp_nonpositive(x: f64) -> f64 {
-    const ROUND: f64 = 6_755_399_441_055_744.0; // 1.5 · 2⁵²: adding and subtracting it rounds
-                                                // ln 2 in two parts: the high one with its low 32 bits zero, the low one the rest (fdlibm's).
+    // 1.5 · 2⁵²: adding and subtracting it rounds to an integer.
+    const ROUND: f64 = 6_755_399_441_055_744.0;
+    // ln 2 in two parts: the high one with its low 32 bits zero, the low one the rest (fdlibm's).
     const LN2_HI: f64 = f64::from_bits(0x3FE6_2E42_FEE0_0000);
     const LN2_LO: f64 = f64::from_bits(0x3DEA_39EF_3579_3C76);
     let x = x.clamp(-708.0, 0.0);

@@ -50,15 +50,6 @@ pub fn squared_l2_distance(a: &[f32], b: &[f32]) -> f32 {
     s
 }
 
-/// The running sums of [`dot_f64`], one per lane.
-pub const DOT_LANES: usize = LANES;
-
-/// [`dot_f64`]'s fixed pairwise sum of its lanes.
-#[inline(always)]
-pub fn fold_dot_lanes(acc: &[f64; LANES]) -> f64 {
-    ((acc[0] + acc[4]) + (acc[1] + acc[5])) + ((acc[2] + acc[6]) + (acc[3] + acc[7]))
-}
-
 /// Dot product in f64 (used by the GP, where f32 is not precise enough).
 #[inline]
 pub fn dot_f64(a: &[f64], b: &[f64]) -> f64 {
@@ -71,7 +62,7 @@ pub fn dot_f64(a: &[f64], b: &[f64]) -> f64 {
             acc[l] += x[l] * y[l];
         }
     }
-    let mut s = fold_dot_lanes(&acc);
+    let mut s = ((acc[0] + acc[4]) + (acc[1] + acc[5])) + ((acc[2] + acc[6]) + (acc[3] + acc[7]));
     for (x, y) in ra.iter().zip(rb) {
         s += x * y;
     }
