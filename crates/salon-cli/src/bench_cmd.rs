@@ -31,6 +31,26 @@ enum BenchWhat {
         #[arg(long, default_value_t = 3)]
         repeats: usize,
     },
+    /// Does the world give the answer away by colour? A colour-only per-pixel classifier trained
+    /// on one world seed's class-id frames, tested on another's: the confusion matrix, and how
+    /// often each look-alike pair is confused (goal ≥ 20 %).
+    Appearance {
+        #[arg(long, default_value = "offroad")]
+        world: String,
+        #[arg(long, default_value_t = 1)]
+        train_seed: u64,
+        #[arg(long, default_value_t = 2)]
+        test_seed: u64,
+        /// Frames per seed, one a second of driving the course.
+        #[arg(long, default_value_t = 60)]
+        frames: usize,
+        /// Histogram bins per colour channel.
+        #[arg(long, default_value_t = 32)]
+        bins: usize,
+        /// One JSON object per look-alike pair.
+        #[arg(long)]
+        json: bool,
+    },
     /// One MPPI iteration at 4,096 × 75 with the footprint cost, and at 2,048 × 50 with a point cost
     /// (compare with `python3 tools/bench/mppi_numpy.py`).
     Mppi {
@@ -175,6 +195,17 @@ pub fn run(args: BenchArgs) -> Result<()> {
             let text = report.text();
             salon_io::atomic::write(out.join(format!("soak-{mode}.md")), &text)?;
             print!("{text}");
+        }
+        BenchWhat::Appearance { world, train_seed, test_seed, frames, bins, json } => {
+            let args = salon_eval::appearance_bench::AppearanceArgs {
+                world,
+                train_seed,
+                test_seed,
+                frames,
+                bins,
+                ..Default::default()
+            };
+            print!("{}", salon_eval::appearance_bench::run(&args)?.report(&args, json));
         }
         BenchWhat::Mppi { iterations } => salon_eval::mppi_bench::bench_mppi(iterations)?,
         BenchWhat::Buffer { seconds, capacity, backbone } => {

@@ -3,7 +3,8 @@
 //! Output (documented in docs/formats.md): `recording.mcap` (every stream as standard ROS 2
 //! messages, see `sim_recording`; `salon replay` reads it), `camera/*.png` + `camera.csv`, `lidar/*.bin` (float32 x, y, z
 //! in the range sensor's frame) + `lidar.csv`, `imu.csv` (with the shock column), `odometry.csv`,
-//! `world.png` (top-down, path coloured by speed), `truth.csv`, `meta.toml`.
+//! `world.png` (top-down, path coloured by speed), `truth.csv`, `meta.toml`; with `--classes`,
+//! `classes/*.png` (class id per pixel).
 
 use anyhow::Result;
 use clap::Args;
@@ -36,6 +37,10 @@ pub struct SimArgs {
     /// Write every n-th camera frame as PNG (the camera runs at 10 Hz).
     #[arg(long, default_value_t = 10)]
     camera_every: usize,
+    /// Also write each PNG frame's class ids (`classes/NNNNNN.png`, 8-bit, the index into
+    /// meta.toml's `classes`, 255 for sky): the ground truth a segmenter trains on.
+    #[arg(long)]
+    classes: bool,
     #[arg(long)]
     out: Option<PathBuf>,
 }
@@ -56,6 +61,7 @@ pub fn run(args: SimArgs) -> Result<()> {
         duration: args.duration,
         speed: args.speed,
         camera_every: args.camera_every,
+        classes: args.classes,
         out,
     };
     println!("{}", simulate(&run)?);

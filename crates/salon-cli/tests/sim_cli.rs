@@ -138,3 +138,39 @@ fn worlds_and_robots_from_toml_are_checked_field_by_field() {
         std::fs::write(&v, vehicle).unwrap();
     }
 }
+
+#[test]
+fn sim_classes_writes_a_class_id_image_per_frame_indexing_meta_classes() {
+    let out = temp("sim-classes");
+    let o = salon(&[
+        "sim",
+        "--seed",
+        "2",
+        "--duration",
+        "2",
+        "--camera-every",
+        "10",
+        "--classes",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let meta: toml::Value = std::fs::read_to_string(out.join("meta.toml")).unwrap().parse().unwrap();
+    let classes: Vec<&str> = meta["classes"].as_array().unwrap().iter().map(|c| c.as_str().unwrap()).collect();
+    assert_eq!(classes.len(), meta["lethal"].as_array().unwrap().len());
+    assert!(classes.contains(&"rutted_grass") && classes.contains(&"tree"), "{classes:?}");
+    let (w, h) = (meta["camera"]["width"].as_integer().unwrap(), meta["camera"]["height"].as_integer().unwrap());
+    for frame in ["000000", "000010"] {
+        let bytes = std::fs::read(out.join(format!("classes/{frame}.png"))).unwrap();
+        let mut reader = png::Decoder::new(bytes.as_slice()).read_info().unwrap();
+        let mut ids = vec![0; reader.output_buffer_size()];
+        let info = reader.next_frame(&mut ids).unwrap();
+        assert_eq!((info.width as i64, info.height as i64, info.color_type), (w, h, png::ColorType::Grayscale));
+        // Sky at the top row's middle, the trail the robot starts on at the bottom row's middle,
+        // and every other id a class of the list.
+        let at = |x: i64, y: i64| ids[(y * w + x) as usize];
+        assert_eq!(at(w / 2, 0), 255, "{frame}: the top of the image is not sky");
+        assert_eq!(classes[at(w / 2, h - 1) as usize], "trail", "{frame}");
+        assert!(ids.iter().all(|&id| id == 255 || (id as usize) < classes.len()));
+    }
+}

@@ -143,7 +143,10 @@ impl Default for SemanticConfig {
             table: vec![
                 t("trail", 0.1, 6.0),
                 t("short_grass", 0.2, 5.0),
+                // Look-alikes get their twin's entry: a segmenter cannot tell them apart.
+                t("rutted_grass", 0.2, 5.0),
                 t("tall_vegetation", 0.6, 2.5),
+                t("packed_gravel", 0.25, 5.0),
                 t("rough_gravel", 0.25, 5.0),
                 t("mud", 0.35, 3.5),
                 t("sidewalk", 0.1, 1.5),

@@ -7,6 +7,7 @@
 
 #![forbid(unsafe_code)]
 
+pub mod appearance_bench;
 pub mod closed_loop;
 pub mod config;
 pub mod drive;

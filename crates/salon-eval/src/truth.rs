@@ -12,8 +12,9 @@ use salon_sim::world::World;
 /// reference to the world, so it is built once per world; [`SimTruth::on`] pairs it with one.
 pub struct SimTruth {
     speed_step: f64,
-    /// `[class][speed index]`.
+    /// `[class][speed index]`: the weighted band power where the roughness field is 1.
     table: Vec<Vec<f64>>,
+    roughness: RoughnessConfig,
 }
 
 impl SimTruth {
@@ -22,11 +23,19 @@ impl SimTruth {
         let table = (0..world.config.classes.len())
             .map(|c| {
                 (0..=41)
-                    .map(|i| salon_sim::sim::expected_roughness(world, vehicle, c, i as f64 * speed_step, roughness))
+                    .map(|i| {
+                        salon_sim::sim::expected_weighted_band_power(
+                            world,
+                            vehicle,
+                            c,
+                            i as f64 * speed_step,
+                            roughness,
+                        )
+                    })
                     .collect()
             })
             .collect();
-        SimTruth { speed_step, table }
+        SimTruth { speed_step, table, roughness: roughness.clone() }
     }
 
     /// The truth about `world` (the one the table was built from), for the judge.
@@ -34,7 +43,9 @@ impl SimTruth {
         WorldTruth { truth: self, world }
     }
 
-    pub fn class_roughness(&self, class: usize, speed_mps: f64) -> f64 {
+    /// The weighted band power of a class at a speed where the roughness field is 1 (linear
+    /// between tabulated speeds).
+    fn band_power(&self, class: usize, speed_mps: f64) -> f64 {
         let row = &self.table[class];
         let u = (speed_mps.max(0.0) / self.speed_step).min((row.len() - 1) as f64);
         let i = (u.floor() as usize).min(row.len() - 2);
@@ -42,18 +53,34 @@ impl SimTruth {
         row[i] + (row[i + 1] - row[i]) * f
     }
 
-    /// The fastest tabulated speed at which a class stays within `r_max`.
-    pub fn class_speed_limit(&self, class: usize, r_max: f64) -> f64 {
-        let row = &self.table[class];
+    /// True roughness of a class at a speed where the roughness field's factor is `factor`.
+    pub fn roughness_with_factor(&self, class: usize, factor: f64, speed_mps: f64) -> f64 {
+        salon_sim::sim::roughness_of_band_power(factor * factor * self.band_power(class, speed_mps), &self.roughness)
+    }
+
+    /// True roughness of a class at a speed where the roughness field is 1 (the class's median).
+    pub fn class_roughness(&self, class: usize, speed_mps: f64) -> f64 {
+        self.roughness_with_factor(class, 1.0, speed_mps)
+    }
+
+    /// The fastest tabulated speed at which a class stays within `r_max` where the roughness
+    /// field's factor is `factor`.
+    pub fn speed_limit_with_factor(&self, class: usize, factor: f64, r_max: f64) -> f64 {
         let mut best = 0.0;
-        for (i, &r) in row.iter().enumerate().take(41) {
-            if r <= r_max {
-                best = i as f64 * self.speed_step;
+        for i in 0..=40 {
+            let speed = i as f64 * self.speed_step;
+            if self.roughness_with_factor(class, factor, speed) <= r_max {
+                best = speed;
             } else {
                 break;
             }
         }
         best
+    }
+
+    /// [`speed_limit_with_factor`](Self::speed_limit_with_factor) where the field is 1.
+    pub fn class_speed_limit(&self, class: usize, r_max: f64) -> f64 {
+        self.speed_limit_with_factor(class, 1.0, r_max)
     }
 }
 
@@ -68,6 +95,6 @@ impl GroundTruth for WorldTruth<'_> {
         self.world.is_lethal_at(x, y)
     }
     fn roughness(&self, x: f64, y: f64, speed_mps: f64) -> f64 {
-        self.truth.class_roughness(self.world.class_at(x, y), speed_mps)
+        self.truth.roughness_with_factor(self.world.class_at(x, y), self.world.roughness_factor(x, y), speed_mps)
     }
 }

@@ -13,7 +13,7 @@
 //! | `/tf` | tf2_msgs/TFMessage: `odom` → `base_link` with each odometry | |
 //! | `/tf_static` | tf2_msgs/TFMessage: `base_link` → `camera_optical`, `range_sensor` | |
 
-use crate::picture::{write_rgb_png, Canvas};
+use crate::picture::{write_grey_png, write_rgb_png, Canvas};
 use anyhow::{Context, Result};
 use salon_core::transform::Rigid;
 use salon_io::mcap::WriteOptions;
@@ -119,6 +119,9 @@ pub struct SimRun {
     pub speed: Option<f64>,
     /// Every n-th camera frame is also written as PNG.
     pub camera_every: usize,
+    /// With each PNG frame, also its class-id image (`classes/NNNNNN.png`, 8-bit, the index into
+    /// meta.toml's `classes`, 255 for sky): the ground truth a segmenter trains on.
+    pub classes: bool,
     pub out: PathBuf,
 }
 
@@ -132,6 +135,7 @@ impl SimRun {
             duration,
             speed: None,
             camera_every: 100,
+            classes: false,
             out: out.to_path_buf(),
         }
     }
@@ -150,7 +154,8 @@ pub fn simulate(args: &SimRun) -> Result<String> {
     let robot = crate::robots::for_world(&args.world, args.robot.as_deref())?;
     let (world, vehicle, sensors) = crate::scenario::scenario(&args.world, &robot, args.seed)?;
     let speed = args.speed.unwrap_or(0.4 * vehicle.max_speed_mps);
-    for dir in ["camera", "lidar"] {
+    let dirs: &[&str] = if args.classes { &["camera", "lidar", "classes"] } else { &["camera", "lidar"] };
+    for dir in dirs {
         std::fs::create_dir_all(out.join(dir)).with_context(|| format!("cannot create {}", out.join(dir).display()))?;
     }
     let lookahead = (2.0 * vehicle.wheelbase_m).max(3.0 * speed.max(1.0) * 0.8);
@@ -209,11 +214,21 @@ pub fn simulate(args: &SimRun) -> Result<String> {
                     path.push((o.position_m[0], o.position_m[1], o.speed_mps()));
                 }
                 SensorEvent::CameraDue { stamp_ns } => {
-                    let image = sim.render_camera();
+                    let written = frames % args.camera_every == 0;
+                    let (image, classes) = if written && args.classes {
+                        let (image, classes) = sim.render_camera_with_classes();
+                        (image, Some(classes))
+                    } else {
+                        (sim.render_camera(), None)
+                    };
                     recorder.write(Topic::Image, *stamp_ns, &msg::image_value(*stamp_ns, CAMERA_FRAME, &image))?;
-                    if frames % args.camera_every == 0 {
+                    if written {
                         let name = format!("camera/{frames:06}.png");
                         write_rgb_png(&out.join(&name), image.width, image.height, &image.rgb)?;
+                        if let Some(classes) = classes {
+                            let path = out.join(format!("classes/{frames:06}.png"));
+                            write_grey_png(&path, image.width, image.height, &classes)?;
+                        }
                         let _ = writeln!(cam, "{:.6},{name}", *stamp_ns as f64 * 1e-9);
                     }
                     frames += 1;
@@ -301,6 +316,14 @@ fn write_meta(args: &SimRun, out: &Path, sim: &Simulator, speed: f64) -> Result<
         args.world, args.seed, args.duration, sim.sensors.range_sensor, k.width, k.height, k.fx, k.fy, k.cx, k.cy, sim.sensors.camera.rate_hz
     );
     text += &matrix_toml("robot_from_camera", &sim.sensors.camera.robot_from_camera());
+    // The class list that `classes/*.png` index (255 is the sky).
+    let names: Vec<String> = sim.world.config.classes.iter().map(|c| format!("\"{}\"", c.name)).collect();
+    let lethal: Vec<String> = sim.world.config.classes.iter().map(|c| c.lethal.to_string()).collect();
+    text = text.replacen(
+        "\n\n[camera]",
+        &format!("\nclasses = [{}]\nlethal = [{}]\n\n[camera]", names.join(", "), lethal.join(", ")),
+        1,
+    );
     text += &matrix_toml("robot_from_range_sensor", &range_frame);
     salon_io::atomic::write(out.join("meta.toml"), text).context("cannot write meta.toml")?;
     // The calibration `salon codebook fit --points` reads: range-sensor points into the camera.

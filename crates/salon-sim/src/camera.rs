@@ -25,6 +25,30 @@ pub struct CameraConfig {
     pub max_range_m: f64,
     /// Standard deviation of per-pixel noise (0–255 scale).
     pub noise: f64,
+    /// Distance at which haze has taken 1 − 1/e of a surface's colour towards the horizon's
+    /// (m); 0 for clear air.
+    #[serde(default = "default_haze_distance")]
+    pub haze_distance_m: f64,
+    /// Auto-exposure: each frame's gain is `(exposure_target / mean level)^exposure_strength`,
+    /// within [1/2, 2]; strength 0 keeps a fixed exposure. A frame in the shade of trees comes out
+    /// brighter, one facing open sunny ground darker, as a real camera's does.
+    #[serde(default = "default_exposure_strength")]
+    pub exposure_strength: f64,
+    /// Mean level (0–255) auto-exposure aims at.
+    #[serde(default = "default_exposure_target")]
+    pub exposure_target: f64,
+}
+
+fn default_haze_distance() -> f64 {
+    150.0
+}
+
+fn default_exposure_strength() -> f64 {
+    0.5
+}
+
+fn default_exposure_target() -> f64 {
+    110.0
 }
 
 impl Default for CameraConfig {
@@ -38,6 +62,9 @@ impl Default for CameraConfig {
             rate_hz: 10.0,
             max_range_m: 80.0,
             noise: 2.0,
+            haze_distance_m: default_haze_distance(),
+            exposure_strength: default_exposure_strength(),
+            exposure_target: default_exposure_target(),
         }
     }
 }
@@ -51,7 +78,17 @@ impl CameraConfig {
             return Err(crate::error::config_error("camera.hfov_deg", "must lie in (1, 170)"));
         }
         positive("camera.rate_hz", self.rate_hz)?;
-        positive("camera.max_range_m", self.max_range_m)
+        positive("camera.max_range_m", self.max_range_m)?;
+        if !(self.haze_distance_m >= 0.0 && self.haze_distance_m.is_finite()) {
+            return Err(crate::error::config_error("camera.haze_distance_m", "must be ≥ 0 (0: clear air)"));
+        }
+        if !(0.0..=2.0).contains(&self.exposure_strength) {
+            return Err(crate::error::config_error("camera.exposure_strength", "must lie in [0, 2]"));
+        }
+        if !(self.exposure_target > 0.0 && self.exposure_target < 255.0) {
+            return Err(crate::error::config_error("camera.exposure_target", "must lie in (0, 255)"));
+        }
+        Ok(())
     }
 
     /// The camera as the shared pinhole model (pixel centres at integers). The principal
@@ -94,6 +131,37 @@ struct Raster<'a> {
     rgb: &'a mut [u8],
     /// Terrain class per pixel, when asked for (ground truth for vision tests).
     classes: Option<&'a mut [u8]>,
+    haze: &'a Haze,
+}
+
+/// Haze as a table over depth: the share of a surface's own colour left (1/256 fixed point) in
+/// `HAZE_STEPS` steps up to the camera's range; the rest is the horizon's colour.
+struct Haze {
+    kept_256: Vec<u32>,
+    steps_per_m: f64,
+    horizon: [u32; 3],
+}
+
+const HAZE_STEPS: usize = 1024;
+
+impl Haze {
+    fn new(config: &CameraConfig) -> Haze {
+        let steps_per_m = HAZE_STEPS as f64 / config.max_range_m;
+        let kept_256 = (0..HAZE_STEPS)
+            .map(|k| {
+                if config.haze_distance_m == 0.0 {
+                    return 256;
+                }
+                let z = (k as f64 + 0.5) / steps_per_m;
+                ((-z / config.haze_distance_m).exp() * 256.0).round() as u32
+            })
+            .collect();
+        Haze { kept_256, steps_per_m, horizon: SKY_HORIZON.map(|c| c as u32) }
+    }
+
+    fn kept(&self, z: f64) -> u32 {
+        self.kept_256[((z * self.steps_per_m) as usize).min(HAZE_STEPS - 1)]
+    }
 }
 
 /// A planar convex quad (a column's top or a wall) and its shade.
@@ -233,11 +301,14 @@ impl Raster<'_> {
                 let (x, y) = (this_wx_z * z, this_wy_z * z);
                 let a = world.albedo_at(x, y);
                 let out = &mut self.rgb[idx * 3..idx * 3 + 3];
-                if shade_256 == 256 {
+                let kept = self.haze.kept(z);
+                if shade_256 == 256 && kept == 256 {
                     out.copy_from_slice(&a);
                 } else {
-                    for (o, a) in out.iter_mut().zip(a) {
-                        *o = ((a as u32 * shade_256 + 128) >> 8).min(255) as u8;
+                    // Shade, then haze: kept·shaded + (1 − kept)·horizon, in 1/65536.
+                    for ((o, a), horizon) in out.iter_mut().zip(a).zip(self.haze.horizon) {
+                        let shaded = a as u32 * shade_256;
+                        *o = ((shaded * kept + horizon * 256 * (256 - kept) + 32768) >> 16).min(255) as u8;
                     }
                 }
                 if let Some(classes) = self.classes.as_deref_mut() {
@@ -295,6 +366,7 @@ fn render_inner(
     // order they were generated (so the z-buffer's ties resolve the same way every time).
     const BAND: usize = 16;
     let bands = h.div_ceil(BAND);
+    let haze = Haze::new(config);
     let mut binned: Vec<Vec<u32>> = vec![vec![]; bands];
     for (t, (v, _)) in quads.iter().enumerate() {
         let (y0, y1) =
@@ -327,6 +399,7 @@ fn render_inner(
                 inverse_depth: vec![0.0; rows * w],
                 rgb: band_rgb,
                 classes: band_classes,
+                haze: &haze,
             };
             for &t in bin {
                 let (v, shade) = &quads[t as usize];
@@ -345,12 +418,37 @@ fn render_inner(
         .map(|k| fixed_point(config.noise * inverse_triangular((k as f64 + 0.5) / NOISE_LEVELS as f64)))
         .collect();
     let noisy = config.noise > 0.0;
-    rgb.par_chunks_mut(w * 3).zip(depth_known.par_chunks(w)).enumerate().for_each(|(py, (row, known))| {
+    let sky_row = |py: usize| -> [f64; 3] {
         let t = (py as f64 / h as f64).min(1.0);
+        std::array::from_fn(|c| SKY_TOP[c] + (SKY_HORIZON[c] - SKY_TOP[c]) * t)
+    };
+    // Auto-exposure from the frame's mean level, sky included (integer sums: the same gain
+    // whatever the threads).
+    let total: u64 = rgb
+        .par_chunks(w * 3)
+        .zip(depth_known.par_chunks(w))
+        .enumerate()
+        .map(|(py, (row, known))| {
+            let sky = sky_row(py).iter().sum::<f64>().round() as u64;
+            row.chunks_exact(3)
+                .zip(known)
+                .map(|(p, &k)| if k { p.iter().map(|&v| v as u64).sum() } else { sky })
+                .sum::<u64>()
+        })
+        .sum();
+    let mean_level = total as f64 / (3 * w * h) as f64;
+    let gain = if config.exposure_strength > 0.0 && mean_level > 0.0 {
+        (config.exposure_target / mean_level).powf(config.exposure_strength).clamp(0.5, 2.0)
+    } else {
+        1.0
+    };
+    let gain_256 = (gain * 256.0).round() as i32;
+    rgb.par_chunks_mut(w * 3).zip(depth_known.par_chunks(w)).enumerate().for_each(|(py, (row, known))| {
         let mut rng = salon_core::rng::SeededRng::new(noise_seed ^ (py as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15));
-        let sky: [i32; 3] = std::array::from_fn(|c| fixed_point(SKY_TOP[c] + (SKY_HORIZON[c] - SKY_TOP[c]) * t));
+        let sky: [i32; 3] = sky_row(py).map(fixed_point);
         for (pixel, is_known) in row.chunks_exact_mut(3).zip(known) {
-            let base: [i32; 3] = if *is_known { std::array::from_fn(|c| (pixel[c] as i32) << 8) } else { sky };
+            let level: [i32; 3] = if *is_known { std::array::from_fn(|c| (pixel[c] as i32) << 8) } else { sky };
+            let base: [i32; 3] = level.map(|v| (v * gain_256 + 128) >> 8);
             let bits = if noisy { rng.next_u64() } else { 0 };
             for (c, value) in pixel.iter_mut().enumerate() {
                 let noise = if noisy { noise_table[(bits >> (12 * c)) as usize & (NOISE_LEVELS - 1)] } else { 0 };

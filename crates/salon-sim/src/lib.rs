@@ -11,5 +11,6 @@ pub mod noise;
 pub mod profile;
 pub mod sim;
 pub mod suspension;
+pub mod textures;
 pub mod vehicle;
 pub mod world;

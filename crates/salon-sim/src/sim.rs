@@ -228,11 +228,13 @@ impl Simulator {
             for (i, &p) in self.vehicle.contact_points_m.iter().enumerate() {
                 let w = self.state.to_world(p);
                 let class = self.world.class_at(w[0], w[1]);
-                let road_before = self.world.profile_height(class, i, self.arc_m[i]);
+                // The class's profile, scaled by the roughness field where the wheel is.
+                let factor = self.world.roughness_factor(w[0], w[1]);
+                let road_before = factor * self.world.profile_height(class, i, self.arc_m[i]);
                 // Each contact rolls forward at the body speed plus the yaw contribution.
                 let v = (self.state.vx - self.state.yaw_rate * p[1]).hypot(self.state.vy + self.state.yaw_rate * p[0]);
                 self.arc_m[i] += v * dt;
-                let road_after = self.world.profile_height(class, i, self.arc_m[i]);
+                let road_after = factor * self.world.profile_height(class, i, self.arc_m[i]);
                 self.corners[i].step(&self.vehicle.suspension, road_before, road_after, dt);
             }
             let n = self.corners.len() as f64;
@@ -336,6 +338,17 @@ impl Simulator {
 
     pub fn render_camera(&self) -> RgbImage {
         render(&self.world, &self.sensors.camera, &self.world_from_camera(), self.seed ^ self.step)
+    }
+
+    /// [`render_camera`](Self::render_camera) (the same image) and the class seen at each pixel
+    /// ([`crate::camera::SKY_CLASS`] for the sky).
+    pub fn render_camera_with_classes(&self) -> (RgbImage, Vec<u8>) {
+        crate::camera::render_with_classes(
+            &self.world,
+            &self.sensors.camera,
+            &self.world_from_camera(),
+            self.seed ^ self.step,
+        )
     }
 
     /// Points of the range sensor now, in its own frame (lidar: x forward, z up;
@@ -451,9 +464,10 @@ pub fn expected_band_power(
     sum / corners
 }
 
-/// Ground-truth roughness per cell class at a speed, through a vertical-only roughness configuration
-/// (`az` band-power terms; others are ignored): `clip((Σ w·BP − offset) / scale)`.
-pub fn expected_roughness(
+/// The weighted vertical band power a roughness configuration's `az` band-power terms see on a
+/// class at a speed, where the roughness field's factor is 1 (elsewhere it scales by the factor's
+/// square: the profile's amplitude scales by the factor). Other terms are ignored.
+pub fn expected_weighted_band_power(
     world: &World,
     vehicle: &VehicleConfig,
     class: usize,
@@ -468,5 +482,22 @@ pub fn expected_roughness(
                 * expected_band_power(world, vehicle, class, speed_mps, t.f_min_hz.max(0.0), t.f_max_hz.min(nyquist));
         }
     }
-    ((sum - roughness.offset) / roughness.scale).clamp(roughness.clip_min, roughness.clip_max)
+    sum
+}
+
+/// The roughness a weighted band power reads as: `clip((Σ w·BP − offset) / scale)`.
+pub fn roughness_of_band_power(weighted: f64, roughness: &salon_core::roughness::RoughnessConfig) -> f64 {
+    ((weighted - roughness.offset) / roughness.scale).clamp(roughness.clip_min, roughness.clip_max)
+}
+
+/// Ground-truth roughness of a class at a speed where the roughness field's factor is 1, through
+/// a vertical-only roughness configuration (see [`expected_weighted_band_power`]).
+pub fn expected_roughness(
+    world: &World,
+    vehicle: &VehicleConfig,
+    class: usize,
+    speed_mps: f64,
+    roughness: &salon_core::roughness::RoughnessConfig,
+) -> f64 {
+    roughness_of_band_power(expected_weighted_band_power(world, vehicle, class, speed_mps, roughness), roughness)
 }

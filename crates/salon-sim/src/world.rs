@@ -27,8 +27,59 @@ pub struct TerrainClass {
     pub colour: [f64; 3],
     /// Relative brightness variation of the texture.
     pub texture_contrast: f64,
-    /// Feature size of the coarsest texture octave, metres.
+    /// Feature size of the coarsest texture octave, metres; with photo `textures`, metres per
+    /// patch pixel.
     pub texture_scale_m: f64,
+    /// Photo patches ([`crate::textures::PATCHES`]) the class is painted with, blended in space;
+    /// empty for the procedural texture of `colour`.
+    #[serde(default)]
+    pub textures: Vec<String>,
+    /// Colour multiplier of the photo texture: look-alike classes differ by a few per cent here.
+    #[serde(default = "unit_tint")]
+    pub tint: [f64; 3],
+    /// Height texture the sensors see (ruts, stones, slabs), metres from trough to crest. The
+    /// wheels roll on the class's surface profile, not on this.
+    #[serde(default)]
+    pub relief_m: f64,
+}
+
+fn unit_tint() -> [f64; 3] {
+    [1.0, 1.0, 1.0]
+}
+
+/// The light the albedo is baked under: a sun (which objects and vegetation shade the ground
+/// from) and the sky's ambient share. `ambient = 1` is the flat, unlit look of earlier versions.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct LightConfig {
+    /// Sun elevation above the horizon, degrees.
+    pub sun_elevation_deg: f64,
+    /// Sun azimuth, degrees counter-clockwise from the world's +x axis.
+    pub sun_azimuth_deg: f64,
+    /// Share of the light on flat, sunlit ground that comes from the sky (what a shadow keeps).
+    pub ambient: f64,
+}
+
+impl Default for LightConfig {
+    fn default() -> Self {
+        LightConfig { sun_elevation_deg: 40.0, sun_azimuth_deg: 135.0, ambient: 0.45 }
+    }
+}
+
+/// A smooth field that scales each class's surface profile in space, so that a class is not one
+/// roughness: the profile's amplitude is multiplied by `exp(variation · u)`, `u` a fractal noise in
+/// [-1, 1] of feature size `scale_m` (the band power by its square).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RoughnessFieldConfig {
+    pub variation: f64,
+    pub scale_m: f64,
+}
+
+impl Default for RoughnessFieldConfig {
+    fn default() -> Self {
+        RoughnessFieldConfig { variation: 0.35, scale_m: 20.0 }
+    }
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -88,6 +139,14 @@ pub struct WorldConfig {
     pub course_radius_m: f64,
     /// Albedo texture resolution (metres per texel).
     pub texture_resolution_m: f64,
+    #[serde(default)]
+    pub light: LightConfig,
+    #[serde(default)]
+    pub roughness_field: RoughnessFieldConfig,
+    /// Pairs of classes meant to look alike while driving differently (checked by `salon bench
+    /// appearance`: a colour-only classifier must confuse them).
+    #[serde(default)]
+    pub look_alikes: Vec<[String; 2]>,
 }
 
 fn class(
@@ -107,6 +166,21 @@ fn class(
         colour,
         texture_contrast: contrast,
         texture_scale_m: scale,
+        textures: vec![],
+        tint: unit_tint(),
+        relief_m: 0.0,
+    }
+}
+
+/// A class painted with photo patches: `metres_per_pixel` of the patches, a colour multiplier,
+/// and the height relief the sensors see. `colour` is the patches' look, for legends.
+fn photo(base: TerrainClass, patches: &[&str], metres_per_pixel: f64, tint: [f64; 3], relief_m: f64) -> TerrainClass {
+    TerrainClass {
+        textures: patches.iter().map(|p| p.to_string()).collect(),
+        texture_scale_m: metres_per_pixel,
+        tint,
+        relief_m,
+        ..base
     }
 }
 
@@ -126,8 +200,15 @@ fn objects(
 }
 
 impl WorldConfig {
-    /// The ATV's world: trail, grass, tall vegetation, rough gravel, mud; trees, rocks, foreign objects.
+    /// The ATV's world: a forest trail, ground cover, undergrowth, gravel and mud; trees, rocks,
+    /// and foreign objects in natural colours (logs, pallets, tarps). Ground classes are painted
+    /// with patches of real photographs. Two look-alike pairs drive differently: short against
+    /// rutted grass (the same ground cover, a shade darker, with ruts the lidar sees) and packed
+    /// against rough gravel (the same stones, a little denser): only driving tells them apart.
     pub fn offroad() -> WorldConfig {
+        let ground_cover = ["ground_cover_a", "ground_cover_b", "ground_cover_c"];
+        let gravel = ["gravel_a", "gravel_b", "gravel_c"];
+        let floor = ["forest_floor_a", "forest_floor_b", "forest_floor_c"];
         WorldConfig {
             size_m: 200.0,
             resolution_m: 0.25,
@@ -135,20 +216,92 @@ impl WorldConfig {
             hill_scale_m: 80.0,
             patch_scale_m: 25.0,
             classes: vec![
-                class("trail", false, "B", 0.0, [0.55, 0.45, 0.33], 0.15, 2.0),
-                class("short_grass", false, "C", 0.05, [0.30, 0.50, 0.20], 0.25, 1.0),
-                class("tall_vegetation", false, "C", 1.2, [0.45, 0.55, 0.18], 0.45, 0.6),
-                class("rough_gravel", false, "F", 0.0, [0.55, 0.55, 0.52], 0.55, 0.15),
-                class("mud", false, "E", 0.0, [0.30, 0.22, 0.15], 0.30, 1.5),
-                class("tree", true, "A", 0.0, [0.12, 0.28, 0.10], 0.35, 0.3),
-                class("rock", true, "A", 0.0, [0.40, 0.40, 0.42], 0.30, 0.4),
-                class("foreign", true, "A", 0.0, [0.85, 0.10, 0.75], 0.05, 1.0),
+                photo(
+                    class("trail", false, "B", 0.0, [0.45, 0.40, 0.40], 0.06, 0.06),
+                    &floor,
+                    0.06,
+                    [1.1, 1.0, 0.85],
+                    0.0,
+                ),
+                photo(
+                    class("short_grass", false, "C", 0.05, [0.30, 0.40, 0.34], 0.08, 0.05),
+                    &ground_cover,
+                    0.05,
+                    [1.0; 3],
+                    0.0,
+                ),
+                photo(
+                    class("rutted_grass", false, "E", 0.05, [0.29, 0.39, 0.33], 0.10, 0.05),
+                    &ground_cover,
+                    0.045,
+                    [0.96, 0.97, 0.96],
+                    0.08,
+                ),
+                photo(
+                    class("tall_vegetation", false, "C", 1.2, [0.30, 0.38, 0.22], 0.15, 0.04),
+                    &["undergrowth_a", "undergrowth_b", "undergrowth_c"],
+                    0.04,
+                    [0.85, 1.1, 0.75],
+                    0.0,
+                ),
+                photo(
+                    class("packed_gravel", false, "C", 0.0, [0.30, 0.29, 0.28], 0.06, 0.04),
+                    &gravel,
+                    0.04,
+                    [1.0; 3],
+                    0.0,
+                ),
+                photo(
+                    class("rough_gravel", false, "F", 0.0, [0.29, 0.28, 0.28], 0.10, 0.035),
+                    &gravel,
+                    0.035,
+                    [0.97, 0.97, 0.98],
+                    0.06,
+                ),
+                photo(
+                    class("mud", false, "E", 0.0, [0.30, 0.25, 0.22], 0.08, 0.06),
+                    &["forest_floor_b", "forest_floor_c"],
+                    0.06,
+                    [0.72, 0.62, 0.55],
+                    0.0,
+                ),
+                photo(
+                    class("tree", true, "A", 0.0, [0.30, 0.28, 0.25], 0.20, 0.03),
+                    &["bark_a", "foliage_a"],
+                    0.03,
+                    [0.6, 0.55, 0.5],
+                    0.0,
+                ),
+                photo(
+                    class("rock", true, "A", 0.0, [0.30, 0.32, 0.34], 0.15, 0.03),
+                    &["stone_a", "stone_b"],
+                    0.03,
+                    [1.1; 3],
+                    0.0,
+                ),
+                photo(
+                    class("log", true, "A", 0.0, [0.55, 0.50, 0.42], 0.10, 0.03),
+                    &["bark_a"],
+                    0.03,
+                    [0.75, 0.65, 0.55],
+                    0.0,
+                ),
+                photo(
+                    class("pallet", true, "A", 0.0, [0.55, 0.48, 0.40], 0.10, 0.03),
+                    &["wood_a"],
+                    0.03,
+                    [1.0; 3],
+                    0.0,
+                ),
+                class("tarp", true, "A", 0.0, [0.27, 0.31, 0.21], 0.08, 0.8),
             ],
             ground: vec![
-                patch("short_grass", 0.4),
+                patch("short_grass", 0.25),
+                patch("rutted_grass", 0.15),
                 patch("tall_vegetation", 0.2),
-                patch("rough_gravel", 0.25),
-                patch("mud", 0.15),
+                patch("packed_gravel", 0.12),
+                patch("rough_gravel", 0.15),
+                patch("mud", 0.13),
             ],
             trail_class: "trail".into(),
             trail_width_m: 5.0,
@@ -158,10 +311,18 @@ impl WorldConfig {
             objects: vec![
                 objects("tree", ObjectShape::Cylinder, 0.6, 0, [0.6, 1.4], [5.0, 10.0]),
                 objects("rock", ObjectShape::Cylinder, 0.2, 0, [0.6, 1.6], [0.6, 1.4]),
-                objects("foreign", ObjectShape::Box, 0.02, 2, [1.0, 1.8], [0.8, 1.5]),
+                objects("log", ObjectShape::Box, 0.01, 1, [0.5, 3.0], [0.4, 0.7]),
+                objects("pallet", ObjectShape::Box, 0.005, 1, [1.0, 1.4], [0.3, 0.6]),
+                objects("tarp", ObjectShape::Box, 0.005, 0, [1.5, 3.0], [0.3, 0.8]),
             ],
             course_radius_m: 35.0,
             texture_resolution_m: 0.1,
+            light: LightConfig::default(),
+            roughness_field: RoughnessFieldConfig::default(),
+            look_alikes: vec![
+                ["short_grass".into(), "rutted_grass".into()],
+                ["packed_gravel".into(), "rough_gravel".into()],
+            ],
         }
     }
 
@@ -171,12 +332,30 @@ impl WorldConfig {
             hill_amplitude_m: 0.3,
             patch_scale_m: 15.0,
             classes: vec![
-                class("sidewalk", false, "A", 0.0, [0.62, 0.62, 0.60], 0.08, 1.5),
-                class("cobblestone", false, "D", 0.0, [0.45, 0.40, 0.38], 0.50, 0.12),
-                class("grass", false, "C", 0.05, [0.30, 0.52, 0.22], 0.25, 1.0),
+                photo(
+                    class("sidewalk", false, "A", 0.0, [0.40, 0.42, 0.45], 0.05, 0.04),
+                    &["stone_a"],
+                    0.04,
+                    [1.25; 3],
+                    0.0,
+                ),
+                photo(
+                    class("cobblestone", false, "D", 0.0, [0.30, 0.31, 0.33], 0.10, 0.015),
+                    &["stone_a", "stone_b"],
+                    0.015,
+                    [1.0; 3],
+                    0.03,
+                ),
+                photo(
+                    class("grass", false, "C", 0.05, [0.20, 0.24, 0.22], 0.10, 0.05),
+                    &["park_grass_a"],
+                    0.05,
+                    [1.1; 3],
+                    0.0,
+                ),
                 class("car", true, "A", 0.0, [0.15, 0.20, 0.60], 0.10, 2.0),
                 class("wall", true, "A", 0.0, [0.70, 0.55, 0.45], 0.15, 0.5),
-                class("foreign", true, "A", 0.0, [0.95, 0.85, 0.05], 0.05, 1.0),
+                class("bin", true, "A", 0.0, [0.18, 0.28, 0.22], 0.05, 1.0),
             ],
             ground: vec![patch("cobblestone", 0.4), patch("grass", 0.6)],
             trail_class: "sidewalk".into(),
@@ -186,9 +365,10 @@ impl WorldConfig {
             objects: vec![
                 objects("car", ObjectShape::Box, 0.1, 0, [1.8, 4.5], [1.4, 1.6]),
                 objects("wall", ObjectShape::Box, 0.05, 0, [0.3, 8.0], [1.5, 2.5]),
-                objects("foreign", ObjectShape::Box, 0.01, 1, [0.6, 1.0], [0.5, 1.0]),
+                objects("bin", ObjectShape::Box, 0.01, 1, [0.6, 1.0], [0.5, 1.0]),
             ],
             course_radius_m: 25.0,
+            look_alikes: vec![],
             ..WorldConfig::offroad()
         }
     }
@@ -198,9 +378,27 @@ impl WorldConfig {
         WorldConfig {
             hill_amplitude_m: 1.0,
             classes: vec![
-                class("pavement", false, "A", 0.0, [0.50, 0.50, 0.50], 0.10, 2.0),
-                class("grass", false, "C", 0.08, [0.28, 0.55, 0.20], 0.25, 1.0),
-                class("tree", true, "A", 0.0, [0.12, 0.30, 0.10], 0.35, 0.3),
+                photo(
+                    class("pavement", false, "A", 0.0, [0.36, 0.38, 0.40], 0.05, 0.04),
+                    &["stone_a", "stone_b"],
+                    0.04,
+                    [1.15; 3],
+                    0.0,
+                ),
+                photo(
+                    class("grass", false, "C", 0.08, [0.28, 0.38, 0.30], 0.10, 0.05),
+                    &["park_grass_a", "ground_cover_a"],
+                    0.05,
+                    [1.0; 3],
+                    0.0,
+                ),
+                photo(
+                    class("tree", true, "A", 0.0, [0.30, 0.28, 0.25], 0.20, 0.03),
+                    &["bark_a", "foliage_a"],
+                    0.03,
+                    [0.6, 0.55, 0.5],
+                    0.0,
+                ),
                 class("wall", true, "A", 0.0, [0.65, 0.50, 0.40], 0.15, 0.5),
             ],
             ground: vec![patch("grass", 1.0)],
@@ -213,6 +411,7 @@ impl WorldConfig {
                 objects("wall", ObjectShape::Box, 0.03, 0, [0.3, 6.0], [1.5, 2.0]),
             ],
             course_radius_m: 25.0,
+            look_alikes: vec![],
             ..WorldConfig::offroad()
         }
     }
@@ -273,6 +472,35 @@ impl WorldConfig {
             if !(c.visual_height_m >= 0.0) {
                 return Err(config_error(&format!("world.classes[{i}].visual_height_m"), "must be ≥ 0"));
             }
+            if !(c.relief_m >= 0.0 && c.relief_m <= 1.0) {
+                return Err(config_error(&format!("world.classes[{i}].relief_m"), "must lie in [0, 1]"));
+            }
+            if c.tint.iter().any(|v| !(0.0..=4.0).contains(v)) {
+                return Err(config_error(&format!("world.classes[{i}].tint"), "components must lie in [0, 4]"));
+            }
+            for (k, name) in c.textures.iter().enumerate() {
+                crate::textures::patch_named(name)
+                    .map_err(|e| config_error(&format!("world.classes[{i}].textures[{k}]"), e.to_string()))?;
+            }
+        }
+        let light = &self.light;
+        if !(light.sun_elevation_deg > 1.0 && light.sun_elevation_deg <= 90.0) {
+            return Err(config_error("world.light.sun_elevation_deg", "must lie in (1, 90]"));
+        }
+        if !light.sun_azimuth_deg.is_finite() {
+            return Err(config_error("world.light.sun_azimuth_deg", "must be a number"));
+        }
+        if !(0.0..=1.0).contains(&light.ambient) {
+            return Err(config_error("world.light.ambient", "must lie in [0, 1]"));
+        }
+        if !(0.0..=3.0).contains(&self.roughness_field.variation) {
+            return Err(config_error("world.roughness_field.variation", "must lie in [0, 3]"));
+        }
+        positive("world.roughness_field.scale_m", self.roughness_field.scale_m)?;
+        for (i, pair) in self.look_alikes.iter().enumerate() {
+            for (k, name) in pair.iter().enumerate() {
+                self.class_of(&format!("world.look_alikes[{i}][{k}]"), name)?;
+            }
         }
         self.class_of("world.trail_class", &self.trail_class)?;
         if self.ground.is_empty() || self.ground.iter().any(|g| !(g.weight > 0.0)) {
@@ -323,13 +551,67 @@ pub struct World {
     pub texels: usize,
     /// One surface profile per class and wheel track.
     pub profiles: Vec<Vec<ProfileTable>>,
-    /// Per class: this world's tint and texture scale.
-    looks: Vec<([f64; 3], f64)>,
+    /// Per class: this world's look of it.
+    looks: Vec<Look>,
+    /// Light on each cell's ground relative to flat sunlit ground (shading and cast shadows),
+    /// baked into `albedo`.
+    pub light: Vec<f32>,
     /// Per level of `LEVELS`: the highest surface in each block. A ray that stays above
     /// it until it leaves the block can skip the block.
     block_max: Vec<BlockLevel>,
     inv_resolution: f64,
     inv_texture_resolution: f64,
+}
+
+/// How one class looks in one world: its colour (varied per world), texture scale, and for
+/// photo classes the patches with each one's offset (so that two classes or two worlds painted
+/// from the same patch do not line up).
+#[derive(Debug, Clone)]
+struct Look {
+    tint: [f64; 3],
+    scale_m: f64,
+    patches: Vec<(&'static crate::textures::Patch, [f64; 2])>,
+}
+
+/// The colour of a photo class at world point (x, y): its patches sampled at `metres_per_pixel`
+/// (each from its own offset) and blended by a slow noise, so that neither a patch's edge nor its
+/// repetition lines up across the ground.
+fn photo_colour(
+    patches: &[(&crate::textures::Patch, [f64; 2])],
+    seed: u64,
+    x: f64,
+    y: f64,
+    metres_per_pixel: f64,
+) -> [f64; 3] {
+    // Each patch-sized tile of the ground reads the patch from its own start and mirrored its
+    // own way (a hash of the tile), so that no pattern of the photo repeats on a grid.
+    let sample = |k: usize| {
+        let (patch, offset) = patches[k];
+        let (u, v) = ((x + offset[0]) / metres_per_pixel, (y + offset[1]) / metres_per_pixel);
+        let (u, v) = (u.floor() as i64, v.floor() as i64);
+        let (w, h) = (patch.width as i64, patch.height as i64);
+        let (tu, tv) = (u.div_euclid(w), v.div_euclid(h));
+        let hash = salon_core::rng::SeededRng::new(seed ^ (k as u64) << 56 ^ (tu as u64) << 28 ^ tv as u64).next_u64();
+        let (mut pu, mut pv) = (u.rem_euclid(w), v.rem_euclid(h));
+        if hash & 1 == 1 {
+            pu = w - 1 - pu;
+        }
+        if hash & 2 == 2 {
+            pv = h - 1 - pv;
+        }
+        patch.at(pu + (hash >> 8) as i64 % w, pv + (hash >> 32) as i64 % h).map(|c| c as f64)
+    };
+    if patches.len() == 1 {
+        return sample(0);
+    }
+    // The fractal noise gathers near 0.5; stretched as the class patches' is, to reach every patch.
+    let u = (noise::fractal(seed, x, y, 6.0, 2) - 0.5) * 2.2 + 0.5;
+    let t = u.clamp(0.0, 0.999_999) * (patches.len() - 1) as f64;
+    let k = t as usize;
+    let f = t - k as f64;
+    let f = f * f * (3.0 - 2.0 * f);
+    let (a, b) = (sample(k), sample(k + 1));
+    std::array::from_fn(|c| a[c] + (b[c] - a[c]) * f)
 }
 
 #[derive(Debug, Clone)]
@@ -432,7 +714,10 @@ impl World {
                 chosen
             };
             class[idx] = c as u8;
-            surface_m[idx] = (h + config.classes[c].visual_height_m) as f32;
+            // Relief: a fine value noise the sensors see, crest to trough `relief_m`.
+            let relief = config.classes[c].relief_m;
+            let bumps = if relief > 0.0 { relief * (noise::value(seed ^ 0x0E11EF, x, y, 0.5) - 0.5) } else { 0.0 };
+            surface_m[idx] = (h + config.classes[c].visual_height_m + bumps) as f32;
         }
         // Objects.
         let mut rng = salon_core::rng::SeededRng::new(seed ^ 0x00B1_EC75);
@@ -478,15 +763,29 @@ impl World {
         }
         // Appearance: base colours and texture scales varied per world.
         let mut look = salon_core::rng::SeededRng::new(seed ^ 0x00C0_104E);
-        let looks: Vec<([f64; 3], f64)> = config
-            .classes
-            .iter()
-            .map(|c| {
-                let tint: [f64; 3] =
-                    std::array::from_fn(|k| (c.colour[k] * (0.9 + 0.2 * look.uniform())).clamp(0.0, 1.0));
-                (tint, c.texture_scale_m * (0.7 + 0.7 * look.uniform()))
-            })
-            .collect();
+        let mut looks = vec![];
+        for c in &config.classes {
+            let variation = 0.9 + 0.2 * look.uniform();
+            let scale_m = c.texture_scale_m * (0.7 + 0.7 * look.uniform());
+            let patches = c
+                .textures
+                .iter()
+                .map(|name| {
+                    let offset = [look.uniform() * 1000.0, look.uniform() * 1000.0];
+                    crate::textures::patch_named(name).map(|p| (p, offset))
+                })
+                .collect::<Result<Vec<_>>>()?;
+            let tint: [f64; 3] = if patches.is_empty() {
+                std::array::from_fn(|k| (c.colour[k] * variation).clamp(0.0, 1.0))
+            } else {
+                // Photo classes keep their relative tint (look-alikes differ by a few per cent), so
+                // the world's variation is one brightness for all channels; their scale is fixed
+                // (it is the pair's other difference).
+                c.tint.map(|t| t * (0.95 + 0.1 * (variation - 0.9) / 0.2))
+            };
+            let scale_m = if patches.is_empty() { scale_m } else { c.texture_scale_m };
+            looks.push(Look { tint, scale_m, patches });
+        }
         let texels = (config.size_m / config.texture_resolution_m).round() as usize;
         let mut profiles = vec![];
         for (ci, c) in config.classes.iter().enumerate() {
@@ -519,6 +818,7 @@ impl World {
             texels,
             profiles,
             looks,
+            light: vec![1.0; cells * cells],
             block_max: vec![],
             inv_resolution: 1.0 / config_resolution,
             inv_texture_resolution: 1.0 / texture_resolution,
@@ -527,9 +827,68 @@ impl World {
             world.stamp_object(&o);
             world.objects.push(o);
         }
+        world.light = world.light_in(0, cells, 0, cells);
         world.paint(0, texels, 0, texels);
         world.update_block_max();
         Ok(world)
+    }
+
+    /// Light on the ground of cells `[i0, i1) × [j0, j1)`, row-major, relative to flat sunlit
+    /// ground: the sky's ambient share plus the sun's Lambert term on the hills' slope, the sun
+    /// term dropped where a taller surface (a tree, a rock, vegetation) stands between the cell
+    /// and the sun. The shadow test marches towards the sun one cell at a time.
+    fn light_in(&self, i0: usize, i1: usize, j0: usize, j1: usize) -> Vec<f32> {
+        let (n, res) = (self.cells, self.config.resolution_m);
+        let light = &self.config.light;
+        let (elevation, azimuth) = (light.sun_elevation_deg.to_radians(), light.sun_azimuth_deg.to_radians());
+        let sun = [elevation.cos() * azimuth.cos(), elevation.cos() * azimuth.sin(), elevation.sin()];
+        let (ambient, direct) = (light.ambient, 1.0 - light.ambient);
+        let flat = ambient + direct * sun[2];
+        let rise_per_m = elevation.tan();
+        let highest = self.surface_m.iter().fold(f32::NEG_INFINITY, |a, &b| a.max(b)) as f64;
+        let at = |layer: &[f32], i: usize, j: usize| layer[j.min(n - 1) * n + i.min(n - 1)] as f64;
+        let width = i1.saturating_sub(i0);
+        (0..width * j1.saturating_sub(j0))
+            .into_par_iter()
+            .map(|k| {
+                let (i, j) = (i0 + k % width, j0 + k / width);
+                // The ground's normal from central differences of the hills.
+                let dx = (at(&self.ground_m, i + 1, j) - at(&self.ground_m, i.saturating_sub(1), j)) / (2.0 * res);
+                let dy = (at(&self.ground_m, i, j + 1) - at(&self.ground_m, i, j.saturating_sub(1))) / (2.0 * res);
+                let norm = (dx * dx + dy * dy + 1.0).sqrt();
+                let lambert = ((-dx * sun[0] - dy * sun[1] + sun[2]) / norm).max(0.0);
+                let h0 = at(&self.surface_m, i, j);
+                let reach = ((highest - h0) / rise_per_m).min(60.0);
+                let (mut x, mut y) = ((i as f64 + 0.5) * res, (j as f64 + 0.5) * res);
+                let step = [sun[0] / elevation.cos() * res, sun[1] / elevation.cos() * res];
+                let mut lit = true;
+                let mut d = res;
+                while d <= reach {
+                    x += step[0];
+                    y += step[1];
+                    match self.cell_index(x, y) {
+                        Some(c) if self.surface_m[c] as f64 > h0 + d * rise_per_m + 0.05 => {
+                            lit = false;
+                            break;
+                        }
+                        Some(_) => {}
+                        None => break,
+                    }
+                    d += res;
+                }
+                ((ambient + if lit { direct * lambert } else { 0.0 }) / flat) as f32
+            })
+            .collect()
+    }
+
+    /// The factor on the surface profile's amplitude at a point (see [`RoughnessFieldConfig`]).
+    pub fn roughness_factor(&self, x: f64, y: f64) -> f64 {
+        let field = &self.config.roughness_field;
+        if field.variation == 0.0 {
+            return 1.0;
+        }
+        let u = 2.0 * (noise::fractal(self.seed ^ 0x00F1_E1D5, x, y, field.scale_m, 2) - 0.5);
+        (field.variation * u.clamp(-1.0, 1.0)).exp()
     }
 
     fn update_block_max(&mut self) {
@@ -604,8 +963,22 @@ impl World {
     /// Adds an object after generation (for tests and scripted scenes) and repaints under it.
     pub fn add_object(&mut self, o: Object) {
         self.stamp_object(&o);
+        // The object's shadow falls at most (its top over the ground below) / tan(elevation) away.
+        let res = self.config.resolution_m;
+        let top = o.height_m + self.ground_height(o.centre_m[0], o.centre_m[1])
+            - self.ground_m.iter().fold(f32::INFINITY, |a, &b| a.min(b)) as f64;
+        let shadow = (top / self.config.light.sun_elevation_deg.to_radians().tan()).min(60.0);
+        let reach = 0.5 * o.size_m[0].max(o.size_m[1]) + shadow + 2.0 * res;
+        let cell = |c: f64| ((c / res).floor().max(0.0) as usize).min(self.cells);
+        let (i0, i1) = (cell(o.centre_m[0] - reach), (cell(o.centre_m[0] + reach) + 1).min(self.cells));
+        let (j0, j1) = (cell(o.centre_m[1] - reach), (cell(o.centre_m[1] + reach) + 1).min(self.cells));
+        let lit = self.light_in(i0, i1, j0, j1);
+        for (k, v) in lit.into_iter().enumerate() {
+            let (i, j) = (i0 + k % (i1 - i0), j0 + k / (i1 - i0));
+            self.light[j * self.cells + i] = v;
+        }
         let r = self.config.texture_resolution_m;
-        let reach = 0.5 * o.size_m[0].max(o.size_m[1]) + r;
+        let reach = reach + r;
         let lo = |c: f64| ((c - reach) / r).floor().max(0.0) as usize;
         let hi = |c: f64| (((c + reach) / r).ceil() as usize).min(self.texels);
         self.paint(lo(o.centre_m[0]), hi(o.centre_m[0]), lo(o.centre_m[1]), hi(o.centre_m[1]));
@@ -651,8 +1024,21 @@ impl World {
         let config = &self.config;
         let (cells, texels, seed) = (self.cells, self.texels, self.seed);
         let ratio = config.texture_resolution_m / config.resolution_m;
-        let (class, looks) = (&self.class, &self.looks);
+        let (class, looks, light) = (&self.class, &self.looks, &self.light);
         let width = ti1.saturating_sub(ti0);
+        let res = config.resolution_m;
+        // Light between cell centres, bilinear, so that shadow edges are not cell steps.
+        let light_at = |x: f64, y: f64| -> f64 {
+            let (u, v) =
+                ((x / res - 0.5).clamp(0.0, (cells - 1) as f64), (y / res - 0.5).clamp(0.0, (cells - 1) as f64));
+            let (i, j) = (u as usize, v as usize);
+            let (i1, j1) = ((i + 1).min(cells - 1), (j + 1).min(cells - 1));
+            let (fu, fv) = (u - i as f64, v - j as f64);
+            let l = |i: usize, j: usize| light[j * cells + i] as f64;
+            let a = l(i, j) + (l(i1, j) - l(i, j)) * fu;
+            let b = l(i, j1) + (l(i1, j1) - l(i, j1)) * fu;
+            a + (b - a) * fv
+        };
         let painted: Vec<[u8; 3]> = (0..width * tj1.saturating_sub(tj0))
             .into_par_iter()
             .map(|k| {
@@ -662,12 +1048,17 @@ impl World {
                 let (ci, cj) =
                     (((ti as f64 * ratio) as usize).min(cells - 1), ((tj as f64 * ratio) as usize).min(cells - 1));
                 let c = class[cj * cells + ci] as usize;
-                let (tint, scale) = looks[c];
+                let look = &looks[c];
                 let contrast = config.classes[c].texture_contrast;
-                let n = noise::fractal(seed ^ (0x7E57 + c as u64), x, y, scale, 3) - 0.5;
+                let n = noise::fractal(seed ^ (0x7E57 + c as u64), x, y, look.scale_m.max(0.5), 3) - 0.5;
                 let fine = noise::value(seed ^ (0x9E57 + c as u64), x, y, config.texture_resolution_m * 1.5) - 0.5;
-                let shade = 1.0 + 2.0 * contrast * n + 0.5 * contrast * fine;
-                std::array::from_fn(|k| ((tint[k] * shade).clamp(0.0, 1.0) * 255.0).round() as u8)
+                let shade = (1.0 + 2.0 * contrast * n + 0.5 * contrast * fine) * light_at(x, y);
+                let base = if look.patches.is_empty() {
+                    [1.0; 3]
+                } else {
+                    photo_colour(&look.patches, seed ^ (0x5EED + c as u64), x, y, look.scale_m)
+                };
+                std::array::from_fn(|k| ((look.tint[k] * base[k] * shade).clamp(0.0, 1.0) * 255.0).round() as u8)
             })
             .collect();
         for (k, v) in painted.into_iter().enumerate() {

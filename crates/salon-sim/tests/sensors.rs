@@ -18,6 +18,8 @@ fn uniform(class: &str, seed: u64) -> World {
     c.ground = vec![salon_sim::world::GroundPatch { class: class.into(), weight: 1.0 }];
     c.trail_class = class.into();
     c.objects.clear();
+    // One roughness everywhere: the physics tests compare with the class's expected response.
+    c.roughness_field.variation = 0.0;
     World::generate(c, seed).unwrap()
 }
 
@@ -28,15 +30,16 @@ fn sensors_without_noise() -> SensorConfig {
 #[test]
 fn a_known_object_appears_where_the_pinhole_model_projects_it() {
     let mut world = uniform("short_grass", 1);
-    let foreign = world.config.class_index("foreign").unwrap();
+    let tarp = world.config.class_index("tarp").unwrap();
     world.add_object(Object {
-        class: foreign,
+        class: tarp,
         shape: ObjectShape::Box,
         centre_m: [60.0, 52.0],
         size_m: [2.0, 2.0],
         height_m: 1.5,
     });
-    let cam = CameraConfig { noise: 0.0, ..CameraConfig::default() };
+    // Fixed exposure and clear air, so that a pixel is its surface's albedo times its shade.
+    let cam = CameraConfig { noise: 0.0, exposure_strength: 0.0, haze_distance_m: 0.0, ..CameraConfig::default() };
     let robot = Rigid::from_ypr(0.0, 0.0, 0.0, [50.0, 50.0, 0.6]);
     let world_from_camera = robot.compose(&cam.robot_from_camera());
     let image = salon_sim::camera::render(&world, &cam, &world_from_camera, 0);
@@ -51,8 +54,13 @@ fn a_known_object_appears_where_the_pinhole_model_projects_it() {
         let i = (v.round() as usize * image.width + u.round() as usize) * 3;
         [image.rgb[i], image.rgb[i + 1], image.rgb[i + 2]]
     };
+    // The face towards the camera is a wall facing −x, drawn at 0.75 of its column's albedo.
     let c = px(u, v);
-    assert!(c[0] > 120 && c[1] < 90 && c[2] > 100, "pixel at the projected object is {c:?}, not the foreign magenta");
+    let albedo = world.albedo_at(59.1, 52.0);
+    for k in 0..3 {
+        let expected = 0.75 * albedo[k] as f64;
+        assert!((c[k] as f64 - expected).abs() <= 6.0, "pixel at the projected tarp is {c:?}, its albedo {albedo:?}");
+    }
     // The object is to the left of the image centre (positive y is left), and grass is green below it.
     assert!(u < k.cx);
     let below = px(u, (v + 60.0).min(239.0));
@@ -60,6 +68,63 @@ fn a_known_object_appears_where_the_pinhole_model_projects_it() {
     // Sky at the top.
     let sky = px(160.0, 2.0);
     assert!(sky[2] > 200 && sky[2] > sky[0], "sky is {sky:?}");
+}
+
+#[test]
+fn a_tall_object_shades_the_ground_away_from_the_sun_as_far_as_its_shadow_reaches() {
+    let mut world = uniform("trail", 2);
+    world.add_object(Object {
+        class: world.config.class_index("tree").unwrap(),
+        shape: ObjectShape::Cylinder,
+        centre_m: [50.0, 50.0],
+        size_m: [1.0, 1.0],
+        height_m: 6.0,
+    });
+    let light = world.config.light.clone();
+    let (elevation, azimuth) = (light.sun_elevation_deg.to_radians(), light.sun_azimuth_deg.to_radians());
+    // On flat ground the shadow of a 6 m pole reaches 6 / tan(elevation) from it, away from the sun.
+    let reach = 6.0 / elevation.tan();
+    let (n, res) = (world.cells, world.config.resolution_m);
+    let light_at = |d: f64| {
+        let (x, y) = (50.0 - d * azimuth.cos(), 50.0 - d * azimuth.sin());
+        world.light[(y / res) as usize * n + (x / res) as usize] as f64
+    };
+    let shadow = light.ambient / (light.ambient + (1.0 - light.ambient) * elevation.sin());
+    for d in [1.5, 0.5 * reach, reach - 1.0] {
+        assert!((light_at(d) - shadow).abs() < 1e-6, "{d} m behind the pole: light {}, shadow {shadow}", light_at(d));
+    }
+    for d in [reach + 1.5, -3.0] {
+        assert!((light_at(d) - 1.0).abs() < 1e-6, "{d} m from the pole (beyond its shadow): light {}", light_at(d));
+    }
+    // The baked albedo is darker in the shadow by the same ratio, give or take the texture.
+    let mean_albedo = |d0: f64, d1: f64| {
+        let mut sum = 0.0;
+        for k in 0..20 {
+            let d = d0 + (d1 - d0) * k as f64 / 19.0;
+            let a = world.albedo_at(50.0 - d * azimuth.cos(), 50.0 - d * azimuth.sin());
+            sum += a.iter().map(|&v| v as f64).sum::<f64>();
+        }
+        sum
+    };
+    let ratio = mean_albedo(1.5, reach - 1.0) / mean_albedo(reach + 1.5, reach + 5.0);
+    assert!((ratio - shadow).abs() < 0.2, "shadowed / lit albedo {ratio}, light ratio {shadow}");
+}
+
+#[test]
+fn the_roughness_field_scales_the_band_power_by_its_square() {
+    // A field so wide that it is one factor over the drive, and strong enough to matter.
+    let mut c = uniform("rough_gravel", 3).config.clone();
+    c.roughness_field = salon_sim::world::RoughnessFieldConfig { variation: 1.2, scale_m: 2000.0 };
+    let world = World::generate(c, 3).unwrap();
+    let factors: Vec<f64> = (0..=12).map(|k| world.roughness_factor(20.0 + 4.0 * k as f64, 50.0)).collect();
+    let f2 = factors.iter().map(|f| f * f).sum::<f64>() / factors.len() as f64;
+    assert!((f2 - 1.0).abs() > 0.3, "this seed's factor² {f2} is too near 1 to test the field");
+    let ci = world.config.class_index("rough_gravel").unwrap();
+    let expected = f2 * expected_band_power(&world, &VehicleConfig::atv(), ci, 4.0, 2.0, 30.0);
+    let a = az(&drive_straight(world, 4.0, 12.0, 4));
+    let s = Welch::new(100, 50, Detrend::Constant).unwrap().psd(&a[100..], 100.0).unwrap();
+    let measured = s.band_power(2.0, 30.0, Integration::Trapezoid);
+    assert!((0.6..1.5).contains(&(measured / expected)), "measured {measured}, expected {expected} (factor² {f2})");
 }
 
 #[test]
@@ -202,7 +267,13 @@ fn ray_casts_agree_with_a_fine_march() {
             let scanned = horizon.cast(&world, dir);
             match (single, scanned, slow) {
                 (Some(a), Some(h), Some(b)) => {
-                    assert!((a - b).abs() < 0.003, "ray from {origin:?} along {dir:?}: {a} against {b}");
+                    // A grazing ray over bumpy ground can clip a column's corner for less than the
+                    // march's step; then the cast's earlier hit must be inside that column.
+                    let clipped = a < b && {
+                        let p = at(a + 1e-6);
+                        p[2] <= world.surface_height(p[0], p[1]) + 1e-9
+                    };
+                    assert!((a - b).abs() < 0.003 || clipped, "ray from {origin:?} along {dir:?}: {a} against {b}");
                     assert!((h - a).abs() < 1e-5, "ray from {origin:?} along {dir:?}: horizon {h} against {a}");
                     hits += 1;
                 }

@@ -1,5 +1,5 @@
-//! The oracle: the true roughness of every cell at both cost speeds, and the true speed
-//! limit at the robot's R_max, everywhere (an upper bound no method can beat).
+//! The oracle: the true roughness of every cell at both cost speeds (its class and the world's
+//! roughness field there), and the true speed limit at the robot's R_max, everywhere (an upper bound no method can beat).
 
 use super::MapMethod;
 use crate::truth::SimTruth;
@@ -38,12 +38,13 @@ impl MapMethod for Oracle<'_> {
             for i in 0..size[0] {
                 let p = nav.cell_centre([i, j]);
                 let c = sim.world.class_at(p[0], p[1]);
+                let factor = sim.world.roughness_factor(p[0], p[1]);
                 nav.set(
                     [i, j],
                     CellValue {
-                        cost_low: self.truth.class_roughness(c, cost_speeds[0]) as f32,
-                        cost_high: self.truth.class_roughness(c, cost_speeds[1]) as f32,
-                        speed_limit_mps: self.truth.class_speed_limit(c, self.r_max) as f32,
+                        cost_low: self.truth.roughness_with_factor(c, factor, cost_speeds[0]) as f32,
+                        cost_high: self.truth.roughness_with_factor(c, factor, cost_speeds[1]) as f32,
+                        speed_limit_mps: self.truth.speed_limit_with_factor(c, factor, self.r_max) as f32,
                         lethal: classes[c].lethal,
                     },
                 )?;
