@@ -1,5 +1,5 @@
 //! `salon demo`: the README's main command. A few laps of the figure-8 with SALON learning
-//! online from an empty buffer and one click on a tree, MPPI driving on its maps, and a safety
+//! online from an empty buffer and one click on a tree (of a prior run's frame), MPPI driving on its maps, and a safety
 //! driver keeping score. At the end, a folder of pictures that tell the story:
 //!
 //! * `camera_*.png`, `costmap_*.png`, `speedmap_*.png` at 5, 10 and 60 s (adaptation);
@@ -50,8 +50,27 @@ pub struct DemoArgs {
     /// inputs of the map update, for benchmarks and tests of the GP engine (`docs/formats.md`).
     #[arg(long)]
     save_state: bool,
+    /// Click a lethal terrain yourself instead of the automatic click: a frame of a prior run
+    /// (a PNG, say from `salon sim --seed 7 --out prior`), with `--pixel X,Y`.
+    #[arg(long, requires = "pixel")]
+    click_image: Option<PathBuf>,
+    /// The pixel (x, y) to click on `--click-image`.
+    #[arg(long, value_parser = parse_pixel, requires = "click_image")]
+    pixel: Option<[usize; 2]>,
+    /// The clicked label's name.
+    #[arg(long, default_value = "tree")]
+    click_name: String,
     #[command(flatten)]
     backbone: BackboneArgs,
+}
+
+fn parse_pixel(text: &str) -> std::result::Result<[usize; 2], String> {
+    let parts: Vec<&str> = text.split(',').collect();
+    let number = |s: &str| s.trim().parse::<usize>().map_err(|_| format!("`{text}` is not X,Y in pixels"));
+    match parts.as_slice() {
+        [x, y] => Ok([number(x)?, number(y)?]),
+        _ => Err(format!("`{text}` is not X,Y in pixels")),
+    }
 }
 
 pub fn run(args: DemoArgs) -> Result<()> {
@@ -59,6 +78,9 @@ pub fn run(args: DemoArgs) -> Result<()> {
     std::fs::create_dir_all(&args.out).with_context(|| format!("cannot create {}", args.out.display()))?;
     let mut config = LoopConfig::load(args.nav_config.as_deref())?.for_run(&args.world, args.seed, args.laps);
     config.max_total_s = args.max_seconds.unwrap_or(f64::INFINITY);
+    if let (Some(image), Some(pixel)) = (&args.click_image, args.pixel) {
+        config.click = Some((image.clone(), pixel, args.click_name.clone()));
+    }
     let mut robot = for_world(&args.world, args.robot.as_deref())?;
     if let Some(r) = args.r_max {
         robot.salon.maps.r_max = r;

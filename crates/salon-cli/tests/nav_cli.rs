@@ -79,3 +79,44 @@ fn a_closed_pipe_ends_the_output_without_a_panic() {
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(out.status.success() && !stderr.contains("panicked"), "{:?}: {stderr}", out.status);
 }
+
+/// A person's click on a frame of a prior run: `salon sim` writes the frame and its class ids,
+/// the demo clicks a tree pixel of it. A pixel outside the frame is refused before driving.
+#[test]
+fn the_demo_takes_a_click_on_a_prior_runs_frame() {
+    let prior = temp("demo-click-prior");
+    ok(&[
+        "sim",
+        "--seed",
+        "7",
+        "--duration",
+        "6",
+        "--camera-every",
+        "10",
+        "--classes",
+        "--out",
+        prior.to_str().unwrap(),
+    ]);
+    let meta: toml::Value = std::fs::read_to_string(prior.join("meta.toml")).unwrap().parse().unwrap();
+    let tree = meta["classes"].as_array().unwrap().iter().position(|c| c.as_str() == Some("tree")).unwrap() as u8;
+    // The first written frame that shows a tree, and a tree pixel in it.
+    let (frame, pixel) = (0..6)
+        .find_map(|k| {
+            let name = format!("{:06}", k * 10);
+            let bytes = std::fs::read(prior.join(format!("classes/{name}.png"))).ok()?;
+            let mut reader = png::Decoder::new(bytes.as_slice()).read_info().unwrap();
+            let mut ids = vec![0; reader.output_buffer_size()];
+            let width = reader.next_frame(&mut ids).unwrap().width as usize;
+            let at = ids.iter().position(|&c| c == tree)?;
+            Some((prior.join(format!("camera/{name}.png")), format!("{},{}", at % width, at / width)))
+        })
+        .expect("no tree in the prior run's frames");
+    let out = temp("demo-click");
+    let (f, o) = (frame.to_str().unwrap(), out.to_str().unwrap());
+    let text = ok(&["demo", "--laps", "1", "--max-seconds", "4", "--click-image", f, "--pixel", &pixel, "--out", o]);
+    assert!(out.join("summary.md").is_file(), "{text}");
+    let refused = salon(&["demo", "--max-seconds", "4", "--click-image", f, "--pixel", "5000,3", "--out", o]);
+    assert!(!refused.status.success() && String::from_utf8_lossy(&refused.stderr).contains("outside"));
+    let refused = salon(&["demo", "--click-image", f, "--pixel", "12", "--out", o]);
+    assert!(!refused.status.success() && String::from_utf8_lossy(&refused.stderr).contains("X,Y"));
+}

@@ -51,8 +51,13 @@ pub struct LoopConfig {
     pub judge: JudgeConfig,
     pub geometry: GeometryConfig,
     pub semantic: SemanticConfig,
-    /// Seed of the world the prior codebook is fitted on (and of its k-means).
+    /// Seed of the world the prior codebook is fitted on (and of its k-means), and on whose
+    /// frames the benches click the robot's `sim.click_classes`.
     pub prior_seed: u64,
+    /// A person's click instead of the benches' automatic one: a frame of a prior run (PNG),
+    /// the pixel (x, y) and the label's name (`salon demo --click-image FILE --pixel X,Y`).
+    #[serde(skip)]
+    pub click: Option<(std::path::PathBuf, [usize; 2], String)>,
 }
 
 impl Default for LoopConfig {
@@ -113,6 +118,7 @@ impl LoopConfig {
             geometry: GeometryConfig::default(),
             semantic: SemanticConfig::default(),
             prior_seed: 1000,
+            click: None,
         }
     }
 }

@@ -7,7 +7,7 @@ use anyhow::{Context, Result};
 use salon_core::Salon;
 use salon_pipeline::picture::{map_picture, COST_COLD, COST_HOT, SPEED_FAST, SPEED_SLOW};
 use salon_pipeline::robots::{engine_config, for_world, sim_of};
-use salon_pipeline::sim_drive::{open_loop_drive, prior_describer, OpenLoopDrive};
+use salon_pipeline::sim_drive::{open_loop_drive, prior_clicks, prior_describer, OpenLoopDrive};
 use salon_vision::spec::BackboneSpec;
 use std::fmt::Write as _;
 use std::path::Path;
@@ -43,6 +43,7 @@ pub fn drive(d: &Drive) -> Result<DriveReport> {
         robot.vision.kmeans.k = k;
     }
     let vision = prior_describer(world_name, seed.wrapping_add(1000), &robot, d.backbone)?;
+    let clicks = prior_clicks(world_name, seed.wrapping_add(1000), &robot, &vision)?;
     let top_speed = sim_of(&robot)?.vehicle.max_speed_mps;
     let fraction = d.speed.map_or(0.4, |s| s / top_speed);
     let mut salon = Salon::new(engine_config(&robot, vision.residual_max), vision.k())?;
@@ -58,7 +59,7 @@ pub fn drive(d: &Drive) -> Result<DriveReport> {
         vision_every_scans: 1,
         // Maps at 2 Hz.
         update_every_scans: 5,
-        click_tree: true,
+        clicks: &clicks,
     };
     let sim = open_loop_drive(&drive, &vision, &mut salon, &mut |t, update, _| {
         if let Some(dir) = out {

@@ -8,7 +8,7 @@ use salon_core::gp::ZScore;
 use salon_core::Salon;
 use salon_nav::metrics::kendall_tau;
 use salon_pipeline::robots::{engine_config, for_world};
-use salon_pipeline::sim_drive::{open_loop_drive, prior_describer, OpenLoopDrive};
+use salon_pipeline::sim_drive::{open_loop_drive, prior_clicks, prior_describer, OpenLoopDrive};
 use salon_vision::spec::BackboneSpec;
 use std::fmt::Write as _;
 
@@ -50,7 +50,7 @@ pub fn bench_buffer(seconds: f64, capacity: usize, backbone: &BackboneSpec) -> R
             speed_fraction: &speed,
             vision_every_scans: 2,
             update_every_scans: 5,
-            click_tree: false,
+            clicks: &[],
         };
         open_loop_drive(&drive, &vision, &mut salon, &mut |_, update, _| {
             offered.extend(update.offered.iter().cloned());
@@ -96,11 +96,12 @@ pub fn bench_adapt(
 ) -> Result<String> {
     let robot = for_world(world, None)?;
     let vision = prior_describer(world, 1000, &robot, backbone)?;
+    let clicks = prior_clicks(world, 1000, &robot, &vision)?;
     let mut text = format!(
         "## salon bench adapt --world {world} --seeds {} --seconds {seconds}\n\n",
         seeds.iter().map(|s| s.to_string()).collect::<Vec<_>>().join(",")
     );
-    let _ = writeln!(text, "Learning from scratch (one click on a tree), open loop at 40 % of top speed; the ranking of the non-lethal classes with at least 20 known cells, against their true roughness at the costmap's speed.\n");
+    let _ = writeln!(text, "Learning from scratch (one click on a tree of a prior world's frame), open loop at 40 % of top speed; the ranking of the non-lethal classes with at least 20 known cells, against their true roughness at the costmap's speed.\n");
     text.push_str(&format!(
         "| seed | first τ ≥ {tau} | τ ≥ {tau} held for {hold_s} s from | τ at the end | classes ranked at the end |\n|---|---|---|---|---|\n"
     ));
@@ -117,7 +118,7 @@ pub fn bench_adapt(
             speed_fraction: &|_| 0.4,
             vision_every_scans: 2,
             update_every_scans: 5,
-            click_tree: true,
+            clicks: &clicks,
         };
         open_loop_drive(&drive, &vision, &mut salon, &mut |t, update, sim| {
             // Tabulated once: the world does not change during the drive.

@@ -246,6 +246,15 @@ pub struct SimRobot {
     pub vehicle: VehicleConfig,
     /// Where the camera and the range sensor sit, and their rates and noise.
     pub sensors: SensorConfig,
+    /// The classes a user clicks as lethal before driving, each once, on a frame of a prior run
+    /// (another world seed): what the paper clicks for this robot (trees for the ATV, cars for the
+    /// wheelchair, trees and walls for the quadruped).
+    #[serde(default = "default_click_classes")]
+    pub click_classes: Vec<String>,
+}
+
+fn default_click_classes() -> Vec<String> {
+    vec!["tree".into()]
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]

@@ -176,8 +176,19 @@ pub fn sim_profile(name: &str) -> Result<Profile> {
         replay: Default::default(),
         salon: sim_engine_config(&vehicle),
         planner: Some(sim_planner(&vehicle)),
-        sim: Some(SimRobot { vehicle, sensors }),
+        sim: Some(SimRobot { vehicle, sensors, click_classes: paper_clicks(name) }),
     })
+}
+
+/// What the paper clicks for each robot before driving: trees for the ATV, cars for the
+/// wheelchair, trees and walls for the quadruped.
+fn paper_clicks(name: &str) -> Vec<String> {
+    let classes: &[&str] = match name {
+        "wheelchair" => &["car"],
+        "quadruped" => &["tree", "wall"],
+        _ => &["tree"],
+    };
+    classes.iter().map(|c| c.to_string()).collect()
 }
 
 /// The text of `profiles/NAME.toml`.

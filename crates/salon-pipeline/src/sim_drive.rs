@@ -1,6 +1,6 @@
 //! The simulator as a source for the pipeline, shared by `salon drive`, `salon demo` and
 //! the benchmarks: a prior codebook from another world, lidar points described through the
-//! one describer, the one click on a tree, and open-loop drives.
+//! one describer, the clicks on a prior run's frame, and open-loop drives.
 
 use crate::describe::{ood_normaliser, Describer};
 use crate::driver::{Driver, RangeScan, Reading, Source};
@@ -75,20 +75,94 @@ pub fn proprioception(sim: &Simulator, imu: salon_core::ImuSample, velocity_trac
     }
 }
 
-/// The descriptor of the first "tree" pixel in the camera now: the one click.
-pub fn click_tree(describer: &Describer, sim: &Simulator) -> Result<Option<Label>> {
-    let Some(tree) = sim.world.config.class_index("tree") else { return Ok(None) };
-    let (image, classes) = render_with_classes(&sim.world, &sim.sensors.camera, &sim.world_from_camera(), 0);
-    let w = image.width;
-    let Some(at) = classes.iter().position(|&c| c as usize == tree) else { return Ok(None) };
-    let descriptor = salon_vision::labels::click_descriptor(
-        &image,
-        describer.backbone.as_ref(),
-        &describer.codebook,
-        [at % w, at / w],
-        2,
-    )?;
-    Ok(Some(Label { name: "tree".into(), descriptor, cost: 1.0 }))
+/// The clicks a user makes before driving, as the benches make them: for each of the robot's
+/// `sim.click_classes`, one pixel on a camera frame of a *prior* run (world `prior_seed`, not the
+/// world driven), in the first frame along that world's course where the class covers at least
+/// `MIN_CLICK_PIXELS`, at the pixel with the most of the class around it (the middle of a clearly
+/// visible tree, as a person would click). A class never seen well enough gives no click.
+pub fn prior_clicks(world_name: &str, prior_seed: u64, robot: &Profile, describer: &Describer) -> Result<Vec<Label>> {
+    let wanted = crate::robots::sim_of(robot)?.click_classes.clone();
+    let (world, vehicle, sensors) = crate::scenario::scenario(world_name, robot, prior_seed)?;
+    let sim = Simulator::new(world, vehicle, sensors, VehicleState::default(), 0)?;
+    let mut labels = vec![];
+    for name in &wanted {
+        let class =
+            sim.world.config.class_index(name).ok_or_else(|| {
+                anyhow::anyhow!("sim.click_classes: world `{world_name}` has no class `{name}` to click")
+            })?;
+        // Along the course every 2 m, as a robot's camera would record it.
+        let course =
+            salon_sim::course::figure_eight([sim.world.config.size_m / 2.0; 2], sim.world.config.course_radius_m, 2.0);
+        for (i, w) in course.iter().enumerate() {
+            let next = course[(i + 1) % course.len()];
+            let yaw = (next[1] - w[1]).atan2(next[0] - w[0]);
+            let g = sim.world.ground_height(w[0], w[1]);
+            let pose = Rigid::from_ypr(yaw, 0.0, 0.0, [w[0], w[1], g + sim.vehicle.base_height_m])
+                .compose(&sim.sensors.camera.robot_from_camera());
+            let (image, classes) = render_with_classes(&sim.world, &sim.sensors.camera, &pose, i as u64);
+            if let Some(pixel) = click_pixel(&classes, image.width, class as u8) {
+                let descriptor = salon_vision::labels::click_descriptor(
+                    &image,
+                    describer.backbone.as_ref(),
+                    &describer.codebook,
+                    pixel,
+                    2,
+                )?;
+                labels.push(Label { name: name.clone(), descriptor, cost: 1.0 });
+                break;
+            }
+        }
+    }
+    Ok(labels)
+}
+
+/// Pixels of a class a frame must show for the benches' click.
+pub const MIN_CLICK_PIXELS: usize = 60;
+
+/// The pixel of `class` with the most pixels of it in the 7 × 7 window around (of those, the
+/// one nearest their centroid: the middle of the clearest blob), if the frame shows at least
+/// [`MIN_CLICK_PIXELS`] of it.
+pub fn click_pixel(classes: &[u8], width: usize, class: u8) -> Option<[usize; 2]> {
+    if classes.iter().filter(|&&c| c == class).count() < MIN_CLICK_PIXELS {
+        return None;
+    }
+    let height = classes.len() / width;
+    let (mut most, mut best): (usize, Vec<[usize; 2]>) = (0, vec![]);
+    for y in 3..height.saturating_sub(3) {
+        for x in 3..width.saturating_sub(3) {
+            if classes[y * width + x] != class {
+                continue;
+            }
+            let around = (y - 3..=y + 3)
+                .map(|v| classes[v * width + x - 3..=v * width + x + 3].iter().filter(|&&c| c == class).count())
+                .sum::<usize>();
+            if around > most {
+                (most, best) = (around, vec![[x, y]]);
+            } else if around == most {
+                best.push([x, y]);
+            }
+        }
+    }
+    let n = best.len().max(1) as f64;
+    let centroid = best.iter().fold([0.0, 0.0], |c, p| [c[0] + p[0] as f64 / n, c[1] + p[1] as f64 / n]);
+    let distance = |p: &[usize; 2]| (p[0] as f64 - centroid[0]).powi(2) + (p[1] as f64 - centroid[1]).powi(2);
+    best.into_iter().fold(None, |chosen: Option<[usize; 2]>, p| match chosen {
+        Some(c) if distance(&c) <= distance(&p) => Some(c),
+        _ => Some(p),
+    })
+}
+
+/// A person's click: the descriptor at `pixel` of an image (a frame of a prior run, as
+/// `salon sim` writes them), named `name`.
+pub fn click_on_image(
+    describer: &Describer,
+    image: &salon_core::image::RgbImage,
+    pixel: [usize; 2],
+    name: &str,
+) -> Result<Label> {
+    let descriptor =
+        salon_vision::labels::click_descriptor(image, describer.backbone.as_ref(), &describer.codebook, pixel, 2)?;
+    Ok(Label { name: name.into(), descriptor, cost: 1.0 })
 }
 
 /// The commanded (the actuators' targets) and measured twists `[vx, vy, vz, wx, wy, wz]` of a
@@ -113,8 +187,8 @@ pub struct OpenLoopDrive<'a> {
     pub vision_every_scans: usize,
     /// `update()` runs on every n-th range scan.
     pub update_every_scans: usize,
-    /// Click a tree (one label) before driving.
-    pub click_tree: bool,
+    /// Labels clicked before driving (see [`prior_clicks`]).
+    pub clicks: &'a [Label],
 }
 
 /// The simulator driving itself (a follower on the figure-8), as a [`Source`]: each poll is
@@ -200,10 +274,8 @@ pub fn open_loop_drive(
 ) -> Result<Simulator> {
     let velocity_tracking = salon.config().roughness_source == RoughnessSource::VelocityTracking;
     let mut source = SimSource::new(drive, velocity_tracking)?;
-    if drive.click_tree {
-        if let Some(label) = click_tree(describer, &source.sim)? {
-            salon.add_label(&label)?;
-        }
+    for label in drive.clicks {
+        salon.add_label(label)?;
     }
     let mut driver = Driver::new(salon, Some(describer), None);
     let (mut readings, mut scans) = (vec![], 0);

@@ -28,6 +28,8 @@ pub fn train_offline(
     seconds_each: f64,
 ) -> Result<OfflineModel> {
     let mut salon = Salon::new(engine_config(robot, describer.residual_max), describer.k())?;
+    // The same clicks SALON gets, made once before the first training world.
+    let clicks = crate::closed_loop::clicks(config, robot, describer)?;
     for w in 0..worlds {
         let fraction = 0.3 + 0.5 * w as f64 / (worlds.max(2) - 1) as f64;
         let drive = OpenLoopDrive {
@@ -38,7 +40,7 @@ pub fn train_offline(
             speed_fraction: &|_| fraction,
             vision_every_scans: config.vision_every_scans,
             update_every_scans: 5,
-            click_tree: w == 0,
+            clicks: if w == 0 { &clicks } else { &[] },
         };
         open_loop_drive(&drive, describer, &mut salon, &mut |_, _, _| Ok(()))?;
         // Every world's clock starts at zero: a new engine per world, carrying the buffer over.

@@ -4,11 +4,11 @@
 use super::MapMethod;
 use anyhow::{Context, Result};
 use salon_core::config::RoughnessSource;
-use salon_core::{ImuSample, Maps, Odometry, Salon};
+use salon_core::{ImuSample, Label, Maps, Odometry, Salon};
 use salon_nav::nav_map::{CellValue, NavMap};
 use salon_pipeline::describe::Describer;
 use salon_pipeline::driver::{Driver, Reading};
-use salon_pipeline::sim_drive::{click_tree, proprioception, scan_readings};
+use salon_pipeline::sim_drive::{proprioception, scan_readings};
 use salon_sim::sim::Simulator;
 
 /// A learned method: the engine fed by the one driver, as every source feeds it.
@@ -35,17 +35,17 @@ impl<'d> Learned<'d> {
     }
 }
 
-/// SALON from an empty buffer and one click on the first tree the camera sees.
+/// SALON from an empty buffer and the clicks made before driving (on a prior run's frames).
 pub fn salon<'d>(
     engine_config: salon_core::SalonConfig,
     describer: &'d Describer,
-    sim: &Simulator,
+    clicks: &[Label],
     vision_every_scans: usize,
     lethal_cost: f64,
 ) -> Result<Learned<'d>> {
     let mut engine = Salon::new(engine_config, describer.k())?;
-    if let Some(label) = click_tree(describer, sim)? {
-        engine.add_label(&label)?;
+    for label in clicks {
+        engine.add_label(label)?;
     }
     Ok(Learned::new(engine, describer, vision_every_scans, lethal_cost))
 }
