@@ -72,7 +72,13 @@ pub fn run(
     observer: &mut Observer,
 ) -> Result<RunResult> {
     let (world, vehicle, sensors) = salon_pipeline::scenario::scenario(&config.world, robot, config.seed)?;
-    let planner = robot.planner.clone().with_context(|| format!("robot `{}` has no [planner] section", robot.name))?;
+    let mut planner =
+        robot.planner.clone().with_context(|| format!("robot `{}` has no [planner] section", robot.name))?;
+    if config.perfect_sensing {
+        planner.speed_lag_s = vehicle.speed_lag_s;
+        planner.steer_lag_s = vehicle.steer_lag_s;
+    }
+    let planner_lags = (planner.speed_lag_s, planner.steer_lag_s);
     let (start, _) = salon_pipeline::scenario::figure_eight_follower(&world, 5.0, 1.0)?;
     let course_points =
         salon_sim::course::figure_eight([world.config.size_m / 2.0; 2], world.config.course_radius_m, 1.0);
@@ -130,6 +136,10 @@ pub fn run(
     let mut step: u64 = 0;
     let mut lap_started_s = 0.0;
     let mut last_maps: Option<Maps> = None;
+    // What the planner knows of its actuators: the measured speed (odometry), and the steering and
+    // sideways speed from its own lag model run on the commands it sent.
+    let mut measured_speed = 0.0;
+    let mut believed = Command::default();
     let finished = loop {
         let t = step as f64 / rate;
         if judge.laps().len() >= config.laps {
@@ -148,7 +158,10 @@ pub fn run(
                     imu_history.push(Signal::Az, Sample { stamp_ns: imu.stamp_ns, value: imu.accel_mps2[2] })?;
                     maker.on_imu(&sim, imu)?;
                 }
-                SensorEvent::Odometry(o) => maker.on_odometry(o)?,
+                SensorEvent::Odometry(o) => {
+                    measured_speed = o.linear_velocity_mps[0];
+                    maker.on_odometry(o)?
+                }
                 SensorEvent::RangeDue { stamp_ns } => maker.on_scan(&sim, stamp_ns)?,
                 _ => {}
             }
@@ -199,17 +212,27 @@ pub fn run(
             sim.state = VehicleState::at(position[0], position[1], yaw);
             mppi.reset(0.0);
             command = Command::default();
+            (believed, measured_speed) = (Command::default(), 0.0);
             continue;
         }
+        let follow =
+            |state: f64, target: f64, tau: f64| state + (target - state) * (config.control_period_s / tau).min(1.0);
+        believed.steer = follow(believed.steer, command.steer, planner_lags.1);
+        believed.lateral_mps = follow(believed.lateral_mps, command.lateral_mps, planner_lags.0);
         let lookahead = (config.lookahead_s * v_max).max(config.min_lookahead_m);
         let target = judge.target(lookahead);
+        let (speed, steer, lateral) = if config.perfect_sensing {
+            (s.speed_actuator, s.steer_actuator, s.lateral_actuator)
+        } else {
+            (measured_speed, believed.steer, believed.lateral_mps)
+        };
         let state = PlannerState {
             x: s.x as f32,
             y: s.y as f32,
             yaw: s.yaw as f32,
-            speed: s.speed_actuator as f32,
-            steer: s.steer_actuator as f32,
-            lateral: s.lateral_actuator as f32,
+            speed: speed as f32,
+            steer: steer as f32,
+            lateral: lateral as f32,
         };
         let map = nav_map.as_ref().context("no map yet")?;
         let plan = mppi.plan(&state, map, target);

@@ -51,6 +51,10 @@ pub struct LoopConfig {
     pub judge: JudgeConfig,
     pub geometry: GeometryConfig,
     pub semantic: SemanticConfig,
+    /// Debugging only: the planner gets the true state (actuators included) and the plant's own
+    /// lags instead of its estimate (measured speed, its own lag model of the commands) and its
+    /// profile's `[planner]` model.
+    pub perfect_sensing: bool,
     /// Seed of the world the prior codebook is fitted on (and of its k-means), and on whose
     /// frames the benches click the robot's `sim.click_classes`.
     pub prior_seed: u64,
@@ -117,6 +121,7 @@ impl LoopConfig {
             judge: JudgeConfig::default(),
             geometry: GeometryConfig::default(),
             semantic: SemanticConfig::default(),
+            perfect_sensing: false,
             prior_seed: 1000,
             click: None,
         }

@@ -130,6 +130,12 @@ fn sim_sensors(name: &str) -> SensorConfig {
 
 /// The planner's model of a simulated vehicle: its kind, steering and speed limits and lags;
 /// reversing at up to 20 % of the top speed, and (legged) sideways at up to half of it.
+/// The planner's belief about the simulated vehicle's actuator lags, against the truth: a
+/// model identified on a robot is never exact (the speed loop taken as 20 % quicker, the steering
+/// as 25 % slower than they are). `LoopConfig::perfect_sensing` gives the planner the plant's.
+pub const PLANNER_SPEED_LAG_BELIEF: f64 = 0.8;
+pub const PLANNER_STEER_LAG_BELIEF: f64 = 1.25;
+
 fn sim_planner(v: &VehicleConfig) -> MotionModel {
     MotionModel {
         kind: match v.kind {
@@ -144,8 +150,8 @@ fn sim_planner(v: &VehicleConfig) -> MotionModel {
         max_reverse_mps: 0.2 * v.max_speed_mps,
         max_lateral_mps: if v.kind == VehicleKind::Legged { 0.5 * v.max_speed_mps } else { 0.0 },
         max_accel_mps2: v.max_accel_mps2,
-        speed_lag_s: v.speed_lag_s,
-        steer_lag_s: v.steer_lag_s,
+        speed_lag_s: PLANNER_SPEED_LAG_BELIEF * v.speed_lag_s,
+        steer_lag_s: PLANNER_STEER_LAG_BELIEF * v.steer_lag_s,
     }
 }
 

@@ -40,6 +40,10 @@ pub struct SensorConfig {
     /// Odometry position drift: random-walk σ per √s (m), and a heading drift rate (rad/s).
     pub odometry_drift_m_per_sqrt_s: f64,
     pub odometry_heading_drift_rps: f64,
+    /// Standard deviation of the odometry's forward and sideways speed (m/s), as wheel encoders
+    /// give it, per message.
+    #[serde(default = "default_odometry_speed_noise")]
+    pub odometry_speed_noise_mps: f64,
     /// Physics steps per IMU sample.
     pub physics_substeps: usize,
 }
@@ -59,6 +63,7 @@ impl Default for SensorConfig {
             odometry_rate_hz: 50.0,
             odometry_drift_m_per_sqrt_s: 0.0,
             odometry_heading_drift_rps: 0.0,
+            odometry_speed_noise_mps: default_odometry_speed_noise(),
             physics_substeps: 5,
         }
     }
@@ -79,6 +84,7 @@ impl SensorConfig {
             ("sensors.gyro_noise_rps", self.gyro_noise_rps),
             ("sensors.shock_noise_m", self.shock_noise_m),
             ("sensors.odometry_drift_m_per_sqrt_s", self.odometry_drift_m_per_sqrt_s),
+            ("sensors.odometry_speed_noise_mps", self.odometry_speed_noise_mps),
         ] {
             if !(v >= 0.0 && v.is_finite()) {
                 return Err(config_error(f, "must be ≥ 0"));
@@ -326,7 +332,11 @@ impl Simulator {
             stamp_ns,
             position_m: pose.translation,
             orientation: pose.quaternion(),
-            linear_velocity_mps: [self.state.vx, self.state.vy, 0.0],
+            linear_velocity_mps: [
+                self.state.vx + self.sensors.odometry_speed_noise_mps * self.rng.normal(),
+                self.state.vy + self.sensors.odometry_speed_noise_mps * self.rng.normal(),
+                0.0,
+            ],
             angular_velocity_rps: [0.0, 0.0, self.state.yaw_rate],
         }
     }
@@ -430,6 +440,10 @@ impl WaypointFollower {
             }
         }
     }
+}
+
+fn default_odometry_speed_noise() -> f64 {
+    0.05
 }
 
 /// Expected vertical-vibration band power of a class at a speed, from the

@@ -37,7 +37,8 @@ pub struct VehicleConfig {
     /// Height of the robot origin above the ground.
     pub base_height_m: f64,
     pub suspension: QuarterCarConfig,
-    /// Legged only: fraction of the commanded velocity lost per ISO 8608 class step above A.
+    /// Fraction of the commanded velocity and turn lost to slip per ISO 8608 class step above A
+    /// (rough, loose ground: 7.5 % on class F at 0.015).
     pub slip_per_iso_step: f64,
 }
 
@@ -57,7 +58,7 @@ impl VehicleConfig {
             contact_points_m: vec![[2.0, 0.65], [2.0, -0.65], [0.0, 0.65], [0.0, -0.65]],
             base_height_m: 0.6,
             suspension: QuarterCarConfig::default(),
-            slip_per_iso_step: 0.0,
+            slip_per_iso_step: 0.015,
         }
     }
 
@@ -82,7 +83,7 @@ impl VehicleConfig {
                 damper_ns_per_m: 400.0,
                 tyre_n_per_m: 60_000.0,
             },
-            slip_per_iso_step: 0.0,
+            slip_per_iso_step: 0.015,
         }
     }
 
@@ -205,12 +206,15 @@ impl VehicleState {
         let max_dv = config.max_accel_mps2 * dt;
         self.speed_actuator = before + (lagged - before).clamp(-max_dv, max_dv);
         match config.kind {
+            // On loose and rough ground the wheels slip: the body moves and turns less than the
+            // actuators ask (the planner's model knows nothing of it).
             VehicleKind::Ackermann => {
                 let steer = command.steer.clamp(-config.max_steer_rad, config.max_steer_rad);
                 self.steer_actuator = lag(self.steer_actuator, steer, config.steer_lag_s);
-                self.vx = self.speed_actuator;
+                let keep = (1.0 - config.slip_per_iso_step * iso_step as f64).max(0.0);
+                self.vx = self.speed_actuator * keep;
                 self.vy = 0.0;
-                self.yaw_rate = self.vx * self.steer_actuator.tan() / config.wheelbase_m;
+                self.yaw_rate = self.vx * self.steer_actuator.tan() / config.wheelbase_m * keep;
             }
             VehicleKind::SkidSteer => {
                 self.steer_actuator = lag(
@@ -218,9 +222,10 @@ impl VehicleState {
                     command.steer.clamp(-config.max_yaw_rate_rps, config.max_yaw_rate_rps),
                     config.steer_lag_s,
                 );
-                self.vx = self.speed_actuator;
+                let keep = (1.0 - config.slip_per_iso_step * iso_step as f64).max(0.0);
+                self.vx = self.speed_actuator * keep;
                 self.vy = 0.0;
-                self.yaw_rate = self.steer_actuator;
+                self.yaw_rate = self.steer_actuator * keep;
             }
             VehicleKind::Legged => {
                 self.steer_actuator = lag(
