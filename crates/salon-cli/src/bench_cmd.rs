@@ -77,9 +77,11 @@ enum BenchWhat {
         offline_worlds: usize,
         #[arg(long, default_value_t = 150.0)]
         offline_seconds: f64,
-        /// The tolerated roughness of the speedmaps (default: the robot's `salon.maps.r_max`).
-        #[arg(long)]
-        r_max: Option<f64>,
+        /// The tolerated roughness of the speedmaps, one or a comma-separated list (the paper's
+        /// `0.2,0.4`): salon, offline and the oracle run once per value, one row each (default: the
+        /// robot's `salon.maps.r_max`).
+        #[arg(long, value_delimiter = ',')]
+        r_max: Vec<f64>,
         /// Closed-loop settings as TOML (`salon config --nav` prints the defaults).
         #[arg(long)]
         nav_config: Option<std::path::PathBuf>,

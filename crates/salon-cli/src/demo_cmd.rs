@@ -139,7 +139,10 @@ pub fn run(args: DemoArgs) -> Result<()> {
     }
     let (world, _, _) = salon_pipeline::scenario::scenario(&args.world, &robot, args.seed)?;
     salon_eval::tables::path_picture(&world, &result, v_max)?.save(&args.out.join("path.png"))?;
-    let table = salon_eval::tables::table(std::slice::from_ref(&result), &[Method::Salon], args.laps, None);
+    let row = salon_eval::tables::Row { method: Method::Salon, r_max: None };
+    let runs = [(row, result)];
+    let table = salon_eval::tables::table(&runs, &[row], args.laps, None);
+    let result = &runs[0].1;
     salon_io::atomic::write(args.out.join("laps.md"), &table).context("cannot write laps.md")?;
     let mut text = String::new();
     let _ = writeln!(text, "# salon demo --world {} --seed {} --laps {}\n", args.world, args.seed, args.laps);

@@ -106,7 +106,7 @@ pub fn run(
     let mut maker: Box<dyn MapMethod + '_> = match method {
         Method::Salon => {
             let (c, describer) = engine_config()?;
-            let clicks = clicks(config, robot, describer)?;
+            let clicks = config.clicks(robot, describer)?;
             Box::new(methods::salon::salon(c, describer, &clicks, config.vision_every_scans, config.lethal_cost)?)
         }
         Method::Offline => {
@@ -267,19 +267,6 @@ pub fn run(
         buffer_rows,
         interventions,
     })
-}
-
-/// The labels SALON starts with: the person's click of `config.click`, or else the benches'
-/// automatic clicks on the prior world's frames (the robot's `sim.click_classes`).
-pub fn clicks(config: &LoopConfig, robot: &Profile, describer: &Describer) -> Result<Vec<salon_core::Label>> {
-    match &config.click {
-        Some((path, pixel, name)) => {
-            let image = salon_io::image::read_png(path)?;
-            Ok(vec![salon_pipeline::sim_drive::click_on_image(describer, &image, *pixel, name)
-                .with_context(|| format!("the click on {}", path.display()))?])
-        }
-        None => salon_pipeline::sim_drive::prior_clicks(&config.world, config.prior_seed, robot, describer),
-    }
 }
 
 /// Checks a method list against what the caller prepared.

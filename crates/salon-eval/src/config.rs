@@ -95,6 +95,23 @@ impl LoopConfig {
         }
     }
 
+    /// The labels SALON (and `offline`) start with: the person's click of `click`, or else the
+    /// benches' automatic clicks on the prior world's frames (the robot's `sim.click_classes`).
+    pub fn clicks(
+        &self,
+        robot: &salon_pipeline::profile::Profile,
+        describer: &salon_pipeline::describe::Describer,
+    ) -> Result<Vec<salon_core::Label>> {
+        match &self.click {
+            Some((path, pixel, name)) => {
+                let image = salon_io::image::read_png(path)?;
+                Ok(vec![salon_pipeline::sim_drive::click_on_image(describer, &image, *pixel, name)
+                    .with_context(|| format!("the click on {}", path.display()))?])
+            }
+            None => salon_pipeline::sim_drive::prior_clicks(&self.world, self.prior_seed, robot, describer),
+        }
+    }
+
     /// This configuration for another run.
     pub fn for_run(&self, world: &str, seed: u64, laps: usize) -> LoopConfig {
         LoopConfig { world: world.to_string(), seed, laps, ..self.clone() }

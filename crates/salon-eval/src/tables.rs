@@ -23,8 +23,10 @@ pub struct NavBenchArgs<'a> {
     pub methods: Vec<Method>,
     pub offline_worlds: usize,
     pub offline_seconds: f64,
-    /// Overrides the robot's `salon.maps.r_max`.
-    pub r_max: Option<f64>,
+    /// The tolerated roughness values to run the methods whose maps depend on it at (salon,
+    /// offline, oracle: one row each per value, as the paper's two SALON rows); empty for the
+    /// robot's own `salon.maps.r_max`. Geometry and semantic ignore it and run once.
+    pub r_max: Vec<f64>,
     pub nav_config: Option<&'a Path>,
     pub backbone: &'a BackboneSpec,
     pub out: &'a Path,
@@ -44,10 +46,9 @@ pub fn run(args: NavBenchArgs) -> Result<String> {
     std::fs::create_dir_all(args.out).with_context(|| format!("cannot create {}", args.out.display()))?;
     let needs_vision = args.methods.iter().any(|m| matches!(m, Method::Salon | Method::Offline));
     let base = LoopConfig::load(args.nav_config)?.for_run(args.world, 0, args.laps);
-    let mut robot = for_world(args.world, args.robot)?;
-    if let Some(r) = args.r_max {
-        robot.salon.maps.r_max = r;
-    }
+    let robot = for_world(args.world, args.robot)?;
+    let r_maxes = if args.r_max.is_empty() { vec![robot.salon.maps.r_max] } else { args.r_max.clone() };
+    anyhow::ensure!(r_maxes.iter().all(|r| *r > 0.0 && r.is_finite()), "--r-max values must be positive");
     let vision =
         if needs_vision { Some(prior_describer(args.world, base.prior_seed, &robot, args.backbone)?) } else { None };
     let offline: Option<OfflineModel> = if args.methods.contains(&Method::Offline) {
@@ -66,28 +67,36 @@ pub fn run(args: NavBenchArgs) -> Result<String> {
         None
     };
     closed_loop::check_inputs(&args.methods, vision.as_ref(), offline.as_ref())?;
-    let mut results: Vec<RunResult> = vec![];
-    let mut csv = String::from("seed,method,lap,interventions,undesirable,mean_speed_mps,mean_roughness,duration_s\n");
+    let rows = table_rows(&args.methods, &r_maxes);
+    let mut results: Vec<(Row, RunResult)> = vec![];
+    let mut csv =
+        String::from("seed,method,r_max,lap,interventions,undesirable,mean_speed_mps,mean_roughness,duration_s\n");
     for &seed in &args.seeds {
         // For the path pictures: the same world every method of this seed drives in.
         let (world, vehicle, _) = salon_pipeline::scenario::scenario(args.world, &robot, seed)?;
-        for &method in &args.methods {
+        for &row in &rows {
             let t = Instant::now();
             let config = LoopConfig { seed, ..base.clone() };
+            let mut robot = robot.clone();
+            if let Some(r) = row.r_max {
+                robot.salon.maps.r_max = r;
+            }
+            let method = row.method;
             let r =
                 closed_loop::run(&config, &robot, method, vision.as_ref(), offline.as_ref(), &mut Observer::default())?;
             eprintln!(
-                "seed {seed} {:>8}: {} laps in {:.0} s simulated, {:.0} s wall{}",
-                method.name(),
+                "seed {seed} {:>16}: {} laps in {:.0} s simulated, {:.0} s wall{}",
+                row.label(),
                 r.laps.len(),
                 r.sim_s,
                 t.elapsed().as_secs_f64(),
                 if r.finished { "" } else { " (stopped: a lap took too long)" }
             );
+            let r_max = row.r_max.map_or(String::new(), |r| r.to_string());
             for (i, lap) in r.laps.iter().enumerate() {
                 let _ = writeln!(
                     csv,
-                    "{seed},{},{},{},{},{:.3},{:.4},{:.1}",
+                    "{seed},{},{r_max},{},{},{},{:.3},{:.4},{:.1}",
                     method.name(),
                     i + 1,
                     lap.interventions,
@@ -99,9 +108,13 @@ pub fn run(args: NavBenchArgs) -> Result<String> {
             }
             // Written after every run, so an interrupted benchmark keeps what it measured.
             salon_io::atomic::write(args.out.join("laps.csv"), &csv).context("cannot write laps.csv")?;
+            let suffix = match row.r_max {
+                Some(r) if r_maxes.len() > 1 => format!("_rmax{r}"),
+                _ => String::new(),
+            };
             path_picture(&world, &r, vehicle.max_speed_mps)?
-                .save(&args.out.join(format!("path_seed{seed}_{}.png", method.name())))?;
-            results.push(r);
+                .save(&args.out.join(format!("path_seed{seed}_{}{suffix}.png", method.name())))?;
+            results.push((row, r));
         }
     }
     let mut text = String::new();
@@ -112,7 +125,7 @@ pub fn run(args: NavBenchArgs) -> Result<String> {
         args.world,
         seeds.join(","),
         args.laps,
-        robot.salon.maps.r_max
+        r_maxes.iter().map(|r| r.to_string()).collect::<Vec<_>>().join(", ")
     );
     if let Some(o) = &offline {
         let _ = writeln!(
@@ -124,10 +137,10 @@ pub fn run(args: NavBenchArgs) -> Result<String> {
         );
     }
     let _ = writeln!(text, "## Mean over {} seed(s)\n", args.seeds.len());
-    text.push_str(&table(&results, &args.methods, args.laps, None));
+    text.push_str(&table(&results, &rows, args.laps, None));
     for &seed in &args.seeds {
         let _ = writeln!(text, "\n## Seed {seed}\n");
-        text.push_str(&table(&results, &args.methods, args.laps, Some(seed)));
+        text.push_str(&table(&results, &rows, args.laps, Some(seed)));
     }
     salon_io::atomic::write(args.out.join("table.md"), &text).context("cannot write table.md")?;
     Ok(text)
@@ -150,15 +163,48 @@ pub fn path_picture(
     Ok(picture)
 }
 
-/// Table III: for each method, per lap, interventions | undesirable | speed | roughness.
-pub fn table(results: &[RunResult], methods: &[Method], laps: usize, seed: Option<u64>) -> String {
+/// One row group of Table III: a method, and the R_max it ran at when its maps depend on it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Row {
+    pub method: Method,
+    pub r_max: Option<f64>,
+}
+
+impl Row {
+    pub fn label(&self) -> String {
+        match self.r_max {
+            Some(r) => format!("{} (R_max {r})", self.method.name()),
+            None => self.method.name().to_string(),
+        }
+    }
+}
+
+/// The rows to run: the methods in order, those whose maps depend on R_max (salon, offline,
+/// oracle) once per value, the others once.
+pub fn table_rows(methods: &[Method], r_maxes: &[f64]) -> Vec<Row> {
+    let mut rows = vec![];
+    for &method in methods {
+        if matches!(method, Method::Salon | Method::Offline | Method::Oracle) {
+            rows.extend(r_maxes.iter().map(|&r| Row { method, r_max: Some(r) }));
+        } else {
+            rows.push(Row { method, r_max: None });
+        }
+    }
+    rows
+}
+
+/// Table III: for each row, per lap, interventions | undesirable | speed | roughness.
+pub fn table(results: &[(Row, RunResult)], rows: &[Row], laps: usize, seed: Option<u64>) -> String {
     let mut t = String::new();
     let lap_cols: String = (1..=laps).map(|l| format!(" {l} |")).collect();
     let _ = writeln!(t, "| method | metric |{lap_cols} laps 2–{laps} |");
     let _ = writeln!(t, "|---|---|{}---|", "---|".repeat(laps));
-    for &m in methods {
-        let runs: Vec<&RunResult> =
-            results.iter().filter(|r| r.method == m && seed.is_none_or(|s| r.seed == s)).collect();
+    for row in rows {
+        let runs: Vec<&RunResult> = results
+            .iter()
+            .filter(|(r, run)| r == row && seed.is_none_or(|s| run.seed == s))
+            .map(|(_, run)| run)
+            .collect();
         if runs.is_empty() {
             continue;
         }
@@ -170,27 +216,84 @@ pub fn table(results: &[RunResult], methods: &[Method], laps: usize, seed: Optio
             ("avg roughness", |l| l.mean_roughness, 3),
         ];
         for (name, f, digits) in metrics {
-            let mut row = format!("| {} | {name} |", m.name());
+            let mut line = format!("| {} | {name} |", row.label());
             let mut later = vec![];
             for lap in 0..laps {
                 let values: Vec<f64> = runs.iter().filter_map(|r| r.laps.get(lap)).map(f).collect();
                 if values.is_empty() {
-                    row.push_str(" – |");
+                    line.push_str(" – |");
                     continue;
                 }
                 let mean = values.iter().sum::<f64>() / values.len() as f64;
                 if lap >= 1 {
                     later.push(mean);
                 }
-                let _ = write!(row, " {mean:.digits$} |");
+                let _ = write!(line, " {mean:.digits$} |");
             }
             if later.is_empty() {
-                row.push_str(" – |");
+                line.push_str(" – |");
             } else {
-                let _ = write!(row, " {:.digits$} |", later.iter().sum::<f64>() / later.len() as f64);
+                let _ = write!(line, " {:.digits$} |", later.iter().sum::<f64>() / later.len() as f64);
             }
-            let _ = writeln!(t, "{row}");
+            let _ = writeln!(t, "{line}");
         }
     }
     t
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use salon_nav::metrics::LapStats;
+
+    fn run(method: Method, seed: u64, speeds: &[f64]) -> RunResult {
+        let lap = |v: f64| LapStats {
+            interventions: 1,
+            undesirable: 0,
+            duration_s: 100.0,
+            distance_m: 100.0 * v,
+            mean_speed_mps: v,
+            mean_roughness: 0.1,
+            roughness_samples: 1000,
+        };
+        RunResult {
+            method,
+            seed,
+            laps: speeds.iter().map(|&v| lap(v)).collect(),
+            path: vec![],
+            sim_s: 100.0 * speeds.len() as f64,
+            finished: true,
+            snapshots: vec![],
+            buffer_rows: 0,
+            interventions: vec![],
+        }
+    }
+
+    #[test]
+    fn methods_whose_maps_use_r_max_get_a_row_per_value_and_the_table_keeps_them_apart() {
+        let rows = table_rows(&[Method::Geometry, Method::Salon, Method::Oracle], &[0.2, 0.4]);
+        let labels: Vec<String> = rows.iter().map(Row::label).collect();
+        assert_eq!(
+            labels,
+            ["geometry", "salon (R_max 0.2)", "salon (R_max 0.4)", "oracle (R_max 0.2)", "oracle (R_max 0.4)"]
+        );
+        let results = vec![
+            (rows[0], run(Method::Geometry, 1, &[1.0, 2.0])),
+            (rows[1], run(Method::Salon, 1, &[3.0, 4.0])),
+            (rows[2], run(Method::Salon, 1, &[5.0, 7.0])),
+            (rows[1], run(Method::Salon, 2, &[3.0, 6.0])),
+        ];
+        let text = table(&results, &rows, 2, None);
+        let speed = |label: &str| -> Vec<f64> {
+            let line = text.lines().find(|l| l.starts_with(&format!("| {label} | avg speed"))).unwrap();
+            line.trim_end_matches('|').split('|').skip(3).map(|v| v.trim().parse().unwrap()).collect()
+        };
+        // Lap 1, lap 2 and laps 2–2, each the mean over the seeds of that row only.
+        assert_eq!(speed("salon (R_max 0.2)"), [3.0, 5.0, 5.0]);
+        assert_eq!(speed("salon (R_max 0.4)"), [5.0, 7.0, 7.0]);
+        assert_eq!(speed("geometry"), [1.0, 2.0, 2.0]);
+        assert!(!text.contains("oracle"), "a row without runs is left out:\n{text}");
+        let seed_two = table(&results, &rows, 2, Some(2));
+        assert!(seed_two.contains("| salon (R_max 0.2) | avg speed (m/s) | 3.00 | 6.00 | 6.00 |"), "{seed_two}");
+    }
 }

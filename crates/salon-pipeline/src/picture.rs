@@ -5,26 +5,22 @@ use std::path::Path;
 
 /// Writes an 8-bit greyscale PNG atomically (class-id images).
 pub fn write_grey_png(path: &Path, width: usize, height: usize, grey: &[u8]) -> Result<()> {
-    let mut file = salon_io::atomic::AtomicFile::create(path)?;
-    {
-        let mut encoder = png::Encoder::new(&mut file, width as u32, height as u32);
-        encoder.set_color(png::ColorType::Grayscale);
-        encoder.set_depth(png::BitDepth::Eight);
-        let mut writer = encoder.write_header().with_context(|| format!("cannot write {}", path.display()))?;
-        writer.write_image_data(grey).with_context(|| format!("cannot write {}", path.display()))?;
-        writer.finish().with_context(|| format!("cannot write {}", path.display()))?;
-    }
-    Ok(file.commit()?)
+    write_png(path, width, height, png::ColorType::Grayscale, grey)
 }
 
+/// Writes an 8-bit RGB PNG atomically.
 pub fn write_rgb_png(path: &Path, width: usize, height: usize, rgb: &[u8]) -> Result<()> {
+    write_png(path, width, height, png::ColorType::Rgb, rgb)
+}
+
+fn write_png(path: &Path, width: usize, height: usize, colour: png::ColorType, bytes: &[u8]) -> Result<()> {
     let mut file = salon_io::atomic::AtomicFile::create(path)?;
     {
         let mut encoder = png::Encoder::new(&mut file, width as u32, height as u32);
-        encoder.set_color(png::ColorType::Rgb);
+        encoder.set_color(colour);
         encoder.set_depth(png::BitDepth::Eight);
         let mut writer = encoder.write_header().with_context(|| format!("cannot write {}", path.display()))?;
-        writer.write_image_data(rgb).with_context(|| format!("cannot write {}", path.display()))?;
+        writer.write_image_data(bytes).with_context(|| format!("cannot write {}", path.display()))?;
         writer.finish().with_context(|| format!("cannot write {}", path.display()))?;
     }
     Ok(file.commit()?)

@@ -33,12 +33,8 @@ pub fn prior_describer(
     let course = world.course.clone();
     let mut frames = vec![];
     let sim = Simulator::new(world, vehicle, sensors, VehicleState::default(), 0)?;
-    for (i, w) in course.iter().enumerate() {
-        let next = course[(i + 1) % course.len()];
-        let yaw = (next[1] - w[1]).atan2(next[0] - w[0]);
-        let g = sim.world.ground_height(w[0], w[1]);
-        let pose = Rigid::from_ypr(yaw, 0.0, 0.0, [w[0], w[1], g + sim.vehicle.base_height_m])
-            .compose(&sim.sensors.camera.robot_from_camera());
+    for i in 0..course.len() {
+        let pose = camera_on_course(&sim, &course, i);
         frames.push(salon_sim::camera::render(&sim.world, &sim.sensors.camera, &pose, i as u64));
     }
     let codebook = salon_vision::labels::fit_codebook(
@@ -49,6 +45,15 @@ pub fn prior_describer(
     )?;
     let residual_max = ood_normaliser(&frames, backbone.as_ref(), &codebook, vision.ood_quantile)?;
     Ok(Describer { backbone, codebook, residual_max: Some(residual_max), projection: ProjectionConfig::default() })
+}
+
+/// `world_from_camera` of the robot standing on waypoint `i` of `course`, facing the next one.
+fn camera_on_course(sim: &Simulator, course: &[[f64; 2]], i: usize) -> Rigid {
+    let (w, next) = (course[i], course[(i + 1) % course.len()]);
+    let yaw = (next[1] - w[1]).atan2(next[0] - w[0]);
+    let g = sim.world.ground_height(w[0], w[1]);
+    Rigid::from_ypr(yaw, 0.0, 0.0, [w[0], w[1], g + sim.vehicle.base_height_m])
+        .compose(&sim.sensors.camera.robot_from_camera())
 }
 
 /// The camera frame and the range scan now, as a source gives them: the scan with its true
@@ -93,12 +98,8 @@ pub fn prior_clicks(world_name: &str, prior_seed: u64, robot: &Profile, describe
         // Along the course every 2 m, as a robot's camera would record it.
         let course =
             salon_sim::course::figure_eight([sim.world.config.size_m / 2.0; 2], sim.world.config.course_radius_m, 2.0);
-        for (i, w) in course.iter().enumerate() {
-            let next = course[(i + 1) % course.len()];
-            let yaw = (next[1] - w[1]).atan2(next[0] - w[0]);
-            let g = sim.world.ground_height(w[0], w[1]);
-            let pose = Rigid::from_ypr(yaw, 0.0, 0.0, [w[0], w[1], g + sim.vehicle.base_height_m])
-                .compose(&sim.sensors.camera.robot_from_camera());
+        for i in 0..course.len() {
+            let pose = camera_on_course(&sim, &course, i);
             let (image, classes) = render_with_classes(&sim.world, &sim.sensors.camera, &pose, i as u64);
             if let Some(pixel) = click_pixel(&classes, image.width, class as u8) {
                 let descriptor = salon_vision::labels::click_descriptor(

@@ -29,7 +29,7 @@ pub fn train_offline(
 ) -> Result<OfflineModel> {
     let mut salon = Salon::new(engine_config(robot, describer.residual_max), describer.k())?;
     // The same clicks SALON gets, made once before the first training world.
-    let clicks = crate::closed_loop::clicks(config, robot, describer)?;
+    let clicks = config.clicks(robot, describer)?;
     for w in 0..worlds {
         let fraction = 0.3 + 0.5 * w as f64 / (worlds.max(2) - 1) as f64;
         let drive = OpenLoopDrive {
