@@ -7,10 +7,9 @@
 
 use anyhow::Result;
 use salon_pipeline::robots::for_world;
-use salon_pipeline::scenario::{scenario, start_state};
+use salon_pipeline::scenario::{figure_eight_follower, scenario, start_state};
 use salon_sim::camera::SKY_CLASS;
-use salon_sim::course::figure_eight;
-use salon_sim::sim::{SensorEvent, Simulator, WaypointFollower};
+use salon_sim::sim::{SensorEvent, Simulator};
 use serde::Serialize;
 use std::fmt::Write;
 
@@ -57,9 +56,8 @@ pub fn frames_with_classes(world: &str, seed: u64, frames: usize, every_s: f64) 
     anyhow::ensure!(frames > 0 && every_s > 0.0, "need at least one frame and a positive interval");
     let robot = for_world(world, None)?;
     let (world, vehicle, sensors) = scenario(world, &robot, seed)?;
-    let course = figure_eight([world.config.size_m / 2.0; 2], world.config.course_radius_m, 2.0);
     let speed = 0.4 * vehicle.max_speed_mps;
-    let mut follower = WaypointFollower::new(course, (2.0 * vehicle.wheelbase_m).max(3.0 * speed * 0.8), speed)?;
+    let (_, mut follower) = figure_eight_follower(&world, (2.0 * vehicle.wheelbase_m).max(3.0 * speed * 0.8), speed)?;
     let start = start_state(&world);
     let mut sim = Simulator::new(world, vehicle, sensors, start, seed)?;
     let every = ((every_s * sim.sensors.camera.rate_hz).round() as usize).max(1);

@@ -86,35 +86,38 @@ pub fn proprioception(sim: &Simulator, imu: salon_core::ImuSample, velocity_trac
 /// `MIN_CLICK_PIXELS`, at the pixel with the most of the class around it (the middle of a clearly
 /// visible tree, as a person would click). A class never seen well enough gives no click.
 pub fn prior_clicks(world_name: &str, prior_seed: u64, robot: &Profile, describer: &Describer) -> Result<Vec<Label>> {
-    let wanted = crate::robots::sim_of(robot)?.click_classes.clone();
+    let wanted = &crate::robots::sim_of(robot)?.click_classes;
     let (world, vehicle, sensors) = crate::scenario::scenario(world_name, robot, prior_seed)?;
     let sim = Simulator::new(world, vehicle, sensors, VehicleState::default(), 0)?;
-    let mut labels = vec![];
-    for name in &wanted {
-        let class =
-            sim.world.config.class_index(name).ok_or_else(|| {
+    let classes: Vec<u8> = wanted
+        .iter()
+        .map(|name| {
+            sim.world.config.class_index(name).map(|c| c as u8).ok_or_else(|| {
                 anyhow::anyhow!("sim.click_classes: world `{world_name}` has no class `{name}` to click")
-            })?;
-        // Along the course every 2 m, as a robot's camera would record it.
-        let course =
-            salon_sim::course::figure_eight([sim.world.config.size_m / 2.0; 2], sim.world.config.course_radius_m, 2.0);
-        for i in 0..course.len() {
-            let pose = camera_on_course(&sim, &course, i);
-            let (image, classes) = render_with_classes(&sim.world, &sim.sensors.camera, &pose, i as u64);
-            if let Some(pixel) = click_pixel(&classes, image.width, class as u8) {
-                let descriptor = salon_vision::labels::click_descriptor(
-                    &image,
-                    describer.backbone.as_ref(),
-                    &describer.codebook,
-                    pixel,
-                    2,
-                )?;
-                labels.push(Label { name: name.clone(), descriptor, cost: 1.0 });
-                break;
+            })
+        })
+        .collect::<Result<_>>()?;
+    // Along the course every 2 m, as a robot's camera would record it; each frame is looked at
+    // for every class not clicked yet.
+    let course =
+        salon_sim::course::figure_eight([sim.world.config.size_m / 2.0; 2], sim.world.config.course_radius_m, 2.0);
+    let mut labels: Vec<Option<Label>> = vec![None; wanted.len()];
+    for i in 0..course.len() {
+        if labels.iter().all(Option::is_some) {
+            break;
+        }
+        let pose = camera_on_course(&sim, &course, i);
+        let (image, ids) = render_with_classes(&sim.world, &sim.sensors.camera, &pose, i as u64);
+        for (k, &class) in classes.iter().enumerate() {
+            if labels[k].is_some() {
+                continue;
+            }
+            if let Some(pixel) = click_pixel(&ids, image.width, class) {
+                labels[k] = Some(click_on_image(describer, &image, pixel, &wanted[k])?);
             }
         }
     }
-    Ok(labels)
+    Ok(labels.into_iter().flatten().collect())
 }
 
 /// Pixels of a class a frame must show for the benches' click.

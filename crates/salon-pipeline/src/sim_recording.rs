@@ -311,19 +311,15 @@ fn write_truth(out: &Path, sim: &Simulator) -> Result<()> {
 fn write_meta(args: &SimRun, out: &Path, sim: &Simulator, speed: f64) -> Result<()> {
     let k = sim.sensors.camera.intrinsics();
     let range_frame = crate::scenario::range_frame(&sim.sensors);
-    let mut text = format!(
-        "# salon sim output\nworld = \"{}\"\nseed = {}\nduration_s = {}\nspeed_mps = {speed}\nrange_sensor = \"{:?}\"\n\n[camera]\nwidth = {}\nheight = {}\nfx = {}\nfy = {}\ncx = {}\ncy = {}\nrate_hz = {}\n\n",
-        args.world, args.seed, args.duration, sim.sensors.range_sensor, k.width, k.height, k.fx, k.fy, k.cx, k.cy, sim.sensors.camera.rate_hz
-    );
-    text += &matrix_toml("robot_from_camera", &sim.sensors.camera.robot_from_camera());
     // The class list that `classes/*.png` index (255 is the sky).
     let names: Vec<String> = sim.world.config.classes.iter().map(|c| format!("\"{}\"", c.name)).collect();
     let lethal: Vec<String> = sim.world.config.classes.iter().map(|c| c.lethal.to_string()).collect();
-    text = text.replacen(
-        "\n\n[camera]",
-        &format!("\nclasses = [{}]\nlethal = [{}]\n\n[camera]", names.join(", "), lethal.join(", ")),
-        1,
+    let (names, lethal) = (names.join(", "), lethal.join(", "));
+    let mut text = format!(
+        "# salon sim output\nworld = \"{}\"\nseed = {}\nduration_s = {}\nspeed_mps = {speed}\nrange_sensor = \"{:?}\"\nclasses = [{names}]\nlethal = [{lethal}]\n\n[camera]\nwidth = {}\nheight = {}\nfx = {}\nfy = {}\ncx = {}\ncy = {}\nrate_hz = {}\n\n",
+        args.world, args.seed, args.duration, sim.sensors.range_sensor, k.width, k.height, k.fx, k.fy, k.cx, k.cy, sim.sensors.camera.rate_hz
     );
+    text += &matrix_toml("robot_from_camera", &sim.sensors.camera.robot_from_camera());
     text += &matrix_toml("robot_from_range_sensor", &range_frame);
     salon_io::atomic::write(out.join("meta.toml"), text).context("cannot write meta.toml")?;
     // The calibration `salon codebook fit --points` reads: range-sensor points into the camera.

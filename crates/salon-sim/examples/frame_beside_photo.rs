@@ -7,7 +7,6 @@
 use salon_core::transform::Rigid;
 use salon_sim::camera::{render, CameraConfig};
 use salon_sim::course::figure_eight;
-use salon_sim::textures::decode_rgb_png;
 use salon_sim::world::{World, WorldConfig};
 
 fn main() -> Result<(), String> {
@@ -24,7 +23,8 @@ fn main() -> Result<(), String> {
         Rigid::from_ypr((b[1] - a[1]).atan2(b[0] - a[0]), 0.0, 0.0, [a[0], a[1], world.ground_height(a[0], a[1])]);
     let frame = render(&world, &camera, &robot.compose(&camera.robot_from_camera()), seed);
     let bytes = std::fs::read(photo).map_err(|e| format!("{photo}: {e}"))?;
-    let (pw, ph, prgb) = decode_rgb_png(&bytes, photo).map_err(|e| e.to_string())?;
+    let real = salon_sim::textures::decode_png(&bytes, photo).map_err(|e| e.to_string())?;
+    let (pw, ph, prgb) = (real.width, real.height, real.rgb);
     let (w, h) = (frame.width, frame.height);
     let mut rgb = vec![0u8; 2 * w * h * 3];
     for y in 0..h {

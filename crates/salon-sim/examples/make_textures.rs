@@ -4,7 +4,7 @@
 //! DATA_DIR is the real-data folder (`../shared/data/real` beside the checkout); OUT_DIR defaults
 //! to `crates/salon-sim/assets/textures`. `--sheet` also writes every patch side by side, to look at.
 
-use salon_sim::textures::{cut, decode_rgb_png, PATCHES};
+use salon_sim::textures::{cut, decode_png, PATCHES};
 use std::path::PathBuf;
 
 fn write_png(path: &std::path::Path, width: usize, height: usize, rgb: &[u8]) -> Result<(), String> {
@@ -30,8 +30,9 @@ fn main() -> Result<(), String> {
     for source in &PATCHES {
         let path = data.join(source.source);
         let bytes = std::fs::read(&path).map_err(|e| format!("{}: {e}", path.display()))?;
-        let (w, h, rgb) = decode_rgb_png(&bytes, source.source).map_err(|e| e.to_string())?;
-        let (pw, ph, patch) = cut(source, w, h, &rgb).map_err(|e| e.to_string())?;
+        let image = decode_png(&bytes, source.source).map_err(|e| e.to_string())?;
+        let patch = cut(source, &image).map_err(|e| e.to_string())?;
+        let (pw, ph, patch) = (patch.width, patch.height, patch.rgb);
         write_png(&out.join(format!("{}.png", source.name)), pw, ph, &patch)?;
         println!("{}: {pw} × {ph} from {} at ({}, {})", source.name, source.source, source.x, source.y);
         cuts.push((pw, ph, patch));

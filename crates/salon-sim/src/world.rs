@@ -172,16 +172,11 @@ fn class(
     }
 }
 
-/// A class painted with photo patches: `metres_per_pixel` of the patches, a colour multiplier,
-/// and the height relief the sensors see. `colour` is the patches' look, for legends.
-fn photo(base: TerrainClass, patches: &[&str], metres_per_pixel: f64, tint: [f64; 3], relief_m: f64) -> TerrainClass {
-    TerrainClass {
-        textures: patches.iter().map(|p| p.to_string()).collect(),
-        texture_scale_m: metres_per_pixel,
-        tint,
-        relief_m,
-        ..base
-    }
+/// A class painted with photo patches (at the class's `texture_scale_m` metres per patch pixel),
+/// a colour multiplier, and the height relief the sensors see. `colour` is the patches' look, for
+/// legends.
+fn photo(base: TerrainClass, patches: &[&str], tint: [f64; 3], relief_m: f64) -> TerrainClass {
+    TerrainClass { textures: patches.iter().map(|p| p.to_string()).collect(), tint, relief_m, ..base }
 }
 
 fn patch(class: &str, weight: f64) -> GroundPatch {
@@ -216,83 +211,57 @@ impl WorldConfig {
             hill_scale_m: 80.0,
             patch_scale_m: 25.0,
             classes: vec![
-                photo(
-                    class("trail", false, "B", 0.0, [0.45, 0.40, 0.40], 0.06, 0.06),
-                    &floor,
-                    0.06,
-                    [1.1, 1.0, 0.85],
-                    0.0,
-                ),
+                photo(class("trail", false, "B", 0.0, [0.45, 0.40, 0.40], 0.06, 0.06), &floor, [1.1, 1.0, 0.85], 0.0),
                 photo(
                     class("short_grass", false, "C", 0.05, [0.30, 0.40, 0.34], 0.08, 0.05),
                     &ground_cover,
-                    0.05,
                     [1.0; 3],
                     0.0,
                 ),
                 photo(
-                    class("rutted_grass", false, "E", 0.05, [0.29, 0.39, 0.33], 0.10, 0.05),
+                    class("rutted_grass", false, "E", 0.05, [0.29, 0.39, 0.33], 0.10, 0.045),
                     &ground_cover,
-                    0.045,
                     [0.96, 0.97, 0.96],
                     0.08,
                 ),
                 photo(
                     class("tall_vegetation", false, "C", 1.2, [0.30, 0.38, 0.22], 0.15, 0.04),
                     &["undergrowth_a", "undergrowth_b", "undergrowth_c"],
-                    0.04,
                     [0.85, 1.1, 0.75],
                     0.0,
                 ),
-                photo(
-                    class("packed_gravel", false, "C", 0.0, [0.30, 0.29, 0.28], 0.06, 0.04),
-                    &gravel,
-                    0.04,
-                    [1.0; 3],
-                    0.0,
-                ),
+                photo(class("packed_gravel", false, "C", 0.0, [0.30, 0.29, 0.28], 0.06, 0.04), &gravel, [1.0; 3], 0.0),
                 photo(
                     class("rough_gravel", false, "F", 0.0, [0.29, 0.28, 0.28], 0.10, 0.035),
                     &gravel,
-                    0.035,
                     [0.97, 0.97, 0.98],
                     0.06,
                 ),
                 photo(
                     class("mud", false, "E", 0.0, [0.30, 0.25, 0.22], 0.08, 0.06),
                     &["forest_floor_b", "forest_floor_c"],
-                    0.06,
                     [0.72, 0.62, 0.55],
                     0.0,
                 ),
                 photo(
                     class("tree", true, "A", 0.0, [0.30, 0.28, 0.25], 0.20, 0.03),
                     &["bark_a", "foliage_a"],
-                    0.03,
                     [0.6, 0.55, 0.5],
                     0.0,
                 ),
                 photo(
                     class("rock", true, "A", 0.0, [0.30, 0.32, 0.34], 0.15, 0.03),
                     &["stone_a", "stone_b"],
-                    0.03,
                     [1.1; 3],
                     0.0,
                 ),
                 photo(
                     class("log", true, "A", 0.0, [0.55, 0.50, 0.42], 0.10, 0.03),
                     &["bark_a"],
-                    0.03,
                     [0.75, 0.65, 0.55],
                     0.0,
                 ),
-                photo(
-                    class("pallet", true, "A", 0.0, [0.55, 0.48, 0.40], 0.10, 0.03),
-                    &["wood_a"],
-                    0.03,
-                    [1.0; 3],
-                    0.0,
-                ),
+                photo(class("pallet", true, "A", 0.0, [0.55, 0.48, 0.40], 0.10, 0.03), &["wood_a"], [1.0; 3], 0.0),
                 class("tarp", true, "A", 0.0, [0.27, 0.31, 0.21], 0.08, 0.8),
             ],
             ground: vec![
@@ -332,24 +301,16 @@ impl WorldConfig {
             hill_amplitude_m: 0.3,
             patch_scale_m: 15.0,
             classes: vec![
-                photo(
-                    class("sidewalk", false, "A", 0.0, [0.40, 0.42, 0.45], 0.05, 0.04),
-                    &["stone_a"],
-                    0.04,
-                    [1.25; 3],
-                    0.0,
-                ),
+                photo(class("sidewalk", false, "A", 0.0, [0.40, 0.42, 0.45], 0.05, 0.04), &["stone_a"], [1.25; 3], 0.0),
                 photo(
                     class("cobblestone", false, "D", 0.0, [0.30, 0.31, 0.33], 0.10, 0.015),
                     &["stone_a", "stone_b"],
-                    0.015,
                     [1.0; 3],
                     0.03,
                 ),
                 photo(
                     class("grass", false, "C", 0.05, [0.20, 0.24, 0.22], 0.10, 0.05),
                     &["park_grass_a"],
-                    0.05,
                     [1.1; 3],
                     0.0,
                 ),
@@ -381,21 +342,18 @@ impl WorldConfig {
                 photo(
                     class("pavement", false, "A", 0.0, [0.36, 0.38, 0.40], 0.05, 0.04),
                     &["stone_a", "stone_b"],
-                    0.04,
                     [1.15; 3],
                     0.0,
                 ),
                 photo(
                     class("grass", false, "C", 0.08, [0.28, 0.38, 0.30], 0.10, 0.05),
                     &["park_grass_a", "ground_cover_a"],
-                    0.05,
                     [1.0; 3],
                     0.0,
                 ),
                 photo(
                     class("tree", true, "A", 0.0, [0.30, 0.28, 0.25], 0.20, 0.03),
                     &["bark_a", "foliage_a"],
-                    0.03,
                     [0.6, 0.55, 0.5],
                     0.0,
                 ),
@@ -766,7 +724,7 @@ impl World {
         let mut looks = vec![];
         for c in &config.classes {
             let variation = 0.9 + 0.2 * look.uniform();
-            let scale_m = c.texture_scale_m * (0.7 + 0.7 * look.uniform());
+            let scale_variation = 0.7 + 0.7 * look.uniform();
             let patches = c
                 .textures
                 .iter()
@@ -779,11 +737,11 @@ impl World {
                 std::array::from_fn(|k| (c.colour[k] * variation).clamp(0.0, 1.0))
             } else {
                 // Photo classes keep their relative tint (look-alikes differ by a few per cent), so
-                // the world's variation is one brightness for all channels; their scale is fixed
-                // (it is the pair's other difference).
+                // the world's variation is one brightness for all channels.
                 c.tint.map(|t| t * (0.95 + 0.1 * (variation - 0.9) / 0.2))
             };
-            let scale_m = if patches.is_empty() { scale_m } else { c.texture_scale_m };
+            // A photo class's scale is fixed: it is a look-alike pair's other difference.
+            let scale_m = if patches.is_empty() { c.texture_scale_m * scale_variation } else { c.texture_scale_m };
             looks.push(Look { tint, scale_m, patches });
         }
         let texels = (config.size_m / config.texture_resolution_m).round() as usize;
@@ -1024,21 +982,10 @@ impl World {
         let config = &self.config;
         let (cells, texels, seed) = (self.cells, self.texels, self.seed);
         let ratio = config.texture_resolution_m / config.resolution_m;
-        let (class, looks, light) = (&self.class, &self.looks, &self.light);
+        let (class, looks) = (&self.class, &self.looks);
         let width = ti1.saturating_sub(ti0);
-        let res = config.resolution_m;
         // Light between cell centres, bilinear, so that shadow edges are not cell steps.
-        let light_at = |x: f64, y: f64| -> f64 {
-            let (u, v) =
-                ((x / res - 0.5).clamp(0.0, (cells - 1) as f64), (y / res - 0.5).clamp(0.0, (cells - 1) as f64));
-            let (i, j) = (u as usize, v as usize);
-            let (i1, j1) = ((i + 1).min(cells - 1), (j + 1).min(cells - 1));
-            let (fu, fv) = (u - i as f64, v - j as f64);
-            let l = |i: usize, j: usize| light[j * cells + i] as f64;
-            let a = l(i, j) + (l(i1, j) - l(i, j)) * fu;
-            let b = l(i, j1) + (l(i1, j1) - l(i, j1)) * fu;
-            a + (b - a) * fv
-        };
+        let light_at = |x: f64, y: f64| self.bilinear(&self.light, x, y);
         let painted: Vec<[u8; 3]> = (0..width * tj1.saturating_sub(tj0))
             .into_par_iter()
             .map(|k| {

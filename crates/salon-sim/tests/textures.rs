@@ -1,7 +1,8 @@
 //! The compiled-in texture patches are exactly what their sources give (provenance), and the
 //! bank refuses names it does not hold.
 
-use salon_sim::textures::{committed_file, cut, decode_rgb_png, patch_named, PATCHES};
+use salon_core::image::RgbImage;
+use salon_sim::textures::{cut, decode_png, patch_named, PATCHES};
 use std::path::PathBuf;
 
 fn real_data() -> Option<PathBuf> {
@@ -18,11 +19,11 @@ fn real_data() -> Option<PathBuf> {
 #[test]
 fn every_patch_is_the_averaged_rectangle_of_its_real_source_image() {
     let Some(data) = real_data() else { return };
-    for (k, source) in PATCHES.iter().enumerate() {
-        let bytes = std::fs::read(data.join(source.source)).unwrap();
-        let (w, h, rgb) = decode_rgb_png(&bytes, source.source).unwrap();
-        let recut = cut(source, w, h, &rgb).unwrap();
-        let committed = decode_rgb_png(committed_file(k), source.name).unwrap();
+    for source in &PATCHES {
+        let image = decode_png(&std::fs::read(data.join(source.source)).unwrap(), source.source).unwrap();
+        let (w, rgb) = (image.width, &image.rgb);
+        let recut = cut(source, &image).unwrap();
+        let committed = decode_png(source.file, source.name).unwrap();
         assert_eq!(recut, committed, "{} differs from its source's rectangle", source.name);
         // Averaging by hand at one pixel: the block mean of the source.
         let d = source.downsample;
@@ -32,7 +33,7 @@ fn every_patch_is_the_averaged_rectangle_of_its_real_source_image() {
                 sum += rgb[((source.y + dy) * w + source.x + dx) * 3] as u32;
             }
         }
-        assert_eq!(committed.2[0] as u32, (sum + (d * d) as u32 / 2) / (d * d) as u32, "{}", source.name);
+        assert_eq!(committed.rgb[0] as u32, (sum + (d * d) as u32 / 2) / (d * d) as u32, "{}", source.name);
     }
 }
 
@@ -47,7 +48,8 @@ fn patches_decode_to_their_sizes_and_unknown_names_are_refused() {
     let e = patch_named("lava_a").unwrap_err().to_string();
     assert!(e.contains("lava_a") && e.contains("gravel_a"), "{e}");
     let bad = salon_sim::textures::PatchSource { width: 10, downsample: 3, ..PATCHES[0] };
-    assert!(cut(&bad, 1440, 1080, &vec![0; 1440 * 1080 * 3]).is_err());
+    let blank = RgbImage { width: 1440, height: 1080, rgb: vec![0; 1440 * 1080 * 3] };
+    assert!(cut(&bad, &blank).is_err());
     let outside = salon_sim::textures::PatchSource { x: 1400, ..PATCHES[0] };
-    assert!(cut(&outside, 1440, 1080, &vec![0; 1440 * 1080 * 3]).unwrap_err().to_string().contains("leaves"));
+    assert!(cut(&outside, &blank).unwrap_err().to_string().contains("leaves"));
 }
