@@ -126,7 +126,7 @@ pub fn run(args: DemoArgs) -> Result<()> {
         at_end: Some(&mut risk_pictures),
     };
     eprintln!("salon demo: {} laps of the figure-8 in `{}`, learning from scratch", args.laps, args.world);
-    let result = closed_loop::run(&config, &robot, Method::Salon, Some(&vision), None, &mut observer)?;
+    let result = closed_loop::run(&config, &robot, Method::Salon, Some(&vision), &Default::default(), &mut observer)?;
     eprintln!();
     for s in &result.snapshots {
         let tag = format!("{:03.0}s", s.time_s);

@@ -9,6 +9,7 @@ use crate::methods::offline::OfflineModel;
 use crate::methods::oracle::Oracle;
 use crate::methods::semantic::Semantic;
 use crate::methods::{self, MapMethod, Method};
+use crate::rivals::Rivals;
 use crate::truth::SimTruth;
 use anyhow::{bail, Context, Result};
 use salon_core::roughness::{RoughnessModel, Sample, SampleHistory, Signal};
@@ -61,6 +62,15 @@ pub struct Observer<'a> {
     pub at_end: Option<AtEndHook<'a>>,
 }
 
+/// What the methods trained beforehand bring to the loop (a bench trains them once, for every
+/// seed): `offline`'s buffer, and the segmenter, roughness lines and geometry samples of
+/// `semantic` and `geometry`.
+#[derive(Default)]
+pub struct Trained {
+    pub offline: Option<OfflineModel>,
+    pub rivals: Option<Rivals>,
+}
+
 /// Runs one method for `config.laps` laps of the figure-8 with `robot` (a profile with
 /// `[sim]` and `[planner]` sections).
 pub fn run(
@@ -68,10 +78,13 @@ pub fn run(
     robot: &Profile,
     method: Method,
     describer: Option<&Describer>,
-    offline: Option<&OfflineModel>,
+    trained: &Trained,
     observer: &mut Observer,
 ) -> Result<RunResult> {
-    let (world, vehicle, sensors) = salon_pipeline::scenario::scenario(&config.world, robot, config.seed)?;
+    let (world, vehicle, mut sensors) = salon_pipeline::scenario::scenario(&config.world, robot, config.seed)?;
+    if config.perfect_sensing {
+        sensors = sensors.with_exact_odometry();
+    }
     let mut planner =
         robot.planner.clone().with_context(|| format!("robot `{}` has no [planner] section", robot.name))?;
     if config.perfect_sensing {
@@ -111,11 +124,35 @@ pub fn run(
         }
         Method::Offline => {
             let (c, describer) = engine_config()?;
-            Box::new(methods::offline::offline(c, describer, offline, config)?)
+            Box::new(methods::offline::offline(c, describer, trained.offline.as_ref(), config)?)
         }
-        Method::Geometry => Box::new(Geometry::new(res, map_cells, config.geometry.clone())?),
+        // The rivals get the robot's R_max, top speed and unknown cell, as SALON does.
+        Method::Geometry => {
+            let rivals = trained.rivals.as_ref().context("geometry needs its training (rivals::train_rivals)")?;
+            let searched = rivals.geometry.search(&config.geometry, robot.salon.maps.r_max, v_max)?;
+            let geometry = salon_nav::geometry::GeometryConfig {
+                unknown_cost: robot.salon.maps.unknown_cost,
+                unknown_speed_mps: robot.salon.maps.unknown_speed_mps.min(v_max),
+                ..searched
+            };
+            Box::new(Geometry::new(res, map_cells, geometry)?)
+        }
         Method::Semantic => {
-            Box::new(Semantic::new(res, map_cells, [start.x, start.y], config.semantic.clone(), config.seed)?)
+            let rivals = trained.rivals.as_ref().context("semantic needs its training (rivals::train_rivals)")?;
+            let describer = describer.context("semantic segments the backbone's features: it needs the describer")?;
+            let m = &robot.salon.maps;
+            Box::new(Semantic::new(
+                res,
+                map_cells,
+                [start.x, start.y],
+                &rivals.semantic,
+                describer,
+                config.semantic.clone(),
+                salon_nav::nav_map::CellValue::flat(m.unknown_cost, m.unknown_speed_mps.min(v_max)),
+                m.r_max,
+                v_max,
+                config.vision_every_scans,
+            )?)
         }
         Method::Oracle => Box::new(Oracle::new(&truth, map, robot.salon.maps.r_max)),
     };
@@ -219,23 +256,26 @@ pub fn run(
             |state: f64, target: f64, tau: f64| state + (target - state) * (config.control_period_s / tau).min(1.0);
         believed.steer = follow(believed.steer, command.steer, planner_lags.1);
         believed.lateral_mps = follow(believed.lateral_mps, command.lateral_mps, planner_lags.0);
-        let lookahead = (config.lookahead_s * v_max).max(config.min_lookahead_m);
-        let target = judge.target(lookahead);
+        // The planner plans in the odometry's frame, where the maps are, from where the odometry
+        // puts the robot; the waypoint is given relative to the robot, as GPS waypoints are.
+        let target = judge.next_waypoint(config.waypoint_spacing_m, config.waypoint_reached_m);
+        let target = sim.world_from_odometry().inverse().apply([target[0], target[1], 0.0]);
         let (speed, steer, lateral) = if config.perfect_sensing {
             (s.speed_actuator, s.steer_actuator, s.lateral_actuator)
         } else {
             (measured_speed, believed.steer, believed.lateral_mps)
         };
+        let [x, y, yaw] = sim.odometry_planar();
         let state = PlannerState {
-            x: s.x as f32,
-            y: s.y as f32,
-            yaw: s.yaw as f32,
+            x: x as f32,
+            y: y as f32,
+            yaw: yaw as f32,
             speed: speed as f32,
             steer: steer as f32,
             lateral: lateral as f32,
         };
         let map = nav_map.as_ref().context("no map yet")?;
-        let plan = mppi.plan(&state, map, target);
+        let plan = mppi.plan(&state, map, [target[0], target[1]]);
         command = Command {
             speed_mps: plan.control[0] as f64,
             steer: plan.control[1] as f64,
@@ -270,13 +310,16 @@ pub fn run(
 }
 
 /// Checks a method list against what the caller prepared.
-pub fn check_inputs(methods: &[Method], describer: Option<&Describer>, offline: Option<&OfflineModel>) -> Result<()> {
+pub fn check_inputs(methods: &[Method], describer: Option<&Describer>, trained: &Trained) -> Result<()> {
     for m in methods {
         match m {
-            Method::Salon | Method::Offline if describer.is_none() => {
+            Method::Salon | Method::Offline | Method::Semantic if describer.is_none() => {
                 bail!("method {} needs the describer", m.name())
             }
-            Method::Offline if offline.is_none() => bail!("method offline needs its trained buffer"),
+            Method::Offline if trained.offline.is_none() => bail!("method offline needs its trained buffer"),
+            Method::Semantic | Method::Geometry if trained.rivals.is_none() => {
+                bail!("method {} needs its training on other worlds", m.name())
+            }
             _ => {}
         }
     }

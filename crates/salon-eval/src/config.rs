@@ -1,7 +1,7 @@
 //! The closed loop's settings: one TOML tree (`salon config --nav`), every constant of
 //! the loop with its default. The engine's settings are the robot's, not repeated here.
 
-use anyhow::{Context, Result};
+use anyhow::{ensure, Context, Result};
 use salon_nav::geometry::GeometryConfig;
 use salon_nav::metrics::JudgeConfig;
 use salon_nav::mppi::MppiConfig;
@@ -32,10 +32,11 @@ pub struct LoopConfig {
     /// Camera frames are described on every n-th range scan (the rest of the scans are dropped
     /// by the learned methods, as a slower perception thread would).
     pub vision_every_scans: usize,
-    /// The planner's target lies this many seconds at top speed ahead on the course
-    /// (at least `min_lookahead_m`).
-    pub lookahead_s: f64,
-    pub min_lookahead_m: f64,
+    /// The planner's target is the next waypoint of the course, as in the paper: the course is
+    /// cut into stretches of about this length (m), and a waypoint counts as reached when the
+    /// vehicle is within `waypoint_reached_m` of it along the course.
+    pub waypoint_spacing_m: f64,
+    pub waypoint_reached_m: f64,
     /// Cost speeds of the planner's map, as fractions of the top speed.
     pub cost_speed_fractions: [f64; 2],
     /// A learned cell whose low-speed cost reaches this is lethal for the planner.
@@ -51,9 +52,12 @@ pub struct LoopConfig {
     pub judge: JudgeConfig,
     pub geometry: GeometryConfig,
     pub semantic: SemanticConfig,
-    /// Debugging only: the planner gets the true state (actuators included) and the plant's own
-    /// lags instead of its estimate (measured speed, its own lag model of the commands) and its
-    /// profile's `[planner]` model.
+    /// How `offline`, `semantic` and `geometry` are trained beforehand (the same worlds and drives).
+    pub training: TrainingConfig,
+    /// Debugging only: the odometry is the true pose (no speed scale error, gyro bias or noise:
+    /// every method maps and plans in the world's frame), and the planner gets the true state
+    /// (actuators included) and the plant's own lags instead of its estimate (measured speed,
+    /// its own lag model of the commands) and its profile's `[planner]` model.
     pub perfect_sensing: bool,
     /// Seed of the world the prior codebook is fitted on (and of its k-means), and on whose
     /// frames the benches click the robot's `sim.click_classes`.
@@ -77,9 +81,14 @@ impl LoopConfig {
         config.mppi.validate().with_context(|| origin.to_string())?;
         config.judge.validate().with_context(|| origin.to_string())?;
         config.geometry.validate().with_context(|| origin.to_string())?;
+        config.training.validate().with_context(|| origin.to_string())?;
         anyhow::ensure!(
             config.map_period_s > 0.0 && config.control_period_s > 0.0,
             "{origin}: periods must be positive"
+        );
+        anyhow::ensure!(
+            config.waypoint_spacing_m > 0.0 && config.waypoint_reached_m >= 0.0,
+            "{origin}: waypoint_spacing_m must be positive and waypoint_reached_m not negative"
         );
         Ok(config)
     }
@@ -127,8 +136,8 @@ impl LoopConfig {
             map_period_s: 1.0,
             control_period_s: 0.1,
             vision_every_scans: 2,
-            lookahead_s: 2.0,
-            min_lookahead_m: 4.0,
+            waypoint_spacing_m: 50.0,
+            waypoint_reached_m: 10.0,
             cost_speed_fractions: [0.3, 0.8],
             lethal_cost: 0.95,
             inflation_margin_m: 0.5,
@@ -138,6 +147,7 @@ impl LoopConfig {
             judge: JudgeConfig::default(),
             geometry: GeometryConfig::default(),
             semantic: SemanticConfig::default(),
+            training: TrainingConfig::default(),
             perfect_sensing: false,
             prior_seed: 1000,
             click: None,
@@ -145,48 +155,86 @@ impl LoopConfig {
     }
 }
 
-/// The stand-in for a semantic segmentation network (GANav): the true class of what the camera
-/// sees, wrong on whole blobs at a fixed rate, mapped through hand-tuned tables.
+/// The semantic baseline (for GANav): what is not learned. Its segmenter and its per-class
+/// roughness lines are trained on other worlds (`crate::rivals`, `[training]`).
 #[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct SemanticConfig {
-    /// Fraction of blobs given a wrong class.
-    pub confusion_rate: f64,
-    /// Side of a confusion blob (m).
-    pub blob_m: f64,
-    /// (class name, cost, speed limit m/s): the hand-tuned tables. Lethal classes are lethal.
-    pub table: Vec<(String, f64, f64)>,
-    /// Cost and speed of a class missing from the table.
+    /// Cost and speed limit of a class the training drives did not measure often enough
+    /// (`training.min_windows`), and of cells the camera has not seen.
     pub default_cost: f64,
     pub default_speed_mps: f64,
+    /// The speed limit of a class is at least this (m/s): a class rougher than R_max at every
+    /// speed is crawled over, not refused.
+    pub min_speed_mps: f64,
 }
 
 impl Default for SemanticConfig {
     fn default() -> Self {
-        let t = |n: &str, c: f64, s: f64| (n.to_string(), c, s);
-        SemanticConfig {
-            confusion_rate: 0.1,
-            blob_m: 2.0,
-            // A segmenter sees shape and colour, not vibration: gravel passes for trail.
-            table: vec![
-                t("trail", 0.1, 6.0),
-                t("short_grass", 0.2, 5.0),
-                // Look-alikes get their twin's entry: a segmenter cannot tell them apart.
-                t("rutted_grass", 0.2, 5.0),
-                t("tall_vegetation", 0.6, 2.5),
-                t("packed_gravel", 0.25, 5.0),
-                t("rough_gravel", 0.25, 5.0),
-                t("mud", 0.35, 3.5),
-                t("sidewalk", 0.1, 1.5),
-                t("cobblestone", 0.3, 1.2),
-                t("grass", 0.3, 1.0),
-                t("dirt_path", 0.15, 1.5),
-                t("gravel", 0.3, 1.2),
-                t("pavement", 0.1, 1.5),
-            ],
-            default_cost: 0.3,
-            default_speed_mps: 3.0,
+        SemanticConfig { default_cost: 0.3, default_speed_mps: 3.0, min_speed_mps: 1.0 }
+    }
+}
+
+/// How the methods trained beforehand (`offline`, `semantic`, `geometry`) gather their data:
+/// the same worlds, the same drives.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TrainingConfig {
+    /// The training worlds are seeds `first_seed`, `first_seed + 1`, … (never a test seed).
+    pub first_seed: u64,
+    /// The follower's speed sweeps between these fractions of the top speed and back every
+    /// `speed_period_s` (each world starting at another phase), so that every terrain is driven
+    /// at many speeds.
+    pub speed_fractions: [f64; 2],
+    pub speed_period_s: f64,
+    /// The segmenter learns from a camera frame every this many seconds.
+    pub frame_every_s: f64,
+    /// The segmenter's pooled covariance is shrunk by this fraction towards its mean variance.
+    pub shrinkage: f64,
+    /// A class needs this many roughness windows for its own roughness line; with fewer it gets
+    /// `semantic.default_cost` and `semantic.default_speed_mps`.
+    pub min_windows: usize,
+    /// The geometry search samples the height map every this many seconds, every n-th cell
+    /// along each side.
+    pub geometry_every_s: f64,
+    pub geometry_cell_stride: usize,
+}
+
+impl Default for TrainingConfig {
+    fn default() -> Self {
+        TrainingConfig {
+            first_seed: 2000,
+            speed_fractions: [0.3, 0.8],
+            speed_period_s: 60.0,
+            frame_every_s: 2.0,
+            shrinkage: 0.05,
+            min_windows: 10,
+            geometry_every_s: 5.0,
+            geometry_cell_stride: 3,
         }
+    }
+}
+
+impl TrainingConfig {
+    /// The follower's speed fraction on training world `w` of `worlds`, `t` seconds in: a
+    /// triangle wave from the first fraction to the second and back, world `w` a `w / worlds`
+    /// period ahead.
+    pub fn speed_fraction(&self, w: usize, worlds: usize, t: f64) -> f64 {
+        let [a, b] = self.speed_fractions;
+        let phase = (t / self.speed_period_s + w as f64 / worlds.max(1) as f64).fract();
+        a + (b - a) * (1.0 - (2.0 * phase - 1.0).abs())
+    }
+
+    pub fn validate(&self) -> Result<()> {
+        let [a, b] = self.speed_fractions;
+        ensure!(a > 0.0 && b >= a && b <= 1.0, "training.speed_fractions must satisfy 0 < first ≤ second ≤ 1");
+        ensure!(
+            self.frame_every_s > 0.0 && self.geometry_every_s > 0.0 && self.speed_period_s > 0.0,
+            "training: intervals and the speed period must be positive"
+        );
+        ensure!((0.0..1.0).contains(&self.shrinkage), "training.shrinkage must be in [0, 1)");
+        ensure!(self.geometry_cell_stride > 0, "training.geometry_cell_stride must be at least 1");
+        Ok(())
     }
 }
 

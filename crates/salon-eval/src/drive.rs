@@ -76,8 +76,10 @@ pub fn drive(d: &Drive) -> Result<DriveReport> {
     })?;
     let update = last.context("the drive was too short for a single map update")?;
     let maps = &update.maps;
-    // Compare with the ground truth: mean learned cost per true class over known, non-OOD cells.
+    // Compare with the ground truth: mean learned cost per true class over known, non-OOD cells
+    // (the maps are in the odometry's frame; each cell's class is where it truly is).
     let classes = &sim.world.config.classes;
+    let world_from_odometry = sim.world_from_odometry();
     let mut sum = vec![0.0; classes.len()];
     let mut count = vec![0usize; classes.len()];
     let (mut ood_lethal, mut ood_flagged) = (0, 0);
@@ -87,10 +89,11 @@ pub fn drive(d: &Drive) -> Result<DriveReport> {
             if !maps.known[idx] {
                 continue;
             }
-            let p = [
+            let p = world_from_odometry.apply([
                 maps.origin_m[0] + (i as f64 + 0.5) * maps.resolution_m,
                 maps.origin_m[1] + (j as f64 + 0.5) * maps.resolution_m,
-            ];
+                0.0,
+            ]);
             let c = sim.world.class_at(p[0], p[1]);
             if maps.ood[idx] {
                 ood_flagged += 1;

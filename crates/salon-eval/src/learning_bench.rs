@@ -125,6 +125,8 @@ pub fn bench_adapt(
             let truth = truth.get_or_insert_with(|| SimTruth::new(&sim.world, &sim.vehicle, &robot.salon.roughness));
             let classes = &sim.world.config.classes;
             let maps = &update.maps;
+            // The maps are in the odometry's frame: each cell's truth is where it truly is.
+            let world_from_odometry = sim.world_from_odometry();
             let mut sum = vec![0.0; classes.len()];
             let mut count = vec![0usize; classes.len()];
             for j in 0..maps.size[1] {
@@ -133,10 +135,11 @@ pub fn bench_adapt(
                     if !maps.known[idx] || maps.ood[idx] {
                         continue;
                     }
-                    let p = [
+                    let p = world_from_odometry.apply([
                         maps.origin_m[0] + (i as f64 + 0.5) * maps.resolution_m,
                         maps.origin_m[1] + (j as f64 + 0.5) * maps.resolution_m,
-                    ];
+                        0.0,
+                    ]);
                     let c = sim.world.class_at(p[0], p[1]);
                     sum[c] += maps.cost[idx] as f64;
                     count[c] += 1;

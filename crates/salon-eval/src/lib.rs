@@ -2,7 +2,7 @@
 //!
 //! The experiments, as library functions with in-process tests: the closed loop
 //! ([`closed_loop`]) in which a method's map drives MPPI past a simulated safety driver,
-//! one file per method ([`methods`]), the simulator's truth ([`truth`]), and the paper's
+//! one file per method ([`methods`]) and the rivals' training ([`rivals`]), the simulator's truth ([`truth`]), and the paper's
 //! Tables II and III, the adaptation bench and the engine and MPPI benchmarks.
 
 #![forbid(unsafe_code)]
@@ -18,6 +18,7 @@ pub mod methods;
 pub mod mppi_bench;
 pub mod parts_bench;
 pub mod replay_bench;
+pub mod rivals;
 pub mod soak;
 pub mod tables;
 pub mod truth;

@@ -182,7 +182,7 @@ pub fn closed_loop(world: &str, seed: u64, duration_s: f64, every_s: f64, warmup
         let mut report =
             |t: f64, _: usize, _: &[salon_nav::metrics::LapStats]| progress.store(t.to_bits(), Ordering::Relaxed);
         let mut observer = Observer { progress: Some(&mut report), ..Default::default() };
-        closed_loop::run(&config, &robot, Method::Salon, Some(&describer), None, &mut observer)
+        closed_loop::run(&config, &robot, Method::Salon, Some(&describer), &Default::default(), &mut observer)
     })?;
     Ok(SoakReport {
         what: format!(

@@ -3,9 +3,10 @@
 //! gives, per lap, interventions, undesirable behaviours, average speed and average measured
 //! roughness, for each seed and averaged over the seeds.
 
-use crate::closed_loop::{self, LoopConfig, Observer, RunResult};
-use crate::methods::offline::{train_offline, OfflineModel};
+use crate::closed_loop::{self, LoopConfig, Observer, RunResult, Trained};
+use crate::methods::offline::train_offline;
 use crate::methods::Method;
+use crate::rivals::train_rivals;
 use anyhow::{Context, Result};
 use salon_pipeline::robots::for_world;
 use salon_pipeline::sim_drive::prior_describer;
@@ -23,9 +24,9 @@ pub struct NavBenchArgs<'a> {
     pub methods: Vec<Method>,
     pub offline_worlds: usize,
     pub offline_seconds: f64,
-    /// The tolerated roughness values to run the methods whose maps depend on it at (salon,
-    /// offline, oracle: one row each per value, as the paper's two SALON rows); empty for the
-    /// robot's own `salon.maps.r_max`. Geometry and semantic ignore it and run once.
+    /// The tolerated roughness values to run every method at (one row each per value, as the
+    /// paper's two SALON rows; every method's speed limits follow it); empty for the robot's
+    /// own `salon.maps.r_max`.
     pub r_max: Vec<f64>,
     pub nav_config: Option<&'a Path>,
     pub backbone: &'a BackboneSpec,
@@ -44,14 +45,15 @@ pub fn parse_seeds(text: &str) -> Result<Vec<u64>> {
 
 pub fn run(args: NavBenchArgs) -> Result<String> {
     std::fs::create_dir_all(args.out).with_context(|| format!("cannot create {}", args.out.display()))?;
-    let needs_vision = args.methods.iter().any(|m| matches!(m, Method::Salon | Method::Offline));
+    // The rivals train on the same drives as `semantic`, whose segmenter uses the backbone.
+    let needs_vision = !args.methods.iter().all(|m| *m == Method::Oracle);
     let base = LoopConfig::load(args.nav_config)?.for_run(args.world, 0, args.laps);
     let robot = for_world(args.world, args.robot)?;
     let r_maxes = if args.r_max.is_empty() { vec![robot.salon.maps.r_max] } else { args.r_max.clone() };
     anyhow::ensure!(r_maxes.iter().all(|r| *r > 0.0 && r.is_finite()), "--r-max values must be positive");
     let vision =
         if needs_vision { Some(prior_describer(args.world, base.prior_seed, &robot, args.backbone)?) } else { None };
-    let offline: Option<OfflineModel> = if args.methods.contains(&Method::Offline) {
+    let offline = if args.methods.contains(&Method::Offline) {
         let t = Instant::now();
         let vision = vision.as_ref().context("vision")?;
         let model = train_offline(&base, &robot, vision, args.offline_worlds, args.offline_seconds)?;
@@ -66,7 +68,29 @@ pub fn run(args: NavBenchArgs) -> Result<String> {
     } else {
         None
     };
-    closed_loop::check_inputs(&args.methods, vision.as_ref(), offline.as_ref())?;
+    let mut trained = Trained { offline, rivals: None };
+    if args.methods.iter().any(|m| matches!(m, Method::Semantic | Method::Geometry)) {
+        let t = Instant::now();
+        let vision = vision.as_ref().context("vision")?;
+        let rivals = train_rivals(&base, &robot, vision, args.offline_worlds, args.offline_seconds)?;
+        eprintln!(
+            "semantic and geometry: trained on {:.0} s of driving on the same {} worlds ({} segmenter pixels, {} geometry cells; {:.0} s)",
+            rivals.driving_s,
+            args.offline_worlds,
+            rivals.semantic.pixels,
+            rivals.geometry.samples.len(),
+            t.elapsed().as_secs_f64()
+        );
+        let top_speed = salon_pipeline::robots::sim_of(&robot)?.vehicle.max_speed_mps;
+        // The segmenter's recall on a world seed after the training worlds (never a test seed).
+        let held_out_seed = base.training.first_seed + args.offline_worlds as u64;
+        let recall = crate::rivals::segmenter_recall(&rivals.semantic, vision, args.world, held_out_seed, 20)?;
+        let report = rivals.report(&base, &r_maxes, top_speed, &recall)?;
+        salon_io::atomic::write(args.out.join("rivals.md"), &report).context("cannot write rivals.md")?;
+        eprint!("{report}");
+        trained.rivals = Some(rivals);
+    }
+    closed_loop::check_inputs(&args.methods, vision.as_ref(), &trained)?;
     let rows = table_rows(&args.methods, &r_maxes);
     let mut results: Vec<(Row, RunResult)> = vec![];
     let mut csv =
@@ -82,8 +106,7 @@ pub fn run(args: NavBenchArgs) -> Result<String> {
                 robot.salon.maps.r_max = r;
             }
             let method = row.method;
-            let r =
-                closed_loop::run(&config, &robot, method, vision.as_ref(), offline.as_ref(), &mut Observer::default())?;
+            let r = closed_loop::run(&config, &robot, method, vision.as_ref(), &trained, &mut Observer::default())?;
             eprintln!(
                 "seed {seed} {:>16}: {} laps in {:.0} s simulated, {:.0} s wall{}",
                 row.label(),
@@ -127,7 +150,7 @@ pub fn run(args: NavBenchArgs) -> Result<String> {
         args.laps,
         r_maxes.iter().map(|r| r.to_string()).collect::<Vec<_>>().join(", ")
     );
-    if let Some(o) = &offline {
+    if let Some(o) = &trained.offline {
         let _ = writeln!(
             text,
             "`offline` was trained on {:.0} s of driving on {} other worlds ({} buffer rows), then frozen.\n",
@@ -138,6 +161,8 @@ pub fn run(args: NavBenchArgs) -> Result<String> {
     }
     let _ = writeln!(text, "## Mean over {} seed(s)\n", args.seeds.len());
     text.push_str(&table(&results, &rows, args.laps, None));
+    let _ = writeln!(text, "\n## Laps 2–{}: mean per lap over the seeds [lowest – highest seed]\n", args.laps);
+    text.push_str(&spread(&results, &rows));
     for &seed in &args.seeds {
         let _ = writeln!(text, "\n## Seed {seed}\n");
         text.push_str(&table(&results, &rows, args.laps, Some(seed)));
@@ -179,18 +204,48 @@ impl Row {
     }
 }
 
-/// The rows to run: the methods in order, those whose maps depend on R_max (salon, offline,
-/// oracle) once per value, the others once.
+/// The rows to run: the methods in order, each once per R_max (every method's speed limits
+/// follow the robot's R_max: the learned ones' speedmaps, the oracle's truth, the rivals'
+/// trained lines and searched speed scale).
 pub fn table_rows(methods: &[Method], r_maxes: &[f64]) -> Vec<Row> {
-    let mut rows = vec![];
-    for &method in methods {
-        if matches!(method, Method::Salon | Method::Offline | Method::Oracle) {
-            rows.extend(r_maxes.iter().map(|&r| Row { method, r_max: Some(r) }));
-        } else {
-            rows.push(Row { method, r_max: None });
+    methods.iter().flat_map(|&method| r_maxes.iter().map(move |&r| Row { method, r_max: Some(r) })).collect()
+}
+
+type Metric = fn(&salon_nav::metrics::LapStats) -> f64;
+
+/// Table III's four metrics: name, value of a lap, decimals shown.
+const METRICS: [(&str, Metric, usize); 4] = [
+    ("interventions", |l| l.interventions as f64, 1),
+    ("undesirable", |l| l.undesirable as f64, 1),
+    ("avg speed (m/s)", |l| l.mean_speed_mps, 2),
+    ("avg roughness", |l| l.mean_roughness, 3),
+];
+
+/// The spread across seeds: for each row and metric, laps 2 to the last, the mean per lap over
+/// the seeds and the lowest and highest seed's own mean per lap.
+pub fn spread(results: &[(Row, RunResult)], rows: &[Row]) -> String {
+    let mut t = String::new();
+    let names: Vec<&str> = METRICS.iter().map(|m| m.0).collect();
+    let _ = writeln!(t, "| method | seeds | {} |", names.join(" | "));
+    let _ = writeln!(t, "|---|---|{}", "---|".repeat(METRICS.len()));
+    for row in rows {
+        let per_seed: Vec<&RunResult> =
+            results.iter().filter(|(r, run)| r == row && run.laps.len() >= 2).map(|(_, run)| run).collect();
+        if per_seed.is_empty() {
+            continue;
         }
+        let mut line = format!("| {} | {} |", row.label(), per_seed.len());
+        for (_, f, digits) in METRICS {
+            let means: Vec<f64> =
+                per_seed.iter().map(|r| r.laps[1..].iter().map(f).sum::<f64>() / (r.laps.len() - 1) as f64).collect();
+            let mean = means.iter().sum::<f64>() / means.len() as f64;
+            let (lo, hi) = means.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| (a.min(v), b.max(v)));
+            let digits = digits + 1;
+            let _ = write!(line, " {mean:.digits$} [{lo:.digits$} – {hi:.digits$}] |");
+        }
+        let _ = writeln!(t, "{line}");
     }
-    rows
+    t
 }
 
 /// Table III: for each row, per lap, interventions | undesirable | speed | roughness.
@@ -208,14 +263,7 @@ pub fn table(results: &[(Row, RunResult)], rows: &[Row], laps: usize, seed: Opti
         if runs.is_empty() {
             continue;
         }
-        type Metric = fn(&salon_nav::metrics::LapStats) -> f64;
-        let metrics: [(&str, Metric, usize); 4] = [
-            ("interventions", |l| l.interventions as f64, 1),
-            ("undesirable", |l| l.undesirable as f64, 1),
-            ("avg speed (m/s)", |l| l.mean_speed_mps, 2),
-            ("avg roughness", |l| l.mean_roughness, 3),
-        ];
-        for (name, f, digits) in metrics {
+        for (name, f, digits) in METRICS {
             let mut line = format!("| {} | {name} |", row.label());
             let mut later = vec![];
             for lap in 0..laps {
@@ -270,18 +318,25 @@ mod tests {
     }
 
     #[test]
-    fn methods_whose_maps_use_r_max_get_a_row_per_value_and_the_table_keeps_them_apart() {
+    fn every_method_gets_a_row_per_r_max_and_the_table_keeps_them_apart() {
         let rows = table_rows(&[Method::Geometry, Method::Salon, Method::Oracle], &[0.2, 0.4]);
         let labels: Vec<String> = rows.iter().map(Row::label).collect();
         assert_eq!(
             labels,
-            ["geometry", "salon (R_max 0.2)", "salon (R_max 0.4)", "oracle (R_max 0.2)", "oracle (R_max 0.4)"]
+            [
+                "geometry (R_max 0.2)",
+                "geometry (R_max 0.4)",
+                "salon (R_max 0.2)",
+                "salon (R_max 0.4)",
+                "oracle (R_max 0.2)",
+                "oracle (R_max 0.4)"
+            ]
         );
         let results = vec![
             (rows[0], run(Method::Geometry, 1, &[1.0, 2.0])),
-            (rows[1], run(Method::Salon, 1, &[3.0, 4.0])),
-            (rows[2], run(Method::Salon, 1, &[5.0, 7.0])),
-            (rows[1], run(Method::Salon, 2, &[3.0, 6.0])),
+            (rows[2], run(Method::Salon, 1, &[3.0, 4.0])),
+            (rows[3], run(Method::Salon, 1, &[5.0, 7.0])),
+            (rows[2], run(Method::Salon, 2, &[3.0, 6.0])),
         ];
         let text = table(&results, &rows, 2, None);
         let speed = |label: &str| -> Vec<f64> {
@@ -291,8 +346,14 @@ mod tests {
         // Lap 1, lap 2 and laps 2–2, each the mean over the seeds of that row only.
         assert_eq!(speed("salon (R_max 0.2)"), [3.0, 5.0, 5.0]);
         assert_eq!(speed("salon (R_max 0.4)"), [5.0, 7.0, 7.0]);
-        assert_eq!(speed("geometry"), [1.0, 2.0, 2.0]);
+        assert_eq!(speed("geometry (R_max 0.2)"), [1.0, 2.0, 2.0]);
         assert!(!text.contains("oracle"), "a row without runs is left out:\n{text}");
+        // Laps 2–2 per seed: salon 0.2 has seeds at 4 and 6 m/s.
+        let s = spread(&results, &rows);
+        assert!(
+            s.contains("| salon (R_max 0.2) | 2 | 1.00 [1.00 – 1.00] | 0.00 [0.00 – 0.00] | 5.000 [4.000 – 6.000] |"),
+            "{s}"
+        );
         let seed_two = table(&results, &rows, 2, Some(2));
         assert!(seed_two.contains("| salon (R_max 0.2) | avg speed (m/s) | 3.00 | 6.00 | 6.00 |"), "{seed_two}");
     }

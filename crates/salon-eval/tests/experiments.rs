@@ -1,28 +1,34 @@
 //! The experiments in-process: the closed loop's baselines against the truth, Table II's
 //! buffers, how fast the ranking becomes right, the other robots, and the open-loop drive.
 
-use salon_eval::closed_loop::{self, LoopConfig, Observer};
+use salon_eval::closed_loop::{self, LoopConfig, Observer, Trained};
 use salon_eval::methods::Method;
 use salon_pipeline::robots::for_world;
 use salon_pipeline::sim_drive::prior_describer;
 use salon_vision::spec::BackboneSpec;
 
 #[test]
-fn the_oracle_drives_smoother_than_the_semantic_baseline() {
+fn the_oracle_drives_smoother_than_the_geometric_baseline() {
+    // The geometric baseline trained (its thresholds searched) on one short drive of another world.
     let config = LoopConfig::default().for_run("offroad", 1, 1);
     let atv = for_world("offroad", None).unwrap();
+    let describer = prior_describer("offroad", config.prior_seed, &atv, &BackboneSpec::default()).unwrap();
+    let rivals = salon_eval::rivals::train_rivals(&config, &atv, &describer, 1, 60.0).unwrap();
+    let trained = Trained { offline: None, rivals: Some(rivals) };
     let lap = |method: Method| {
-        let run = closed_loop::run(&config, &atv, method, None, None, &mut Observer::default()).unwrap();
+        let run =
+            closed_loop::run(&config, &atv, method, Some(&describer), &trained, &mut Observer::default()).unwrap();
         assert!(run.finished, "{} did not finish its lap", method.name());
         run.laps[0]
     };
-    let (oracle, semantic) = (lap(Method::Oracle), lap(Method::Semantic));
-    // The oracle plans on the true roughness: below the tolerated R_max, and below the baseline's.
+    let (oracle, geometry) = (lap(Method::Oracle), lap(Method::Geometry));
+    // The oracle plans on the true roughness: below the tolerated R_max, and below the geometric
+    // baseline's, which sees height, not vibration.
     assert!(
-        oracle.mean_roughness < atv.salon.maps.r_max && oracle.mean_roughness < semantic.mean_roughness,
-        "oracle {} vs semantic {}",
+        oracle.mean_roughness < atv.salon.maps.r_max && oracle.mean_roughness < geometry.mean_roughness,
+        "oracle {} vs geometry {}",
         oracle.mean_roughness,
-        semantic.mean_roughness
+        geometry.mean_roughness
     );
     assert!(oracle.mean_speed_mps > 1.0, "the oracle crawled at {} m/s", oracle.mean_speed_mps);
 }
@@ -30,13 +36,17 @@ fn the_oracle_drives_smoother_than_the_semantic_baseline() {
 #[test]
 fn the_learned_methods_need_their_inputs() {
     let config = LoopConfig::default().for_run("offroad", 1, 1);
-    let e = closed_loop::check_inputs(&[Method::Oracle, Method::Salon], None, None).unwrap_err().to_string();
+    let none = Trained::default();
+    let e = closed_loop::check_inputs(&[Method::Oracle, Method::Salon], None, &none).unwrap_err().to_string();
     assert!(e.contains("salon"), "{e}");
     let atv = for_world("offroad", None).unwrap();
-    assert!(closed_loop::run(&config, &atv, Method::Salon, None, None, &mut Observer::default()).is_err());
+    assert!(closed_loop::run(&config, &atv, Method::Salon, None, &none, &mut Observer::default()).is_err());
+    // The rivals refuse to run untrained.
+    let e = closed_loop::run(&config, &atv, Method::Geometry, None, &none, &mut Observer::default()).err().unwrap();
+    assert!(e.to_string().contains("training"), "{e}");
     // A robot without a planner model cannot be driven.
     let no_planner = salon_pipeline::profile::Profile { planner: None, ..atv.clone() };
-    let Err(e) = closed_loop::run(&config, &no_planner, Method::Oracle, None, None, &mut Observer::default()) else {
+    let Err(e) = closed_loop::run(&config, &no_planner, Method::Oracle, None, &none, &mut Observer::default()) else {
         panic!("a robot without [planner] was driven")
     };
     assert!(e.to_string().contains("[planner]"), "{e}");
@@ -81,8 +91,15 @@ fn the_wheelchair_and_the_quadruped_learn_with_the_same_engine() {
         config.max_total_s = 20.0;
         let robot = for_world(world, None).unwrap();
         let describer = prior_describer(world, config.prior_seed, &robot, &BackboneSpec::default()).unwrap();
-        let run =
-            closed_loop::run(&config, &robot, Method::Salon, Some(&describer), None, &mut Observer::default()).unwrap();
+        let run = closed_loop::run(
+            &config,
+            &robot,
+            Method::Salon,
+            Some(&describer),
+            &Trained::default(),
+            &mut Observer::default(),
+        )
+        .unwrap();
         assert!(run.buffer_rows > 5, "{world}: only {} experience rows after 20 s", run.buffer_rows);
     }
 }

@@ -101,6 +101,16 @@ impl HeightMap {
         Ok(HeightMap { grid, config })
     }
 
+    /// Cells along x and y.
+    pub fn size(&self) -> [usize; 2] {
+        self.grid.size()
+    }
+
+    /// The map-frame centre of a cell.
+    pub fn cell_centre(&self, cell: [usize; 2]) -> [f64; 2] {
+        self.grid.cell_centre(cell)
+    }
+
     /// Re-centres on the robot; cells that scroll in are emptied.
     pub fn move_to(&mut self, position: [f64; 2]) -> Result<()> {
         self.grid.move_to(position)?;

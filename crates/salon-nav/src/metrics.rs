@@ -263,6 +263,18 @@ impl Judge {
         self.course.pose_at(self.progress + lookahead_m).0
     }
 
+    /// The next waypoint, as the paper's course gives them: the course is cut into the whole
+    /// number of stretches nearest to `spacing_m` (from the start), and the target is the first
+    /// cut more than `reached_m` of course ahead of the vehicle (one it has come that close to
+    /// counts as reached).
+    pub fn next_waypoint(&self, spacing_m: f64, reached_m: f64) -> [f64; 2] {
+        let length = self.course.length_m();
+        let stretch = length / (length / spacing_m.max(1e-3)).round().max(1.0);
+        let ahead = self.progress - self.start_progress + reached_m;
+        let k = (ahead / stretch).floor() + 1.0;
+        self.course.pose_at(self.start_progress + k * stretch).0
+    }
+
     /// A measured roughness sample (from the vehicle's own IMU) for the lap's average.
     pub fn record_roughness(&mut self, roughness: f64) {
         if roughness.is_finite() {
@@ -473,6 +485,25 @@ mod tests {
         );
         let (s, d) = c.project_near([50.0, 1.0], 45.0, 5.0, 20.0);
         assert!((s - 50.0).abs() < 0.3 && (d - 1.0).abs() < 0.05, "{s} {d}");
+    }
+
+    #[test]
+    fn waypoints_cut_the_course_into_whole_stretches_and_advance_when_reached() {
+        // 240 m at a 50 m spacing: five stretches of 48 m, the first cut at (48, 0).
+        let mut judge = Judge::new(JudgeConfig::default(), square(), [-0.5, 1.5, -0.5, 0.5], [0.0, 0.0]).unwrap();
+        assert_eq!(judge.next_waypoint(50.0, 5.0), [48.0, 0.0]);
+        for k in 0..=44 {
+            judge.step(&Toy, k as f64 * 0.1, [k as f64, -3.0], 0.0, 1.0, 0.0);
+        }
+        // 44 m along: within 5 m of the cut, so the next one (96 m) is the target.
+        assert_eq!(judge.next_waypoint(50.0, 5.0), [96.0, 0.0]);
+        assert_eq!(judge.next_waypoint(50.0, 3.0), [48.0, 0.0]);
+        // The cut past the corner: 144 m is 100 m along x, 20 m up, and 24 m back.
+        for k in 45..=92 {
+            judge.step(&Toy, k as f64 * 0.1, [k as f64, 0.0], 0.0, 1.0, 0.0);
+        }
+        let w = judge.next_waypoint(50.0, 5.0);
+        assert!((w[0] - 76.0).abs() < 1e-9 && (w[1] - 20.0).abs() < 1e-9, "{w:?}");
     }
 
     #[test]

@@ -56,14 +56,15 @@ fn camera_on_course(sim: &Simulator, course: &[[f64; 2]], i: usize) -> Rigid {
         .compose(&sim.sensors.camera.robot_from_camera())
 }
 
-/// The camera frame and the range scan now, as a source gives them: the scan with its true
-/// pose (the simulator knows where its sensor is; the engine's odometry drifts).
+/// The camera frame and the range scan now, as a source gives them: the scan placed with the
+/// odometry's pose (the pose the engine has from its odometry at this time; it drifts from the
+/// truth as a robot's does, `Simulator::odometry_pose`).
 pub fn scan_readings(sim: &Simulator, stamp_ns: i64) -> [Reading; 2] {
     let camera = Reading::Camera { stamp_ns, image: sim.render_camera(), camera: sim.sensors.camera.intrinsics() };
     let (points, robot_from_sensor) = sim.range_scan();
     let points: Vec<[f64; 3]> = points.iter().map(|p| [p[0] as f64, p[1] as f64, p[2] as f64]).collect();
     let camera_from_points = sim.sensors.camera.robot_from_camera().inverse().compose(&robot_from_sensor);
-    let world_from_points = Some(sim.world_from_robot().compose(&robot_from_sensor));
+    let world_from_points = Some(sim.odometry_pose().compose(&robot_from_sensor));
     let scan =
         RangeScan { stamp_ns, points, camera_from_points, base_from_points: robot_from_sensor, world_from_points };
     [camera, Reading::Scan(Box::new(scan))]
@@ -73,7 +74,7 @@ pub fn scan_readings(sim: &Simulator, stamp_ns: i64) -> [Reading; 2] {
 /// velocity tracking, the commanded and measured twists at its time.
 pub fn proprioception(sim: &Simulator, imu: salon_core::ImuSample, velocity_tracking: bool) -> Reading {
     if velocity_tracking {
-        let (commanded, measured) = tracking_twists(&sim.state);
+        let (commanded, measured) = tracking_twists(&sim.state, sim.measured_twist());
         Reading::Twists { stamp_ns: imu.stamp_ns, commanded, measured }
     } else {
         Reading::Imu(imu)
@@ -170,11 +171,12 @@ pub fn click_on_image(
 }
 
 /// The commanded (the actuators' targets) and measured twists `[vx, vy, vz, wx, wy, wz]` of a
-/// simulated legged robot, for the velocity-tracking cost.
-pub fn tracking_twists(state: &VehicleState) -> ([f64; 6], [f64; 6]) {
+/// simulated legged robot, for the velocity-tracking cost: the measured one is what its odometry
+/// measured (`Simulator::measured_twist`: noisy, scale-biased), not the true motion.
+pub fn tracking_twists(state: &VehicleState, measured: [f64; 3]) -> ([f64; 6], [f64; 6]) {
     (
         [state.speed_actuator, state.lateral_actuator, 0.0, 0.0, 0.0, state.steer_actuator],
-        [state.vx, state.vy, 0.0, 0.0, 0.0, state.yaw_rate],
+        [measured[0], measured[1], 0.0, 0.0, 0.0, measured[2]],
     )
 }
 

@@ -37,13 +37,20 @@ pub struct SensorConfig {
     pub shock_rate_hz: f64,
     pub shock_noise_m: f64,
     pub odometry_rate_hz: f64,
-    /// Odometry position drift: random-walk σ per √s (m), and a heading drift rate (rad/s).
-    pub odometry_drift_m_per_sqrt_s: f64,
-    pub odometry_heading_drift_rps: f64,
-    /// Standard deviation of the odometry's forward and sideways speed (m/s), as wheel encoders
-    /// give it, per message.
+    /// The odometry is dead reckoning, as a wheel-IMU odometry is: it integrates the wheels'
+    /// speed, off by this fraction (tyre radius, slip) plus `odometry_speed_noise_mps` of noise
+    /// per message, along a heading that integrates the gyro's yaw rate, off by this bias
+    /// (rad/s) plus `odometry_yaw_rate_noise_rps` of noise. Its position and heading drift
+    /// from the truth without bound, as a robot's do (docs/simulator.md: the defaults against
+    /// a real Husky's wheel-IMU dead reckoning). All four 0: the odometry is the true pose.
+    #[serde(default = "default_odometry_speed_scale_error")]
+    pub odometry_speed_scale_error: f64,
+    #[serde(default = "default_odometry_yaw_rate_bias")]
+    pub odometry_yaw_rate_bias_rps: f64,
     #[serde(default = "default_odometry_speed_noise")]
     pub odometry_speed_noise_mps: f64,
+    #[serde(default = "default_odometry_yaw_rate_noise")]
+    pub odometry_yaw_rate_noise_rps: f64,
     /// Physics steps per IMU sample.
     pub physics_substeps: usize,
 }
@@ -61,15 +68,27 @@ impl Default for SensorConfig {
             shock_rate_hz: 50.0,
             shock_noise_m: 0.0005,
             odometry_rate_hz: 50.0,
-            odometry_drift_m_per_sqrt_s: 0.0,
-            odometry_heading_drift_rps: 0.0,
+            odometry_speed_scale_error: default_odometry_speed_scale_error(),
+            odometry_yaw_rate_bias_rps: default_odometry_yaw_rate_bias(),
             odometry_speed_noise_mps: default_odometry_speed_noise(),
+            odometry_yaw_rate_noise_rps: default_odometry_yaw_rate_noise(),
             physics_substeps: 5,
         }
     }
 }
 
 impl SensorConfig {
+    /// These sensors with an odometry that is the true pose (debugging, `perfect_sensing`).
+    pub fn with_exact_odometry(self) -> SensorConfig {
+        SensorConfig {
+            odometry_speed_scale_error: 0.0,
+            odometry_yaw_rate_bias_rps: 0.0,
+            odometry_speed_noise_mps: 0.0,
+            odometry_yaw_rate_noise_rps: 0.0,
+            ..self
+        }
+    }
+
     pub fn validate(&self) -> Result<()> {
         self.camera.validate()?;
         self.lidar.validate()?;
@@ -83,11 +102,19 @@ impl SensorConfig {
             ("sensors.accel_noise_mps2", self.accel_noise_mps2),
             ("sensors.gyro_noise_rps", self.gyro_noise_rps),
             ("sensors.shock_noise_m", self.shock_noise_m),
-            ("sensors.odometry_drift_m_per_sqrt_s", self.odometry_drift_m_per_sqrt_s),
             ("sensors.odometry_speed_noise_mps", self.odometry_speed_noise_mps),
+            ("sensors.odometry_yaw_rate_noise_rps", self.odometry_yaw_rate_noise_rps),
         ] {
             if !(v >= 0.0 && v.is_finite()) {
                 return Err(config_error(f, "must be ≥ 0"));
+            }
+        }
+        for (f, v) in [
+            ("sensors.odometry_speed_scale_error", self.odometry_speed_scale_error),
+            ("sensors.odometry_yaw_rate_bias_rps", self.odometry_yaw_rate_bias_rps),
+        ] {
+            if !(v.is_finite() && v.abs() < 0.5) {
+                return Err(config_error(f, "must be finite and below 0.5 in size"));
             }
         }
         Ok(())
@@ -125,6 +152,8 @@ pub struct Simulator {
     seed: u64,
     step: u64,
     odometry_error: [f64; 3],
+    /// The last odometry message's measured forward and sideways speed and yaw rate.
+    measured_twist: [f64; 3],
     pitch: f64,
     roll: f64,
     previous_pitch: f64,
@@ -160,6 +189,7 @@ impl Simulator {
             seed,
             step: 0,
             odometry_error: [0.0; 3],
+            measured_twist: [start.vx, start.vy, start.yaw_rate],
             pitch: 0.0,
             roll: 0.0,
             previous_pitch: 0.0,
@@ -313,13 +343,27 @@ impl Simulator {
     }
 
     fn odometry(&mut self, stamp_ns: i64, dt: f64) -> Odometry {
-        let drift = self.sensors.odometry_drift_m_per_sqrt_s * dt.sqrt();
-        self.odometry_error[0] += drift * self.rng.normal();
-        self.odometry_error[1] += drift * self.rng.normal();
-        self.odometry_error[2] += self.sensors.odometry_heading_drift_rps * dt;
+        // The error of the dead reckoning, integrated as the difference between the measured
+        // motion along the estimated heading and the true motion: exactly zero when the
+        // sensors are perfect, and kept across a safety driver's reset of the true pose.
+        let s = &self.sensors;
+        let (vx, vy, yaw_rate) = (self.state.vx, self.state.vy, self.state.yaw_rate);
+        let scale = 1.0 + s.odometry_speed_scale_error;
+        let measured = [
+            vx * scale + s.odometry_speed_noise_mps * self.rng.normal(),
+            vy * scale + s.odometry_speed_noise_mps * self.rng.normal(),
+        ];
+        let measured_yaw_rate =
+            yaw_rate + s.odometry_yaw_rate_bias_rps + s.odometry_yaw_rate_noise_rps * self.rng.normal();
+        self.measured_twist = [measured[0], measured[1], measured_yaw_rate];
+        self.odometry_error[2] += (measured_yaw_rate - yaw_rate) * dt;
+        let (yaw, estimated_yaw) = (self.state.yaw, self.state.yaw + self.odometry_error[2]);
+        let (c, sn, ct, st) = (estimated_yaw.cos(), estimated_yaw.sin(), yaw.cos(), yaw.sin());
+        self.odometry_error[0] += (c * measured[0] - sn * measured[1] - (ct * vx - st * vy)) * dt;
+        self.odometry_error[1] += (sn * measured[0] + c * measured[1] - (st * vx + ct * vy)) * dt;
         let true_pose = self.world_from_robot();
         let pose = Rigid::from_ypr(
-            self.state.yaw + self.odometry_error[2],
+            estimated_yaw,
             self.pitch,
             self.roll,
             [
@@ -332,13 +376,40 @@ impl Simulator {
             stamp_ns,
             position_m: pose.translation,
             orientation: pose.quaternion(),
-            linear_velocity_mps: [
-                self.state.vx + self.sensors.odometry_speed_noise_mps * self.rng.normal(),
-                self.state.vy + self.sensors.odometry_speed_noise_mps * self.rng.normal(),
-                0.0,
-            ],
-            angular_velocity_rps: [0.0, 0.0, self.state.yaw_rate],
+            linear_velocity_mps: [measured[0], measured[1], 0.0],
+            angular_velocity_rps: [0.0, 0.0, measured_yaw_rate],
         }
+    }
+
+    /// The twist the odometry last measured: forward and sideways speed (m/s) and yaw rate (rad/s).
+    pub fn measured_twist(&self) -> [f64; 3] {
+        self.measured_twist
+    }
+
+    /// The odometry's error now: its position minus the true one (m), and its heading minus
+    /// the true one (rad).
+    pub fn odometry_error(&self) -> [f64; 3] {
+        self.odometry_error
+    }
+
+    /// Where the robot's odometry puts it now (its last message's error on the current pose):
+    /// the frame a robot maps and plans in.
+    pub fn odometry_pose(&self) -> Rigid {
+        let [x, y, yaw] = self.odometry_planar();
+        Rigid::from_ypr(yaw, self.pitch, self.roll, [x, y, self.world_from_robot().translation[2]])
+    }
+
+    /// [`odometry_pose`](Self::odometry_pose) in the plane: x, y (m) and heading (rad).
+    pub fn odometry_planar(&self) -> [f64; 3] {
+        let e = self.odometry_error;
+        [self.state.x + e[0], self.state.y + e[1], self.state.yaw + e[2]]
+    }
+
+    /// The world point at an odometry-frame point now (the two frames differ by the odometry's
+    /// heading error about the robot and its position error): how the judge, the oracle and the
+    /// benches look up the truth of a mapped cell.
+    pub fn world_from_odometry(&self) -> Rigid {
+        self.world_from_robot().compose(&self.odometry_pose().inverse())
     }
 
     /// `world_from_camera` now.
@@ -444,6 +515,18 @@ impl WaypointFollower {
 
 fn default_odometry_speed_noise() -> f64 {
     0.05
+}
+
+fn default_odometry_speed_scale_error() -> f64 {
+    0.04
+}
+
+fn default_odometry_yaw_rate_bias() -> f64 {
+    0.003
+}
+
+fn default_odometry_yaw_rate_noise() -> f64 {
+    0.002
 }
 
 /// Expected vertical-vibration band power of a class at a speed, from the

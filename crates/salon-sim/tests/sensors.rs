@@ -325,3 +325,49 @@ fn horizon_and_single_cast_agree_at_the_world_border() {
     }
     assert!(inside > 100 && outside > 100, "{inside} hits inside the world, {outside} outside");
 }
+
+/// Drives the ATV for `seconds` at `speed` with a fixed steering, on flat short grass; returns
+/// the simulator and the odometry messages' count.
+fn drive_with_odometry(sensors: SensorConfig, speed: f64, steer: f64, seconds: f64) -> (Simulator, usize) {
+    let start = VehicleState { speed_actuator: speed, vx: speed, ..VehicleState::at(20.0, 50.0, 0.0) };
+    let mut sim = Simulator::new(uniform("short_grass", 7), VehicleConfig::atv(), sensors, start, 8).unwrap();
+    let cmd = Command { speed_mps: speed, steer, lateral_mps: 0.0 };
+    let mut messages = 0;
+    for _ in 0..(seconds * 100.0) as usize {
+        messages += sim.advance(&cmd).iter().filter(|e| matches!(e, SensorEvent::Odometry(_))).count();
+    }
+    (sim, messages)
+}
+
+#[test]
+fn the_odometry_drifts_by_its_scale_error_and_gyro_bias_and_is_the_truth_without_them() {
+    let exact = SensorConfig::default().with_exact_odometry();
+    // A wheel-speed scale error alone, driving straight: the odometry runs ahead by that
+    // fraction of the distance, along the track.
+    let (sim, _) =
+        drive_with_odometry(SensorConfig { odometry_speed_scale_error: 0.02, ..exact.clone() }, 6.0, 0.0, 20.0);
+    let distance = sim.state.x - 20.0;
+    let e = sim.odometry_error();
+    assert!(distance > 100.0, "drove {distance} m");
+    assert!((e[0] - 0.02 * distance).abs() < 0.02 * 0.02 * distance, "error {e:?} after {distance} m");
+    assert!(e[1].abs() < 1e-3 * distance && e[2] == 0.0, "error {e:?}");
+    // A gyro bias alone: the heading is off by bias · time (exactly, summed per message), and
+    // on a straight drive the position by ½ · bias · v · T² to the side.
+    let bias = 0.001;
+    let (sim, messages) =
+        drive_with_odometry(SensorConfig { odometry_yaw_rate_bias_rps: bias, ..exact.clone() }, 6.0, 0.0, 30.0);
+    let e = sim.odometry_error();
+    let t = messages as f64 / sim.sensors.odometry_rate_hz;
+    assert!((e[2] - bias * t).abs() < 1e-9, "heading error {} vs {}", e[2], bias * t);
+    let speed = (sim.state.x - 20.0) / 30.0;
+    let sideways = 0.5 * bias * speed * t * t;
+    assert!((e[1] - sideways).abs() < 0.05 * sideways, "sideways error {} vs {sideways}", e[1]);
+    // The odometry frame maps back onto the world: the odometry's pose lands on the true one.
+    let back = sim.world_from_odometry().apply(sim.odometry_pose().translation);
+    let truth = sim.world_from_robot().translation;
+    assert!((0..3).all(|k| (back[k] - truth[k]).abs() < 1e-9), "{back:?} vs {truth:?}");
+    // No errors: the odometry is the true pose, bit for bit, while turning.
+    let (sim, _) = drive_with_odometry(exact, 5.0, 0.2, 15.0);
+    assert_eq!(sim.odometry_error(), [0.0; 3]);
+    assert_eq!(sim.odometry_pose().translation, sim.world_from_robot().translation);
+}

@@ -21,16 +21,19 @@ impl Geometry {
 impl MapMethod for Geometry {
     fn on_scan(&mut self, sim: &Simulator, _stamp_ns: i64) -> Result<()> {
         let (points, robot_from_sensor) = sim.range_scan();
-        let world_from_sensor = sim.world_from_robot().compose(&robot_from_sensor);
-        let in_world: Vec<[f64; 3]> =
-            points.iter().map(|p| world_from_sensor.apply([p[0] as f64, p[1] as f64, p[2] as f64])).collect();
-        self.height.move_to([sim.state.x, sim.state.y])?;
-        self.height.add_points(&in_world);
+        // Mapped where the odometry puts the robot, as on a robot.
+        let odometry_from_sensor = sim.odometry_pose().compose(&robot_from_sensor);
+        let mapped: Vec<[f64; 3]> =
+            points.iter().map(|p| odometry_from_sensor.apply([p[0] as f64, p[1] as f64, p[2] as f64])).collect();
+        let [x, y, _] = sim.odometry_planar();
+        self.height.move_to([x, y])?;
+        self.height.add_points(&mapped);
         Ok(())
     }
 
     fn build_map(&mut self, sim: &Simulator, _now_ns: i64, cost_speeds: [f64; 2]) -> Result<(NavMap, Option<Maps>)> {
-        self.height.move_to([sim.state.x, sim.state.y])?;
+        let [x, y, _] = sim.odometry_planar();
+        self.height.move_to([x, y])?;
         Ok((self.height.nav_map(cost_speeds)?, None))
     }
 }

@@ -2,9 +2,10 @@
 //! same judge and the same sensors; they differ only in the map they give the planner.
 //!
 //! * [`salon`]: starts with an empty buffer and one click on a tree, and learns online;
-//! * [`geometry`]: slope, step height and planarity of the lidar height map;
-//! * [`semantic`]: the true class seen in the camera, with blob-wise confusions, through
-//!   hand-tuned cost and speed tables (the stand-in for GANav);
+//! * [`geometry`]: slope, step height and planarity of the lidar height map, its thresholds,
+//!   weights and speed scale searched on other worlds ([`crate::rivals`]);
+//! * [`semantic`]: a segmenter trained on other worlds' class-id frames labels what the camera
+//!   sees, and each class costs the roughness measured on it there (the stand-in for GANav);
 //! * [`offline`]: SALON's GPs trained beforehand on other worlds, then frozen (the stand-in
 //!   for Velociraptor and HDIF);
 //! * [`oracle`]: the true roughness at every speed, everywhere (an upper bound).

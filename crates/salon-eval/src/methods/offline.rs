@@ -18,8 +18,9 @@ pub struct OfflineModel {
     pub driving_s: f64,
 }
 
-/// Drives `worlds` other worlds (seeds 2000, 2001, …) open loop at speeds from 30 % to 80 % of
-/// the top speed, learning as SALON does; returns the buffer at the end.
+/// Drives `worlds` other worlds (the training worlds of `config.training`: seeds 2000, 2001, …,
+/// at a speed sweeping from 30 % to 80 % of the top speed and back) open loop, learning as
+/// SALON does; returns the buffer at the end.
 pub fn train_offline(
     config: &LoopConfig,
     robot: &Profile,
@@ -31,13 +32,13 @@ pub fn train_offline(
     // The same clicks SALON gets, made once before the first training world.
     let clicks = config.clicks(robot, describer)?;
     for w in 0..worlds {
-        let fraction = 0.3 + 0.5 * w as f64 / (worlds.max(2) - 1) as f64;
+        let speed_fraction = |t: f64| config.training.speed_fraction(w, worlds, t);
         let drive = OpenLoopDrive {
             world: &config.world,
             robot,
-            seed: 2000 + w as u64,
+            seed: config.training.first_seed + w as u64,
             duration_s: seconds_each,
-            speed_fraction: &|_| fraction,
+            speed_fraction: &speed_fraction,
             vision_every_scans: config.vision_every_scans,
             update_every_scans: 5,
             clicks: if w == 0 { &clicks } else { &[] },

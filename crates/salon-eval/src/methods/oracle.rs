@@ -31,12 +31,17 @@ impl MapMethod for Oracle<'_> {
         let (res, half) = (self.map.resolution_m, 0.5 * self.map.length_m);
         let cells = self.map.cells_per_side()?;
         let size = [cells, cells];
-        let origin = [((sim.state.x - half) / res).floor() * res, ((sim.state.y - half) / res).floor() * res];
+        // The map is in the odometry's frame, as every method's; the oracle looks up the truth
+        // where each cell truly is.
+        let [x, y, _] = sim.odometry_planar();
+        let world_from_odometry = sim.world_from_odometry();
+        let origin = [((x - half) / res).floor() * res, ((y - half) / res).floor() * res];
         let free = CellValue::flat(0.0, 1.0);
         let mut nav = NavMap::new(size, res, origin, cost_speeds, free, free)?;
         for j in 0..size[1] {
             for i in 0..size[0] {
-                let p = nav.cell_centre([i, j]);
+                let centre = nav.cell_centre([i, j]);
+                let p = world_from_odometry.apply([centre[0], centre[1], 0.0]);
                 let c = sim.world.class_at(p[0], p[1]);
                 let factor = sim.world.roughness_factor(p[0], p[1]);
                 nav.set(

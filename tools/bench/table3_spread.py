@@ -1,0 +1,57 @@
+"""Table III from `salon bench nav`'s laps.csv: per method and R_max, laps 2..N, the mean per lap
+over the seeds and its spread across seeds (the lowest and highest seed's own mean), then the
+per-seed means. Standard library only.
+
+    python3 tools/bench/table3_spread.py bench-nav/laps.csv
+"""
+import csv
+import sys
+from collections import defaultdict
+
+METRICS = [("interventions", "interventions per lap", 2), ("undesirable", "undesirable per lap", 2),
+           ("mean_speed_mps", "avg speed (m/s)", 2), ("mean_roughness", "avg roughness", 3)]
+
+
+def main(path):
+    laps = defaultdict(list)  # (method, r_max) -> seed -> rows of laps 2..N
+    order = []
+    with open(path, newline="") as f:
+        rows = list(csv.DictReader(f))
+    for r in rows:
+        key = (r["method"], r["r_max"])
+        if key not in order:
+            order.append(key)
+    per_seed = defaultdict(lambda: defaultdict(list))
+    for r in rows:
+        if int(r["lap"]) >= 2:
+            per_seed[(r["method"], r["r_max"])][int(r["seed"])].append(r)
+    n_laps = max(int(r["lap"]) for r in rows)
+    seeds = sorted({int(r["seed"]) for r in rows})
+    print(f"Laps 2–{n_laps}, seeds {', '.join(map(str, seeds))}: mean per lap over the seeds "
+          f"[lowest – highest seed]\n")
+    print("| method | R_max | seeds | " + " | ".join(m[1] for m in METRICS) + " |")
+    print("|---|---|---|" + "---|" * len(METRICS))
+    for key in order:
+        by_seed = per_seed[key]
+        if not by_seed:
+            continue
+        cells = []
+        for field, _, digits in METRICS:
+            means = [sum(float(r[field]) for r in laps_) / len(laps_) for laps_ in by_seed.values()]
+            mean = sum(means) / len(means)
+            cells.append(f"{mean:.{digits}f} [{min(means):.{digits}f} – {max(means):.{digits}f}]")
+        print(f"| {key[0]} | {key[1]} | {len(by_seed)} | " + " | ".join(cells) + " |")
+    print("\nSeed by seed, laps 2–N (mean per lap):\n")
+    print("| seed | method | R_max | laps | " + " | ".join(m[1] for m in METRICS) + " |")
+    print("|---|---|---|---|" + "---|" * len(METRICS))
+    for seed in seeds:
+        for key in order:
+            laps_ = per_seed[key].get(seed)
+            if not laps_:
+                continue
+            cells = [f"{sum(float(r[f]) for r in laps_) / len(laps_):.{d}f}" for f, _, d in METRICS]
+            print(f"| {seed} | {key[0]} | {key[1]} | {len(laps_)} | " + " | ".join(cells) + " |")
+
+
+if __name__ == "__main__":
+    main(sys.argv[1] if len(sys.argv) > 1 else "bench-nav/laps.csv")
