@@ -73,11 +73,11 @@ enum BenchWhat {
         #[arg(long, default_value = "all")]
         methods: String,
         /// Training of the methods trained beforehand (`offline`, `semantic`, `geometry`): this
-        /// many other worlds, driven this many seconds each (the default, 8,000 s, is 100 times
-        /// the experience SALON has after its first lap of about 80 s).
+        /// many other worlds, driven this many seconds each (the default, 10,000 s, is 100 times
+        /// the experience SALON has after its first lap, about 97 s on the offroad world).
         #[arg(long, default_value_t = 10)]
         offline_worlds: usize,
-        #[arg(long, default_value_t = 800.0)]
+        #[arg(long, default_value_t = 1000.0)]
         offline_seconds: f64,
         /// The tolerated roughness of the speedmaps, one or a comma-separated list (the paper's
         /// `0.2,0.4`): salon, offline and the oracle run once per value, one row each (default: the
