@@ -146,6 +146,7 @@ pub fn run(
                 map_cells,
                 [start.x, start.y],
                 &rivals.semantic,
+                &sim.world.config.classes,
                 describer,
                 config.semantic.clone(),
                 salon_nav::nav_map::CellValue::flat(m.unknown_cost, m.unknown_speed_mps.min(v_max)),

@@ -258,11 +258,6 @@ impl Judge {
         self.progress - self.start_progress
     }
 
-    /// A target on the course `lookahead_m` ahead of the vehicle's course position.
-    pub fn target(&self, lookahead_m: f64) -> [f64; 2] {
-        self.course.pose_at(self.progress + lookahead_m).0
-    }
-
     /// The next waypoint, as the paper's course gives them: the course is cut into the whole
     /// number of stretches nearest to `spacing_m` (from the start), and the target is the first
     /// cut more than `reached_m` of course ahead of the vehicle (one it has come that close to

@@ -361,17 +361,7 @@ impl Simulator {
         let (c, sn, ct, st) = (estimated_yaw.cos(), estimated_yaw.sin(), yaw.cos(), yaw.sin());
         self.odometry_error[0] += (c * measured[0] - sn * measured[1] - (ct * vx - st * vy)) * dt;
         self.odometry_error[1] += (sn * measured[0] + c * measured[1] - (st * vx + ct * vy)) * dt;
-        let true_pose = self.world_from_robot();
-        let pose = Rigid::from_ypr(
-            estimated_yaw,
-            self.pitch,
-            self.roll,
-            [
-                true_pose.translation[0] + self.odometry_error[0],
-                true_pose.translation[1] + self.odometry_error[1],
-                true_pose.translation[2],
-            ],
-        );
+        let pose = self.odometry_pose();
         Odometry {
             stamp_ns,
             position_m: pose.translation,

@@ -35,6 +35,7 @@ impl<'d> Semantic<'d> {
         cells: usize,
         start: [f64; 2],
         model: &'d SemanticModel,
+        world_classes: &[salon_sim::world::TerrainClass],
         describer: &'d Describer,
         config: SemanticConfig,
         unknown: CellValue,
@@ -44,6 +45,10 @@ impl<'d> Semantic<'d> {
     ) -> Result<Semantic<'d>> {
         let mut labels = GridMap::new(resolution_m, cells, cells, start)?;
         labels.add_layer("class", -1.0);
+        ensure!(
+            world_classes.iter().map(|c| &c.name).eq(model.classes.iter()),
+            "the segmenter was trained on another class list than this world's"
+        );
         ensure!(
             model.segmenter.channels() == describer.backbone.channels(),
             "the segmenter was trained on {} feature channels, the backbone gives {}",
@@ -60,10 +65,6 @@ impl MapMethod for Semantic<'_> {
         if !self.scans.is_multiple_of(self.vision_every_scans.max(1)) {
             return Ok(());
         }
-        ensure!(
-            sim.world.config.classes.iter().map(|c| &c.name).eq(self.model.classes.iter()),
-            "the segmenter was trained on another class list than this world's"
-        );
         // The camera frame segmented, and each range point the camera sees labelled with the
         // class of the feature it lands on, placed where the odometry puts the robot.
         let image = sim.render_camera();

@@ -130,7 +130,9 @@ pub fn train_rivals(
     let mut names: Vec<String> = vec![];
     let mut lethal: Vec<bool> = vec![];
     let mut pixels = 0;
-    let mut first_truth: Option<SimTruth> = None;
+    // The truth table depends on the class list and the vehicle only, the same on every training
+    // world: built on the first.
+    let mut truth: Option<SimTruth> = None;
     for w in 0..worlds {
         let seed = t.first_seed + w as u64;
         let (world, vehicle, sensors) = salon_pipeline::scenario::scenario(&config.world, robot, seed)?;
@@ -147,7 +149,7 @@ pub fn train_rivals(
             windows = vec![vec![]; names.len()];
         }
         ensure!(classes.iter().map(|c| &c.name).eq(names.iter()), "the training worlds' class lists differ");
-        let truth = SimTruth::new(&sim.world, &sim.vehicle, &robot.salon.roughness);
+        let truth = &*truth.get_or_insert_with(|| SimTruth::new(&sim.world, &sim.vehicle, &robot.salon.roughness));
         let cost_speeds = [config.cost_speed_fractions[0] * v_max, config.cost_speed_fractions[1] * v_max];
         let mut height = HeightMap::new(res, cells, config.geometry.clone())?;
         let mut history = SampleHistory::new(roughness_model.config());
@@ -174,17 +176,7 @@ pub fn train_rivals(
                     SensorEvent::Imu(imu) => {
                         history.push(Signal::Az, Sample { stamp_ns: imu.stamp_ns, value: imu.accel_mps2[2] })?;
                     }
-                    SensorEvent::RangeDue { .. } => {
-                        let (points, robot_from_sensor) = sim.range_scan();
-                        let odometry_from_sensor = sim.odometry_pose().compose(&robot_from_sensor);
-                        let mapped: Vec<[f64; 3]> = points
-                            .iter()
-                            .map(|p| odometry_from_sensor.apply([p[0] as f64, p[1] as f64, p[2] as f64]))
-                            .collect();
-                        let [x, y, _] = sim.odometry_planar();
-                        height.move_to([x, y])?;
-                        height.add_points(&mapped);
-                    }
+                    SensorEvent::RangeDue { .. } => crate::methods::geometry::map_scan(&mut height, &sim)?,
                     _ => {}
                 }
             }
@@ -226,7 +218,6 @@ pub fn train_rivals(
                 }
             }
         }
-        first_truth.get_or_insert(truth);
     }
     let segmenter = segmenter.context("no camera frame in the training drives")?.fit(t.shrinkage)?;
     let lines = windows.iter().map(|w| (w.len() >= t.min_windows).then(|| line_fit(w)).flatten()).collect();
@@ -239,7 +230,7 @@ pub fn train_rivals(
             windows: windows.iter().map(Vec::len).collect(),
             pixels,
         },
-        geometry: GeometrySamples { samples, truth: first_truth.context("no training world")? },
+        geometry: GeometrySamples { samples, truth: truth.context("no training world")? },
         driving_s: worlds as f64 * seconds_each,
     })
 }
@@ -284,7 +275,7 @@ pub fn segmenter_recall(
 ) -> Result<Vec<(u64, f64)>> {
     // The frames are the world's own robot's (as `salon bench appearance` takes them).
     let robot = salon_pipeline::robots::for_world(world, None)?;
-    let camera = salon_pipeline::scenario::scenario(world, &robot, seed)?.2.camera.intrinsics();
+    let camera = salon_pipeline::robots::sim_of(&robot)?.sensors.camera.intrinsics();
     let mut counts = vec![(0u64, 0u64); model.classes.len()];
     for (rgb, ids) in crate::appearance_bench::frames_with_classes(world, seed, frames, 1.0)? {
         let image = salon_core::image::RgbImage { width: camera.width, height: camera.height, rgb };
