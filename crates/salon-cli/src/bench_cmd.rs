@@ -159,6 +159,11 @@ enum BenchWhat {
         /// Simulated (closed loop) or recorded (replay) seconds.
         #[arg(long, default_value_t = 3600.0)]
         duration: f64,
+        /// Run seconds per wall second: 1 holds the run to real time, as on a robot (the map
+        /// rate is then the rate a planner gets maps); 0 runs as fast as the machine goes (the
+        /// throughput).
+        #[arg(long, default_value_t = 1.0)]
+        speed: f64,
         /// Seconds of wall time between samples.
         #[arg(long, default_value_t = 10.0)]
         every: f64,
@@ -189,11 +194,12 @@ pub fn run(args: BenchArgs) -> Result<()> {
         BenchWhat::Engine { repeats, exact_repeats, json, rows } => {
             salon_eval::engine_bench::run(repeats, exact_repeats, json, &rows)?
         }
-        BenchWhat::Soak { mode, world, seed, duration, every, warmup, out } => {
+        BenchWhat::Soak { mode, world, seed, duration, speed, every, warmup, out } => {
+            anyhow::ensure!(speed.is_finite() && speed >= 0.0, "--speed must be 0 or more, not {speed}");
             std::fs::create_dir_all(&out)?;
             let report = match mode.as_str() {
-                "closed-loop" => salon_eval::soak::closed_loop(&world, seed, duration, every, warmup)?,
-                "replay" => salon_eval::soak::replay(&world, seed, duration, &out, every, warmup)?,
+                "closed-loop" => salon_eval::soak::closed_loop(&world, seed, duration, speed, every, warmup)?,
+                "replay" => salon_eval::soak::replay(&world, seed, duration, &out, speed, every, warmup)?,
                 other => anyhow::bail!("--mode must be closed-loop or replay, not `{other}`"),
             };
             let text = report.text();

@@ -14,6 +14,7 @@ use clap::Args;
 use salon_core::{Maps, Salon};
 use salon_eval::closed_loop::{self, LoopConfig, Observer};
 use salon_eval::methods::Method;
+use salon_io::progress::Progress;
 use salon_pipeline::picture::{map_picture, write_rgb_png, COST_COLD, COST_HOT, SPEED_FAST, SPEED_SLOW};
 use salon_pipeline::robots::{for_world, sim_of};
 use salon_pipeline::sim_drive::prior_describer;
@@ -89,13 +90,10 @@ pub fn run(args: DemoArgs) -> Result<()> {
     let vision = prior_describer(&args.world, config.prior_seed, &robot, &args.backbone.spec()?)?;
     let v_max = sim_of(&robot)?.vehicle.max_speed_mps;
     let laps = args.laps;
-    let mut progress = |t: f64, done: usize, stats: &[salon_nav::metrics::LapStats]| {
+    let mut bar = Progress::new("salon demo", laps as f64, "laps");
+    let mut progress = |t: f64, laps_driven: f64, stats: &[salon_nav::metrics::LapStats]| {
         let interventions: usize = stats.iter().map(|l| l.interventions).sum();
-        eprint!(
-            "\r  lap {}/{laps} · {t:5.0} s driven · {:4.0} s wall · {interventions} interventions so far   ",
-            (done + 1).min(laps),
-            wall.elapsed().as_secs_f64()
-        );
+        bar.update(laps_driven, &format!("{t:.0} s driven · {interventions} interventions in the laps done"));
     };
     let out = args.out.clone();
     let save_state = args.save_state;
@@ -124,10 +122,13 @@ pub fn run(args: DemoArgs) -> Result<()> {
         snapshot_times_s: vec![5.0, 10.0, 60.0],
         progress: Some(&mut progress),
         at_end: Some(&mut risk_pictures),
+        clock: None,
     };
     eprintln!("salon demo: {} laps of the figure-8 in `{}`, learning from scratch", args.laps, args.world);
     let result = closed_loop::run(&config, &robot, Method::Salon, Some(&vision), &Default::default(), &mut observer)?;
-    eprintln!();
+    drop(observer);
+    let interventions: usize = result.laps.iter().map(|l| l.interventions).sum();
+    bar.finish(result.laps.len() as f64, &format!("{:.0} s driven · {interventions} interventions", result.sim_s));
     for s in &result.snapshots {
         let tag = format!("{:03.0}s", s.time_s);
         let c = &s.camera;

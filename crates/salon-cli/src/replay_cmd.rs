@@ -3,9 +3,9 @@
 
 use anyhow::Result;
 use clap::Args;
+use salon_io::progress::Progress;
 use salon_pipeline::profile::Profile;
 use salon_pipeline::replay::replay;
-use std::io::IsTerminal;
 use std::path::PathBuf;
 
 #[derive(Args)]
@@ -38,61 +38,22 @@ pub fn run(args: ReplayArgs) -> Result<()> {
         profile.vision.weights = w.display().to_string();
     }
     profile.vision.backbone_spec()?;
-    let mut bar = Progress::new(!args.quiet);
-    let report = replay(&args.bag, &profile, &args.out, &mut |now, span| bar.show(now, span))?;
-    bar.finish();
-    println!("{}", report.text);
-    Ok(())
-}
-
-/// Recording time done and left, on stderr.
-struct Progress {
-    on: bool,
-    terminal: bool,
-    last_shown: i64,
-}
-
-impl Progress {
-    fn new(on: bool) -> Progress {
-        Progress { on, terminal: std::io::stderr().is_terminal(), last_shown: i64::MIN }
-    }
-
-    fn show(&mut self, now: i64, span: Option<(i64, i64)>) {
-        // Every 1 s of recording on a terminal, every 10 % (or 30 s) in a log.
-        let step = match (self.terminal, span) {
-            (true, _) => 1_000_000_000,
-            (false, Some((a, b))) => ((b - a) / 10).max(1),
-            (false, None) => 30_000_000_000,
-        };
-        if !self.on || now < self.last_shown.saturating_add(step) {
+    let mut bar: Option<Progress> = None;
+    let mut first_ns: Option<i64> = None;
+    let mut done_s = 0.0;
+    let report = replay(&args.bag, &profile, &args.out, &mut |now, span| {
+        if args.quiet {
             return;
         }
-        self.last_shown = now;
-        let line = match span {
-            Some((a, b)) if b > a => {
-                let f = ((now - a) as f64 / (b - a) as f64).clamp(0.0, 1.0);
-                let filled = (f * 30.0).round() as usize;
-                format!(
-                    "[{}{}] {:.1} s of {:.1} s, {:.1} s left",
-                    "#".repeat(filled),
-                    ".".repeat(30 - filled),
-                    (now - a) as f64 * 1e-9,
-                    (b - a) as f64 * 1e-9,
-                    (b - now).max(0) as f64 * 1e-9
-                )
-            }
-            _ => format!("{:.1} s of recording (length unknown: no index)", now as f64 * 1e-9),
-        };
-        if self.terminal {
-            eprint!("\r{line}   ");
-        } else {
-            eprintln!("{line}");
-        }
+        // Recording seconds from the first message read (the index's span, where it has one).
+        let start = span.map_or_else(|| *first_ns.get_or_insert(now), |(a, _)| a);
+        done_s = (now - start) as f64 * 1e-9;
+        let total_s = span.map_or(f64::NAN, |(a, b)| (b - a) as f64 * 1e-9);
+        bar.get_or_insert_with(|| Progress::new("replay", total_s, "s of recording")).update(done_s, "");
+    })?;
+    if let Some(bar) = bar.as_mut() {
+        bar.finish(done_s, &format!("{} map updates", report.map_updates));
     }
-
-    fn finish(&self) {
-        if self.on && self.terminal {
-            eprintln!();
-        }
-    }
+    println!("{}", report.text);
+    Ok(())
 }

@@ -49,17 +49,22 @@ pub struct Snapshot {
     pub camera: salon_core::image::RgbImage,
 }
 
-/// Hears the time driven, the laps done and their statistics, now and then.
-pub type ProgressHook<'a> = &'a mut dyn FnMut(f64, usize, &[LapStats]);
+/// Hears the time driven, the laps driven (the completed ones and the share of the current one)
+/// and the completed laps' statistics, now and then.
+pub type ProgressHook<'a> = &'a mut dyn FnMut(f64, f64, &[LapStats]);
 /// Called with the engine and its last maps after the last lap (for the risk pictures).
 pub type AtEndHook<'a> = &'a mut dyn FnMut(&Salon, &Maps) -> Result<()>;
+/// Called with the simulated time at every control step, before the planner plans (the soak
+/// holds the loop to real time with it).
+pub type ClockHook<'a> = &'a mut dyn FnMut(f64);
 
-/// Hooks for `salon demo`: maps to keep, and a progress report.
+/// Hooks for `salon demo` and the soak: maps to keep, a progress report, the clock.
 #[derive(Default)]
 pub struct Observer<'a> {
     pub snapshot_times_s: Vec<f64>,
     pub progress: Option<ProgressHook<'a>>,
     pub at_end: Option<AtEndHook<'a>>,
+    pub clock: Option<ClockHook<'a>>,
 }
 
 /// What the methods trained beforehand bring to the loop (a bench trains them once, for every
@@ -225,6 +230,9 @@ pub fn run(
         if !step.is_multiple_of(control_every) {
             continue;
         }
+        if let Some(clock) = observer.clock.as_mut() {
+            clock(t);
+        }
         let s = &sim.state;
         path.push([s.x, s.y, s.vx.hypot(s.vy)]);
         let laps_before = judge.laps().len();
@@ -284,7 +292,9 @@ pub fn run(
         };
         if let Some(report) = observer.progress.as_mut() {
             if step.is_multiple_of(control_every * 50) {
-                report(t, judge.laps().len(), judge.laps());
+                let done = judge.laps().len() as f64;
+                let driven = judge.progress_m() / judge.course().length_m();
+                report(t, driven.clamp(done, done + 0.99), judge.laps());
             }
         }
     };

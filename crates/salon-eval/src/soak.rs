@@ -5,6 +5,11 @@
 //! its value then, and the map rate of each minute against the first minute's, both per
 //! wall-clock second and per second of the process's own CPU time (which other work on a shared
 //! machine does not change).
+//!
+//! By default the run is held to real time, as on a robot (sensors arrive at their own rate and
+//! the maps are made when they are due): the map rate is then the rate a planner receives maps,
+//! and the report says how far the run ever fell behind the clock. `speed` 0 runs as fast as the
+//! machine goes, which measures the throughput instead (it moves with the terrain in view).
 
 use crate::closed_loop::{self, LoopConfig, Observer};
 use crate::methods::Method;
@@ -45,43 +50,97 @@ pub fn resident_mb() -> Option<f64> {
     Some(kb / 1024.0)
 }
 
-/// Samples memory and `progress` (f64 bits) every `every` until `stop`.
-fn sampler(progress: Arc<AtomicU64>, every: Duration, stop: Arc<AtomicBool>) -> std::thread::JoinHandle<Vec<Sample>> {
+/// Holds a run to `speed` run seconds per wall second from its first call on; `speed` 0 (or
+/// less) lets it run free. Keeps the largest lag behind that clock.
+pub struct Pacer {
+    speed: f64,
+    start: Option<(Instant, f64)>,
+    pub largest_lag_s: f64,
+}
+
+impl Pacer {
+    pub fn new(speed: f64) -> Self {
+        Pacer { speed, start: None, largest_lag_s: 0.0 }
+    }
+
+    /// The run has reached `run_s`: waits until the wall clock has too.
+    pub fn wait(&mut self, run_s: f64) {
+        if self.speed <= 0.0 {
+            return;
+        }
+        let (t0, r0) = *self.start.get_or_insert((Instant::now(), run_s));
+        let due_s = (run_s - r0) / self.speed;
+        let elapsed_s = t0.elapsed().as_secs_f64();
+        if due_s > elapsed_s {
+            std::thread::sleep(Duration::from_secs_f64(due_s - elapsed_s));
+        } else {
+            self.largest_lag_s = self.largest_lag_s.max(elapsed_s - due_s);
+        }
+    }
+}
+
+/// What the run reports while it runs: run seconds done, and the wall time (since the
+/// sampler's start) of its first report, both as f64 bits.
+struct Progress {
+    start: Instant,
+    run_s: AtomicU64,
+    started_wall_s: AtomicU64,
+}
+
+impl Progress {
+    fn store(&self, run_s: f64) {
+        if f64::from_bits(self.started_wall_s.load(Ordering::Relaxed)).is_nan() {
+            self.started_wall_s.store(self.start.elapsed().as_secs_f64().to_bits(), Ordering::Relaxed);
+        }
+        self.run_s.store(run_s.to_bits(), Ordering::Relaxed);
+    }
+}
+
+/// Samples memory and progress every `every` until `stop`.
+fn sampler(progress: Arc<Progress>, every: Duration, stop: Arc<AtomicBool>) -> std::thread::JoinHandle<Vec<Sample>> {
     std::thread::spawn(move || {
-        let start = Instant::now();
+        let sample = || Sample {
+            wall_s: progress.start.elapsed().as_secs_f64(),
+            rss_mb: resident_mb().unwrap_or(f64::NAN),
+            run_s: f64::from_bits(progress.run_s.load(Ordering::Relaxed)),
+            cpu_s: cpu_seconds().unwrap_or(f64::NAN),
+        };
         let mut samples = vec![];
         let mut next = Duration::ZERO;
         while !stop.load(Ordering::Relaxed) {
-            if start.elapsed() >= next {
-                samples.push(Sample {
-                    wall_s: start.elapsed().as_secs_f64(),
-                    rss_mb: resident_mb().unwrap_or(f64::NAN),
-                    run_s: f64::from_bits(progress.load(Ordering::Relaxed)),
-                    cpu_s: cpu_seconds().unwrap_or(f64::NAN),
-                });
+            if progress.start.elapsed() >= next {
+                samples.push(sample());
                 next += every;
             }
             std::thread::sleep(Duration::from_millis(100));
         }
-        samples.push(Sample {
-            wall_s: start.elapsed().as_secs_f64(),
-            rss_mb: resident_mb().unwrap_or(f64::NAN),
-            run_s: f64::from_bits(progress.load(Ordering::Relaxed)),
-            cpu_s: cpu_seconds().unwrap_or(f64::NAN),
-        });
+        samples.push(sample());
         samples
     })
 }
 
-/// Runs `run` while the sampler watches; `run` stores its progress (run seconds, f64 bits).
-fn watched<T>(every_s: f64, run: impl FnOnce(&AtomicU64) -> Result<T>) -> Result<(T, Vec<Sample>)> {
-    let progress = Arc::new(AtomicU64::new(0f64.to_bits()));
+/// What `watched` hands back: the run's result, the samples, and when the run began.
+struct Watched<T> {
+    result: T,
+    samples: Vec<Sample>,
+    started_wall_s: f64,
+}
+
+/// Runs `run` while the sampler watches; `run` reports its progress (run seconds) through the
+/// closure it is given.
+fn watched<T>(every_s: f64, run: impl FnOnce(&dyn Fn(f64)) -> Result<T>) -> Result<Watched<T>> {
+    let progress = Arc::new(Progress {
+        start: Instant::now(),
+        run_s: AtomicU64::new(0f64.to_bits()),
+        started_wall_s: AtomicU64::new(f64::NAN.to_bits()),
+    });
     let stop = Arc::new(AtomicBool::new(false));
     let watcher = sampler(progress.clone(), Duration::from_secs_f64(every_s), stop.clone());
-    let result = run(&progress);
+    let result = run(&|run_s| progress.store(run_s));
     stop.store(true, Ordering::Relaxed);
     let samples = watcher.join().map_err(|_| anyhow::anyhow!("the sampler panicked"))?;
-    Ok((result?, samples))
+    let started_wall_s = f64::from_bits(progress.started_wall_s.load(Ordering::Relaxed));
+    Ok(Watched { result: result?, samples, started_wall_s: if started_wall_s.is_nan() { 0.0 } else { started_wall_s } })
 }
 
 /// What a soak measured.
@@ -91,6 +150,13 @@ pub struct SoakReport {
     pub warmup_s: f64,
     /// Seconds of run time per map update (to turn run seconds into map updates).
     pub map_period_s: f64,
+    /// Wall seconds (since the sampler's start) at which the run first reported progress: the
+    /// minutes of the map rate count from here, after the setup (a replay's codebook).
+    pub started_wall_s: f64,
+    /// Run seconds per wall second the run was held to (0: as fast as it went).
+    pub speed: f64,
+    /// The largest lag behind that clock (s), when held to it.
+    pub largest_lag_s: f64,
 }
 
 impl SoakReport {
@@ -106,19 +172,17 @@ impl SoakReport {
         Some((base, worst))
     }
 
-    /// Map updates per wall-clock second and per CPU second in each whole minute of wall time.
+    /// Map updates per wall-clock second and per CPU second in each whole minute of wall time
+    /// from the run's start (between the first samples at least 60 s apart).
     pub fn rate_per_minute(&self) -> Vec<(f64, f64)> {
         let mut out = vec![];
-        let mut minute = 1;
-        let mut from = self.samples.first().copied();
-        for s in &self.samples {
-            if s.wall_s >= 60.0 * minute as f64 {
-                if let Some(f) = from {
-                    let updates = (s.run_s - f.run_s) / self.map_period_s;
-                    out.push((updates / (s.wall_s - f.wall_s), updates / (s.cpu_s - f.cpu_s).max(1e-9)));
-                }
-                from = Some(*s);
-                minute += 1;
+        let mut running = self.samples.iter().filter(|s| s.wall_s >= self.started_wall_s);
+        let Some(mut from) = running.next().copied() else { return out };
+        for s in running {
+            if s.wall_s - from.wall_s >= 60.0 - 1e-9 {
+                let updates = (s.run_s - from.run_s) / self.map_period_s;
+                out.push((updates / (s.wall_s - from.wall_s), updates / (s.cpu_s - from.cpu_s).max(1e-9)));
+                from = *s;
             }
         }
         out
@@ -134,6 +198,20 @@ impl SoakReport {
             last.wall_s,
             self.samples.len()
         );
+        if self.speed > 0.0 {
+            let _ = writeln!(
+                t,
+                "Held to {} × real time, as on a robot, from {:.0} s of wall time (after the setup); the largest lag \
+                 behind that clock: {:.3} s.\n",
+                self.speed, self.started_wall_s, self.largest_lag_s
+            );
+        } else {
+            let _ = writeln!(
+                t,
+                "Run as fast as the machine went (not held to real time), from {:.0} s of wall time.\n",
+                self.started_wall_s
+            );
+        }
         if let Some((base, worst)) = self.memory() {
             let _ = writeln!(
                 t,
@@ -171,19 +249,31 @@ impl SoakReport {
 }
 
 /// The closed loop on `world`, SALON driving, for `duration_s` simulated seconds.
-pub fn closed_loop(world: &str, seed: u64, duration_s: f64, every_s: f64, warmup_s: f64) -> Result<SoakReport> {
+/// Held to `speed` simulated seconds per wall second (0: as fast as it goes).
+pub fn closed_loop(
+    world: &str,
+    seed: u64,
+    duration_s: f64,
+    speed: f64,
+    every_s: f64,
+    warmup_s: f64,
+) -> Result<SoakReport> {
     let mut config = LoopConfig::new(world, seed, usize::MAX);
     config.max_total_s = duration_s;
     config.max_lap_s = f64::INFINITY;
     let robot = salon_pipeline::robots::for_world(world, None)?;
     let spec = robot.vision.backbone_spec()?;
     let describer = salon_pipeline::sim_drive::prior_describer(world, config.prior_seed, &robot, &spec)?;
-    let (result, samples) = watched(every_s, |progress| {
-        let mut report =
-            |t: f64, _: usize, _: &[salon_nav::metrics::LapStats]| progress.store(t.to_bits(), Ordering::Relaxed);
-        let mut observer = Observer { progress: Some(&mut report), ..Default::default() };
+    let mut pacer = Pacer::new(speed);
+    let watched = watched(every_s, |progress| {
+        let mut clock = |t: f64| {
+            pacer.wait(t);
+            progress(t);
+        };
+        let mut observer = Observer { clock: Some(&mut clock), ..Default::default() };
         closed_loop::run(&config, &robot, Method::Salon, Some(&describer), &Default::default(), &mut observer)
     })?;
+    let result = watched.result;
     Ok(SoakReport {
         what: format!(
             "closed loop, {world}, seed {seed}: {:.0} s driven, {} laps, buffer {} rows",
@@ -191,37 +281,56 @@ pub fn closed_loop(world: &str, seed: u64, duration_s: f64, every_s: f64, warmup
             result.laps.len(),
             result.buffer_rows
         ),
-        samples,
+        samples: watched.samples,
         warmup_s,
         map_period_s: config.map_period_s,
+        started_wall_s: watched.started_wall_s,
+        speed,
+        largest_lag_s: pacer.largest_lag_s,
     })
 }
 
 /// A `duration_s` simulated recording of `world`, written to `dir`, then replayed with the
-/// world's robot profile.
-pub fn replay(world: &str, seed: u64, duration_s: f64, dir: &Path, every_s: f64, warmup_s: f64) -> Result<SoakReport> {
+/// world's robot profile, held to `speed` recording seconds per wall second (0: as fast as it
+/// goes; the setup before the first message, the codebook, is not held).
+pub fn replay(
+    world: &str,
+    seed: u64,
+    duration_s: f64,
+    dir: &Path,
+    speed: f64,
+    every_s: f64,
+    warmup_s: f64,
+) -> Result<SoakReport> {
     use salon_pipeline::sim_recording::{simulate, SimRun};
     let recording_dir = dir.join("recording");
     let run = SimRun { camera_every: usize::MAX, ..SimRun::recording(world, seed, duration_s, &recording_dir) };
     simulate(&run).context("the soak's recording")?;
     let profile = salon_pipeline::robots::for_world(world, None)?;
     let bag = recording_dir.join("recording.mcap");
-    let (result, samples) = watched(every_s, |progress| {
+    let mut pacer = Pacer::new(speed);
+    let watched = watched(every_s, |progress| {
         let mut first: Option<i64> = None;
         let mut hook = |newest_ns: i64, _: Option<(i64, i64)>| {
             let start = *first.get_or_insert(newest_ns);
-            progress.store(((newest_ns - start) as f64 * 1e-9).to_bits(), Ordering::Relaxed);
+            let run_s = (newest_ns - start) as f64 * 1e-9;
+            pacer.wait(run_s);
+            progress(run_s);
         };
         salon_pipeline::replay::replay(&bag, &profile, &dir.join("replay"), &mut hook)
     })?;
+    let result = watched.result;
     Ok(SoakReport {
         what: format!(
             "replay of a {duration_s:.0} s simulated {world} recording: {} map updates, buffer {} rows",
             result.map_updates, result.buffer_rows
         ),
-        samples,
+        samples: watched.samples,
         warmup_s,
         map_period_s: profile.replay.map_period_s,
+        started_wall_s: watched.started_wall_s,
+        speed,
+        largest_lag_s: pacer.largest_lag_s,
     })
 }
 
@@ -240,7 +349,15 @@ mod tests {
                 Sample { wall_s: w, rss_mb: if i == 15 { 104.0 } else { 100.0 }, run_s: 2.0 * w - slow, cpu_s: 1.5 * w }
             })
             .collect();
-        let report = SoakReport { what: "test".into(), samples, warmup_s: 30.0, map_period_s: 0.5 };
+        let report = SoakReport {
+            what: "test".into(),
+            samples,
+            warmup_s: 30.0,
+            map_period_s: 0.5,
+            started_wall_s: 0.0,
+            speed: 0.0,
+            largest_lag_s: 0.0,
+        };
         let (base, worst) = report.memory().unwrap();
         assert_eq!(base, 100.0);
         assert!((worst - 0.04).abs() < 1e-12);
@@ -250,6 +367,50 @@ mod tests {
         assert!((rates[0].0 - 4.0).abs() < 1e-12 && (rates[0].1 - 4.0 / 1.5).abs() < 1e-12);
         assert!((rates[2].0 - 2.0).abs() < 1e-12);
         assert!(report.text().contains("largest deviation from the first: 50.0 %"));
+    }
+
+    #[test]
+    fn the_minutes_count_from_the_runs_start() {
+        // 25 s of setup (no progress), then 1 run second per wall second, sampled every 10 s:
+        // counted from the start, every minute holds 60 run seconds (60 maps at 1 s a map),
+        // where minutes from the sampler's start would put the setup in the first.
+        let samples: Vec<Sample> = (0..=20)
+            .map(|i| {
+                let w = 10.0 * i as f64;
+                Sample { wall_s: w, rss_mb: 50.0, run_s: (w - 25.0).max(0.0), cpu_s: w }
+            })
+            .collect();
+        let report = SoakReport {
+            what: "test".into(),
+            samples,
+            warmup_s: 0.0,
+            map_period_s: 1.0,
+            started_wall_s: 25.0,
+            speed: 1.0,
+            largest_lag_s: 0.0,
+        };
+        let rates = report.rate_per_minute();
+        // Windows from 30 s: 30-90, 90-150; 150-200 is not a whole minute.
+        assert_eq!(rates.len(), 2);
+        assert!(rates.iter().all(|r| (r.0 - 1.0).abs() < 1e-12), "{rates:?}");
+    }
+
+    #[test]
+    fn the_pacer_holds_a_run_to_its_speed() {
+        // At 20 run seconds per wall second, reaching run second 4 takes at least 0.2 s of
+        // wall time from the first call; a free pacer never sleeps, and a late call is a lag.
+        let mut pacer = Pacer::new(20.0);
+        let start = Instant::now();
+        pacer.wait(0.0);
+        pacer.wait(4.0);
+        assert!(start.elapsed() >= Duration::from_millis(200));
+        std::thread::sleep(Duration::from_millis(300));
+        pacer.wait(4.0);
+        assert!(pacer.largest_lag_s >= 0.29, "lag {}", pacer.largest_lag_s);
+        let mut free = Pacer::new(0.0);
+        free.wait(0.0);
+        free.wait(1e6);
+        assert_eq!(free.largest_lag_s, 0.0);
     }
 
     #[test]

@@ -8,6 +8,7 @@ use crate::methods::offline::train_offline;
 use crate::methods::Method;
 use crate::rivals::train_rivals;
 use anyhow::{Context, Result};
+use salon_io::progress::Progress;
 use salon_pipeline::robots::for_world;
 use salon_pipeline::sim_drive::prior_describer;
 use salon_vision::spec::BackboneSpec;
@@ -95,6 +96,8 @@ pub fn run(args: NavBenchArgs) -> Result<String> {
     let mut results: Vec<(Row, RunResult)> = vec![];
     let mut csv =
         String::from("seed,method,r_max,lap,interventions,undesirable,mean_speed_mps,mean_roughness,duration_s\n");
+    let mut bar = Progress::new("bench nav", (args.seeds.len() * rows.len()) as f64, "runs");
+    let mut runs_done = 0;
     for &seed in &args.seeds {
         // For the path pictures: the same world every method of this seed drives in.
         let (world, vehicle, _) = salon_pipeline::scenario::scenario(args.world, &robot, seed)?;
@@ -107,14 +110,16 @@ pub fn run(args: NavBenchArgs) -> Result<String> {
             }
             let method = row.method;
             let r = closed_loop::run(&config, &robot, method, vision.as_ref(), &trained, &mut Observer::default())?;
-            eprintln!(
+            bar.say(&format!(
                 "seed {seed} {:>16}: {} laps in {:.0} s simulated, {:.0} s wall{}",
                 row.label(),
                 r.laps.len(),
                 r.sim_s,
                 t.elapsed().as_secs_f64(),
                 if r.finished { "" } else { " (stopped: a lap took too long)" }
-            );
+            ));
+            runs_done += 1;
+            bar.update(runs_done as f64, &format!("seed {seed}"));
             let r_max = row.r_max.map_or(String::new(), |r| r.to_string());
             for (i, lap) in r.laps.iter().enumerate() {
                 let _ = writeln!(
@@ -140,6 +145,7 @@ pub fn run(args: NavBenchArgs) -> Result<String> {
             results.push((row, r));
         }
     }
+    bar.finish(runs_done as f64, "");
     let mut text = String::new();
     let seeds: Vec<String> = args.seeds.iter().map(|s| s.to_string()).collect();
     let _ = writeln!(

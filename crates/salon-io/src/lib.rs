@@ -21,6 +21,7 @@ pub mod image;
 pub mod mcap;
 pub mod messages;
 pub mod msgdef;
+pub mod progress;
 pub mod recording;
 pub mod schemas;
 pub mod tf;

@@ -181,6 +181,7 @@ pub fn simulate(args: &SimRun) -> Result<String> {
     let mut path = vec![];
     let (mut frames, mut scans) = (0usize, 0usize);
     let t0 = Instant::now();
+    let mut bar = salon_io::progress::Progress::new("salon sim", args.duration, "s simulated");
     for step in 0..steps {
         let command = follower.command(&sim.state, &sim.vehicle);
         let events = sim.advance(&command);
@@ -264,18 +265,13 @@ pub fn simulate(args: &SimRun) -> Result<String> {
                 s.gyro_rps[2]
             );
         }
-        if step % (10 * sim.sensors.imu_rate_hz as usize) == 0 {
-            eprint!("\rsimulated {:>6.1} s of {:.1} s", step as f64 / sim.sensors.imu_rate_hz, args.duration);
+        if step % (sim.sensors.imu_rate_hz as usize) == 0 {
+            bar.update(step as f64 / sim.sensors.imu_rate_hz, "");
         }
     }
     recorder.finish()?;
     let wall = t0.elapsed().as_secs_f64();
-    eprintln!(
-        "\rsimulated {:.1} s in {:.1} s wall ({:.1}× real time, writing included)",
-        args.duration,
-        wall,
-        args.duration / wall
-    );
+    bar.finish(args.duration, &format!("{:.1}× real time, writing included", args.duration / wall));
     for (name, text) in [("imu.csv", &imu), ("odometry.csv", &odom), ("camera.csv", &cam), ("lidar.csv", &lidar)] {
         salon_io::atomic::write(out.join(name), text).with_context(|| format!("cannot write {name}"))?;
     }

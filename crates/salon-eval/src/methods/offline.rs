@@ -31,6 +31,7 @@ pub fn train_offline(
     let mut salon = Salon::new(engine_config(robot, describer.residual_max), describer.k())?;
     // The same clicks SALON gets, made once before the first training world.
     let clicks = config.clicks(robot, describer)?;
+    let mut bar = salon_io::progress::Progress::new("offline training", worlds as f64 * seconds_each, "s driven");
     for w in 0..worlds {
         let speed_fraction = |t: f64| config.training.speed_fraction(w, worlds, t);
         let drive = OpenLoopDrive {
@@ -43,12 +44,17 @@ pub fn train_offline(
             update_every_scans: 5,
             clicks: if w == 0 { &clicks } else { &[] },
         };
-        open_loop_drive(&drive, describer, &mut salon, &mut |_, _, _| Ok(()))?;
+        let before_s = w as f64 * seconds_each;
+        open_loop_drive(&drive, describer, &mut salon, &mut |t, _, _| {
+            bar.update(before_s + t, &format!("world {} of {worlds}", w + 1));
+            Ok(())
+        })?;
         // Every world's clock starts at zero: a new engine per world, carrying the buffer over.
         let buffer = salon.buffer().clone();
         salon = Salon::new(salon.config().clone(), describer.k())?;
         salon.replace_buffer(buffer)?;
     }
+    bar.finish(worlds as f64 * seconds_each, &format!("{} rows", salon.buffer().data_count()));
     Ok(OfflineModel { buffer: salon.buffer().clone(), driving_s: worlds as f64 * seconds_each })
 }
 

@@ -133,6 +133,7 @@ pub fn train_rivals(
     // The truth table depends on the class list and the vehicle only, the same on every training
     // world: built on the first.
     let mut truth: Option<SimTruth> = None;
+    let mut bar = salon_io::progress::Progress::new("rivals' training", worlds as f64 * seconds_each, "s driven");
     for w in 0..worlds {
         let seed = t.first_seed + w as u64;
         let (world, vehicle, sensors) = salon_pipeline::scenario::scenario(&config.world, robot, seed)?;
@@ -163,6 +164,9 @@ pub fn train_rivals(
             ((t.frame_every_s * rate).round().max(1.0) as u64, (t.geometry_every_s * rate).round().max(1.0) as u64);
         let steps = (seconds_each * rate).round() as u64;
         for step in 1..=steps {
+            if step % (rate as u64).max(1) == 0 {
+                bar.update(w as f64 * seconds_each + step as f64 / rate, &format!("world {} of {worlds}", w + 1));
+            }
             follower.speed_mps = t.speed_fraction(w, worlds, (step - 1) as f64 / rate) * v_max;
             let command = follower.command(&sim.state, &sim.vehicle);
             let events = sim.advance(&command);
@@ -219,6 +223,7 @@ pub fn train_rivals(
             }
         }
     }
+    bar.finish(worlds as f64 * seconds_each, &format!("{pixels} segmenter pixels, {} geometry cells", samples.len()));
     let segmenter = segmenter.context("no camera frame in the training drives")?.fit(t.shrinkage)?;
     let lines = windows.iter().map(|w| (w.len() >= t.min_windows).then(|| line_fit(w)).flatten()).collect();
     Ok(Rivals {
