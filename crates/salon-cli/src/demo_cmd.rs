@@ -15,7 +15,9 @@ use salon_core::{Maps, Salon};
 use salon_eval::closed_loop::{self, LoopConfig, Observer};
 use salon_eval::methods::Method;
 use salon_io::progress::Progress;
-use salon_pipeline::picture::{map_picture, write_rgb_png, COST_COLD, COST_HOT, SPEED_FAST, SPEED_SLOW};
+use salon_pipeline::picture::animation::{enlarged, side_by_side, write_gif};
+use salon_pipeline::picture::figure::{map_figure, Ramp};
+use salon_pipeline::picture::write_rgb_png;
 use salon_pipeline::robots::{for_world, sim_of};
 use salon_pipeline::sim_drive::prior_describer;
 use std::fmt::Write as _;
@@ -46,6 +48,12 @@ pub struct DemoArgs {
     max_seconds: Option<f64>,
     #[arg(long, default_value = "demo-out")]
     out: PathBuf,
+    /// `first_minute.gif`: the camera with the costmap on it, the costmap and the speedmap,
+    /// one frame every `--animation-every` seconds of driving up to this many (0: none).
+    #[arg(long, default_value_t = 60.0)]
+    animation_seconds: f64,
+    #[arg(long, default_value_t = 3.0)]
+    animation_every: f64,
     /// Also write the engine's final state into `--out`: `experience.bin` (the buffer, as
     /// `salon drive` would load it) and `descriptors.bin` (the known cells' descriptors), the
     /// inputs of the map update, for benchmarks and tests of the GP engine (`docs/formats.md`).
@@ -63,6 +71,28 @@ pub struct DemoArgs {
     click_name: String,
     #[command(flatten)]
     backbone: BackboneArgs,
+}
+
+/// Times of the still snapshots (s of driving): how far the maps have come after 5, 10 and 60 s.
+const STILLS_S: [f64; 3] = [5.0, 10.0, 60.0];
+/// Seconds each frame of `first_minute.gif` is shown.
+const ANIMATION_FRAME_S: f64 = 0.5;
+
+/// The snapshot times: the stills and every `every` seconds up to `until` (none for 0), in order.
+fn snapshot_times(stills: &[f64], until: f64, every: f64) -> Result<Vec<f64>> {
+    anyhow::ensure!(until.is_finite() && until >= 0.0, "--animation-seconds must be 0 or more, not {until}");
+    let mut times = stills.to_vec();
+    if until > 0.0 {
+        anyhow::ensure!(every.is_finite() && every > 0.0, "--animation-every must be positive, not {every}");
+        anyhow::ensure!(
+            until / every <= 1000.0,
+            "--animation-seconds / --animation-every asks for more than 1,000 frames"
+        );
+        times.extend((1..=(until / every + 1e-9).floor() as usize).map(|k| k as f64 * every));
+    }
+    times.sort_by(f64::total_cmp);
+    times.dedup_by(|a, b| (*a - *b).abs() < 1e-9);
+    Ok(times)
 }
 
 fn parse_pixel(text: &str) -> std::result::Result<[usize; 2], String> {
@@ -108,18 +138,21 @@ pub fn run(args: DemoArgs) -> Result<()> {
         for f in [0.2, 0.4, 0.6, 0.8] {
             let speed = f * v_max;
             let cost = engine.cost_at_speed(maps, speed)?;
-            map_picture(maps, &cost, 1.0, COST_COLD, COST_HOT).save(&out.join(format!("cost_at_{speed:.1}mps.png")))?;
+            let title = format!("cost at {speed:.1} m/s, end of the run");
+            map_figure(maps, &cost, &Ramp::cost(), &title, None)
+                .save(&out.join(format!("cost_at_{speed:.1}mps.png")))?;
         }
         for r in [0.1, 0.2, 0.3, 0.5] {
             if let Some(speed) = engine.speed_at_r_max(maps, r)? {
-                map_picture(maps, &speed, v_max, SPEED_SLOW, SPEED_FAST)
+                let title = format!("speed limit for r_max {r:.1}, end of the run");
+                map_figure(maps, &speed, &Ramp::speed(v_max), &title, None)
                     .save(&out.join(format!("speed_at_rmax_{r:.1}.png")))?;
             }
         }
         Ok(())
     };
     let mut observer = Observer {
-        snapshot_times_s: vec![5.0, 10.0, 60.0],
+        snapshot_times_s: snapshot_times(&STILLS_S, args.animation_seconds, args.animation_every)?,
         progress: Some(&mut progress),
         at_end: Some(&mut risk_pictures),
         clock: None,
@@ -129,14 +162,30 @@ pub fn run(args: DemoArgs) -> Result<()> {
     drop(observer);
     let interventions: usize = result.laps.iter().map(|l| l.interventions).sum();
     bar.finish(result.laps.len() as f64, &format!("{:.0} s driven · {interventions} interventions", result.sim_s));
-    for s in &result.snapshots {
-        let tag = format!("{:03.0}s", s.time_s);
-        let c = &s.camera;
-        write_rgb_png(&args.out.join(format!("camera_{tag}.png")), c.width, c.height, &c.rgb)?;
-        map_picture(&s.maps, &s.maps.cost, 1.0, COST_COLD, COST_HOT)
-            .save(&args.out.join(format!("costmap_{tag}.png")))?;
-        map_picture(&s.maps, &s.maps.speed_mps, v_max, SPEED_SLOW, SPEED_FAST)
-            .save(&args.out.join(format!("speedmap_{tag}.png")))?;
+    // The stills: the first snapshot at or after each of their times.
+    let stills: Vec<usize> =
+        STILLS_S.iter().filter_map(|&t| result.snapshots.iter().position(|s| s.time_s + 1e-9 >= t)).collect();
+    let mut frames = vec![];
+    for (n, s) in result.snapshots.iter().enumerate() {
+        let title = format!("costmap at {:.1} m/s, {:.0} s", s.maps.cost_speed_mps, s.time_s);
+        let costmap = map_figure(&s.maps, &s.maps.cost, &Ramp::cost(), &title, s.robot.as_ref());
+        let title = format!("speed limit for r_max {:.2}, {:.0} s", robot.salon.maps.r_max, s.time_s);
+        let speedmap = map_figure(&s.maps, &s.maps.speed_mps, &Ramp::speed(v_max), &title, s.robot.as_ref());
+        let c = &s.camera_with_costmap;
+        if stills.contains(&n) {
+            let tag = format!("{:03.0}s", s.time_s);
+            write_rgb_png(&args.out.join(format!("camera_{tag}.png")), s.camera.width, s.camera.height, &s.camera.rgb)?;
+            write_rgb_png(&args.out.join(format!("camera_costmap_{tag}.png")), c.width, c.height, &c.rgb)?;
+            costmap.save(&args.out.join(format!("costmap_{tag}.png")))?;
+            speedmap.save(&args.out.join(format!("speedmap_{tag}.png")))?;
+        }
+        if s.time_s <= args.animation_seconds + 1e-9 && args.animation_seconds > 0.0 {
+            let camera = enlarged(c.width, c.height, &c.rgb, 2);
+            frames.push(side_by_side(&[&camera, &costmap, &speedmap], 12));
+        }
+    }
+    if !frames.is_empty() {
+        write_gif(&args.out.join("first_minute.gif"), &frames, ANIMATION_FRAME_S)?;
     }
     let (world, _, _) = salon_pipeline::scenario::scenario(&args.world, &robot, args.seed)?;
     salon_eval::tables::path_picture(&world, &result, v_max)?.save(&args.out.join("path.png"))?;

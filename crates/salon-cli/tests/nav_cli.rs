@@ -19,7 +19,9 @@ fn the_demo_tells_its_story_and_gives_the_same_maps_twice() {
     }
     for f in [
         "camera_005s.png",
+        "camera_costmap_005s.png",
         "costmap_005s.png",
+        "first_minute.gif",
         "speedmap_010s.png",
         "cost_at_2.0mps.png",
         "cost_at_8.0mps.png",
@@ -32,7 +34,9 @@ fn the_demo_tells_its_story_and_gives_the_same_maps_twice() {
     let summary = std::fs::read_to_string(a.join("summary.md")).unwrap();
     assert!(summary.contains("--max-seconds 12"), "{summary}");
     // Same seed and configuration: the same maps, bit for bit (the PNGs encode the values).
-    for f in ["costmap_010s.png", "speedmap_010s.png", "cost_at_6.0mps.png"] {
+    for f in
+        ["costmap_010s.png", "speedmap_010s.png", "cost_at_6.0mps.png", "camera_costmap_010s.png", "first_minute.gif"]
+    {
         assert_eq!(std::fs::read(a.join(f)).unwrap(), std::fs::read(b.join(f)).unwrap(), "{f} differs between runs");
     }
     // The costmap at a higher speed is a different map (the cost GP depends on speed).
@@ -57,6 +61,8 @@ fn bad_arguments_are_refused_with_their_name() {
     let d = dir.to_str().unwrap();
     let out = salon(&["bench", "nav", "--methods", "oracle,teleport", "--out", d]);
     assert!(!out.status.success() && String::from_utf8_lossy(&out.stderr).contains("teleport"));
+    let out = salon(&["demo", "--animation-every", "0", "--out", d]);
+    assert!(!out.status.success() && String::from_utf8_lossy(&out.stderr).contains("--animation-every"));
     let out = salon(&["bench", "nav", "--seeds", "5..1", "--out", d]);
     assert!(!out.status.success() && String::from_utf8_lossy(&out.stderr).contains("5..1"));
     let out = salon(&["demo", "--world", "moon", "--out", d]);

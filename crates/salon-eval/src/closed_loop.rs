@@ -19,6 +19,8 @@ use salon_nav::motion::PlannerState;
 use salon_nav::mppi::{Mppi, MppiConfig};
 use salon_nav::nav_map::NavMap;
 use salon_pipeline::describe::Describer;
+use salon_pipeline::picture::figure::{Ramp, RobotMark};
+use salon_pipeline::picture::overlay::camera_overlay;
 use salon_pipeline::profile::Profile;
 use salon_pipeline::robots::engine_config;
 use salon_sim::sim::{SensorEvent, Simulator};
@@ -47,6 +49,11 @@ pub struct Snapshot {
     pub maps: Maps,
     /// What the camera saw then.
     pub camera: salon_core::image::RgbImage,
+    /// The same frame with the costmap drawn onto the ground it sees.
+    pub camera_with_costmap: salon_core::image::RgbImage,
+    /// The robot in the maps' (odometry) frame, and the path it planned next (none when the run
+    /// ended before it planned again).
+    pub robot: Option<RobotMark>,
 }
 
 /// Hears the time driven, the laps driven (the completed ones and the share of the current one)
@@ -74,6 +81,36 @@ pub struct Observer<'a> {
 pub struct Trained {
     pub offline: Option<OfflineModel>,
     pub rivals: Option<Rivals>,
+}
+
+/// `camera` (the simulator's frame now) with `maps`' costmap on the ground it sees: cells from
+/// the odometry's frame into the world, onto the terrain's surface, into the camera.
+fn costmap_on_camera(
+    sim: &Simulator,
+    camera: &salon_core::image::RgbImage,
+    maps: &Maps,
+) -> salon_core::image::RgbImage {
+    let world_from_odometry = sim.world_from_odometry();
+    let camera_from_world = sim.world_from_camera().inverse();
+    let to_camera = |p: [f64; 2]| {
+        let w = world_from_odometry.apply([p[0], p[1], 0.0]);
+        camera_from_world.apply([w[0], w[1], sim.world.ground_height(w[0], w[1])])
+    };
+    let intrinsics = sim.sensors.camera.intrinsics();
+    camera_overlay(camera, &intrinsics, maps, &maps.cost, &Ramp::cost(), &to_camera)
+}
+
+/// Where the planner means to go: `state` stepped with the control it applies now, then with
+/// the rest of its nominal sequence (which `plan` has shifted by one step).
+fn planned_path(mppi: &Mppi, mut state: PlannerState, now: &salon_nav::motion::Control) -> Vec<[f64; 2]> {
+    let dt = mppi.config().dt_s;
+    let mut path = vec![[state.x as f64, state.y as f64]];
+    let nominal = mppi.nominal();
+    for u in std::iter::once(now).chain(nominal.iter().take(nominal.len().saturating_sub(1))) {
+        mppi.model().step(&mut state, u, dt);
+        path.push([state.x as f64, state.y as f64]);
+    }
+    path
 }
 
 /// Runs one method for `config.laps` laps of the figure-8 with `robot` (a profile with
@@ -222,7 +259,15 @@ pub fn run(
             if let Some(maps) = maps {
                 if pending_snapshots.first().is_some_and(|&s| t + 1e-9 >= s) {
                     pending_snapshots.remove(0);
-                    snapshots.push(Snapshot { time_s: t, maps: maps.clone(), camera: sim.render_camera() });
+                    let camera = sim.render_camera();
+                    let camera_with_costmap = costmap_on_camera(&sim, &camera, &maps);
+                    snapshots.push(Snapshot {
+                        time_s: t,
+                        maps: maps.clone(),
+                        camera,
+                        camera_with_costmap,
+                        robot: None,
+                    });
                 }
                 last_maps = Some(maps);
             }
@@ -285,6 +330,13 @@ pub fn run(
         };
         let map = nav_map.as_ref().context("no map yet")?;
         let plan = mppi.plan(&state, map, [target[0], target[1]]);
+        if let Some(snapshot) = snapshots.last_mut().filter(|s| s.robot.is_none()) {
+            snapshot.robot = Some(RobotMark {
+                pose: [x, y, yaw],
+                footprint_m: sim.vehicle.footprint_m,
+                path: planned_path(&mppi, state, &plan.control),
+            });
+        }
         command = Command {
             speed_mps: plan.control[0] as f64,
             steer: plan.control[1] as f64,

@@ -5,7 +5,7 @@
 
 use anyhow::{Context, Result};
 use salon_core::Salon;
-use salon_pipeline::picture::{map_picture, COST_COLD, COST_HOT, SPEED_FAST, SPEED_SLOW};
+use salon_pipeline::picture::figure::{map_figure, Ramp};
 use salon_pipeline::robots::{engine_config, for_world, sim_of};
 use salon_pipeline::sim_drive::{open_loop_drive, prior_clicks, prior_describer, OpenLoopDrive};
 use salon_vision::spec::BackboneSpec;
@@ -61,12 +61,16 @@ pub fn drive(d: &Drive) -> Result<DriveReport> {
         update_every_scans: 5,
         clicks: &clicks,
     };
+    let r_max = salon.config().maps.r_max;
     let sim = open_loop_drive(&drive, &vision, &mut salon, &mut |t, update, _| {
         if let Some(dir) = out {
             if t + 1e-9 >= next_picture {
-                map_picture(&update.maps, &update.maps.cost, 1.0, COST_COLD, COST_HOT)
+                let m = &update.maps;
+                let title = format!("costmap at {:.1} m/s, {t:.0} s", m.cost_speed_mps);
+                map_figure(m, &m.cost, &Ramp::cost(), &title, None)
                     .save(&dir.join(format!("costmap_{:03}s.png", t.round() as u64)))?;
-                map_picture(&update.maps, &update.maps.speed_mps, max_velocity, SPEED_SLOW, SPEED_FAST)
+                let title = format!("speed limit for r_max {:.2}, {t:.0} s", r_max);
+                map_figure(m, &m.speed_mps, &Ramp::speed(max_velocity), &title, None)
                     .save(&dir.join(format!("speedmap_{:03}s.png", t.round() as u64)))?;
                 next_picture += maps_every;
             }

@@ -12,7 +12,8 @@
 
 use crate::describe::{ood_normaliser, Describer};
 use crate::driver::{Driver, Fed, Reading, Source};
-use crate::picture::{map_picture, COST_COLD, COST_HOT, SPEED_FAST, SPEED_SLOW};
+use crate::picture::figure::{map_figure, Ramp, RobotMark};
+use crate::picture::{COST_COLD, COST_HOT};
 use crate::profile::Profile;
 use crate::recording::{decode_image, Outcome, RecordingSource};
 use anyhow::{bail, Context, Result};
@@ -290,8 +291,19 @@ impl Replayer<'_> {
             std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
             let v_max = self.driver.engine.config().maps.max_velocity_mps;
             let n = self.snapshots;
-            map_picture(maps, &maps.cost, 1.0, COST_COLD, COST_HOT).save(&dir.join(format!("cost_{n:04}.png")))?;
-            map_picture(maps, &maps.speed_mps, v_max, SPEED_SLOW, SPEED_FAST)
+            // The robot where the odometry last put it (the maps' frame); a replay has no plan.
+            let robot = self.driver.engine.latest_pose().map(|p: &Odometry| RobotMark {
+                pose: [p.position_m[0], p.position_m[1], salon_core::pose::yaw_of(&p.orientation)],
+                footprint_m: self.profile.robot.footprint_m,
+                path: vec![],
+            });
+            let at = (now - source.first_log_ns.unwrap_or(now)) as f64 * 1e-9;
+            let title = format!("costmap at {:.1} m/s, {at:.0} s", maps.cost_speed_mps);
+            map_figure(maps, &maps.cost, &Ramp::cost(), &title, robot.as_ref())
+                .save(&dir.join(format!("cost_{n:04}.png")))?;
+            let r_max = self.driver.engine.config().maps.r_max;
+            let title = format!("speed limit for r_max {r_max:.2}, {at:.0} s");
+            map_figure(maps, &maps.speed_mps, &Ramp::speed(v_max), &title, robot.as_ref())
                 .save(&dir.join(format!("speed_{n:04}.png")))?;
             self.snapshots += 1;
         }

@@ -1,7 +1,14 @@
-//! PNG output: camera frames and the top-down world picture with the path.
+//! PNG output: camera frames, the top-down world picture with the path, and map figures a
+//! person can read (`figure.rs`: colour bar with units, scale bar, legend, robot and planned
+//! path; `text.rs`: the font their labels are written in).
 
 use anyhow::{Context, Result};
 use std::path::Path;
+
+pub mod animation;
+pub mod figure;
+pub mod overlay;
+pub mod text;
 
 /// Writes an 8-bit greyscale PNG atomically (class-id images).
 pub fn write_grey_png(path: &Path, width: usize, height: usize, grey: &[u8]) -> Result<()> {
@@ -54,6 +61,22 @@ impl Canvas {
             }
         }
     }
+    /// A filled rectangle, `w` × `h` pixels from its top-left corner.
+    pub fn fill_rect(&mut self, x: i64, y: i64, w: i64, h: i64, c: [u8; 3]) {
+        for yy in y..y + h {
+            for xx in x..x + w {
+                self.set(xx, yy, c);
+            }
+        }
+    }
+    /// A straight line `width` pixels thick from (`x0`, `y0`) to (`x1`, `y1`).
+    pub fn line(&mut self, [x0, y0]: [f64; 2], [x1, y1]: [f64; 2], width: f64, c: [u8; 3]) {
+        let steps = ((x1 - x0).hypot(y1 - y0) * 2.0).ceil().max(1.0) as usize;
+        for k in 0..=steps {
+            let t = k as f64 / steps as f64;
+            self.dot(x0 + (x1 - x0) * t, y0 + (y1 - y0) * t, width / 2.0, c);
+        }
+    }
     /// A circle outline of radius `r` pixels.
     pub fn ring(&mut self, x: f64, y: f64, r: f64, c: [u8; 3]) {
         let steps = (r * 8.0).ceil() as usize;
@@ -78,29 +101,4 @@ pub const SPEED_FAST: [f64; 3] = [0.1, 0.8, 0.2];
 pub fn colour(t: f64, cold: [f64; 3], hot: [f64; 3]) -> [u8; 3] {
     let t = t.clamp(0.0, 1.0);
     std::array::from_fn(|k| (255.0 * (cold[k] + (hot[k] - cold[k]) * t)) as u8)
-}
-
-/// A map layer as a picture (north up), unknown cells grey, OOD cells magenta.
-pub fn map_picture(maps: &salon_core::Maps, values: &[f32], max: f64, cold: [f64; 3], hot: [f64; 3]) -> Canvas {
-    let [nx, ny] = maps.size;
-    let scale = (400 / nx.max(ny)).max(1);
-    let mut canvas = Canvas::new(nx * scale, ny * scale);
-    for j in 0..ny {
-        for i in 0..nx {
-            let idx = j * nx + i;
-            let c = if !maps.known[idx] {
-                [90, 90, 90]
-            } else if maps.ood[idx] {
-                [255, 0, 255]
-            } else {
-                colour(values[idx] as f64 / max, cold, hot)
-            };
-            for dy in 0..scale {
-                for dx in 0..scale {
-                    canvas.set((i * scale + dx) as i64, ((ny - 1 - j) * scale + dy) as i64, c);
-                }
-            }
-        }
-    }
-    canvas
 }
