@@ -221,19 +221,37 @@ impl SoakReport {
             );
         }
         let rates = self.rate_per_minute();
-        for (name, unit, pick) in
-            [("wall-clock", "updates per wall second", 0), ("CPU", "updates per CPU second of this process", 1)]
-        {
-            let series: Vec<f64> = rates.iter().map(|r| if pick == 0 { r.0 } else { r.1 }).collect();
+        let wall: Vec<f64> = rates.iter().map(|r| r.0).collect();
+        let cpu: Vec<f64> = rates.iter().map(|r| r.1).collect();
+        // Held to real time, the wall-clock rate is the one the goal is about (the rate a
+        // planner gets maps); run free, both rates measure throughput.
+        let series = if self.speed > 0.0 {
+            vec![
+                ("wall-clock", "updates per wall second", &wall, true),
+                ("CPU", "updates per CPU second of this process", &cpu, false),
+            ]
+        } else {
+            vec![
+                ("wall-clock", "updates per wall second", &wall, true),
+                ("CPU", "updates per CPU second of this process", &cpu, true),
+            ]
+        };
+        for (name, unit, series, goal) in series {
             let Some(&first) = series.first() else { continue };
             let worst = series.iter().map(|r| (r - first).abs() / first).fold(0.0, f64::max);
             let last = series.last().copied().unwrap_or(first);
+            let half = series.len() / 2;
+            let mean = |s: &[f64]| s.iter().sum::<f64>() / s.len().max(1) as f64;
+            let (early, late) = (mean(&series[..half]), mean(&series[half..]));
             let _ = writeln!(
                 t,
                 "Map rate ({name}): first minute {first:.3} {unit}, last minute {last:.3}; largest deviation from the \
-                 first: {:.1} % over {} minutes (goal: within 10 %).",
+                 first: {:.1} % over {} minutes{}; mean of the first half of the minutes {early:.3}, of the second \
+                 {late:.3} ({:+.1} %).",
                 100.0 * worst,
-                series.len()
+                series.len(),
+                if goal { " (goal: within 10 %)" } else { " (the work per update: it moves with the terrain in view)" },
+                100.0 * (late - early) / early.max(1e-12)
             );
         }
         t += "\n| minute | updates per wall second | updates per CPU second |\n|---:|---:|---:|\n";
