@@ -18,6 +18,7 @@ fn median(mut v: Vec<f64>) -> f64 {
 fn borealtc_terrain_medians_are_ordered_by_roughness() {
     let root = repo().join("../shared/data/real/imu_terrain/borealtc");
     if !root.exists() {
+        assert!(std::env::var("CI").as_deref() != Ok("true"), "CI: {} is missing", root.display());
         eprintln!("NOTICE: {} is absent; skipping the BorealTC roughness test", root.display());
         return;
     }

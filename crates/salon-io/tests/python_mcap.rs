@@ -1,7 +1,8 @@
 //! What we write, read by the official Python MCAP libraries (`mcap`, `mcap-ros2-support`): an
 //! independent reader that seeks through our summary, checks our CRCs, parses our schema texts and
 //! decodes our CDR. Skipped with a NOTICE where those libraries are not installed
-//! (`pip install mcap mcap-ros2-support`; CI installs them).
+//! (`pip install mcap mcap-ros2-support`), except in CI (`CI=true`, which installs them), where
+//! their absence is a failure.
 
 use salon_io::mcap::{McapWriter, WriteOptions};
 use salon_io::messages::*;
@@ -17,6 +18,10 @@ fn python_has_mcap() -> bool {
         .map(|o| o.status.success())
         .unwrap_or(false);
     if !ok {
+        assert!(
+            std::env::var("CI").as_deref() != Ok("true"),
+            "CI: python3 with `mcap` and `mcap-ros2-support` is missing (pip install mcap mcap-ros2-support)"
+        );
         eprintln!("NOTICE: python3 with `mcap` and `mcap-ros2-support` is absent; skipping");
     }
     ok

@@ -10,10 +10,12 @@ fn real(path: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/real").join(path)
 }
 
-/// The real data sits beside the checkout; without it these tests say so and pass.
+/// The real data sits beside the checkout; without it these tests say so and pass, except in CI
+/// (`CI=true`), where its absence is a failure.
 fn have_real_data() -> bool {
     let present = real("").exists();
     if !present {
+        assert!(std::env::var("CI").as_deref() != Ok("true"), "CI: {} is missing", real("").display());
         eprintln!("NOTICE: {} is absent; skipping", real("").display());
     }
     present

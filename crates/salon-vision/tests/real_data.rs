@@ -22,6 +22,8 @@ fn real(path: &str) -> Option<PathBuf> {
     if p.exists() {
         Some(p)
     } else {
+        // A user's checkout may lack the data; CI (`CI=true`) must have it.
+        assert!(std::env::var("CI").as_deref() != Ok("true"), "CI: {} is missing", p.display());
         eprintln!("NOTICE: {} is absent; skipping", p.display());
         None
     }
