@@ -105,7 +105,13 @@ pub(crate) fn decompress(
     // The record's size is only a hint for the allocation: a corrupt one must not reserve
     // memory the data cannot fill.
     let limit = expected.unwrap_or(MAX_DECOMPRESSED_BYTES).min(MAX_DECOMPRESSED_BYTES);
-    let mut out = Vec::with_capacity(limit.min(data.len().saturating_mul(4)).min(1 << 26));
+    // The expected size is reserved at once, bounded by what the data could plausibly expand
+    // to (LZ4 at most about 255 times); without one, a guess that grows.
+    let reserve = match expected {
+        Some(n) => n.min(limit).min(data.len().saturating_mul(256)).min(1 << 28),
+        None => limit.min(data.len().saturating_mul(4)).min(1 << 26),
+    };
+    let mut out = Vec::with_capacity(reserve);
     let result = match compression {
         Compression::None => {
             out.extend_from_slice(data);
@@ -133,17 +139,16 @@ pub(crate) fn decompress(
 /// Reads until the end or the first error, keeping what came before it; more than `limit`
 /// bytes is an error.
 fn read_all(r: &mut dyn Read, out: &mut Vec<u8>, limit: usize) -> std::result::Result<(), String> {
-    let mut buf = vec![0u8; 1 << 16];
-    loop {
-        match r.read(&mut buf) {
-            Ok(0) => return Ok(()),
-            Ok(n) if out.len() + n > limit => {
-                return Err(format!("decompresses to more than {limit} bytes"));
-            }
-            Ok(n) => out.extend_from_slice(&buf[..n]),
-            Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
-            Err(e) => return Err(e.to_string()),
+    // Straight into `out` (no bounce buffer), one byte past the limit to tell "exactly the
+    // limit" from "more".
+    let cap = u64::try_from(limit).unwrap_or(u64::MAX).saturating_add(1);
+    match r.take(cap).read_to_end(out) {
+        Ok(_) if out.len() > limit => {
+            out.truncate(limit);
+            Err(format!("decompresses to more than {limit} bytes"))
         }
+        Ok(_) => Ok(()),
+        Err(e) => Err(e.to_string()),
     }
 }
 

@@ -131,7 +131,9 @@ impl McapSource {
             return Ok(true);
         }
         let chunk = state.chunks.pop().expect("checked above");
-        let mut body = vec![];
+        // The index's length was checked against the file's size: it can be reserved at once,
+        // which spares the doublings (copies) of a growing buffer.
+        let mut body = Vec::with_capacity(usize::try_from(chunk.length).unwrap_or(0));
         let read = state
             .file
             .seek(SeekFrom::Start(chunk.offset))
@@ -172,8 +174,9 @@ impl McapSource {
         if len > MAX_RECORD_BYTES {
             return Err(self.corrupt(start, format!("record 0x{op:02x} claims {len} bytes")));
         }
-        // Grown as the bytes arrive, so that a corrupt length cannot allocate what is not there.
-        let mut body = vec![];
+        // Grown as the bytes arrive beyond the first 64 MiB, so that a corrupt length cannot
+        // allocate what is not there.
+        let mut body = Vec::with_capacity(usize::try_from(len.min(1 << 26)).unwrap_or(0));
         let got =
             (&mut self.reader).take(len).read_to_end(&mut body).map_err(|e| self.corrupt(start, e.to_string()))?;
         if (got as u64) < len {
