@@ -24,50 +24,38 @@ impl Read {
     }
 }
 
-/// salon-io's reader takes the file's bytes by value: the copy is made by the caller, outside
-/// the timing, as the `mcap` crate reads from a borrowed slice.
-fn with_salon(bytes: Vec<u8>, what: &str) -> Read {
+/// Counts messages (topic, payload length) until the first error, which it keeps.
+fn tally<E: std::fmt::Display>(messages: impl Iterator<Item = Result<(String, usize), E>>) -> Read {
     let mut out = Read::default();
-    match salon_io::recording::Recording::from_bytes(bytes, what) {
-        Ok(recording) => {
-            for message in recording {
-                match message {
-                    Ok(m) => {
-                        *out.per_topic.entry(m.channel.topic.clone()).or_default() += 1;
-                        out.payload_bytes += m.data.len();
-                    }
-                    Err(e) => {
-                        out.stopped = Some(e.to_string());
-                        break;
-                    }
-                }
+    for message in messages {
+        match message {
+            Ok((topic, len)) => {
+                *out.per_topic.entry(topic).or_default() += 1;
+                out.payload_bytes += len;
+            }
+            Err(e) => {
+                out.stopped = Some(e.to_string());
+                break;
             }
         }
-        Err(e) => out.stopped = Some(e.to_string()),
     }
     out
 }
 
-fn with_mcap_crate(bytes: &[u8]) -> Read {
-    let mut out = Read::default();
-    match mcap::MessageStream::new(bytes) {
-        Ok(stream) => {
-            for message in stream {
-                match message {
-                    Ok(m) => {
-                        *out.per_topic.entry(m.channel.topic.clone()).or_default() += 1;
-                        out.payload_bytes += m.data.len();
-                    }
-                    Err(e) => {
-                        out.stopped = Some(e.to_string());
-                        break;
-                    }
-                }
-            }
-        }
-        Err(e) => out.stopped = Some(e.to_string()),
+/// salon-io's reader takes the file's bytes by value: the copy is made by the caller, outside
+/// the timing, as the `mcap` crate reads from a borrowed slice.
+fn with_salon(bytes: Vec<u8>, what: &str) -> Read {
+    match salon_io::recording::Recording::from_bytes(bytes, what) {
+        Ok(recording) => tally(recording.map(|m| m.map(|m| (m.channel.topic.clone(), m.data.len())))),
+        Err(e) => Read { stopped: Some(e.to_string()), ..Read::default() },
     }
-    out
+}
+
+fn with_mcap_crate(bytes: &[u8]) -> Read {
+    match mcap::MessageStream::new(bytes) {
+        Ok(stream) => tally(stream.map(|m| m.map(|m| (m.channel.topic.clone(), m.data.len())))),
+        Err(e) => Read { stopped: Some(e.to_string()), ..Read::default() },
+    }
 }
 
 fn median(mut v: Vec<f64>) -> f64 {
