@@ -172,14 +172,15 @@ impl SoakReport {
         Some((base, worst))
     }
 
-    /// Map updates per wall-clock second and per CPU second in each whole minute of wall time
-    /// from the run's start (between the first samples at least 60 s apart).
+    /// Map updates per wall-clock second and per CPU second in each minute of wall time from
+    /// the run's start: between samples 59 s or more apart (a sample a little late would
+    /// otherwise stretch a minute to the next one, 10 s on).
     pub fn rate_per_minute(&self) -> Vec<(f64, f64)> {
         let mut out = vec![];
         let mut running = self.samples.iter().filter(|s| s.wall_s >= self.started_wall_s);
         let Some(mut from) = running.next().copied() else { return out };
         for s in running {
-            if s.wall_s - from.wall_s >= 60.0 - 1e-9 {
+            if s.wall_s - from.wall_s >= 59.0 {
                 let updates = (s.run_s - from.run_s) / self.map_period_s;
                 out.push((updates / (s.wall_s - from.wall_s), updates / (s.cpu_s - from.cpu_s).max(1e-9)));
                 from = *s;
