@@ -226,18 +226,11 @@ impl SoakReport {
         let cpu: Vec<f64> = rates.iter().map(|r| r.1).collect();
         // Held to real time, the wall-clock rate is the one the goal is about (the rate a
         // planner gets maps); run free, both rates measure throughput.
-        let series = if self.speed > 0.0 {
-            vec![
-                ("wall-clock", "updates per wall second", &wall, true),
-                ("CPU", "updates per CPU second of this process", &cpu, false),
-            ]
-        } else {
-            vec![
-                ("wall-clock", "updates per wall second", &wall, true),
-                ("CPU", "updates per CPU second of this process", &cpu, true),
-            ]
-        };
-        for (name, unit, series, goal) in series {
+        let cpu_is_a_goal = self.speed <= 0.0;
+        for (name, unit, series, goal) in [
+            ("wall-clock", "updates per wall second", &wall, true),
+            ("CPU", "updates per CPU second of this process", &cpu, cpu_is_a_goal),
+        ] {
             let Some(&first) = series.first() else { continue };
             let worst = series.iter().map(|r| (r - first).abs() / first).fold(0.0, f64::max);
             let last = series.last().copied().unwrap_or(first);

@@ -12,8 +12,7 @@
 
 use crate::describe::{ood_normaliser, Describer};
 use crate::driver::{Driver, Fed, Reading, Source};
-use crate::picture::figure::{map_figure, Ramp, RobotMark};
-use crate::picture::{COST_COLD, COST_HOT};
+use crate::picture::figure::{cell_colour, map_figure, Ramp, RobotMark};
 use crate::profile::Profile;
 use crate::recording::{decode_image, Outcome, RecordingSource};
 use anyhow::{bail, Context, Result};
@@ -122,17 +121,10 @@ impl MapOutput {
 /// The camera frame with each described point coloured by the cost of its cell.
 fn overlay(image: &RgbImage, points: &[([f64; 2], [f64; 2])], maps: &Maps) -> RgbImage {
     let mut out = image.clone();
+    let ramp = Ramp::cost();
     for (uv, xy) in points {
         let Some(cell) = maps.cell_of(*xy) else { continue };
-        let i = maps.index(cell);
-        let c = if !maps.known[i] {
-            continue;
-        } else if maps.ood[i] {
-            [255, 0, 255]
-        } else {
-            let t = (maps.cost[i] as f64).clamp(0.0, 1.0);
-            std::array::from_fn(|k| (255.0 * (COST_COLD[k] + (COST_HOT[k] - COST_COLD[k]) * t)) as u8)
-        };
+        let Some(c) = cell_colour(maps, &maps.cost, maps.index(cell), &ramp) else { continue };
         let (x0, y0) = (uv[0].round() as i64, uv[1].round() as i64);
         for (dx, dy) in [(0, 0), (1, 0), (0, 1), (1, 1)] {
             let (x, y) = (x0 + dx, y0 + dy);

@@ -39,6 +39,18 @@ impl Ramp {
     }
 }
 
+/// The colour of cell `idx` of `maps` with value `values[idx]` on `ramp`: None for a cell never
+/// seen, magenta for one out of distribution. Every picture of a map colours its cells so.
+pub fn cell_colour(maps: &Maps, values: &[f32], idx: usize, ramp: &Ramp) -> Option<[u8; 3]> {
+    if !maps.known[idx] {
+        None
+    } else if maps.ood[idx] {
+        Some(OUT_OF_DISTRIBUTION)
+    } else {
+        Some(colour(values[idx] as f64 / ramp.max, ramp.cold, ramp.hot))
+    }
+}
+
 /// The robot on the map, in the maps' frame: where it is, which way it faces, its footprint
 /// (body frame: x forward from, x forward to, y right-to-left from, to; metres) and the path the
 /// planner means to drive.
@@ -113,14 +125,7 @@ pub fn map_figure(maps: &Maps, values: &[f32], ramp: &Ramp, title: &str, robot: 
     canvas.fill_rect(map_x as i64 - 1, map_y as i64 - 1, map_w as i64 + 2, map_h as i64 + 2, INK);
     for j in 0..ny {
         for i in 0..nx {
-            let idx = j * nx + i;
-            let c = if !maps.known[idx] {
-                UNKNOWN
-            } else if maps.ood[idx] {
-                OUT_OF_DISTRIBUTION
-            } else {
-                colour(values[idx] as f64 / ramp.max, ramp.cold, ramp.hot)
-            };
+            let c = cell_colour(maps, values, j * nx + i, ramp).unwrap_or(UNKNOWN);
             let (x, y) = (map_x + i * cell_px, map_y + (ny - 1 - j) * cell_px);
             canvas.fill_rect(x as i64, y as i64, cell_px as i64, cell_px as i64, c);
         }

@@ -2,8 +2,7 @@
 //! ground, projected through the camera, tinted with its cost; out-of-distribution cells
 //! magenta. Cells are painted far to near, so that a near cell covers what lies behind it.
 
-use super::colour;
-use super::figure::{Ramp, OUT_OF_DISTRIBUTION};
+use super::figure::{cell_colour, Ramp};
 use salon_core::camera::Pinhole;
 use salon_core::image::RgbImage;
 use salon_core::Maps;
@@ -29,10 +28,7 @@ pub fn camera_overlay(
     let mut quads: Vec<(f64, [[f64; 2]; 4], [u8; 3])> = vec![];
     for j in 0..ny {
         for i in 0..nx {
-            let idx = j * nx + i;
-            if !maps.known[idx] {
-                continue;
-            }
+            let Some(c) = cell_colour(maps, values, j * nx + i, ramp) else { continue };
             let (x0, y0) = (maps.origin_m[0] + i as f64 * res, maps.origin_m[1] + j as f64 * res);
             let corners = [[x0, y0], [x0 + res, y0], [x0 + res, y0 + res], [x0, y0 + res]].map(to_camera);
             if corners.iter().any(|c| c[2] < 0.1) {
@@ -42,11 +38,6 @@ pub fn camera_overlay(
                 continue;
             };
             let depth = corners.iter().map(|c| c[2]).sum::<f64>() / 4.0;
-            let c = if maps.ood[idx] {
-                OUT_OF_DISTRIBUTION
-            } else {
-                colour(values[idx] as f64 / ramp.max, ramp.cold, ramp.hot)
-            };
             quads.push((depth, [pixels[0], pixels[1], pixels[2], pixels[3]], c));
         }
     }
