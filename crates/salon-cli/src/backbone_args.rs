@@ -2,6 +2,7 @@
 
 use anyhow::Result;
 use salon_vision::builtin::BuiltinConfig;
+use salon_vision::dinov2_config::Dinov2Config;
 use salon_vision::spec::BackboneSpec;
 use std::path::PathBuf;
 
@@ -19,6 +20,13 @@ pub struct BackboneArgs {
 
 impl BackboneArgs {
     pub fn spec(&self) -> Result<BackboneSpec> {
-        Ok(BackboneSpec::from_name(&self.backbone, &BuiltinConfig::default(), self.weights.as_deref())?)
+        let dinov2 = Dinov2Config::default();
+        Ok(BackboneSpec::from_name(&self.backbone, &BuiltinConfig::default(), &dinov2, self.weights.as_deref())?)
+    }
+
+    /// The spec with a robot profile's `[vision.builtin]` and `[vision.dinov2]` settings (input
+    /// size, block, facet, …); `--backbone` and `--weights` still name the backbone and its file.
+    pub fn spec_in(&self, vision: &salon_pipeline::profile::VisionSettings) -> Result<BackboneSpec> {
+        Ok(BackboneSpec::from_name(&self.backbone, &vision.builtin, &vision.dinov2, self.weights.as_deref())?)
     }
 }

@@ -25,11 +25,29 @@ enum BenchWhat {
         #[arg(long, default_value_t = 30.0)]
         duration: f64,
     },
-    /// One forward pass of random-weight ViT-S/14 at 224 × 224 and ViT-B/14 at 686 × 364 (feature `dinov2`).
+    /// One forward pass of random-weight DINOv2 (ViT-S/14 and ViT-B/14, with and without 4
+    /// registers, at 224 × 224 and 686 × 364), float32 on the CPU (feature `dinov2`). Compare
+    /// with `python3 tools/bench/dinov2_torch.py`, run in the same session.
     #[cfg(feature = "dinov2")]
     Dinov2 {
-        #[arg(long, default_value_t = 3)]
+        /// Timed passes per setting (after one untimed warm-up pass).
+        #[arg(long, default_value_t = 5)]
         repeats: usize,
+        /// Only this model (`ViT-S/14` or `ViT-B/14`).
+        #[arg(long)]
+        only: Option<String>,
+        /// Also time candle's graph (the previous CPU path) on each setting.
+        #[arg(long)]
+        candle: bool,
+        /// Input sizes, `WxH` (multiples of 14), comma-separated.
+        #[arg(long, default_value = "224x224,686x364")]
+        inputs: String,
+        /// Registers to time: `0`, `4` or `0,4`.
+        #[arg(long, default_value = "0,4")]
+        registers: String,
+        /// One JSON object per line (model, registers, input, precision, ms_median, ms_min, ...).
+        #[arg(long)]
+        json: bool,
     },
     /// Does the world give the answer away by colour? A colour-only per-pixel classifier trained
     /// on one world seed's class-id frames, tested on another's: the confusion matrix, and how
@@ -255,41 +273,87 @@ pub fn run(args: BenchArgs) -> Result<()> {
             print!("{text}");
         }
         #[cfg(feature = "dinov2")]
-        BenchWhat::Dinov2 { repeats } => bench_dinov2(repeats)?,
+        BenchWhat::Dinov2 { repeats, only, candle, inputs, registers, json } => {
+            let inputs = parse_list(&inputs, "--inputs", |t| {
+                let (w, h) = t.split_once('x')?;
+                Some((w.trim().parse().ok()?, h.trim().parse().ok()?))
+            })?;
+            let registers = parse_list(&registers, "--registers", |t| t.trim().parse().ok())?;
+            bench_dinov2(repeats, only.as_deref(), candle, &inputs, &registers, json)?
+        }
     }
     Ok(())
 }
 
 #[cfg(feature = "dinov2")]
-fn bench_dinov2(repeats: usize) -> Result<()> {
+/// A comma-separated list, each item parsed by `item`, or an error naming the flag and the item.
+#[cfg(feature = "dinov2")]
+fn parse_list<T>(text: &str, flag: &str, item: impl Fn(&str) -> Option<T>) -> Result<Vec<T>> {
+    text.split(',').map(|t| item(t).ok_or_else(|| anyhow::anyhow!("{flag}: cannot read `{t}`"))).collect()
+}
+
+#[cfg(feature = "dinov2")]
+fn bench_dinov2(
+    repeats: usize,
+    only: Option<&str>,
+    candle: bool,
+    inputs: &[(usize, usize)],
+    register_counts: &[usize],
+    json: bool,
+) -> Result<()> {
+    use salon_vision::dinov2::candle_core::{Device, Tensor};
     use salon_vision::dinov2::{Dinov2, Dinov2Config};
-    println!("## salon bench dinov2 --repeats {repeats}\n");
-    println!("threads: {}\n", rayon::current_num_threads());
-    println!("| model | input | tokens | first pass | best of {repeats} |");
-    println!("|---|---|---|---|---|");
-    for (name, dim, heads, w, h) in [("ViT-S/14", 384, 6, 224, 224), ("ViT-B/14", 768, 12, 686, 364)] {
-        let config = Dinov2Config { input_width: w, input_height: h, ..Dinov2Config::default() };
-        let model = Dinov2::random(dim, 12, heads, 0, config, 0)?;
-        let pixels = salon_vision::dinov2::candle_core::Tensor::zeros(
-            (3, h, w),
-            salon_vision::dinov2::candle_core::DType::F32,
-            &salon_vision::dinov2::candle_core::Device::Cpu,
-        )?;
-        let t = Instant::now();
-        let (tokens, gh, gw) = model.patch_tokens(&pixels)?;
-        let first = t.elapsed().as_secs_f64();
-        let mut best = f64::INFINITY;
-        for _ in 0..repeats.max(1) {
-            let t = Instant::now();
-            std::hint::black_box(model.patch_tokens(&pixels)?);
-            best = best.min(t.elapsed().as_secs_f64());
+    let threads = rayon::current_num_threads();
+    if !json {
+        println!("## salon bench dinov2 --repeats {repeats}\n");
+        println!("threads: {threads}, float32, random weights, one image, one warm-up pass first\n");
+        println!("| implementation | model | registers | input | tokens | median | best |");
+        println!("|---|---|---|---|---|---|---|");
+    }
+    for (name, dim, heads) in [("ViT-S/14", 384, 6), ("ViT-B/14", 768, 12)] {
+        if only.is_some_and(|o| o != name) {
+            continue;
         }
-        println!(
-            "| {name} (random weights) | {w}×{h} | {gw}×{gh} (+1 CLS), {} dims | {:.0} ms | {:.0} ms |",
-            tokens.dims()[1],
-            first * 1e3,
-            best * 1e3
-        );
+        for &registers in register_counts {
+            for &(w, h) in inputs {
+                let config = Dinov2Config { input_width: w, input_height: h, ..Dinov2Config::default() };
+                let ours = Dinov2::random(dim, 12, heads, registers, config.clone(), 0)?;
+                // Values in [0, 1), as a preprocessed image (zeros would make every patch alike).
+                let n = 3 * h * w;
+                let data: Vec<f32> = (0..n).map(|i| ((i as u64 * 2_654_435_761) % 1000) as f32 / 1000.0).collect();
+                let pixels = Tensor::from_vec(data, (3, h, w), &Device::Cpu)?;
+                let mut models = vec![("salon", ours)];
+                if candle {
+                    let graph = Dinov2::random(dim, 12, heads, registers, config, 0)?.with_candle_graph();
+                    models.push(("candle 0.11 graph", graph));
+                }
+                for (implementation, model) in &models {
+                    std::hint::black_box(model.patch_tokens(&pixels)?);
+                    let mut times = vec![];
+                    for _ in 0..repeats.max(1) {
+                        let t = Instant::now();
+                        std::hint::black_box(model.patch_tokens(&pixels)?);
+                        times.push(t.elapsed().as_secs_f64() * 1e3);
+                    }
+                    times.sort_by(f64::total_cmp);
+                    let median = times[times.len() / 2];
+                    let best = times[0];
+                    let tokens = 1 + registers + (w / 14) * (h / 14);
+                    if json {
+                        println!(
+                            "{{\"impl\": \"{implementation}\", \"model\": \"{name}\", \"registers\": {registers}, \
+                             \"input\": \"{w}x{h}\", \"tokens\": {tokens}, \"precision\": \"f32\", \"threads\": {threads}, \
+                             \"ms_median\": {median:.2}, \"ms_min\": {best:.2}, \"repeats\": {}}}",
+                            times.len()
+                        );
+                    } else {
+                        println!(
+                            "| {implementation} | {name} | {registers} | {w}×{h} | {tokens} | {median:.1} ms | {best:.1} ms |"
+                        );
+                    }
+                }
+            }
+        }
     }
     Ok(())
 }

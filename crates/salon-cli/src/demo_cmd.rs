@@ -117,7 +117,7 @@ pub fn run(args: DemoArgs) -> Result<()> {
         robot.salon.maps.r_max = r;
     }
     eprintln!("salon demo: fitting the prior codebook on another world (seed {}) …", config.prior_seed);
-    let vision = prior_describer(&args.world, config.prior_seed, &robot, &args.backbone.spec()?)?;
+    let vision = prior_describer(&args.world, config.prior_seed, &robot, &args.backbone.spec_in(&robot.vision)?)?;
     let v_max = sim_of(&robot)?.vehicle.max_speed_mps;
     let laps = args.laps;
     let mut bar = Progress::new("salon demo", laps as f64, "laps");
@@ -205,6 +205,19 @@ pub fn run(args: DemoArgs) -> Result<()> {
         result.buffer_rows,
         result.interventions.len()
     );
+    if result.vision.frames > 0 {
+        let v = result.vision;
+        let _ = writeln!(
+            text,
+            "Vision: {} camera frames described ({:.1} per second of driving), {:.0} ms of wall time each on this \
+             machine (backbone, projection and fusion: {:.1} frames/s at most in real time); `vision_latency_s` {} s.\n",
+            v.frames,
+            v.frames as f64 / result.sim_s.max(1e-9),
+            1e3 * v.wall_s / v.frames as f64,
+            v.frames as f64 / v.wall_s.max(1e-9),
+            config.vision_latency_s
+        );
+    }
     if !result.finished {
         let why = if result.sim_s >= config.max_total_s {
             format!("--max-seconds {}", config.max_total_s)

@@ -8,7 +8,7 @@ use crate::methods::geometry::Geometry;
 use crate::methods::offline::OfflineModel;
 use crate::methods::oracle::Oracle;
 use crate::methods::semantic::Semantic;
-use crate::methods::{self, MapMethod, Method};
+use crate::methods::{self, MapMethod, Method, VisionSchedule, VisionStats};
 use crate::rivals::Rivals;
 use crate::truth::SimTruth;
 use anyhow::{bail, Context, Result};
@@ -40,6 +40,9 @@ pub struct RunResult {
     /// cost speeds.
     pub snapshots: Vec<Snapshot>,
     pub buffer_rows: usize,
+    /// Camera frames a seeing method took, and the wall time (s) they cost on this machine
+    /// (backbone, projection, fusion): the vision rate it could sustain in real time.
+    pub vision: VisionStats,
     /// Where the safety driver took over: position, and whether for being stuck (not a collision).
     pub interventions: Vec<([f64; 2], bool)>,
 }
@@ -162,7 +165,8 @@ pub fn run(
         Method::Salon => {
             let (c, describer) = engine_config()?;
             let clicks = config.clicks(robot, describer)?;
-            Box::new(methods::salon::salon(c, describer, &clicks, config.vision_every_scans, config.lethal_cost)?)
+            let vision = VisionSchedule::new(config.vision_every_scans, config.vision_latency_s)?;
+            Box::new(methods::salon::salon(c, describer, &clicks, vision, config.lethal_cost)?)
         }
         Method::Offline => {
             let (c, describer) = engine_config()?;
@@ -194,7 +198,7 @@ pub fn run(
                 salon_nav::nav_map::CellValue::flat(m.unknown_cost, m.unknown_speed_mps.min(v_max)),
                 m.r_max,
                 v_max,
-                config.vision_every_scans,
+                VisionSchedule::new(config.vision_every_scans, config.vision_latency_s)?,
             )?)
         }
         Method::Oracle => Box::new(Oracle::new(&truth, map, robot.salon.maps.r_max)),
@@ -368,6 +372,7 @@ pub fn run(
         finished,
         snapshots,
         buffer_rows,
+        vision: maker.vision_stats(),
         interventions,
     })
 }

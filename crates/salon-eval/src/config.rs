@@ -32,6 +32,13 @@ pub struct LoopConfig {
     /// Camera frames are described on every n-th range scan (the rest of the scans are dropped
     /// by the learned methods, as a slower perception thread would).
     pub vision_every_scans: usize,
+    /// Seconds from a camera frame to its points in the map, for every method that sees (SALON,
+    /// offline, semantic): the backbone's time per frame on the robot's computer (`salon bench
+    /// dinov2` measures it). While a frame is in work, vision takes no other: it takes the
+    /// newest frame due when it is free, and the rest of the loop goes on meanwhile. 0: a
+    /// frame's points reach the map at the frame's own time (the built-in backbone takes
+    /// about 10 ms).
+    pub vision_latency_s: f64,
     /// The planner's target is the next waypoint of the course, as in the paper: the course is
     /// cut into stretches of about this length (m), and a waypoint counts as reached when the
     /// vehicle is within `waypoint_reached_m` of it along the course.
@@ -136,6 +143,7 @@ impl LoopConfig {
             map_period_s: 1.0,
             control_period_s: 0.1,
             vision_every_scans: 2,
+            vision_latency_s: 0.0,
             waypoint_spacing_m: 50.0,
             waypoint_reached_m: 10.0,
             cost_speed_fractions: [0.3, 0.8],

@@ -319,6 +319,7 @@ mod tests {
             finished: true,
             snapshots: vec![],
             buffer_rows: 0,
+            vision: Default::default(),
             interventions: vec![],
         }
     }

@@ -13,6 +13,7 @@ use salon_nav::motion::MotionModel;
 use salon_sim::sim::SensorConfig;
 use salon_sim::vehicle::VehicleConfig;
 use salon_vision::builtin::BuiltinConfig;
+use salon_vision::dinov2_config::Dinov2Config;
 use salon_vision::spec::BackboneSpec;
 use serde::{Deserialize, Serialize};
 
@@ -150,6 +151,8 @@ pub struct VisionSettings {
     pub builtin: BuiltinConfig,
     /// safetensors of a DINOv2 model (backbone `dinov2`).
     pub weights: String,
+    /// DINOv2's input size, block, facet and normalisations (backbone `dinov2`).
+    pub dinov2: Dinov2Config,
     /// A codebook from `salon codebook fit`. Empty: fitted on the recording's first images.
     pub codebook_file: String,
     /// k-means settings when the codebook is fitted here (`k` is the descriptor length).
@@ -168,7 +171,7 @@ impl VisionSettings {
     /// The backbone these settings name.
     pub fn backbone_spec(&self) -> Result<BackboneSpec> {
         let weights = std::path::Path::new(&self.weights);
-        BackboneSpec::from_name(&self.backbone, &self.builtin, Some(weights))
+        BackboneSpec::from_name(&self.backbone, &self.builtin, &self.dinov2, Some(weights))
             .map_err(|e| invalid("vision.backbone", e.to_string()))
     }
 }
@@ -179,6 +182,7 @@ impl Default for VisionSettings {
             backbone: "builtin".into(),
             builtin: BuiltinConfig::default(),
             weights: String::new(),
+            dinov2: Dinov2Config::default(),
             codebook_file: String::new(),
             kmeans: KMeansConfig::default(),
             codebook_images: 12,
@@ -320,6 +324,7 @@ impl Profile {
                 format!("`{}` is not one of {}", self.vision.backbone, BackboneSpec::NAMES.join(", ")),
             ));
         }
+        self.vision.dinov2.validate().map_err(|e| invalid("vision.dinov2", e.to_string()))?;
         if self.vision.codebook_file.is_empty() && self.vision.codebook_images == 0 {
             return Err(invalid("vision.codebook_images", "need at least one image to fit a codebook"));
         }
@@ -387,6 +392,26 @@ mod tests {
         assert!(text.contains("immu") && text.contains("line 4") && text.contains("p.toml"), "{text}");
         let err = Profile::parse("[salon.roughness]\nwindow = 1\n", "p.toml").unwrap_err().to_string();
         assert!(err.contains("window") && err.contains("line 2"), "{err}");
+    }
+
+    #[test]
+    fn dinov2_settings_are_read_and_bad_ones_refused_by_name() {
+        let atv = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../../profiles/atv.toml")).unwrap();
+        let with = |from: &str, to: &str| {
+            assert!(atv.contains(from), "profiles/atv.toml has no `{from}`");
+            Profile::parse(&atv.replace(from, to), "atv.toml")
+        };
+        let p = with("input_width = 686", "input_width = 322\nblock = 10\nnum_heads = 2").unwrap();
+        assert_eq!(
+            (p.vision.dinov2.input_width, p.vision.dinov2.block, p.vision.dinov2.num_heads),
+            (322, Some(10), Some(2))
+        );
+        let err = with("input_width = 686", "input_width = 320").unwrap_err().to_string();
+        assert!(err.contains("vision.dinov2") && err.contains("multiples of 14"), "{err}");
+        let err = with("attention_query_block = 64", "attention_query_block = 0").unwrap_err().to_string();
+        assert!(err.contains("attention_query_block"), "{err}");
+        let err = with("facet = \"output\"", "facet = \"keys\"").unwrap_err().to_string();
+        assert!(err.contains("keys"), "{err}");
     }
 
     #[test]

@@ -1,7 +1,11 @@
-//! DINOv2 (ViT-S/14, ViT-B/14, with or without registers) on candle, written
-//! here rather than taken from candle-transformers, whose version swaps height
-//! and width when it resizes the position embeddings for non-square inputs,
-//! interpolates nearest instead of bicubic, and uses another LayerNorm eps.
+//! DINOv2 (ViT-S/14, ViT-B/14, with or without registers), written here rather
+//! than taken from candle-transformers, whose version swaps height and width when
+//! it resizes the position embeddings for non-square inputs, interpolates nearest
+//! instead of bicubic, and uses another LayerNorm eps.
+//!
+//! On the CPU the forward pass is ours ([`crate::vit`], on the `gemm` crate: 2.5 to
+//! 4 times faster than candle's graph here, see docs/benchmarks.md); candle reads
+//! the weights and runs the model on a CUDA device.
 //!
 //! Weights: Hugging Face safetensors (`facebook/dinov2-small`, `-base`, and the
 //! `-with-registers` models) or the official checkpoints' names, mapped both
@@ -10,12 +14,14 @@
 
 use crate::backbone::{Backbone, FeatureImage};
 use crate::error::{invalid, Result, VisionError};
+use crate::vit::{patch_rows, Dense, Scratch, VitBlock, VitSettings};
 pub use candle_core;
 use candle_core::{DType, Device, Tensor, D};
 use salon_core::image::RgbImage;
-use serde::{Deserialize, Serialize};
 use std::collections::HashMap;
+#[cfg(feature = "hub")]
 use std::path::PathBuf;
+use std::sync::{Arc, Mutex};
 
 pub const PATCH: usize = 14;
 
@@ -32,63 +38,7 @@ impl<T> Ctx<T> for candle_core::Result<T> {
     }
 }
 
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum Facet {
-    /// The block's output tokens.
-    Output,
-    /// The attention value projection of the block's input (the reference uses block 10's).
-    Value,
-}
-
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum DeviceChoice {
-    Cpu,
-    /// CUDA device 0 when built with the `cuda` feature and a GPU is present; otherwise an error.
-    Cuda,
-}
-
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct Dinov2Config {
-    /// The safetensors file.
-    pub weights: PathBuf,
-    /// Attention heads; by default from the width (384 → 6, 768 → 12, 1024 → 16, 1536 → 24).
-    pub num_heads: Option<usize>,
-    /// The image is resized to this (multiples of 14). Reference: 686 × 364.
-    pub input_width: usize,
-    pub input_height: usize,
-    /// ImageNet mean/std normalisation (the reference runs without).
-    pub imagenet_normalisation: bool,
-    /// Block index whose tokens are used; none means the last. Reference: 10 of ViT-B.
-    pub block: Option<usize>,
-    pub facet: Facet,
-    /// Apply the final LayerNorm (only with the last block's output).
-    pub final_norm: bool,
-    /// L2-normalise each patch descriptor (reference: yes).
-    pub l2_normalise: bool,
-    pub layer_norm_eps: f64,
-    pub device: DeviceChoice,
-}
-
-impl Default for Dinov2Config {
-    fn default() -> Self {
-        Dinov2Config {
-            weights: PathBuf::from("model.safetensors"),
-            num_heads: None,
-            input_width: 686,
-            input_height: 364,
-            imagenet_normalisation: false,
-            block: None,
-            facet: Facet::Output,
-            final_norm: true,
-            l2_normalise: true,
-            layer_norm_eps: 1e-6,
-            device: DeviceChoice::Cpu,
-        }
-    }
-}
+pub use crate::dinov2_config::{DeviceChoice, Dinov2Config, Facet};
 
 struct Linear {
     /// Transposed weight (in, out), so `x · w` needs no transpose per call.
@@ -132,6 +82,57 @@ pub struct Dinov2 {
     registers: Option<Tensor>,
     blocks: Vec<Block>,
     norm: Norm,
+    /// The CPU forward pass (none on a CUDA device, where candle runs the model).
+    cpu: Option<CpuModel>,
+}
+
+/// A position table resized for a patch grid (rows, columns).
+type ResizedPositions = ((usize, usize), Arc<Vec<f32>>);
+
+/// The model's parameters as plain arrays, for [`crate::vit`].
+struct CpuModel {
+    settings: VitSettings,
+    patch: Dense,
+    cls: Vec<f32>,
+    registers: Vec<f32>,
+    blocks: Vec<VitBlock>,
+    norm: (Vec<f32>, Vec<f32>),
+    /// The position table resized for the last grid used (resizing ViT-B's costs tens of ms).
+    positions: Mutex<Option<ResizedPositions>>,
+    /// The last pass's buffers, kept for the next (tens of MB: allocating and first touching
+    /// them each pass cost a few per cent).
+    scratch: Mutex<Option<Scratch>>,
+}
+
+impl CpuModel {
+    /// Buffers for `tokens`: the kept ones when they fit, else new ones.
+    fn take_scratch(&self, tokens: usize, dim: usize) -> Scratch {
+        let kept = self.scratch.lock().unwrap_or_else(|poisoned| poisoned.into_inner()).take();
+        match kept {
+            Some(s) if s.tokens() == tokens => s,
+            _ => Scratch::new(tokens, dim, self.blocks[0].fc1.out),
+        }
+    }
+    fn keep_scratch(&self, scratch: Scratch) {
+        *self.scratch.lock().unwrap_or_else(|poisoned| poisoned.into_inner()) = Some(scratch);
+    }
+}
+
+fn flat(t: &Tensor) -> Result<Vec<f32>> {
+    t.to_dtype(DType::F32).ctx()?.flatten_all().ctx()?.to_vec1().ctx()
+}
+
+impl Linear {
+    fn dense(&self) -> Result<Dense> {
+        let (inp, out) = self.w_t.dims2().ctx()?;
+        Ok(Dense { w: flat(&self.w_t)?, b: flat(&self.b)?, inp, out })
+    }
+}
+
+impl Norm {
+    fn arrays(&self) -> Result<(Vec<f32>, Vec<f32>)> {
+        Ok((flat(&self.w)?, flat(&self.b)?))
+    }
 }
 
 /// Looks a tensor up under its Hugging Face name (with or without a `dinov2.` prefix) or its official name.
@@ -262,16 +263,7 @@ impl Dinov2 {
     }
 
     pub fn from_tensors(map: HashMap<String, Tensor>, config: Dinov2Config, device: Device) -> Result<Dinov2> {
-        if config.input_width == 0
-            || config.input_height == 0
-            || !config.input_width.is_multiple_of(PATCH)
-            || !config.input_height.is_multiple_of(PATCH)
-        {
-            return Err(invalid(
-                "dinov2.input_width",
-                format!("input {} × {} must be positive multiples of 14", config.input_width, config.input_height),
-            ));
-        }
+        config.validate()?;
         let weights = Weights { map };
         let cls_any = weights
             .find(&["embeddings.cls_token".into(), "cls_token".into()])
@@ -355,7 +347,43 @@ impl Dinov2 {
             }
         }
         let norm = weights.norm("layernorm", "norm", dim)?;
-        Ok(Dinov2 { config, device, dim, heads, patch, cls, pos, grid, registers, blocks, norm })
+        let cpu = if device.is_cpu() {
+            Some(CpuModel {
+                settings: VitSettings {
+                    dim,
+                    heads,
+                    layer_norm_eps: config.layer_norm_eps as f32,
+                    attention_query_block: config.attention_query_block,
+                },
+                patch: patch.dense()?,
+                cls: flat(&cls)?,
+                registers: match &registers {
+                    Some(r) => flat(r)?,
+                    None => vec![],
+                },
+                blocks: blocks
+                    .iter()
+                    .map(|b| {
+                        Ok(VitBlock {
+                            norm1: b.norm1.arrays()?,
+                            qkv: b.qkv.dense()?,
+                            proj: b.proj.dense()?,
+                            ls1: flat(&b.ls1)?,
+                            norm2: b.norm2.arrays()?,
+                            fc1: b.fc1.dense()?,
+                            fc2: b.fc2.dense()?,
+                            ls2: flat(&b.ls2)?,
+                        })
+                    })
+                    .collect::<Result<_>>()?,
+                norm: norm.arrays()?,
+                positions: Mutex::new(None),
+                scratch: Mutex::new(None),
+            })
+        } else {
+            None
+        };
+        Ok(Dinov2 { config, device, dim, heads, patch, cls, pos, grid, registers, blocks, norm, cpu })
     }
 
     /// A randomly initialised model (Hugging Face layout): ViT-S/14 is `(384, 12, 6)`, ViT-B/14
@@ -443,8 +471,8 @@ impl Dinov2 {
         b.proj.forward(&out)
     }
 
-    /// The token embeddings of a `(3, H, W)` pixel tensor: [CLS, registers…, patches…] with positions.
-    fn embed(&self, pixels: &Tensor) -> Result<(Tensor, usize, usize)> {
+    /// The patch grid (rows, columns) of a `(3, H, W)` pixel tensor, or why it does not fit.
+    fn grid_of(pixels: &Tensor) -> Result<(usize, usize)> {
         let dims = pixels.dims();
         if dims.len() != 3
             || dims[0] != 3
@@ -458,7 +486,23 @@ impl Dinov2 {
                 format!("pixels of shape {dims:?}; need (3, H, W) with H and W multiples of 14"),
             ));
         }
-        let (h, w) = (dims[1] / PATCH, dims[2] / PATCH);
+        Ok((dims[1] / PATCH, dims[2] / PATCH))
+    }
+
+    /// The position table for an `h × w` patch grid: `(1 + h · w, dim)`, CLS first.
+    fn positions(&self, h: usize, w: usize) -> Vec<f32> {
+        if h == self.grid && w == self.grid {
+            return self.pos.clone();
+        }
+        let mut p = self.pos[..self.dim].to_vec();
+        // The registers models resize with antialiasing (as their reference code does).
+        p.extend(resize_bicubic(&self.pos[self.dim..], self.grid, self.dim, h, w, self.registers.is_some()));
+        p
+    }
+
+    /// The token embeddings of a `(3, H, W)` pixel tensor: [CLS, registers…, patches…] with positions.
+    fn embed(&self, pixels: &Tensor) -> Result<(Tensor, usize, usize)> {
+        let (h, w) = Self::grid_of(pixels)?;
         let patches = pixels
             .reshape((3, h, PATCH, w, PATCH))
             .ctx()?
@@ -470,15 +514,7 @@ impl Dinov2 {
             .ctx()?;
         let emb = self.patch.forward(&patches)?;
         let tokens = Tensor::cat(&[&self.cls, &emb], 0).ctx()?;
-        let positions = if h == self.grid && w == self.grid {
-            self.pos.clone()
-        } else {
-            let mut p = self.pos[..self.dim].to_vec();
-            // The registers models resize with antialiasing (as their reference code does).
-            p.extend(resize_bicubic(&self.pos[self.dim..], self.grid, self.dim, h, w, self.registers.is_some()));
-            p
-        };
-        let pos = Tensor::from_vec(positions, (1 + h * w, self.dim), &self.device).ctx()?;
+        let pos = Tensor::from_vec(self.positions(h, w), (1 + h * w, self.dim), &self.device).ctx()?;
         let mut tokens = (tokens + pos).ctx()?;
         if let Some(r) = &self.registers {
             let rest = tokens.narrow(0, 1, h * w).ctx()?;
@@ -487,9 +523,59 @@ impl Dinov2 {
         Ok((tokens, h, w))
     }
 
+    /// The CPU model's token embeddings (as [`Dinov2::embed`]) as a `tokens × dim` array.
+    fn cpu_embed(&self, cpu: &CpuModel, pixels: &Tensor) -> Result<(Vec<f32>, usize, usize)> {
+        let (h, w) = Self::grid_of(pixels)?;
+        let dim = self.dim;
+        let positions = {
+            let mut cached = cpu.positions.lock().unwrap_or_else(|poisoned| poisoned.into_inner());
+            match &*cached {
+                Some((grid, table)) if *grid == (h, w) => table.clone(),
+                _ => {
+                    let table = Arc::new(self.positions(h, w));
+                    *cached = Some(((h, w), table.clone()));
+                    table
+                }
+            }
+        };
+        let rows = patch_rows(&flat(pixels)?, h * PATCH, w * PATCH, PATCH);
+        let registers = cpu.registers.len() / dim;
+        let mut x = vec![0.0f32; (1 + registers + h * w) * dim];
+        for (o, (&c, &p)) in x[..dim].iter_mut().zip(cpu.cls.iter().zip(&positions[..dim])) {
+            *o = c + p;
+        }
+        x[dim..(1 + registers) * dim].copy_from_slice(&cpu.registers);
+        let patches = &mut x[(1 + registers) * dim..];
+        cpu.patch.apply(&rows, h * w, patches, rayon::current_num_threads());
+        for (o, &p) in patches.iter_mut().zip(&positions[dim..]) {
+            *o += p;
+        }
+        Ok((x, h, w))
+    }
+
+    fn tensor(&self, data: Vec<f32>, rows: usize) -> Result<Tensor> {
+        Tensor::from_vec(data, (rows, self.dim), &self.device).ctx()
+    }
+
     /// Every hidden state (embeddings, then each block's output) and the final normed output,
     /// each `(tokens, dim)`, plus the value facet of every block.
     pub fn trace(&self, pixels: &Tensor) -> Result<(Vec<Tensor>, Tensor, Vec<Tensor>)> {
+        if let Some(cpu) = &self.cpu {
+            let (mut x, _, _) = self.cpu_embed(cpu, pixels)?;
+            let tokens = x.len() / self.dim;
+            let mut scratch = cpu.take_scratch(tokens, self.dim);
+            let mut states = vec![self.tensor(x.clone(), tokens)?];
+            let mut values = vec![];
+            for b in &cpu.blocks {
+                values.push(self.tensor(cpu.settings.values(b, &x, tokens, &mut scratch), tokens)?);
+                cpu.settings.block(b, &mut x, tokens, &mut scratch);
+                states.push(self.tensor(x.clone(), tokens)?);
+            }
+            let mut last = vec![0.0f32; x.len()];
+            crate::vit::layer_norm(&x, &mut last, self.dim, &cpu.norm.0, &cpu.norm.1, cpu.settings.layer_norm_eps);
+            cpu.keep_scratch(scratch);
+            return Ok((states, self.tensor(last, tokens)?, values));
+        }
         let (mut x, _, _) = self.embed(pixels)?;
         let mut states = vec![x.clone()];
         let mut values = vec![];
@@ -506,8 +592,38 @@ impl Dinov2 {
         Ok((states, last, values))
     }
 
+    /// The configured block's facet for the patch tokens on the CPU: `(h · w) × dim` row-major.
+    fn cpu_patch_tokens(&self, cpu: &CpuModel, pixels: &Tensor) -> Result<(Vec<f32>, usize, usize)> {
+        let (mut x, h, w) = self.cpu_embed(cpu, pixels)?;
+        let dim = self.dim;
+        let tokens = x.len() / dim;
+        let mut scratch = cpu.take_scratch(tokens, dim);
+        let last = cpu.blocks.len() - 1;
+        let target = self.config.block.unwrap_or(last);
+        for (i, b) in cpu.blocks.iter().enumerate().take(target + 1) {
+            if i == target && self.config.facet == Facet::Value {
+                x = cpu.settings.values(b, &x, tokens, &mut scratch);
+                break;
+            }
+            cpu.settings.block(b, &mut x, tokens, &mut scratch);
+            if i == last && self.config.facet == Facet::Output && self.config.final_norm {
+                let mut normed = vec![0.0f32; x.len()];
+                crate::vit::layer_norm(&x, &mut normed, dim, &cpu.norm.0, &cpu.norm.1, cpu.settings.layer_norm_eps);
+                x = normed;
+            }
+        }
+        cpu.keep_scratch(scratch);
+        let skip = tokens - h * w;
+        x.drain(..skip * dim);
+        Ok((x, h, w))
+    }
+
     /// The configured block's facet for the patch tokens: `(h · w, dim)` with the grid size.
     pub fn patch_tokens(&self, pixels: &Tensor) -> Result<(Tensor, usize, usize)> {
+        if let Some(cpu) = &self.cpu {
+            let (x, h, w) = self.cpu_patch_tokens(cpu, pixels)?;
+            return Ok((self.tensor(x, h * w)?, h, w));
+        }
         let (mut x, h, w) = self.embed(pixels)?;
         let last = self.blocks.len() - 1;
         let target = self.config.block.unwrap_or(last);
@@ -527,6 +643,12 @@ impl Dinov2 {
         }
         let skip = 1 + self.register_count();
         Ok((x.narrow(0, skip, h * w).ctx()?, h, w))
+    }
+
+    /// The same model run by candle's graph on the CPU (for benchmarks and cross-checks; slower).
+    pub fn with_candle_graph(mut self) -> Dinov2 {
+        self.cpu = None;
+        self
     }
 
     /// The image resized (bilinear, half-pixel centres) to the configured input, in [0, 1],
@@ -584,10 +706,15 @@ impl Backbone for Dinov2 {
 
     fn features(&self, image: &RgbImage) -> Result<FeatureImage> {
         let pixels = self.preprocess(image)?;
-        let (tokens, h, w) = self.patch_tokens(&pixels)?;
-        let mut rows: Vec<Vec<f32>> = tokens.to_dtype(DType::F32).ctx()?.to_vec2().ctx()?;
+        let (mut rows, h, w) = match &self.cpu {
+            Some(cpu) => self.cpu_patch_tokens(cpu, &pixels)?,
+            None => {
+                let (tokens, h, w) = self.patch_tokens(&pixels)?;
+                (flat(&tokens)?, h, w)
+            }
+        };
         if self.config.l2_normalise {
-            for r in &mut rows {
+            for r in rows.chunks_exact_mut(self.dim) {
                 let n = r.iter().map(|v| v * v).sum::<f32>().sqrt();
                 if n > 0.0 {
                     r.iter_mut().for_each(|v| *v /= n);
@@ -595,7 +722,7 @@ impl Backbone for Dinov2 {
             }
         }
         let mut data = vec![0.0f32; self.dim * h * w];
-        for (i, r) in rows.iter().enumerate() {
+        for (i, r) in rows.chunks_exact(self.dim).enumerate() {
             for (c, &v) in r.iter().enumerate() {
                 data[c * h * w + i] = v;
             }

@@ -3,16 +3,19 @@
 //! Pixels to features: the [`backbone::Backbone`] trait and the built-in
 //! colour-and-texture backbone, the pinhole camera and projection of points
 //! into feature images, and helpers for codebooks and one-click labels.
-//! DINOv2 on candle is behind the cargo feature `dinov2`.
+//! DINOv2 is behind the cargo feature `dinov2`.
 
-#![forbid(unsafe_code)]
+#![deny(unsafe_code)] // one exception: `vit`'s calls into the `gemm` crate
 
 pub mod backbone;
 pub mod builtin;
 pub mod camera;
 #[cfg(feature = "dinov2")]
 pub mod dinov2;
+pub mod dinov2_config;
 pub mod error;
 pub mod features;
 pub mod labels;
 pub mod spec;
+#[cfg(feature = "dinov2")]
+pub mod vit;

@@ -4,17 +4,17 @@
 
 use crate::backbone::Backbone;
 use crate::builtin::{BuiltinBackbone, BuiltinConfig};
+use crate::dinov2_config::Dinov2Config;
 use crate::error::{invalid, Result};
-use std::path::PathBuf;
 
 /// A backbone and its settings.
 #[derive(Debug, Clone, PartialEq)]
 pub enum BackboneSpec {
     /// Colour and texture statistics: no weights, any machine.
     Builtin(BuiltinConfig),
-    /// DINOv2 on candle (cargo feature `dinov2`) from a Hugging Face `model.safetensors`;
+    /// DINOv2 (cargo feature `dinov2`) from a Hugging Face `model.safetensors` (`config.weights`);
     /// `hf:facebook/dinov2-small` downloads it (cargo feature `hub`).
-    Dinov2 { weights: PathBuf },
+    Dinov2(Dinov2Config),
 }
 
 impl Default for BackboneSpec {
@@ -28,12 +28,19 @@ impl BackboneSpec {
     pub const NAMES: [&'static str; 2] = ["builtin", "dinov2"];
 
     /// The spec a name and an optional weights file stand for (the built-in backbone with
-    /// `builtin`'s settings).
-    pub fn from_name(name: &str, builtin: &BuiltinConfig, weights: Option<&std::path::Path>) -> Result<BackboneSpec> {
+    /// `builtin`'s settings, DINOv2 with `dinov2`'s).
+    pub fn from_name(
+        name: &str,
+        builtin: &BuiltinConfig,
+        dinov2: &Dinov2Config,
+        weights: Option<&std::path::Path>,
+    ) -> Result<BackboneSpec> {
         match name {
             "builtin" => Ok(BackboneSpec::Builtin(builtin.clone())),
             "dinov2" => match weights {
-                Some(w) if !w.as_os_str().is_empty() => Ok(BackboneSpec::Dinov2 { weights: w.to_path_buf() }),
+                Some(w) if !w.as_os_str().is_empty() => {
+                    Ok(BackboneSpec::Dinov2(Dinov2Config { weights: w.to_path_buf(), ..dinov2.clone() }))
+                }
                 _ => Err(invalid("backbone", "dinov2 needs weights (--weights model.safetensors)")),
             },
             other => {
@@ -45,7 +52,7 @@ impl BackboneSpec {
     pub fn name(&self) -> &'static str {
         match self {
             BackboneSpec::Builtin(_) => "builtin",
-            BackboneSpec::Dinov2 { .. } => "dinov2",
+            BackboneSpec::Dinov2(_) => "dinov2",
         }
     }
 
@@ -53,13 +60,14 @@ impl BackboneSpec {
     pub fn build(&self) -> Result<Box<dyn Backbone>> {
         match self {
             BackboneSpec::Builtin(config) => Ok(Box::new(BuiltinBackbone::new(config.clone())?)),
-            BackboneSpec::Dinov2 { weights } => dinov2(weights),
+            BackboneSpec::Dinov2(config) => dinov2(config),
         }
     }
 }
 
 #[cfg(feature = "dinov2")]
-fn dinov2(weights: &std::path::Path) -> Result<Box<dyn Backbone>> {
+fn dinov2(config: &Dinov2Config) -> Result<Box<dyn Backbone>> {
+    let weights = &config.weights;
     let text = weights.to_string_lossy();
     let local = match text.strip_prefix("hf:") {
         #[cfg(feature = "hub")]
@@ -68,12 +76,11 @@ fn dinov2(weights: &std::path::Path) -> Result<Box<dyn Backbone>> {
         Some(_) => return Err(invalid("backbone", "downloading from the hub needs the cargo feature `hub`")),
         None => weights.to_path_buf(),
     };
-    let config = crate::dinov2::Dinov2Config { weights: local, ..Default::default() };
-    Ok(Box::new(crate::dinov2::Dinov2::load(config)?))
+    Ok(Box::new(crate::dinov2::Dinov2::load(Dinov2Config { weights: local, ..config.clone() })?))
 }
 
 #[cfg(not(feature = "dinov2"))]
-fn dinov2(_: &std::path::Path) -> Result<Box<dyn Backbone>> {
+fn dinov2(_: &Dinov2Config) -> Result<Box<dyn Backbone>> {
     Err(invalid("backbone", "this build has no DINOv2: rebuild with `cargo build --release --features dinov2`"))
 }
 
@@ -84,12 +91,16 @@ mod tests {
     #[test]
     fn names_give_their_backbones_and_unknown_names_are_refused() {
         let builtin = BuiltinConfig { stride: 8, ..BuiltinConfig::default() };
-        let spec = BackboneSpec::from_name("builtin", &builtin, None).unwrap();
+        let spec = BackboneSpec::from_name("builtin", &builtin, &Dinov2Config::default(), None).unwrap();
         assert_eq!(spec, BackboneSpec::Builtin(builtin));
         assert!(spec.build().unwrap().id().contains('8'), "{}", spec.build().unwrap().id());
-        let e = BackboneSpec::from_name("radio", &BuiltinConfig::default(), None).unwrap_err().to_string();
+        let e = BackboneSpec::from_name("radio", &BuiltinConfig::default(), &Dinov2Config::default(), None)
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("radio") && e.contains("builtin, dinov2"), "{e}");
-        let e = BackboneSpec::from_name("dinov2", &BuiltinConfig::default(), None).unwrap_err().to_string();
+        let e = BackboneSpec::from_name("dinov2", &BuiltinConfig::default(), &Dinov2Config::default(), None)
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("weights"), "{e}");
     }
 }

@@ -125,3 +125,75 @@ fn bad_weights_are_refused_naming_the_tensor() {
     assert!(Dinov2::load(Dinov2Config { block: Some(9), ..config(weights) }).is_err());
     assert!(Dinov2::load(config(PathBuf::from("/no/such/model.safetensors"))).is_err());
 }
+
+/// The `full_size` fixture's pixels, by the formula of `tools/golden/make_dinov2_fixture.py`
+/// (in f64, then f32, as there).
+fn full_size_pixels(height: usize, width: usize) -> Tensor {
+    let mut data = Vec::with_capacity(3 * height * width);
+    for c in 0..3 {
+        for y in 0..height {
+            for x in 0..width {
+                let (c, y, x) = (c as f64, y as f64, x as f64);
+                let p = 0.5 + 0.4 * (0.031 * x * (c + 1.0) + 0.017 * y).sin() * (0.023 * y - 0.5 * c).cos();
+                data.push(p as f32);
+            }
+        }
+    }
+    Tensor::from_vec(data, (3, height, width), &Device::Cpu).unwrap()
+}
+
+/// The `full_size` fixture's folder and the settings it was made with (686 × 364, 2 heads).
+fn full_size() -> (PathBuf, Dinov2Config) {
+    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../tests/fixtures/dinov2/full_size");
+    let config = Dinov2Config {
+        weights: dir.join("model.safetensors"),
+        input_width: 686,
+        input_height: 364,
+        num_heads: Some(2),
+        ..Dinov2Config::default()
+    };
+    (dir, config)
+}
+
+#[test]
+fn hidden_states_match_hugging_face_at_the_real_token_count() {
+    // 686 × 364 is 49 × 26 = 1 274 patches, + CLS + 4 registers: 20 blocks of 64 query rows per
+    // head, the last one partial, and a position table resized from 37 × 37 with antialiasing.
+    let (dir, config) = full_size();
+    let want = candle_core::safetensors::load(dir.join("outputs.safetensors"), &Device::Cpu).unwrap();
+    let model = Dinov2::load(config.clone()).unwrap();
+    assert_eq!(model.register_count(), 4);
+    let pixels = full_size_pixels(364, 686);
+    let (states, last, values) = model.trace(&pixels).unwrap();
+    assert_eq!(states[0].dims(), [1279, 32]);
+    let vec = |name: &str| -> Vec<f32> { want[name].flatten_all().unwrap().to_vec1().unwrap() };
+    for i in 1..states.len() {
+        close(&states[i], &vec(&format!("hidden_state_{i}")), &format!("full size: hidden state {i}"));
+    }
+    close(&last, &vec("last_hidden_state"), "full size: last hidden state");
+    close(&values[1], &vec("value_block_1"), "full size: value facet of block 1");
+    // Candle's graph, the independent path on the same weights, agrees too, and the block size of
+    // the attention tiles does not change the result beyond rounding.
+    let graph = Dinov2::load(config.clone()).unwrap().with_candle_graph();
+    let (_, graph_last, _) = graph.trace(&pixels).unwrap();
+    close(&graph_last, &vec("last_hidden_state"), "full size, candle graph: last hidden state");
+    let odd_blocks = Dinov2::load(Dinov2Config { attention_query_block: 37, ..config }).unwrap();
+    let (_, odd_last, _) = odd_blocks.trace(&pixels).unwrap();
+    close(&odd_last, &vec("last_hidden_state"), "full size, 37-row attention blocks: last hidden state");
+}
+
+#[test]
+fn the_same_image_gives_the_same_tokens_bit_for_bit() {
+    let model = Dinov2::load(full_size().1).unwrap();
+    let pixels = full_size_pixels(364, 686);
+    let bits = |t: &Tensor| -> Vec<u32> {
+        t.flatten_all().unwrap().to_vec1::<f32>().unwrap().iter().map(|v| v.to_bits()).collect()
+    };
+    let (a, _, _) = model.patch_tokens(&pixels).unwrap();
+    let (b, _, _) = model.patch_tokens(&pixels).unwrap();
+    assert_eq!(bits(&a), bits(&b), "two passes over one image differ");
+    // And with one thread instead of the pool's.
+    let one = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap();
+    let (c, _, _) = one.install(|| model.patch_tokens(&pixels)).unwrap();
+    assert_eq!(bits(&a), bits(&c), "one thread and the pool's threads differ");
+}

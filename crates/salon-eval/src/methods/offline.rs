@@ -69,5 +69,6 @@ pub fn offline<'d>(
     let model = model.context("the offline method needs its trained buffer")?;
     let mut engine = Salon::new(engine_config, describer.k())?;
     engine.replace_buffer(model.buffer.clone())?;
-    Ok(Learned::new(engine, describer, config.vision_every_scans, config.lethal_cost))
+    let vision = super::VisionSchedule::new(config.vision_every_scans, config.vision_latency_s)?;
+    Ok(Learned::new(engine, describer, vision, config.lethal_cost))
 }

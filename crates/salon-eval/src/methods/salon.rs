@@ -1,7 +1,7 @@
 //! SALON itself: the engine learns online from the robot's own driving (and, for the
 //! `offline` method, drives frozen on a buffer trained beforehand).
 
-use super::MapMethod;
+use super::{MapMethod, VisionSchedule, VisionStats};
 use anyhow::{Context, Result};
 use salon_core::config::RoughnessSource;
 use salon_core::{ImuSample, Label, Maps, Odometry, Salon};
@@ -16,22 +16,46 @@ pub struct Learned<'d> {
     driver: Driver<'d>,
     /// Whether the engine learns from velocity tracking (legged) instead of the IMU.
     velocity_tracking: bool,
-    scans: usize,
-    /// Camera frames are described on every n-th range scan.
-    vision_every_scans: usize,
+    /// Which scans' frames are described, and when their points reach the engine.
+    vision: VisionSchedule<[Reading; 2]>,
+    vision_stats: VisionStats,
     /// A cell whose low-speed cost reaches this is lethal for the planner.
     lethal_cost: f64,
 }
 
 impl<'d> Learned<'d> {
-    pub fn new(engine: Salon, describer: &'d Describer, vision_every_scans: usize, lethal_cost: f64) -> Learned<'d> {
+    pub fn new(
+        engine: Salon,
+        describer: &'d Describer,
+        vision: VisionSchedule<[Reading; 2]>,
+        lethal_cost: f64,
+    ) -> Learned<'d> {
         let velocity_tracking = engine.config().roughness_source == RoughnessSource::VelocityTracking;
         let driver = Driver::new(engine, Some(describer), None);
-        Learned { driver, velocity_tracking, scans: 0, vision_every_scans, lethal_cost }
+        Learned { driver, velocity_tracking, vision, vision_stats: VisionStats::default(), lethal_cost }
     }
 
     fn feed(&mut self, reading: Reading) -> Result<()> {
         self.driver.feed(reading).map(|_| ()).map_err(anyhow::Error::msg)
+    }
+
+    /// A frame and its scan: described and fused (timed as vision's work).
+    fn see(&mut self, readings: [Reading; 2]) -> Result<()> {
+        let driver = &mut self.driver;
+        self.vision_stats.time(|| {
+            for reading in readings {
+                driver.feed(reading).map_err(anyhow::Error::msg)?;
+            }
+            anyhow::Ok(())
+        })
+    }
+
+    /// The frame and scan taken earlier, once vision is done with them (in the loop's time).
+    fn deliver(&mut self, now_ns: i64) -> Result<()> {
+        match self.vision.ready(now_ns) {
+            Some(readings) => self.see(readings),
+            None => Ok(()),
+        }
     }
 }
 
@@ -40,14 +64,14 @@ pub fn salon<'d>(
     engine_config: salon_core::SalonConfig,
     describer: &'d Describer,
     clicks: &[Label],
-    vision_every_scans: usize,
+    vision: VisionSchedule<[Reading; 2]>,
     lethal_cost: f64,
 ) -> Result<Learned<'d>> {
     let mut engine = Salon::new(engine_config, describer.k())?;
     for label in clicks {
         engine.add_label(label)?;
     }
-    Ok(Learned::new(engine, describer, vision_every_scans, lethal_cost))
+    Ok(Learned::new(engine, describer, vision, lethal_cost))
 }
 
 impl MapMethod for Learned<'_> {
@@ -60,16 +84,17 @@ impl MapMethod for Learned<'_> {
     }
 
     fn on_scan(&mut self, sim: &Simulator, stamp_ns: i64) -> Result<()> {
-        self.scans += 1;
-        if self.scans.is_multiple_of(self.vision_every_scans.max(1)) {
-            for reading in scan_readings(sim, stamp_ns) {
-                self.feed(reading)?;
+        self.deliver(stamp_ns)?;
+        if self.vision.takes_frame() {
+            if let Some(readings) = self.vision.hold(stamp_ns, scan_readings(sim, stamp_ns)) {
+                self.see(readings)?;
             }
         }
         Ok(())
     }
 
     fn build_map(&mut self, _sim: &Simulator, now_ns: i64, cost_speeds: [f64; 2]) -> Result<(NavMap, Option<Maps>)> {
+        self.deliver(now_ns)?;
         // Both cost speeds from one evaluation of the kernel per changed cell.
         let engine = &mut self.driver.engine;
         let mut update = engine.update_at_speeds(now_ns, &cost_speeds)?;
@@ -83,5 +108,8 @@ impl MapMethod for Learned<'_> {
 
     fn engine(&self) -> Option<&Salon> {
         Some(&self.driver.engine)
+    }
+    fn vision_stats(&self) -> VisionStats {
+        self.vision_stats
     }
 }

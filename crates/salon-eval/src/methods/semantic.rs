@@ -2,7 +2,7 @@
 //! class-id frames labels what the camera sees (on the same backbone features SALON uses), and
 //! each class gets the cost and speed limit measured on it in training ([`crate::rivals`]).
 
-use super::MapMethod;
+use super::{MapMethod, VisionSchedule, VisionStats};
 use crate::config::SemanticConfig;
 use crate::rivals::SemanticModel;
 use anyhow::{ensure, Context, Result};
@@ -23,9 +23,10 @@ pub struct Semantic<'d> {
     /// The robot's tolerated roughness and top speed.
     r_max: f64,
     top_speed_mps: f64,
-    scans: usize,
-    /// Camera frames are segmented on every n-th range scan, as the learned methods describe them.
-    vision_every_scans: usize,
+    /// Which scans' frames are segmented (as the learned methods describe them), and when
+    /// their labelled points, `(x, y)` in the odometry frame and class, reach the grid.
+    vision: VisionSchedule<Vec<([f64; 2], f32)>>,
+    vision_stats: VisionStats,
 }
 
 impl<'d> Semantic<'d> {
@@ -41,7 +42,7 @@ impl<'d> Semantic<'d> {
         unknown: CellValue,
         r_max: f64,
         top_speed_mps: f64,
-        vision_every_scans: usize,
+        vision: VisionSchedule<Vec<([f64; 2], f32)>>,
     ) -> Result<Semantic<'d>> {
         let mut labels = GridMap::new(resolution_m, cells, cells, start)?;
         labels.add_layer("class", -1.0);
@@ -55,18 +56,27 @@ impl<'d> Semantic<'d> {
             model.segmenter.channels(),
             describer.backbone.channels()
         );
-        Ok(Semantic { labels, model, describer, config, unknown, r_max, top_speed_mps, scans: 0, vision_every_scans })
+        let vision_stats = VisionStats::default();
+        Ok(Semantic { labels, model, describer, config, unknown, r_max, top_speed_mps, vision, vision_stats })
     }
-}
 
-impl MapMethod for Semantic<'_> {
-    fn on_scan(&mut self, sim: &Simulator, _stamp_ns: i64) -> Result<()> {
-        self.scans += 1;
-        if !self.scans.is_multiple_of(self.vision_every_scans.max(1)) {
-            return Ok(());
+    /// Writes labelled points into the grid, moved to where the odometry puts the robot now.
+    fn apply(&mut self, sim: &Simulator, labelled: Vec<([f64; 2], f32)>) -> Result<()> {
+        let labels = &mut self.labels;
+        let [x, y, _] = sim.odometry_planar();
+        labels.move_to([x, y])?;
+        let layer = labels.layer_index("class").context("semantic layer")?;
+        for (xy, class) in labelled {
+            if let Some(cell) = labels.cell_of(xy) {
+                labels.set(layer, cell, class);
+            }
         }
-        // The camera frame segmented, and each range point the camera sees labelled with the
-        // class of the feature it lands on, placed where the odometry puts the robot.
+        Ok(())
+    }
+
+    /// The camera frame segmented, and each range point the camera sees labelled with the
+    /// class of the feature it lands on, placed where the odometry puts the robot.
+    fn label_frame(&self, sim: &Simulator) -> Result<Vec<([f64; 2], f32)>> {
         let image = sim.render_camera();
         let features = self.describer.features(&image, &sim.sensors.camera.intrinsics())?;
         let (points, robot_from_sensor) = sim.range_scan();
@@ -80,21 +90,46 @@ impl MapMethod for Semantic<'_> {
             &self.describer.projection,
         )?;
         let odometry_from_sensor = sim.odometry_pose().compose(&robot_from_sensor);
-        let labels = &mut self.labels;
-        let [x, y, _] = sim.odometry_planar();
-        labels.move_to([x, y])?;
-        let layer = labels.layer_index("class").context("semantic layer")?;
         let channels = features.image.channels;
-        for (k, &i) in projected.indices.iter().enumerate() {
-            let o = odometry_from_sensor.apply(points[i]);
-            let Some(cell) = labels.cell_of([o[0], o[1]]) else { continue };
-            let class = self.model.segmenter.classify(&projected.features[k * channels..(k + 1) * channels]);
-            labels.set(layer, cell, class as f32);
-        }
-        Ok(())
+        let labelled = projected
+            .indices
+            .iter()
+            .enumerate()
+            .map(|(k, &i)| {
+                let o = odometry_from_sensor.apply(points[i]);
+                let class = self.model.segmenter.classify(&projected.features[k * channels..(k + 1) * channels]);
+                ([o[0], o[1]], class as f32)
+            })
+            .collect();
+        Ok(labelled)
+    }
+}
+
+impl MapMethod for Semantic<'_> {
+    fn vision_stats(&self) -> VisionStats {
+        self.vision_stats
     }
 
-    fn build_map(&mut self, sim: &Simulator, _now_ns: i64, cost_speeds: [f64; 2]) -> Result<(NavMap, Option<Maps>)> {
+    fn on_scan(&mut self, sim: &Simulator, stamp_ns: i64) -> Result<()> {
+        if let Some(labelled) = self.vision.ready(stamp_ns) {
+            self.apply(sim, labelled)?;
+        }
+        if !self.vision.takes_frame() {
+            return Ok(());
+        }
+        let mut stats = self.vision_stats;
+        let labelled = stats.time(|| self.label_frame(sim))?;
+        self.vision_stats = stats;
+        match self.vision.hold(stamp_ns, labelled) {
+            Some(now) => self.apply(sim, now),
+            None => Ok(()),
+        }
+    }
+
+    fn build_map(&mut self, sim: &Simulator, now_ns: i64, cost_speeds: [f64; 2]) -> Result<(NavMap, Option<Maps>)> {
+        if let Some(labelled) = self.vision.ready(now_ns) {
+            self.apply(sim, labelled)?;
+        }
         let labels = &mut self.labels;
         let [x, y, _] = sim.odometry_planar();
         labels.move_to([x, y])?;
