@@ -256,7 +256,9 @@ pub fn run(args: BenchArgs) -> Result<()> {
             out,
             backbone,
         } => {
-            let backbone = backbone.spec()?;
+            // With the robot profile's `[vision.builtin]` and `[vision.dinov2]` settings.
+            let vision = salon_pipeline::robots::for_world(&world, robot.as_deref())?.vision;
+            let backbone = backbone.spec_in(&vision)?;
             let text = tables::run(tables::NavBenchArgs {
                 world: &world,
                 robot: robot.as_deref(),

@@ -41,7 +41,9 @@ pub struct DriveArgs {
 
 pub fn run(args: DriveArgs) -> Result<()> {
     std::fs::create_dir_all(&args.out).with_context(|| format!("cannot create {}", args.out.display()))?;
-    let backbone = args.backbone.spec()?;
+    // With the robot profile's `[vision.builtin]` and `[vision.dinov2]` settings.
+    let vision = salon_pipeline::robots::for_world(&args.world, args.robot.as_deref())?.vision;
+    let backbone = args.backbone.spec_in(&vision)?;
     let report = drive(&Drive {
         world: &args.world,
         robot: args.robot.as_deref(),

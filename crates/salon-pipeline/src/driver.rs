@@ -4,7 +4,8 @@
 //! a recording (`replay`, after decoding, reordering and looking up TF), and later a live
 //! robot. One [`Driver`] feeds them to the engine: proprioception as it comes, camera frames
 //! kept until a range scan arrives, and each scan described with the latest frame through
-//! the one [`Describer`]. Nothing that sources do differently lives here; nothing here is
+//! the one [`Describer`]. With a vision latency, a frame is usable only that long after its
+//! time (the backbone's time on the robot), and frames that arrive meanwhile are skipped. Nothing that sources do differently lives here; nothing here is
 //! done twice by them.
 
 use crate::describe::{Described, Describer, Features};
@@ -67,7 +68,8 @@ pub trait Source {
 pub enum Fed {
     /// Given to the engine (or, a camera frame, kept for the next scan).
     Used,
-    /// Not for this engine (a commanded twist when roughness comes from the IMU).
+    /// Not for this engine (a commanded twist when roughness comes from the IMU), or a camera
+    /// frame that came while vision was still at work on an earlier one.
     Ignored,
     /// A scan, described and fused: its points and descriptors, and how many the map took.
     Described { scan: Described, fused: usize },
@@ -79,7 +81,12 @@ pub struct Driver<'d, E: BorrowMut<Salon> = Salon> {
     describer: Option<&'d Describer>,
     /// A scan is described with the latest frame only if that is at most this old (s).
     max_image_age_s: Option<f64>,
+    /// The latest frame vision is done with: stamp, image, intrinsics.
     camera: Option<(i64, RgbImage, Pinhole)>,
+    /// The frame vision is at work on (only with a latency).
+    in_work: Option<(i64, RgbImage, Pinhole)>,
+    /// A frame's time to be usable (ns; 0: at once).
+    vision_latency_ns: i64,
     /// The latest frame's features, computed once (at its first scan) for every scan after.
     features: Option<(i64, Features)>,
 }
@@ -88,7 +95,26 @@ impl<'d, E: BorrowMut<Salon>> Driver<'d, E> {
     /// Without a describer scans are refused (no codebook); `max_image_age_s` bounds how old
     /// a frame may be for a scan (None: any).
     pub fn new(engine: E, describer: Option<&'d Describer>, max_image_age_s: Option<f64>) -> Driver<'d, E> {
-        Driver { engine, describer, max_image_age_s, camera: None, features: None }
+        Driver { engine, describer, max_image_age_s, camera: None, in_work: None, vision_latency_ns: 0, features: None }
+    }
+
+    /// A frame becomes usable `latency_s` after its time (the backbone's time per frame on
+    /// the robot), and vision takes no other frame meanwhile. A scan is then described with a
+    /// frame at least that old, so its points are moved into the camera where it was at the
+    /// frame's time (the odometry gives both poses), and the age limit grows by the latency.
+    pub fn with_vision_latency(mut self, latency_s: f64) -> Result<Self, String> {
+        if !(latency_s >= 0.0 && latency_s.is_finite()) {
+            return Err(format!("vision latency must be a non-negative number of seconds, not {latency_s}"));
+        }
+        self.vision_latency_ns = (latency_s * 1e9).round() as i64;
+        Ok(self)
+    }
+
+    /// The frame in work is done by `now_ns`: it becomes the latest usable frame.
+    fn finish_frame(&mut self, now_ns: i64) {
+        if self.in_work.as_ref().is_some_and(|(stamp, _, _)| stamp + self.vision_latency_ns <= now_ns) {
+            self.camera = self.in_work.take();
+        }
     }
 
     /// The latest camera frame: stamp and image.
@@ -111,8 +137,21 @@ impl<'d, E: BorrowMut<Salon>> Driver<'d, E> {
                 }
                 engine.push_velocity_tracking(stamp_ns, &commanded, &measured).map_err(rejected)?;
             }
-            Reading::Camera { stamp_ns, image, camera } => self.camera = Some((stamp_ns, image, camera)),
-            Reading::Scan(scan) => return self.scan(scan),
+            Reading::Camera { stamp_ns, image, camera } => {
+                if self.vision_latency_ns == 0 {
+                    self.camera = Some((stamp_ns, image, camera));
+                } else {
+                    self.finish_frame(stamp_ns);
+                    if self.in_work.is_some() {
+                        return Ok(Fed::Ignored);
+                    }
+                    self.in_work = Some((stamp_ns, image, camera));
+                }
+            }
+            Reading::Scan(scan) => {
+                self.finish_frame(scan.stamp_ns);
+                return self.scan(scan);
+            }
         }
         Ok(Fed::Used)
     }
@@ -121,8 +160,12 @@ impl<'d, E: BorrowMut<Salon>> Driver<'d, E> {
         let Some(describer) = self.describer else { return Err("no codebook (no camera images to fit one on)".into()) };
         let Some((image_stamp, image, camera)) = &self.camera else { return Err("no camera image yet".into()) };
         if let Some(max) = self.max_image_age_s {
-            if (scan.stamp_ns - image_stamp).abs() as f64 * 1e-9 > max {
-                return Err(format!("no camera image within {max} s"));
+            let latency = self.vision_latency_ns as f64 * 1e-9;
+            if (scan.stamp_ns - image_stamp).abs() as f64 * 1e-9 > max + latency {
+                return Err(match latency > 0.0 {
+                    true => format!("no camera image within {max} s (+ {latency} s of vision latency)"),
+                    false => format!("no camera image within {max} s"),
+                });
             }
         }
         let world_from_points = match scan.world_from_points {
@@ -133,12 +176,22 @@ impl<'d, E: BorrowMut<Salon>> Driver<'d, E> {
             }
         };
         let image_stamp = *image_stamp;
+        // With a latency the frame is older than the scan by at least that much: the points go
+        // into the camera where it was at the frame's time (at once, the calibration's own).
+        let camera_from_points = if self.vision_latency_ns > 0 {
+            let pose = self.engine.borrow().pose_at(image_stamp).ok_or("no odometry at the camera frame's time")?;
+            let world_from_base_then = Rigid::from_quaternion(&pose.orientation, pose.position_m);
+            let camera_from_base = scan.camera_from_points.compose(&scan.base_from_points.inverse());
+            camera_from_base.compose(&world_from_base_then.inverse()).compose(&world_from_points)
+        } else {
+            scan.camera_from_points
+        };
         let features = match self.features.take() {
             Some((s, f)) if s == image_stamp => f,
             _ => describer.features(image, camera).map_err(|e| e.to_string())?,
         };
         let described = describer
-            .describe(&features, &scan.points, &scan.camera_from_points, &world_from_points)
+            .describe(&features, &scan.points, &camera_from_points, &world_from_points)
             .map_err(|e| e.to_string());
         self.features = Some((image_stamp, features));
         let described = described?;

@@ -202,8 +202,14 @@ pub struct ReplaySettings {
     pub snapshot_every_s: f64,
     /// Messages are merged in log-time order within this window; later arrivals are dropped.
     pub reorder_window_s: f64,
-    /// A point cloud is described with the latest image if that is at most this old.
+    /// A point cloud is described with the latest image if that is at most this old (plus
+    /// `vision_latency_s`).
     pub max_image_age_s: f64,
+    /// Seconds (of recording time) from a camera frame until its features are usable: the
+    /// backbone's time per frame on the robot (`salon bench dinov2`). Frames that arrive
+    /// meanwhile are skipped, and clouds are described with the newest finished frame, moved
+    /// by the odometry between the two times. 0: each frame at once (the built-in backbone).
+    pub vision_latency_s: f64,
     /// Describe every n-th point cloud (the rest only move time on).
     pub describe_every_clouds: usize,
     /// The speed the written costmap is conditioned on (m/s). Absent: the robot's current speed.
@@ -230,6 +236,7 @@ impl Default for ReplaySettings {
             snapshot_every_s: 10.0,
             reorder_window_s: 0.5,
             max_image_age_s: 0.15,
+            vision_latency_s: 0.0,
             describe_every_clouds: 1,
             cost_speed_mps: None,
             occupancy_full_cost: 1.0,
@@ -349,6 +356,7 @@ impl Profile {
             ("replay.snapshot_every_s", r.snapshot_every_s),
             ("replay.reorder_window_s", r.reorder_window_s),
             ("replay.tf_tolerance_s", r.tf_tolerance_s),
+            ("replay.vision_latency_s", r.vision_latency_s),
         ] {
             if !(v >= 0.0 && v.is_finite()) {
                 return Err(invalid(name, "must be zero or positive"));

@@ -48,6 +48,9 @@ pub struct ReplayReport {
     pub map_updates: usize,
     pub buffer_rows: usize,
     pub points_fused: usize,
+    /// Camera frames skipped because vision was still at work on an earlier one
+    /// (`replay.vision_latency_s`).
+    pub frames_skipped: usize,
     /// Roughness windows over the whole replay (summed `UpdateStats`).
     pub windows: salon_core::engine::UpdateStats,
     pub recording_s: f64,
@@ -185,7 +188,12 @@ impl Replayer<'_> {
             Reading::Shock { stamp_ns, .. } | Reading::Twists { stamp_ns, .. } => self.advance_clock(*stamp_ns),
             Reading::Camera { .. } | Reading::Scan(_) => {}
         }
-        let Fed::Described { scan, fused } = self.driver.feed(reading)? else { return Ok(()) };
+        let is_frame = matches!(reading, Reading::Camera { .. });
+        let fed = self.driver.feed(reading)?;
+        if is_frame && matches!(fed, Fed::Ignored) {
+            self.report.frames_skipped += 1;
+        }
+        let Fed::Described { scan, fused } = fed else { return Ok(()) };
         // Feature pixels back to image pixels for the overlay (a scan is described only with
         // the profile's camera, so it is there).
         if let Some(k) = &self.profile.calibration.camera {
@@ -340,7 +348,9 @@ pub fn replay(bag: &Path, profile: &Profile, out: &Path, progress: ProgressHook)
     let velocity_tracking = engine.config().roughness_source == RoughnessSource::VelocityTracking;
     let mut r = Replayer {
         profile,
-        driver: Driver::new(engine, describer.as_ref(), max_image_age_s),
+        driver: Driver::new(engine, describer.as_ref(), max_image_age_s)
+            .with_vision_latency(profile.replay.vision_latency_s)
+            .map_err(|e| anyhow::anyhow!("replay.vision_latency_s: {e}"))?,
         overlay_points: vec![],
         clock_ns: None,
         next_update_ns: None,
@@ -460,6 +470,13 @@ fn summary_text(
         r.buffer_rows,
         r.points_fused
     );
+    if r.frames_skipped > 0 {
+        let _ = writeln!(
+            t,
+            "Camera frames skipped while vision was at work on an earlier one (`replay.vision_latency_s`): {}.",
+            r.frames_skipped
+        );
+    }
     let w = &r.windows;
     let _ = writeln!(
         t,

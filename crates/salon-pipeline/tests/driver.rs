@@ -67,6 +67,74 @@ fn a_scan_is_described_with_the_latest_frame_and_fused() {
 }
 
 #[test]
+fn with_a_vision_latency_frames_wait_busy_ones_are_skipped_and_points_move_with_the_robot() {
+    let mut sim = simulator();
+    let describer = describer(&sim);
+    let atv = for_world("offroad", None).unwrap();
+    let engine = Salon::new(engine_config(&atv, None), 4).unwrap();
+    let mut driver = Driver::new(engine, Some(&describer), Some(0.15)).with_vision_latency(0.3).unwrap();
+    assert!(Driver::new(Salon::new(SalonConfig::default(), 4).unwrap(), None, None).with_vision_latency(-1.0).is_err());
+    // Driving at 4 m/s, odometry fed as it comes; a camera frame and a scan every 0.1 s.
+    let forward = Command { speed_mps: 4.0, ..Command::default() };
+    let step = |sim: &mut Simulator, driver: &mut Driver| {
+        for _ in 0..10 {
+            for event in sim.advance(&forward) {
+                if let SensorEvent::Odometry(o) = event {
+                    driver.feed(Reading::Odometry(o)).unwrap();
+                }
+            }
+        }
+    };
+    step(&mut sim, &mut driver);
+    let (frame_stamp, frame_pose) = (sim.stamp_ns(), sim.odometry_pose());
+    let frame = sim.render_camera();
+    let [camera, _] = scan_readings(&sim, frame_stamp);
+    assert!(matches!(driver.feed(camera), Ok(Fed::Used)));
+    let mut skipped = 0;
+    for i in 1..=3 {
+        step(&mut sim, &mut driver);
+        let [camera, scan] = scan_readings(&sim, sim.stamp_ns());
+        // The first frame is in work until 0.3 s after its time: these frames are skipped,
+        // and the scans before that have no finished frame.
+        skipped += matches!(driver.feed(camera), Ok(Fed::Ignored)) as usize;
+        if i < 3 {
+            assert_eq!(driver.feed(scan).err().as_deref(), Some("no camera image yet"));
+        } else {
+            // 0.3 s later the frame is done: the scan is described with it, its points put
+            // into the camera where the odometry had it at the frame's time.
+            let Reading::Scan(boxed) = &scan else { unreachable!() };
+            let world_from_points = boxed.world_from_points.unwrap();
+            let camera_then = frame_pose.compose(&sim.sensors.camera.robot_from_camera());
+            let expected = {
+                let features = describer.features(&frame, &sim.sensors.camera.intrinsics()).unwrap();
+                let camera_from_points = camera_then.inverse().compose(&world_from_points);
+                describer.describe(&features, &boxed.points, &camera_from_points, &world_from_points).unwrap()
+            };
+            // Without the move (the calibration's camera_from_points) the points would land
+            // where the robot has driven since (about a metre on): other pixels, other descriptors.
+            let unmoved = {
+                let features = describer.features(&frame, &sim.sensors.camera.intrinsics()).unwrap();
+                describer.describe(&features, &boxed.points, &boxed.camera_from_points, &world_from_points).unwrap()
+            };
+            let Ok(Fed::Described { scan: described, .. }) = driver.feed(scan) else { panic!("not described") };
+            assert_eq!(described.points_world, expected.points_world);
+            // The engine's pose comes from the odometry messages, the test's from the simulator
+            // directly: a point on a pixel's edge may fall either side, so nearly all agree.
+            assert_eq!(described.descriptors.len(), expected.descriptors.len());
+            let agree =
+                described.descriptors.iter().zip(&expected.descriptors).filter(|(a, b)| (*a - *b).abs() < 1e-4).count();
+            assert!(
+                agree as f64 >= 0.99 * expected.descriptors.len() as f64,
+                "{agree} of {}",
+                expected.descriptors.len()
+            );
+            assert_ne!(unmoved.descriptors, expected.descriptors);
+        }
+    }
+    assert_eq!(skipped, 2, "frames at 0.1 and 0.2 s after the first are skipped; the one at 0.3 s is taken");
+}
+
+#[test]
 fn proprioception_goes_where_the_engine_learns_from() {
     let mut imu_driver = Driver::new(Salon::new(SalonConfig::default(), 4).unwrap(), None, None);
     let twists = || Reading::Twists { stamp_ns: 0, commanded: [1.0, 0.0, 0.0, 0.0, 0.0, 0.0], measured: [0.9; 6] };

@@ -191,6 +191,28 @@ fn the_committed_profiles_are_what_salon_profile_prints() {
 }
 
 #[test]
+fn a_vision_latency_skips_the_frames_that_come_while_vision_is_busy() {
+    let dir = temp("replay-latency");
+    let atv = std::fs::read_to_string(repo().join("profiles/atv.toml")).unwrap();
+    assert!(atv.contains("vision_latency_s = 0.0"));
+    // Camera at 10 Hz, 0.2 s per frame: the frame 0.1 s after a taken one is skipped, the one
+    // 0.2 s after is taken: every second frame of the 200, and the clouds before the first
+    // frame is done have none.
+    let late = dir.join("late.toml");
+    std::fs::write(&late, atv.replace("vision_latency_s = 0.0", "vision_latency_s = 0.2")).unwrap();
+    let summary = ok(&replay(recording(), &late, &dir.join("late")));
+    assert_eq!(number_after(&summary, "(`replay.vision_latency_s`): "), 100, "{summary}");
+    assert_eq!(number_after(&summary, "/lidar/points: no camera image yet | "), 2, "{summary}");
+    assert!(number_after(&summary, "Points fused: ") > 100_000, "{summary}");
+    let plain = ok(&replay(recording(), &repo().join("profiles/atv.toml"), &dir.join("plain")));
+    assert!(!plain.contains("skipped while vision"), "{plain}");
+    // A negative latency is refused by name.
+    let bad = dir.join("bad.toml");
+    std::fs::write(&bad, atv.replace("vision_latency_s = 0.0", "vision_latency_s = -0.1")).unwrap();
+    assert!(replay(recording(), &bad, &dir.join("bad")).unwrap_err().contains("replay.vision_latency_s"));
+}
+
+#[test]
 fn bad_input_is_reported_and_the_replay_goes_on_where_it_can() {
     let dir = temp("replay-bad");
     let atv = std::fs::read_to_string(repo().join("profiles/atv.toml")).unwrap();
