@@ -40,11 +40,11 @@ enum BenchWhat {
         #[arg(long)]
         candle: bool,
         /// Input sizes, `WxH` (multiples of 14), comma-separated.
-        #[arg(long, default_value = "224x224,686x364")]
-        inputs: String,
+        #[arg(long, default_value = "224x224,686x364", value_delimiter = ',', value_parser = parse_size)]
+        inputs: Vec<(usize, usize)>,
         /// Registers to time: `0`, `4` or `0,4`.
-        #[arg(long, default_value = "0,4")]
-        registers: String,
+        #[arg(long, default_value = "0,4", value_delimiter = ',')]
+        registers: Vec<usize>,
         /// One JSON object per line (model, registers, input, precision, ms_median, ms_min, ...).
         #[arg(long)]
         json: bool,
@@ -276,22 +276,17 @@ pub fn run(args: BenchArgs) -> Result<()> {
         }
         #[cfg(feature = "dinov2")]
         BenchWhat::Dinov2 { repeats, only, candle, inputs, registers, json } => {
-            let inputs = parse_list(&inputs, "--inputs", |t| {
-                let (w, h) = t.split_once('x')?;
-                Some((w.trim().parse().ok()?, h.trim().parse().ok()?))
-            })?;
-            let registers = parse_list(&registers, "--registers", |t| t.trim().parse().ok())?;
             bench_dinov2(repeats, only.as_deref(), candle, &inputs, &registers, json)?
         }
     }
     Ok(())
 }
 
+/// An input size `WxH`, such as `686x364`.
 #[cfg(feature = "dinov2")]
-/// A comma-separated list, each item parsed by `item`, or an error naming the flag and the item.
-#[cfg(feature = "dinov2")]
-fn parse_list<T>(text: &str, flag: &str, item: impl Fn(&str) -> Option<T>) -> Result<Vec<T>> {
-    text.split(',').map(|t| item(t).ok_or_else(|| anyhow::anyhow!("{flag}: cannot read `{t}`"))).collect()
+fn parse_size(text: &str) -> std::result::Result<(usize, usize), String> {
+    let size = text.split_once('x').and_then(|(w, h)| Some((w.trim().parse().ok()?, h.trim().parse().ok()?)));
+    size.ok_or_else(|| format!("`{text}` is not WxH, such as 686x364"))
 }
 
 #[cfg(feature = "dinov2")]

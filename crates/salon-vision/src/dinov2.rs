@@ -3,8 +3,8 @@
 //! it resizes the position embeddings for non-square inputs, interpolates nearest
 //! instead of bicubic, and uses another LayerNorm eps.
 //!
-//! On the CPU the forward pass is ours ([`crate::vit`], on the `gemm` crate: 2.5 to
-//! 4 times faster than candle's graph here, see docs/benchmarks.md); candle reads
+//! On the CPU the forward pass is ours ([`crate::vit`], on the `gemm` crate: 1.5 to
+//! 2.7 times faster than candle's graph here, see docs/benchmarks.md); candle reads
 //! the weights and runs the model on a CUDA device.
 //!
 //! Weights: Hugging Face safetensors (`facebook/dinov2-small`, `-base`, and the
@@ -115,6 +115,19 @@ impl CpuModel {
     }
     fn keep_scratch(&self, scratch: Scratch) {
         *self.scratch.lock().unwrap_or_else(|poisoned| poisoned.into_inner()) = Some(scratch);
+    }
+    /// The final LayerNorm of `x` (`tokens × dim`).
+    fn final_norm(&self, x: &[f32]) -> Vec<f32> {
+        let mut normed = vec![0.0f32; x.len()];
+        crate::vit::layer_norm(
+            x,
+            &mut normed,
+            self.settings.dim,
+            &self.norm.0,
+            &self.norm.1,
+            self.settings.layer_norm_eps,
+        );
+        normed
     }
 }
 
@@ -567,12 +580,11 @@ impl Dinov2 {
             let mut states = vec![self.tensor(x.clone(), tokens)?];
             let mut values = vec![];
             for b in &cpu.blocks {
-                values.push(self.tensor(cpu.settings.values(b, &x, tokens, &mut scratch), tokens)?);
                 cpu.settings.block(b, &mut x, tokens, &mut scratch);
+                values.push(self.tensor(scratch.values(self.dim), tokens)?);
                 states.push(self.tensor(x.clone(), tokens)?);
             }
-            let mut last = vec![0.0f32; x.len()];
-            crate::vit::layer_norm(&x, &mut last, self.dim, &cpu.norm.0, &cpu.norm.1, cpu.settings.layer_norm_eps);
+            let last = cpu.final_norm(&x);
             cpu.keep_scratch(scratch);
             return Ok((states, self.tensor(last, tokens)?, values));
         }
@@ -607,9 +619,7 @@ impl Dinov2 {
             }
             cpu.settings.block(b, &mut x, tokens, &mut scratch);
             if i == last && self.config.facet == Facet::Output && self.config.final_norm {
-                let mut normed = vec![0.0f32; x.len()];
-                crate::vit::layer_norm(&x, &mut normed, dim, &cpu.norm.0, &cpu.norm.1, cpu.settings.layer_norm_eps);
-                x = normed;
+                x = cpu.final_norm(&x);
             }
         }
         cpu.keep_scratch(scratch);

@@ -329,6 +329,10 @@ impl Scratch {
     pub fn tokens(&self) -> usize {
         self.tokens
     }
+    /// The value columns of the last block's fused q-k-v rows: `tokens × dim`.
+    pub fn values(&self, dim: usize) -> Vec<f32> {
+        self.qkv[..self.tokens * 3 * dim].chunks_exact(3 * dim).flat_map(|r| r[2 * dim..].iter().copied()).collect()
+    }
     pub fn new(tokens: usize, dim: usize, hidden: usize) -> Scratch {
         Scratch {
             tokens,
@@ -411,21 +415,25 @@ impl VitSettings {
 
     /// The value projection of a block's input (its normed tokens), `tokens × dim`.
     pub fn values(&self, block: &VitBlock, x: &[f32], tokens: usize, scratch: &mut Scratch) -> Vec<f32> {
+        self.normed_qkv(block, x, tokens, scratch);
+        scratch.values(self.dim)
+    }
+
+    /// LayerNorm 1 of `x` into `scratch.normed`, and its fused q-k-v into `scratch.qkv`.
+    fn normed_qkv(&self, block: &VitBlock, x: &[f32], tokens: usize, scratch: &mut Scratch) {
         let dim = self.dim;
         layer_norm(x, &mut scratch.normed[..tokens * dim], dim, &block.norm1.0, &block.norm1.1, self.layer_norm_eps);
         block.qkv.apply(&scratch.normed, tokens, &mut scratch.qkv, self.threads());
-        scratch.qkv[..tokens * 3 * dim].chunks_exact(3 * dim).flat_map(|r| r[2 * dim..].iter().copied()).collect()
     }
 
-    /// One block on `x` (`tokens × dim`) in place.
+    /// One block on `x` (`tokens × dim`) in place; afterwards [`Scratch::values`] holds the
+    /// value projection of the block's input.
     pub fn block(&self, block: &VitBlock, x: &mut [f32], tokens: usize, scratch: &mut Scratch) {
         assert_eq!(scratch.tokens, tokens, "scratch sized for another token count");
         let dim = self.dim;
         let eps = self.layer_norm_eps;
         let threads = self.threads();
-        let td = tokens * dim;
-        layer_norm(x, &mut scratch.normed[..td], dim, &block.norm1.0, &block.norm1.1, eps);
-        block.qkv.apply(&scratch.normed, tokens, &mut scratch.qkv, threads);
+        self.normed_qkv(block, x, tokens, scratch);
         self.attention(&scratch.qkv, tokens, &mut scratch.attended);
         block.proj.apply(&scratch.attended, tokens, &mut scratch.delta, threads);
         residual(x, &scratch.delta, &block.ls1, &mut scratch.normed, dim, Some((&block.norm2.0, &block.norm2.1, eps)));
