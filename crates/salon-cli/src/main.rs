@@ -8,6 +8,8 @@ mod bench_cmd;
 mod demo_cmd;
 mod drive_cmd;
 mod fuzz_cmd;
+mod label_cmd;
+mod label_server;
 mod profile_cmd;
 mod replay_cmd;
 mod roughness_cmd;
@@ -44,8 +46,9 @@ enum Command {
     Profile(profile_cmd::ProfileArgs),
     /// Codebooks: k-means centres of backbone features.
     Codebook(vision_cmd::CodebookArgs),
-    /// One click on an image: the descriptor under a pixel, saved as a label (a lethal terrain, say).
-    Label(vision_cmd::LabelArgs),
+    /// Labels: one click on an image (the descriptor under a pixel, saved as a label: a lethal
+    /// terrain, say), or many in the browser with `--serve`.
+    Label(label_cmd::LabelArgs),
     /// Learn while driving the simulator (open loop): costmap and speedmap pictures, and the learned
     /// costs against the ground truth.
     Drive(drive_cmd::DriveArgs),
@@ -96,7 +99,7 @@ fn main() -> ExitCode {
         Command::Bench(args) => bench_cmd::run(args),
         Command::Drive(args) => drive_cmd::run(args),
         Command::Codebook(args) => vision_cmd::run_codebook(args),
-        Command::Label(args) => vision_cmd::run_label(args),
+        Command::Label(args) => label_cmd::run(args),
         Command::Fuzz(args) => fuzz_cmd::run(args),
         Command::Config(args) if args.nav => {
             toml::to_string(&salon_eval::config::LoopConfig::default()).map(|text| print!("{text}")).map_err(Into::into)

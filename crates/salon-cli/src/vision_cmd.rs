@@ -1,17 +1,14 @@
-//! `salon codebook fit` and `salon label`: codebooks from images, and one-click labels.
+//! `salon codebook fit`: codebooks from images.
 
 use crate::backbone_args::BackboneArgs;
 use anyhow::{bail, Context, Result};
 use clap::{Args, Subcommand};
 use salon_core::camera::Pinhole;
-use salon_core::codebook::{Codebook, KMeansConfig, KMeansMetric};
+use salon_core::codebook::{KMeansConfig, KMeansMetric};
 use salon_core::transform::Rigid;
 use salon_io::image::read_png;
 use salon_vision::camera::{project_points, ProjectionConfig};
-use salon_vision::labels::{
-    click_descriptor, fit_codebook, fit_codebook_masked, hit_mask, parse_points, LabelEntry, LabelFile,
-    PointCalibration,
-};
+use salon_vision::labels::{fit_codebook, fit_codebook_masked, hit_mask, parse_points, PointCalibration};
 use std::path::PathBuf;
 
 #[derive(Args)]
@@ -112,73 +109,6 @@ pub fn run_codebook(args: CodebookArgs) -> Result<()> {
         codebook.inertia,
         codebook.iterations,
         out.display()
-    );
-    Ok(())
-}
-
-#[derive(Args)]
-pub struct LabelArgs {
-    #[arg(long)]
-    image: PathBuf,
-    /// The clicked pixel, `X,Y` (column, row).
-    #[arg(long)]
-    pixel: String,
-    /// The cost the clicked terrain stands for (1.0: lethal, like a tree).
-    #[arg(long, default_value_t = 1.0)]
-    cost: f64,
-    #[arg(long)]
-    codebook: PathBuf,
-    #[command(flatten)]
-    backbone: BackboneArgs,
-    #[arg(long, default_value = "label")]
-    name: String,
-    /// Radius of the patch averaged around the pixel (input pixels).
-    #[arg(long, default_value_t = 6)]
-    radius: usize,
-    /// The label file; an existing one keeps its labels and gains this one.
-    #[arg(long)]
-    out: PathBuf,
-}
-
-pub fn run_label(args: LabelArgs) -> Result<()> {
-    let parts: Vec<&str> = args.pixel.split(',').collect();
-    let [x, y] = parts[..] else { bail!("--pixel must be X,Y (got {:?})", args.pixel) };
-    let pixel = [
-        x.trim().parse().with_context(|| format!("--pixel: bad X {x:?}"))?,
-        y.trim().parse().with_context(|| format!("--pixel: bad Y {y:?}"))?,
-    ];
-    if !args.cost.is_finite() {
-        bail!("--cost must be a finite number");
-    }
-    let backbone = args.backbone.spec()?.build()?;
-    let bytes =
-        std::fs::read(&args.codebook).with_context(|| format!("cannot read codebook {}", args.codebook.display()))?;
-    let codebook = Codebook::from_bytes(&bytes).with_context(|| format!("codebook {}", args.codebook.display()))?;
-    let image = read_png(&args.image)?;
-    let descriptor = click_descriptor(&image, backbone.as_ref(), &codebook, pixel, args.radius)?;
-    let mut file = if args.out.exists() {
-        let text = std::fs::read_to_string(&args.out).with_context(|| format!("cannot read {}", args.out.display()))?;
-        LabelFile::from_toml(&text, &args.out.display().to_string())?
-    } else {
-        LabelFile::default()
-    };
-    file.labels.push(LabelEntry {
-        name: args.name.clone(),
-        cost: args.cost,
-        descriptor: descriptor.clone(),
-        backbone: backbone.id(),
-        source: format!("{} pixel {},{}", args.image.display(), pixel[0], pixel[1]),
-    });
-    salon_io::atomic::write(&args.out, file.to_toml()?)
-        .with_context(|| format!("cannot write {}", args.out.display()))?;
-    println!(
-        "label `{}` (cost {}) at pixel {:?}: descriptor {:?} → {} ({} labels)",
-        args.name,
-        args.cost,
-        pixel,
-        descriptor,
-        args.out.display(),
-        file.labels.len()
     );
     Ok(())
 }

@@ -64,6 +64,15 @@ pub struct MapUpdate {
     pub offered: Vec<(Vec<f32>, f64, f64)>,
 }
 
+/// What [`Salon::describe_descriptors`] makes of descriptors that are not map cells.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DescriptorCosts {
+    /// The cost of each, as a known cell would have it; `None` while there is no model.
+    pub cost: Option<Vec<f32>>,
+    /// Whether each is out of distribution (lethal on the map).
+    pub ood: Vec<bool>,
+}
+
 pub struct Salon {
     config: SalonConfig,
     bev: BevMap,
@@ -374,14 +383,7 @@ impl Salon {
         self.updates += 1;
         let due = self.updates.is_multiple_of(self.config.engine.refit_every_updates);
         if self.buffer_changed && (self.model.is_none() || due) {
-            let model =
-                TraversabilityModel::fit(&self.buffer, &self.config.cost_gp, &self.config.speed_gp, &self.config.maps)?;
-            if let (Some(new), Some(old)) = (&model, &self.model) {
-                new.reuse_cache_of(old);
-            }
-            self.model = model;
-            self.buffer_changed = false;
-            stats.refitted = true;
+            stats.refitted = self.refit()?;
         }
         let pose = self.poses.latest().copied();
         if let Some(p) = pose {
@@ -414,6 +416,64 @@ impl Salon {
             roughness: windows,
             offered,
         })
+    }
+
+    /// Fits the GPs now if the buffer changed since the last fit (a label added between map
+    /// updates, say) rather than at the next update that is due. Returns whether it fitted.
+    pub fn refit(&mut self) -> Result<bool> {
+        if !self.buffer_changed {
+            return Ok(false);
+        }
+        let model =
+            TraversabilityModel::fit(&self.buffer, &self.config.cost_gp, &self.config.speed_gp, &self.config.maps)?;
+        if let (Some(new), Some(old)) = (&model, &self.model) {
+            new.reuse_cache_of(old);
+        }
+        self.model = model;
+        self.buffer_changed = false;
+        Ok(true)
+    }
+
+    /// What the model makes of descriptors that are not map cells (`k` entries each: the
+    /// pixels of a camera frame, say) at `speed_mps`: the cost a known cell with that descriptor
+    /// gets (CVaR at α_C, scaled; `None` while there is no model) and whether it is out of
+    /// distribution. The OOD rule is the cells' own, without the map's opening, which needs a
+    /// cell's neighbours; an OOD descriptor is lethal on the map whatever its cost.
+    pub fn describe_descriptors(&self, descriptors: &[f32], speed_mps: f64) -> Result<DescriptorCosts> {
+        check_finite("speed", [speed_mps])?;
+        let k = self.bev.descriptor_len();
+        if !descriptors.len().is_multiple_of(k) {
+            return Err(CoreError::Dimension {
+                what: "descriptors (k entries each)".into(),
+                expected: k * descriptors.len().div_ceil(k),
+                got: descriptors.len(),
+            });
+        }
+        check_finite("descriptors", descriptors.iter().map(|&x| x as f64))?;
+        let m = &self.config.maps;
+        let cost = match &self.model {
+            Some(model) => {
+                let predicted = model.costs(descriptors, &[speed_mps], m.cost_alpha, m.cvar_form, None)?.remove(0);
+                Some(
+                    predicted
+                        .iter()
+                        .map(|&c| {
+                            let v = m.cost_scale * c;
+                            if v.is_finite() {
+                                v as f32
+                            } else {
+                                m.unknown_cost as f32
+                            }
+                        })
+                        .collect(),
+                )
+            }
+            None => None,
+        };
+        let ood = crate::maps::OodConfig { kernel_cells: 1, ..self.config.ood.clone() };
+        let n = descriptors.len() / k;
+        let ood = crate::maps::ood_mask(descriptors, k, &vec![true; n], [n, 1], &ood);
+        Ok(DescriptorCosts { cost, ood })
     }
 
     /// The costmap of the last [`Salon::update`]'s cells, at another speed: known cells from the

@@ -32,7 +32,7 @@ pub mod vecmath;
 
 pub use bytes::crc32;
 pub use config::SalonConfig;
-pub use engine::{ImuSample, Label, MapUpdate, Salon};
+pub use engine::{DescriptorCosts, ImuSample, Label, MapUpdate, Salon};
 pub use error::{CoreError, Result};
 pub use maps::Maps;
 pub use pose::Odometry;

@@ -287,3 +287,37 @@ fn the_costmap_at_another_speed_agrees_with_the_update_at_its_own_speed() {
     assert_eq!(frozen.buffer().len(), rows);
     assert_eq!(frozen.alpha_s(), frozen.config().alpha.initial);
 }
+
+#[test]
+fn descriptors_off_the_map_get_the_cost_and_ood_their_cells_get() {
+    let (salon, maps) = run();
+    let last = maps.last().unwrap();
+    // The known cells' own descriptors, described off the map, at the update's speed: every cell
+    // not OOD gets the costmap's value, bit for bit; the OOD rule is the cells' before the opening.
+    let (cells, descriptors) = salon.bev().known_cells();
+    let described = salon.describe_descriptors(&descriptors, last.cost_speed_mps).unwrap();
+    let cost = described.cost.expect("a model after 60 s");
+    let mut compared = 0;
+    for (i, cell) in cells.iter().enumerate() {
+        let idx = last.index(*cell);
+        if !last.ood[idx] && !described.ood[i] {
+            assert_eq!(cost[i], last.cost[idx], "cell {cell:?}");
+            compared += 1;
+        }
+        if last.ood[idx] {
+            assert!(described.ood[i], "cell {cell:?} is OOD on the map (after the opening) but not alone");
+        }
+    }
+    assert!(compared > 100, "{compared} cells compared");
+    // The tree's label makes its look lethal-costly, smooth ground cheap; the foreign look is OOD.
+    let d = salon.describe_descriptors(&[TREE, SMOOTH, FOREIGN].concat(), 1.0).unwrap();
+    let c = d.cost.unwrap();
+    assert!(c[0] > 0.8 && c[1] < 0.3, "tree {}, smooth {}", c[0], c[1]);
+    assert_eq!(d.ood, vec![false, false, true]);
+    assert!(salon.describe_descriptors(&[1.0, 2.0], 1.0).is_err(), "not a whole descriptor");
+    assert!(salon.describe_descriptors(&[f32::NAN, 2.0, 3.0], 1.0).is_err());
+    // No model yet: no cost, OOD still known.
+    let fresh = Salon::new(config(), 3).unwrap();
+    let d = fresh.describe_descriptors(&FOREIGN, 1.0).unwrap();
+    assert_eq!((d.cost, d.ood), (None, vec![true]));
+}

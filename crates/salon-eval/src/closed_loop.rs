@@ -52,6 +52,9 @@ pub struct Snapshot {
     pub maps: Maps,
     /// What the camera saw then.
     pub camera: salon_core::image::RgbImage,
+    /// The terrain class seen at each pixel of `camera` (the world's class index,
+    /// `salon_sim::camera::SKY_CLASS` for the sky): ground truth for the labeler's tests.
+    pub camera_classes: Vec<u8>,
     /// The same frame with the costmap drawn onto the ground it sees.
     pub camera_with_costmap: salon_core::image::RgbImage,
     /// The robot in the maps' (odometry) frame, and the path it planned next (none when the run
@@ -263,12 +266,13 @@ pub fn run(
             if let Some(maps) = maps {
                 if pending_snapshots.first().is_some_and(|&s| t + 1e-9 >= s) {
                     pending_snapshots.remove(0);
-                    let camera = sim.render_camera();
+                    let (camera, camera_classes) = sim.render_camera_with_classes();
                     let camera_with_costmap = costmap_on_camera(&sim, &camera, &maps);
                     snapshots.push(Snapshot {
                         time_s: t,
                         maps: maps.clone(),
                         camera,
+                        camera_classes,
                         camera_with_costmap,
                         robot: None,
                     });

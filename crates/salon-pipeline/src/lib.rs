@@ -15,6 +15,7 @@ pub mod config_file;
 pub mod describe;
 pub mod driver;
 pub mod imu_csv;
+pub mod labeler;
 pub mod picture;
 pub mod profile;
 pub mod recording;

@@ -154,6 +154,27 @@ struct Replayer<'a> {
     report: ReplayReport,
     used: BTreeMap<String, usize>,
     snapshots: usize,
+    /// Camera frames kept for the caller (`salon label --serve`): how often, and those kept.
+    keep_frames: Option<KeepFrames>,
+    kept: Vec<(f64, RgbImage)>,
+    next_kept_ns: Option<i64>,
+}
+
+/// Which camera frames [`replay_keeping`] keeps: one every `every_s` of recording time, at most
+/// `max_frames`.
+#[derive(Debug, Clone, Copy)]
+pub struct KeepFrames {
+    pub every_s: f64,
+    pub max_frames: usize,
+}
+
+/// What a replay leaves besides its files: the engine as the recording left it, the describer
+/// it described the points with (none when the profile names no camera), and the camera
+/// frames kept on the way (seconds into the recording, image).
+pub struct ReplayEnd {
+    pub engine: Salon,
+    pub describer: Option<Describer>,
+    pub frames: Vec<(f64, RgbImage)>,
 }
 
 impl Replayer<'_> {
@@ -284,6 +305,12 @@ impl Replayer<'_> {
             let v = msg::image_value(now, frame, &drawn);
             self.output.write(OVERLAY, now, &v)?;
         }
+        if let (Some(keep), Some((_, image))) = (self.keep_frames, self.driver.latest_image()) {
+            if self.kept.len() < keep.max_frames && now >= *self.next_kept_ns.get_or_insert(now) {
+                self.next_kept_ns = Some(now + (keep.every_s * 1e9) as i64);
+                self.kept.push(((now - source.first_log_ns.unwrap_or(now)) as f64 * 1e-9, image.clone()));
+            }
+        }
         let every = self.profile.replay.snapshot_every_s;
         if every > 0.0 && now >= *self.next_snapshot_ns.get_or_insert(now) {
             self.next_snapshot_ns = Some(now + (every * 1e9) as i64);
@@ -318,6 +345,23 @@ pub type ProgressHook<'a> = &'a mut dyn FnMut(i64, Option<(i64, i64)>);
 /// Runs the replay and writes `out/maps.mcap`, `out/snapshots/`, `out/summary.md`;
 /// `progress` hears of every message's log time.
 pub fn replay(bag: &Path, profile: &Profile, out: &Path, progress: ProgressHook) -> Result<ReplayReport> {
+    Ok(replay_keeping(bag, profile, out, progress, None)?.0)
+}
+
+/// [`replay`], also handing back the engine, the describer and the camera frames `keep` asks
+/// for.
+pub fn replay_keeping(
+    bag: &Path,
+    profile: &Profile,
+    out: &Path,
+    progress: ProgressHook,
+    keep: Option<KeepFrames>,
+) -> Result<(ReplayReport, ReplayEnd)> {
+    if let Some(k) = keep {
+        if !(k.every_s.is_finite() && k.every_s > 0.0) {
+            bail!("frames must be kept every so many seconds (more than 0), not {}", k.every_s);
+        }
+    }
     let t0 = Instant::now();
     std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
     let mut notes = vec![];
@@ -360,6 +404,9 @@ pub fn replay(bag: &Path, profile: &Profile, out: &Path, progress: ProgressHook)
         report: ReplayReport::default(),
         used: BTreeMap::new(),
         snapshots: 0,
+        keep_frames: keep,
+        kept: vec![],
+        next_kept_ns: None,
     };
     let span = salon_io::recording::time_span(bag);
     let mut source = RecordingSource::open(bag, profile, describer.is_some(), velocity_tracking)?;
@@ -371,7 +418,8 @@ pub fn replay(bag: &Path, profile: &Profile, out: &Path, progress: ProgressHook)
         r.maybe_update(&source)?;
         progress(source.newest_ns, span);
     }
-    let Replayer { output, mut report, used, .. } = r;
+    let Replayer { output, mut report, used, driver, kept, .. } = r;
+    let engine = driver.engine;
     output.writer.finish()?.commit()?;
     for (reason, n) in std::mem::take(&mut source.dropped) {
         *report.dropped.entry(reason).or_default() += n;
@@ -415,7 +463,7 @@ pub fn replay(bag: &Path, profile: &Profile, out: &Path, progress: ProgressHook)
     }
     report.text = summary_text(bag, profile, &report, seen, &used, &notes);
     salon_io::atomic::write(out.join("summary.md"), &report.text).context("cannot write summary.md")?;
-    Ok(report)
+    Ok((report, ReplayEnd { engine, describer, frames: kept }))
 }
 
 fn summary_text(

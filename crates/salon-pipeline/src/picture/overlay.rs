@@ -8,7 +8,7 @@ use salon_core::image::RgbImage;
 use salon_core::Maps;
 
 /// How much of a tinted pixel is the map's colour (the rest is the image's).
-const TINT: f64 = 0.5;
+pub const TINT: f64 = 0.5;
 
 /// `image` with `values` (one per cell of `maps`, on `ramp`) drawn onto the ground it sees.
 /// `to_camera` takes a point of the maps' frame (x, y) to the camera's optical frame (x right,
