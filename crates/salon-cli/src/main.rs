@@ -10,6 +10,7 @@ mod drive_cmd;
 mod fuzz_cmd;
 mod label_cmd;
 mod label_server;
+mod node_cmd;
 mod profile_cmd;
 mod replay_cmd;
 mod roughness_cmd;
@@ -42,6 +43,9 @@ enum Command {
     /// Run the whole pipeline on a recording (ROS 1 bag, MCAP) with a robot profile; write the
     /// maps as MCAP (GridMap, OccupancyGrid, camera overlay), PNG snapshots and a summary.
     Replay(replay_cmd::ReplayArgs),
+    /// Live on a ROS 2 graph over DDS (no ROS installation needed; cargo feature `ros2`): the
+    /// profile's topics in, GridMap, OccupancyGrid and the camera overlay out.
+    Node(node_cmd::NodeArgs),
     /// Robot profiles for `salon replay`: print a simulated robot's, or check a file.
     Profile(profile_cmd::ProfileArgs),
     /// Codebooks: k-means centres of backbone features.
@@ -95,6 +99,7 @@ fn main() -> ExitCode {
         Command::Roughness(cmd) => roughness_cmd::run(cmd),
         Command::Sim(args) => sim_cmd::run(args),
         Command::Replay(args) => replay_cmd::run(args),
+        Command::Node(args) => node_cmd::run(args),
         Command::Profile(args) => profile_cmd::run(args),
         Command::Bench(args) => bench_cmd::run(args),
         Command::Drive(args) => drive_cmd::run(args),

@@ -14,10 +14,10 @@ pub struct ReplayArgs {
     #[arg(long)]
     bag: PathBuf,
     /// The robot's profile (profiles/atv.toml, profiles/wheelchair.toml, profiles/quadruped.toml, …).
-    #[arg(long)]
-    profile: PathBuf,
-    #[arg(long)]
-    out: PathBuf,
+    #[arg(long, required_unless_present = "publish")]
+    profile: Option<PathBuf>,
+    #[arg(long, required_unless_present = "publish")]
+    out: Option<PathBuf>,
     /// No progress bar.
     #[arg(long)]
     quiet: bool,
@@ -27,10 +27,32 @@ pub struct ReplayArgs {
     /// DINOv2 weights, instead of the profile's `vision.weights`.
     #[arg(long)]
     weights: Option<PathBuf>,
+    /// Play the recording onto DDS (ROS 2) at its recorded pace instead, for `salon node` or any
+    /// ROS 2 subscriber (cargo feature `ros2`; ROS 2 recordings only).
+    #[arg(long)]
+    publish: bool,
+    /// With --publish: the DDS domain (ROS_DOMAIN_ID).
+    #[arg(long, default_value_t = 0)]
+    domain: u16,
+    /// With --publish: times the recorded pace (0: as fast as possible).
+    #[arg(long, default_value_t = 1.0)]
+    rate: f64,
+    /// With --publish: seconds to wait for subscribers to be discovered before the first message.
+    #[arg(long, default_value_t = 2.0)]
+    discovery_wait: f64,
+    /// With --publish: a topic not to publish (another publisher has it); repeat for more.
+    #[arg(long)]
+    exclude: Vec<String>,
 }
 
 pub fn run(args: ReplayArgs) -> Result<()> {
-    let mut profile = Profile::load(&args.profile)?;
+    if args.publish {
+        return crate::node_cmd::publish(&args.bag, args.domain, args.rate, args.discovery_wait, &args.exclude);
+    }
+    let (Some(profile_path), Some(out)) = (&args.profile, &args.out) else {
+        anyhow::bail!("salon replay needs --profile and --out (or --publish)");
+    };
+    let mut profile = Profile::load(profile_path)?;
     if let Some(name) = args.backbone {
         profile.vision.backbone = name;
     }
@@ -41,7 +63,7 @@ pub fn run(args: ReplayArgs) -> Result<()> {
     let mut bar: Option<Progress> = None;
     let mut first_ns: Option<i64> = None;
     let mut done_s = 0.0;
-    let report = replay(&args.bag, &profile, &args.out, &mut |now, span| {
+    let report = replay(&args.bag, &profile, out, &mut |now, span| {
         if args.quiet {
             return;
         }

@@ -33,6 +33,11 @@ impl Channel {
         self.registry.as_ref().err().map(|s| s.as_str())
     }
 
+    /// How its messages are encoded, when they can be decoded.
+    pub fn wire(&self) -> Option<Wire> {
+        self.registry.as_ref().ok().map(|(_, w)| *w)
+    }
+
     pub fn decode(&self, data: &[u8]) -> Result<Value> {
         match &self.registry {
             Ok((registry, wire)) => decode(data, &self.type_name, registry, *wire),

@@ -21,6 +21,8 @@ pub mod profile;
 pub mod recording;
 pub mod replay;
 pub mod robots;
+#[cfg(feature = "ros2")]
+pub mod ros2;
 pub mod scenario;
 pub mod sim_drive;
 pub mod sim_recording;

@@ -62,16 +62,41 @@ fn stamp_or_log_time(v: &Value, m: &RawMessage) -> i64 {
     }
 }
 
-/// A message waiting in the reorder window, ordered by log time then arrival.
+impl Role {
+    /// The order of messages of one log time: that of a simulator step (shock, odometry with
+    /// its TF and command, camera, scan, then IMU), the static transforms first. A recording
+    /// keeps them so; a live node gets same-time messages of different topics in any order, and
+    /// this makes it see them as a replay of the same messages does.
+    fn rank(self) -> u8 {
+        match self {
+            Role::TfStatic => 0,
+            Role::Shock => 1,
+            Role::Odometry => 2,
+            Role::Tf => 3,
+            Role::Command => 4,
+            Role::Image => 5,
+            Role::Points => 6,
+            Role::Imu => 7,
+        }
+    }
+}
+
+/// A message waiting in the reorder window, ordered by log time, then role ([`Role::rank`]),
+/// then arrival.
 struct Pending {
     log_time_ns: i64,
     arrival: u64,
     role: Role,
     message: RawMessage,
 }
+impl Pending {
+    fn key(&self) -> (i64, u8, u64) {
+        (self.log_time_ns, self.role.rank(), self.arrival)
+    }
+}
 impl PartialEq for Pending {
     fn eq(&self, o: &Self) -> bool {
-        (self.log_time_ns, self.arrival) == (o.log_time_ns, o.arrival)
+        self.key() == o.key()
     }
 }
 impl Eq for Pending {}
@@ -82,7 +107,7 @@ impl PartialOrd for Pending {
 }
 impl Ord for Pending {
     fn cmp(&self, o: &Self) -> std::cmp::Ordering {
-        (o.log_time_ns, o.arrival).cmp(&(self.log_time_ns, self.arrival)) // min-heap
+        o.key().cmp(&self.key()) // min-heap
     }
 }
 
@@ -97,10 +122,13 @@ pub enum Outcome {
     Dropped(String),
 }
 
+/// Raw messages as a recording or a live robot delivers them.
+pub type Messages = Box<dyn Iterator<Item = salon_io::Result<salon_io::channel::RawMessage>>>;
+
 /// A recording as readings.
 pub struct RecordingSource<'p> {
     profile: &'p Profile,
-    messages: Recording,
+    messages: Messages,
     ended: bool,
     heap: BinaryHeap<Pending>,
     window_ns: i64,
@@ -149,9 +177,20 @@ impl<'p> RecordingSource<'p> {
         describes: bool,
         velocity_tracking: bool,
     ) -> salon_io::Result<RecordingSource<'p>> {
-        Ok(RecordingSource {
+        Ok(RecordingSource::from_messages(Box::new(Recording::open(path)?), profile, describes, velocity_tracking))
+    }
+
+    /// The same over any stream of raw messages in arrival order: a live robot's, say
+    /// (`salon node`), whose stream ends when the node stops.
+    pub fn from_messages(
+        messages: Messages,
+        profile: &'p Profile,
+        describes: bool,
+        velocity_tracking: bool,
+    ) -> RecordingSource<'p> {
+        RecordingSource {
             profile,
-            messages: Recording::open(path)?,
+            messages,
             ended: false,
             heap: BinaryHeap::new(),
             window_ns: (profile.replay.reorder_window_s * 1e9) as i64,
@@ -175,7 +214,7 @@ impl<'p> RecordingSource<'p> {
             stopped: None,
             odometry_frame: String::new(),
             recent: BTreeMap::new(),
-        })
+        }
     }
 
     /// The latest image's frame id.
@@ -214,13 +253,17 @@ impl<'p> RecordingSource<'p> {
             *self.dropped.entry(reason).or_default() += 1;
             return true;
         }
-        if m.log_time_ns < self.released_ns {
+        let late = m.log_time_ns < self.released_ns;
+        if late && role != Role::TfStatic {
             let reason = format!("{}: arrived later than the reorder window", m.channel.topic);
             *self.dropped.entry(reason).or_default() += 1;
             return true;
         }
         self.newest_ns = self.newest_ns.max(m.log_time_ns);
-        self.heap.push(Pending { log_time_ns: m.log_time_ns, arrival: self.arrival, role, message: m });
+        // Static transforms hold at any time: a late one (a live node that joins after the
+        // mounts were sent, and gets them from the publisher's history) is taken now.
+        let log_time_ns = if late { self.released_ns } else { m.log_time_ns };
+        self.heap.push(Pending { log_time_ns, arrival: self.arrival, role, message: m });
         self.arrival += 1;
         true
     }

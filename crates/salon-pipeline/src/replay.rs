@@ -94,10 +94,24 @@ fn codebook(profile: &Profile, bag: &Path, backbone: &dyn Backbone) -> Result<Op
     Ok(Some((codebook, Some(residual))))
 }
 
-/// The output file: maps as GridMap and OccupancyGrid, and the camera with the costmap on it.
+/// The output topics: name and ROS 2 type, indexed by [`GRID`], [`OCCUPANCY`], [`OVERLAY`].
+pub const MAP_TOPICS: [(&str, &str); 3] = [
+    ("/salon/maps", "grid_map_msgs/GridMap"),
+    ("/salon/costmap", "nav_msgs/OccupancyGrid"),
+    ("/salon/camera_costmap", "sensor_msgs/Image"),
+];
+
+/// Where the maps go besides `out/maps.mcap`: a live node publishes each message as it is made.
+pub trait MapPublisher {
+    /// One message of `topic` (of [`MAP_TOPICS`]), as ROS 2 CDR with its 4-byte header.
+    fn publish(&mut self, topic: &str, type_name: &str, stamp_ns: i64, cdr: &[u8]) -> Result<()>;
+}
+
+/// The output file: maps as GridMap and OccupancyGrid, and the camera with the costmap on it;
+/// and the live publisher, when there is one.
 struct MapOutput {
-    /// Topics indexed by [`GRID`], [`OCCUPANCY`], [`OVERLAY`].
     writer: TypedWriter<salon_io::atomic::AtomicFile>,
+    publisher: Option<(Box<dyn MapPublisher>, Vec<salon_io::schemas::MessageType>)>,
 }
 
 const GRID: usize = 0;
@@ -105,19 +119,29 @@ const OCCUPANCY: usize = 1;
 const OVERLAY: usize = 2;
 
 impl MapOutput {
-    fn create(path: &Path) -> Result<MapOutput> {
+    fn create(path: &Path, publisher: Option<Box<dyn MapPublisher>>) -> Result<MapOutput> {
         let file = salon_io::atomic::AtomicFile::create(path)?;
-        let topics = [
-            ("/salon/maps", "grid_map_msgs/GridMap"),
-            ("/salon/costmap", "nav_msgs/OccupancyGrid"),
-            ("/salon/camera_costmap", "sensor_msgs/Image"),
-        ];
-        let writer = TypedWriter::new(file, WriteOptions::default(), &topics)?;
-        Ok(MapOutput { writer })
+        let writer = TypedWriter::new(file, WriteOptions::default(), &MAP_TOPICS)?;
+        let publisher = match publisher {
+            Some(p) => {
+                let types = MAP_TOPICS
+                    .iter()
+                    .map(|(_, t)| salon_io::schemas::MessageType::new(t))
+                    .collect::<salon_io::Result<Vec<_>>>()?;
+                Some((p, types))
+            }
+            None => None,
+        };
+        Ok(MapOutput { writer, publisher })
     }
 
     fn write(&mut self, output: usize, stamp_ns: i64, value: &Value) -> Result<()> {
-        Ok(self.writer.write(output, stamp_ns, value)?)
+        self.writer.write(output, stamp_ns, value)?;
+        if let Some((publisher, types)) = &mut self.publisher {
+            let (topic, type_name) = MAP_TOPICS[output];
+            publisher.publish(topic, type_name, stamp_ns, &types[output].encode(value)?)?;
+        }
+        Ok(())
     }
 }
 
@@ -357,11 +381,48 @@ pub fn replay_keeping(
     progress: ProgressHook,
     keep: Option<KeepFrames>,
 ) -> Result<(ReplayReport, ReplayEnd)> {
+    run(Input::Recording(bag), profile, out, progress, keep, None)
+}
+
+/// The pipeline on a live stream of messages (`salon node`): what [`replay`] does to a
+/// recording, until the stream ends, with every map message also given to `publisher`. The
+/// codebook must come from the profile (`vision.codebook_file`): there is no recording to fit
+/// one on.
+pub fn live(
+    name: &str,
+    messages: crate::recording::Messages,
+    profile: &Profile,
+    out: &Path,
+    publisher: Box<dyn MapPublisher>,
+    progress: ProgressHook,
+) -> Result<ReplayReport> {
+    Ok(run(Input::Live { name, messages }, profile, out, progress, None, Some(publisher))?.0)
+}
+
+/// What the pipeline reads: a recording file, or a live stream.
+enum Input<'a> {
+    Recording(&'a Path),
+    Live { name: &'a str, messages: crate::recording::Messages },
+}
+
+fn run(
+    input: Input,
+    profile: &Profile,
+    out: &Path,
+    progress: ProgressHook,
+    keep: Option<KeepFrames>,
+    publisher: Option<Box<dyn MapPublisher>>,
+) -> Result<(ReplayReport, ReplayEnd)> {
     if let Some(k) = keep {
         if !(k.every_s.is_finite() && k.every_s > 0.0) {
             bail!("frames must be kept every so many seconds (more than 0), not {}", k.every_s);
         }
     }
+    let shown = match &input {
+        Input::Recording(bag) => bag.to_path_buf(),
+        Input::Live { name, .. } => PathBuf::from(name),
+    };
+    let bag = shown.as_path();
     let t0 = Instant::now();
     std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
     let mut notes = vec![];
@@ -369,7 +430,15 @@ pub fn replay_keeping(
     let describer = if uses_vision {
         profile.calibration.camera.context("calibration.camera: an image topic needs the intrinsics")?;
         let backbone = profile.vision.backbone_spec()?.build()?;
-        match codebook(profile, bag, backbone.as_ref())? {
+        let fitted = match &input {
+            Input::Recording(bag) => codebook(profile, bag, backbone.as_ref())?,
+            Input::Live { .. } if profile.vision.codebook_file.is_empty() => bail!(
+                "vision.codebook_file: a live node needs the profile's codebook (fit one with `salon codebook \
+                 fit`, or take a labeller's codebook.bin); there is no recording to fit one on"
+            ),
+            Input::Live { .. } => codebook(profile, bag, backbone.as_ref())?,
+        };
+        match fitted {
             Some((codebook, residual_max)) => {
                 Some(Describer { backbone, codebook, residual_max, projection: ProjectionConfig::default() })
             }
@@ -399,7 +468,7 @@ pub fn replay_keeping(
         clock_ns: None,
         next_update_ns: None,
         next_snapshot_ns: None,
-        output: MapOutput::create(&out.join("maps.mcap"))?,
+        output: MapOutput::create(&out.join("maps.mcap"), publisher)?,
         out_dir: out.to_path_buf(),
         report: ReplayReport::default(),
         used: BTreeMap::new(),
@@ -408,8 +477,15 @@ pub fn replay_keeping(
         kept: vec![],
         next_kept_ns: None,
     };
-    let span = salon_io::recording::time_span(bag);
-    let mut source = RecordingSource::open(bag, profile, describer.is_some(), velocity_tracking)?;
+    let (span, mut source) = match input {
+        Input::Recording(bag) => (
+            salon_io::recording::time_span(bag),
+            RecordingSource::open(bag, profile, describer.is_some(), velocity_tracking)?,
+        ),
+        Input::Live { messages, .. } => {
+            (None, RecordingSource::from_messages(messages, profile, describer.is_some(), velocity_tracking))
+        }
+    };
     let mut readings = vec![];
     while source.poll(&mut readings)? {
         if let Some((topic, outcome)) = source.last.take() {

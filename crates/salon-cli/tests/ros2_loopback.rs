@@ -1,0 +1,96 @@
+//! `salon node` and `salon replay --publish` in two processes on loopback, over DDS (cargo
+//! feature `ros2`; `cargo test --release -p salon-cli --features ros2 --test ros2_loopback`):
+//! the node's maps are those `salon replay` makes of the same recording, byte for byte.
+//!
+//! Camera frames are larger than Linux's default socket receive buffer (212 KiB), and a
+//! best-effort reader loses a frame when a burst overflows it, as with any DDS. The test needs
+//! `sysctl -w net.core.rmem_default=4194304` (CI sets it); without it, it says so and skips,
+//! except in CI, where it fails.
+#![cfg(feature = "ros2")]
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+
+const RMEM: &str = "/proc/sys/net/core/rmem_default";
+/// Receive buffers this large hold several camera frames.
+const RMEM_BYTES: u64 = 4 << 20;
+
+fn salon(args: &[&str]) -> std::process::Output {
+    let out = Command::new(env!("CARGO_BIN_EXE_salon")).args(args).output().unwrap();
+    assert!(out.status.success(), "salon {args:?}: {}", String::from_utf8_lossy(&out.stderr));
+    out
+}
+
+/// Whether sockets get receive buffers large enough for camera frames.
+fn big_receive_buffers() -> bool {
+    let now: u64 = std::fs::read_to_string(RMEM).ok().and_then(|s| s.trim().parse().ok()).unwrap_or(0);
+    now >= RMEM_BYTES
+}
+
+fn path(p: &Path) -> &str {
+    p.to_str().unwrap()
+}
+
+#[test]
+fn the_live_node_makes_the_maps_replay_makes_of_the_same_recording() {
+    if !big_receive_buffers() {
+        let why = format!(
+            "{RMEM} is under {RMEM_BYTES}: camera frames would be lost (sysctl -w net.core.rmem_default={RMEM_BYTES})"
+        );
+        if std::env::var("CI").as_deref() == Ok("true") {
+            panic!("{why}");
+        }
+        eprintln!("NOTICE: skipped: {why}");
+        return;
+    }
+    let dir = std::env::temp_dir().join(format!("salon-ros2-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    // A simulated recording, a codebook fitted on its frames, and the ATV's profile using it
+    // (a live node cannot fit one on a recording).
+    let rec = dir.join("rec");
+    salon(&["sim", "--duration", "10", "--seed", "4", "--camera-every", "10", "--out", path(&rec)]);
+    let codebook = dir.join("codebook.bin");
+    salon(&["codebook", "fit", "--images", path(&rec.join("camera")), "--k", "8", "--out", path(&codebook)]);
+    let atv = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../profiles/atv.toml");
+    let mut profile: toml::Table = toml::from_str(&std::fs::read_to_string(atv).unwrap()).unwrap();
+    profile["vision"].as_table_mut().unwrap().insert("codebook_file".into(), path(&codebook).into());
+    let profile_path = dir.join("atv.toml");
+    std::fs::write(&profile_path, toml::to_string(&profile).unwrap()).unwrap();
+    let bag = rec.join("recording.mcap");
+
+    salon(&[
+        "replay",
+        "--bag",
+        path(&bag),
+        "--profile",
+        path(&profile_path),
+        "--out",
+        path(&dir.join("replay")),
+        "--quiet",
+    ]);
+
+    // A fresh domain per run: tests running beside it do not hear each other.
+    let domain = (100 + std::process::id() % 100).to_string();
+    let node = Command::new(env!("CARGO_BIN_EXE_salon"))
+        .args(["node", "--profile", path(&profile_path), "--domain", &domain, "--until-idle", "4"])
+        .args(["--report-every", "0", "--out", path(&dir.join("node"))])
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let played = salon(&["replay", "--publish", "--bag", path(&bag), "--domain", &domain, "--discovery-wait", "4"]);
+    let said = String::from_utf8_lossy(&played.stdout).to_string();
+    assert!(said.contains("/camera/image: 100"), "{said}");
+    let node = node.wait_with_output().unwrap();
+    assert!(node.status.success(), "salon node: {}", String::from_utf8_lossy(&node.stderr));
+
+    let summary = std::fs::read_to_string(dir.join("node/summary.md")).unwrap();
+    assert!(summary.contains("| `/camera/image` | sensor_msgs/Image | 100 | 100 |"), "{summary}");
+    assert!(summary.contains("## Live"), "{summary}");
+    let live = std::fs::read(dir.join("node/maps.mcap")).unwrap();
+    let replayed = std::fs::read(dir.join("replay/maps.mcap")).unwrap();
+    assert!(live.len() > 10_000, "{} bytes of maps", live.len());
+    assert!(live == replayed, "the node's maps differ from the replay's\n{summary}");
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -1,0 +1,549 @@
+//! salon on a live ROS 2 graph, over DDS in pure Rust (RustDDS; cargo feature `ros2`): no ROS
+//! installation is needed.
+//!
+//! * [`run_node`] (`salon node --profile FILE`): subscribes to the profile's topics, runs the
+//!   replay's pipeline on the messages as they come ([`crate::replay::live`]) and publishes the
+//!   maps: `/salon/maps` (grid_map_msgs/GridMap), `/salon/costmap` (nav_msgs/OccupancyGrid),
+//!   `/salon/camera_costmap` (sensor_msgs/Image), the same messages `salon replay` writes.
+//! * [`play`] (`salon replay --publish`): plays a ROS 2 recording (MCAP, rosbag2) onto DDS at its
+//!   recorded pace, or faster.
+//!
+//! ROS 2 conventions (rmw over DDS): topic `/a/b` is DDS topic `rt/a/b`; type `pkg/msg/T` is DDS
+//! type `pkg::msg::dds_::T_`; messages are CDR. Samples cross as their CDR bytes unchanged (the
+//! 4-byte encapsulation header, then the payload), so the node decodes exactly what a recording
+//! of the same topics holds. The writer's source timestamp carries the message's log time.
+//!
+//! QoS: sensors are read best-effort, volatile (ROS's sensor-data profile; a reliable writer
+//! matches too), with a deep reader history so that nothing is lost while a map is computed;
+//! `/tf_static` reliable and transient-local (a late node still gets the mounts). The maps are
+//! published reliable, keep-last 1, volatile (ROS's default, depth 1).
+
+use crate::profile::Profile;
+use crate::replay::{MapPublisher, ReplayReport, MAP_TOPICS};
+use anyhow::{bail, Context, Result};
+use rustdds::no_key::{DataReader, DataWriter, Decode, DefaultDecoder, DeserializerAdapter, SerializerAdapter};
+use rustdds::policy::{Durability, History, Reliability};
+use rustdds::{
+    DomainParticipant, QosPolicies, QosPolicyBuilder, RepresentationIdentifier, StatusEvented, Timestamp, TopicKind,
+};
+use salon_io::channel::{Channel, RawMessage};
+use salon_io::schemas::MessageType;
+use salon_io::wire::Wire;
+use std::collections::BTreeMap;
+use std::path::Path;
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+/// One message as CDR bytes: the 4-byte encapsulation header, then the payload (as MCAP holds it).
+pub struct Cdr(pub Vec<u8>);
+
+impl std::fmt::Debug for Cdr {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "Cdr({} bytes)", self.0.len())
+    }
+}
+
+/// Hands RustDDS's payload bytes over unchanged, with their header put back in front.
+pub struct CdrAdapter;
+
+#[derive(Clone)]
+pub struct CdrDecoder;
+
+impl Decode<Cdr> for CdrDecoder {
+    type Error = std::io::Error;
+    fn decode_bytes(self, input: &[u8], encoding: RepresentationIdentifier) -> std::io::Result<Cdr> {
+        let id = encoding.to_bytes();
+        let mut bytes = Vec::with_capacity(input.len() + 4);
+        bytes.extend_from_slice(&[id[0], id[1], 0, 0]);
+        bytes.extend_from_slice(input);
+        Ok(Cdr(bytes))
+    }
+}
+
+impl DeserializerAdapter<Cdr> for CdrAdapter {
+    type Error = std::io::Error;
+    type Decoded = Cdr;
+    fn supported_encodings() -> &'static [RepresentationIdentifier] {
+        &[RepresentationIdentifier::CDR_LE, RepresentationIdentifier::CDR_BE]
+    }
+    fn transform_decoded(decoded: Cdr) -> Cdr {
+        decoded
+    }
+}
+
+impl DefaultDecoder<Cdr> for CdrAdapter {
+    type Decoder = CdrDecoder;
+    const DECODER: CdrDecoder = CdrDecoder;
+}
+
+impl SerializerAdapter<Cdr> for CdrAdapter {
+    type Error = std::io::Error;
+    fn output_encoding() -> RepresentationIdentifier {
+        RepresentationIdentifier::CDR_LE
+    }
+    fn to_bytes(value: &Cdr) -> std::io::Result<bytes::Bytes> {
+        match value.0.get(..2) {
+            Some([0, 1]) => Ok(bytes::Bytes::copy_from_slice(&value.0[4..])),
+            _ => Err(std::io::Error::new(
+                std::io::ErrorKind::InvalidData,
+                "only little-endian CDR (encapsulation 00 01) is published",
+            )),
+        }
+    }
+}
+
+/// The DDS topic of a ROS 2 topic: `/imu/data` → `rt/imu/data`.
+pub fn dds_topic(ros_topic: &str) -> String {
+    format!("rt/{}", ros_topic.trim_start_matches('/'))
+}
+
+/// The DDS type of a ROS 2 message type: `sensor_msgs/Imu` or `sensor_msgs/msg/Imu` →
+/// `sensor_msgs::msg::dds_::Imu_`.
+pub fn dds_type(ros_type: &str) -> String {
+    let parts: Vec<&str> = ros_type.split('/').filter(|p| !p.is_empty() && *p != "msg").collect();
+    match parts.as_slice() {
+        [package, name] => format!("{package}::msg::dds_::{name}_"),
+        _ => ros_type.replace('/', "::"),
+    }
+}
+
+/// ROS 2's type name (`sensor_msgs/msg/Imu`) of a DDS type (`sensor_msgs::msg::dds_::Imu_`).
+pub fn ros_type(dds_type: &str) -> Option<String> {
+    let (package, rest) = dds_type.split_once("::msg::dds_::")?;
+    Some(format!("{package}/msg/{}", rest.strip_suffix('_')?))
+}
+
+fn sensor_qos(depth: i32, reliable: bool) -> QosPolicies {
+    QosPolicyBuilder::new()
+        .reliability(if reliable {
+            Reliability::Reliable { max_blocking_time: rustdds::Duration::from_millis(100) }
+        } else {
+            Reliability::BestEffort
+        })
+        .durability(Durability::Volatile)
+        .history(History::KeepLast { depth })
+        .build()
+}
+
+fn static_qos() -> QosPolicies {
+    QosPolicyBuilder::new()
+        .reliability(Reliability::Reliable { max_blocking_time: rustdds::Duration::from_millis(100) })
+        .durability(Durability::TransientLocal)
+        .history(History::KeepLast { depth: 100 })
+        .build()
+}
+
+fn maps_qos() -> QosPolicies {
+    QosPolicyBuilder::new()
+        .reliability(Reliability::Reliable { max_blocking_time: rustdds::Duration::from_millis(100) })
+        .durability(Durability::Volatile)
+        .history(History::KeepLast { depth: 1 })
+        .build()
+}
+
+/// Player's writers: reliable, so that a reliable reader gets everything; deep enough for a burst.
+fn player_qos(transient: bool) -> QosPolicies {
+    QosPolicyBuilder::new()
+        .reliability(Reliability::Reliable { max_blocking_time: rustdds::Duration::from_millis(500) })
+        .durability(if transient { Durability::TransientLocal } else { Durability::Volatile })
+        .history(History::KeepLast { depth: 200 })
+        .build()
+}
+
+/// Nanoseconds since the epoch as RTPS time (seconds and 2^-32 fractions), rounded so that
+/// [`timestamp_to_nanos`] gives the same nanoseconds back: a fraction tick is 0.23 ns.
+fn nanos_to_timestamp(ns: i64) -> Timestamp {
+    let ns = ns.max(0) as u128;
+    let fraction = (((ns % 1_000_000_000) << 32) + 500_000_000) / 1_000_000_000;
+    Timestamp::from_ticks((((ns / 1_000_000_000) << 32) + fraction) as u64)
+}
+
+fn timestamp_to_nanos(t: Timestamp) -> i64 {
+    let ticks = t.to_ticks() as u128;
+    ((ticks >> 32) * 1_000_000_000 + (((ticks & 0xffff_ffff) * 1_000_000_000 + (1 << 31)) >> 32)) as i64
+}
+
+/// How `salon node` runs.
+#[derive(Debug, Clone)]
+pub struct NodeSettings {
+    pub domain_id: u16,
+    /// Stop after this long without a message, once one came (None: never).
+    pub until_idle_s: Option<f64>,
+    /// Stop after this long in all (None: never).
+    pub max_seconds: Option<f64>,
+    /// A message type per profile topic, where discovery has not told it (`--type TOPIC=TYPE`).
+    pub types: BTreeMap<String, String>,
+    /// Seconds between the lines that report rates and latency on stderr (0: none).
+    pub report_every_s: f64,
+    /// Reader history depth per topic: samples held while the pipeline is busy.
+    pub reader_depth: i32,
+    /// Read reliably (retransmissions asked for): nothing is lost, but only reliable publishers
+    /// match (`salon replay --publish` is one; camera drivers are often best-effort).
+    pub reliable: bool,
+}
+
+/// The type a profile topic carries unless told otherwise.
+fn default_type(profile: &Profile, topic: &str) -> Option<&'static str> {
+    let t = &profile.topics;
+    if topic == t.image {
+        Some(if topic.contains("compressed") { "sensor_msgs/CompressedImage" } else { "sensor_msgs/Image" })
+    } else if topic == t.points {
+        Some("sensor_msgs/PointCloud2")
+    } else if topic == t.imu {
+        Some("sensor_msgs/Imu")
+    } else if topic == t.odometry {
+        Some("nav_msgs/Odometry")
+    } else if topic == t.commanded_twist {
+        Some("geometry_msgs/TwistStamped")
+    } else if topic == t.tf || topic == t.tf_static {
+        Some("tf2_msgs/TFMessage")
+    } else if topic == t.shock {
+        Some(if t.shock_field == "data" { "std_msgs/Float32" } else { "racepak/RpShockSensors" })
+    } else {
+        None
+    }
+}
+
+struct Reader {
+    topic: String,
+    channel: Arc<Channel>,
+    reader: DataReader<Cdr, CdrAdapter>,
+    received: usize,
+}
+
+/// Per-topic counts and the node's latencies, for the rate report.
+#[derive(Default)]
+struct Rates {
+    /// When the first and the latest message came: rates are per second between the two.
+    first: Option<Instant>,
+    last: Option<Instant>,
+    received: BTreeMap<String, usize>,
+    maps: usize,
+    /// Wall seconds from the arrival of the newest message to its map's publication.
+    latencies_s: Vec<f64>,
+}
+
+/// The profile's topics as raw messages, in arrival order, until the node stops.
+struct LiveMessages {
+    readers: Vec<Reader>,
+    settings: NodeSettings,
+    started: Instant,
+    last_message: Option<Instant>,
+    rates: Arc<std::sync::Mutex<Rates>>,
+    next: usize,
+}
+
+impl Iterator for LiveMessages {
+    type Item = salon_io::Result<RawMessage>;
+    fn next(&mut self) -> Option<Self::Item> {
+        loop {
+            // Round robin over the topics, one sample at a time: no topic starves another.
+            let count = self.readers.len();
+            for _ in 0..count {
+                let r = &mut self.readers[self.next];
+                self.next = (self.next + 1) % count;
+                match r.reader.take_next_sample() {
+                    Ok(Some(sample)) => {
+                        let log_time_ns = sample
+                            .sample_info()
+                            .source_timestamp()
+                            .map(timestamp_to_nanos)
+                            .unwrap_or_else(|| timestamp_to_nanos(Timestamp::now()));
+                        r.received += 1;
+                        if let Ok(mut rates) = self.rates.lock() {
+                            rates.first.get_or_insert_with(Instant::now);
+                            rates.last = Some(Instant::now());
+                            *rates.received.entry(r.topic.clone()).or_default() += 1;
+                        }
+                        self.last_message = Some(Instant::now());
+                        return Some(Ok(RawMessage {
+                            channel: Arc::clone(&r.channel),
+                            log_time_ns,
+                            data: sample.into_value().0,
+                        }));
+                    }
+                    Ok(None) => {}
+                    Err(e) => {
+                        return Some(Err(salon_io::IoError::Decode {
+                            type_name: r.channel.type_name.clone(),
+                            reason: format!("DDS read on {}: {e}", r.topic),
+                        }))
+                    }
+                }
+            }
+            let now = Instant::now();
+            if self.settings.max_seconds.is_some_and(|s| now.duration_since(self.started).as_secs_f64() > s) {
+                return None;
+            }
+            if let (Some(idle), Some(last)) = (self.settings.until_idle_s, self.last_message) {
+                if now.duration_since(last).as_secs_f64() > idle {
+                    return None;
+                }
+            }
+            std::thread::sleep(Duration::from_millis(1));
+        }
+    }
+}
+
+/// Publishes the maps onto DDS as the pipeline makes them.
+struct DdsPublisher {
+    writers: BTreeMap<String, DataWriter<Cdr, CdrAdapter>>,
+    rates: Arc<std::sync::Mutex<Rates>>,
+    last_message: Arc<std::sync::Mutex<Option<Instant>>>,
+}
+
+impl MapPublisher for DdsPublisher {
+    fn publish(&mut self, topic: &str, _type_name: &str, stamp_ns: i64, cdr: &[u8]) -> Result<()> {
+        let writer = self.writers.get(topic).with_context(|| format!("no writer for {topic}"))?;
+        writer
+            .write(Cdr(cdr.to_vec()), Some(nanos_to_timestamp(stamp_ns)))
+            .map_err(|e| anyhow::anyhow!("publishing {topic}: {e:?}"))?;
+        if topic == MAP_TOPICS[0].0 {
+            if let Ok(mut rates) = self.rates.lock() {
+                rates.maps += 1;
+                if let Some(at) = self.last_message.lock().ok().and_then(|l| *l) {
+                    rates.latencies_s.push(at.elapsed().as_secs_f64());
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
+/// `salon node`: the profile's topics in, the maps out, until the stream stops (`settings`);
+/// `out` receives `maps.mcap` and `summary.md` as `salon replay` writes them.
+pub fn run_node(profile: &Profile, settings: &NodeSettings, out: &Path) -> Result<ReplayReport> {
+    let participant = DomainParticipant::new(settings.domain_id)
+        .map_err(|e| anyhow::anyhow!("cannot join DDS domain {}: {e:?}", settings.domain_id))?;
+    let subscriber = participant
+        .create_subscriber(&sensor_qos(settings.reader_depth, settings.reliable))
+        .map_err(|e| anyhow::anyhow!("DDS subscriber: {e:?}"))?;
+    let publisher = participant.create_publisher(&maps_qos()).map_err(|e| anyhow::anyhow!("DDS publisher: {e:?}"))?;
+    let t = &profile.topics;
+    let mut topics: Vec<&String> =
+        [&t.image, &t.points, &t.imu, &t.odometry, &t.shock, &t.commanded_twist, &t.tf, &t.tf_static]
+            .into_iter()
+            .filter(|name| !name.is_empty())
+            .collect();
+    topics.dedup();
+    let mut readers = vec![];
+    for topic in topics {
+        let type_name = match settings.types.get(topic.as_str()) {
+            Some(given) => given.clone(),
+            None => default_type(profile, topic)
+                .with_context(|| format!("no message type known for {topic}: pass --type {topic}=pkg/Type"))?
+                .to_string(),
+        };
+        let ros = salon_io::msgdef::normalise(&type_name);
+        let schema = MessageType::new(&ros).with_context(|| format!("{topic}: {type_name}"))?.schema;
+        let channel = Arc::new(Channel::new(topic, &ros, &schema, Ok(Wire::Cdr)));
+        let qos =
+            if *topic == t.tf_static { static_qos() } else { sensor_qos(settings.reader_depth, settings.reliable) };
+        let dds = participant
+            .create_topic(dds_topic(topic), dds_type(&ros), &qos, TopicKind::NoKey)
+            .map_err(|e| anyhow::anyhow!("DDS topic {topic}: {e:?}"))?;
+        let reader = subscriber
+            .create_datareader_no_key::<Cdr, CdrAdapter>(&dds, Some(qos))
+            .map_err(|e| anyhow::anyhow!("DDS reader {topic}: {e:?}"))?;
+        readers.push(Reader { topic: topic.clone(), channel, reader, received: 0 });
+    }
+    let mut writers = BTreeMap::new();
+    for (topic, type_name) in MAP_TOPICS {
+        let dds = participant
+            .create_topic(dds_topic(topic), dds_type(type_name), &maps_qos(), TopicKind::NoKey)
+            .map_err(|e| anyhow::anyhow!("DDS topic {topic}: {e:?}"))?;
+        let writer = publisher
+            .create_datawriter_no_key::<Cdr, CdrAdapter>(&dds, None)
+            .map_err(|e| anyhow::anyhow!("DDS writer {topic}: {e:?}"))?;
+        writers.insert(topic.to_string(), writer);
+    }
+    let rates = Arc::new(std::sync::Mutex::new(Rates::default()));
+    let last_message = Arc::new(std::sync::Mutex::new(None));
+    let messages = LiveMessages {
+        readers,
+        settings: settings.clone(),
+        started: Instant::now(),
+        last_message: None,
+        rates: Arc::clone(&rates),
+        next: 0,
+    };
+    let arrivals = Arrivals { inner: messages, last: Arc::clone(&last_message) };
+    let sink = DdsPublisher { writers, rates: Arc::clone(&rates), last_message };
+    let started = Instant::now();
+    let mut next_report = settings.report_every_s;
+    let mut report_rates = |_: i64, _: Option<(i64, i64)>| {
+        let elapsed = started.elapsed().as_secs_f64();
+        if settings.report_every_s > 0.0 && elapsed >= next_report {
+            next_report += settings.report_every_s;
+            if let Ok(r) = rates.lock() {
+                eprintln!("salon node: {}", rates_line(&r));
+            }
+        }
+    };
+    let name = format!("DDS domain {}", settings.domain_id);
+    let mut report = crate::replay::live(&name, Box::new(arrivals), profile, out, Box::new(sink), &mut report_rates)?;
+    if let Ok(r) = rates.lock() {
+        let line = rates_line(&r);
+        report.text.push_str(&format!("\n## Live\n\n{line}\n"));
+        salon_io::atomic::write(out.join("summary.md"), &report.text).context("cannot write summary.md")?;
+    }
+    Ok(report)
+}
+
+/// Notes when each message arrives, for the latency to its map.
+struct Arrivals {
+    inner: LiveMessages,
+    last: Arc<std::sync::Mutex<Option<Instant>>>,
+}
+
+impl Iterator for Arrivals {
+    type Item = salon_io::Result<RawMessage>;
+    fn next(&mut self) -> Option<Self::Item> {
+        let item = self.inner.next();
+        if let Ok(mut last) = self.last.lock() {
+            *last = Some(Instant::now());
+        }
+        item
+    }
+}
+
+fn rates_line(r: &Rates) -> String {
+    let elapsed_s = match (r.first, r.last) {
+        (Some(first), Some(last)) => last.duration_since(first).as_secs_f64(),
+        _ => 0.0,
+    };
+    let per_s = |n: usize| n as f64 / elapsed_s.max(1e-9);
+    let topics: Vec<String> = r.received.iter().map(|(t, &n)| format!("{t} {:.1}/s", per_s(n))).collect();
+    let mut sorted = r.latencies_s.clone();
+    sorted.sort_by(f64::total_cmp);
+    let at = |q: f64| 1e3 * sorted[((sorted.len() as f64 - 1.0) * q).round() as usize];
+    let latency = if sorted.is_empty() {
+        "no map yet".to_string()
+    } else {
+        format!(
+            "from taking the newest message to its map published: {:.0} ms median, {:.0} ms at the 95th percentile",
+            at(0.5),
+            at(0.95)
+        )
+    };
+    format!(
+        "{elapsed_s:.0} s of messages: in {}; maps {:.2}/s ({} published); {latency}",
+        if topics.is_empty() { "nothing yet".to_string() } else { topics.join(", ") },
+        per_s(r.maps),
+        r.maps,
+    )
+}
+
+/// What [`play`] did.
+#[derive(Debug, Default)]
+pub struct PlayReport {
+    pub published: BTreeMap<String, usize>,
+    /// Messages not played, by reason (ROS 1 encoding, a big-endian payload).
+    pub skipped: BTreeMap<String, usize>,
+    pub recording_s: f64,
+    pub wall_s: f64,
+}
+
+/// `salon replay --publish`: the recording's messages onto DDS domain `domain_id` at `rate` times
+/// their recorded pace (0: as fast as possible), after `discovery_s` for readers to be found;
+/// the topics in `exclude` are left out (another publisher has them).
+pub fn play(bag: &Path, domain_id: u16, rate: f64, discovery_s: f64, exclude: &[String]) -> Result<PlayReport> {
+    if !(rate.is_finite() && rate >= 0.0) {
+        bail!("--rate must be 0 (as fast as possible) or more, not {rate}");
+    }
+    let participant =
+        DomainParticipant::new(domain_id).map_err(|e| anyhow::anyhow!("cannot join DDS domain {domain_id}: {e:?}"))?;
+    let publisher =
+        participant.create_publisher(&player_qos(false)).map_err(|e| anyhow::anyhow!("DDS publisher: {e:?}"))?;
+    let mut writers: BTreeMap<String, DataWriter<Cdr, CdrAdapter>> = BTreeMap::new();
+    let mut report = PlayReport::default();
+    // Writers first, for every topic, so that readers find them before the first message.
+    let mut first_pass = salon_io::Recording::open(bag)?;
+    let mut topics: BTreeMap<String, String> = BTreeMap::new();
+    for m in first_pass.by_ref() {
+        let Ok(m) = m else { break };
+        if !exclude.contains(&m.channel.topic) {
+            topics.entry(m.channel.topic.clone()).or_insert_with(|| m.channel.type_name.clone());
+        }
+    }
+    for (topic, type_name) in &topics {
+        let transient = topic.ends_with("tf_static");
+        let qos = player_qos(transient);
+        let dds = participant
+            .create_topic(dds_topic(topic), dds_type(type_name), &qos, TopicKind::NoKey)
+            .map_err(|e| anyhow::anyhow!("DDS topic {topic}: {e:?}"))?;
+        let writer = publisher
+            .create_datawriter_no_key::<Cdr, CdrAdapter>(&dds, Some(qos))
+            .map_err(|e| anyhow::anyhow!("DDS writer {topic}: {e:?}"))?;
+        writers.insert(topic.clone(), writer);
+    }
+    // Discovery takes a few of the participants' announcements: wait all of `discovery_s`, then
+    // on while writers are still finding subscribers.
+    let waited = Instant::now();
+    let mut since = Instant::now();
+    loop {
+        for w in writers.values() {
+            while let Some(status) = w.try_recv_status() {
+                if matches!(status, rustdds::DataWriterStatus::PublicationMatched { .. }) {
+                    since = Instant::now();
+                }
+            }
+        }
+        let waited_s = waited.elapsed().as_secs_f64();
+        if waited_s >= discovery_s && (since.elapsed() > Duration::from_secs(1) || waited_s > 2.0 * discovery_s) {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let started = Instant::now();
+    let mut first_log: Option<i64> = None;
+    let mut last_log = 0;
+    for m in salon_io::Recording::open(bag)? {
+        let m = m.with_context(|| format!("reading {}", bag.display()))?;
+        if m.channel.wire() != Some(Wire::Cdr) {
+            *report
+                .skipped
+                .entry(format!("{}: not ROS 2 CDR (ROS 1 bags are not played)", m.channel.topic))
+                .or_default() += 1;
+            continue;
+        }
+        let first = *first_log.get_or_insert(m.log_time_ns);
+        last_log = last_log.max(m.log_time_ns);
+        if rate > 0.0 {
+            let due = Duration::from_secs_f64(((m.log_time_ns - first) as f64 * 1e-9 / rate).max(0.0));
+            if let Some(wait) = due.checked_sub(started.elapsed()) {
+                std::thread::sleep(wait);
+            }
+        }
+        let Some(writer) = writers.get(&m.channel.topic) else { continue };
+        match writer.write(Cdr(m.data), Some(nanos_to_timestamp(m.log_time_ns))) {
+            Ok(()) => *report.published.entry(m.channel.topic.clone()).or_default() += 1,
+            Err(e) => *report.skipped.entry(format!("{}: {e:?}", m.channel.topic)).or_default() += 1,
+        }
+    }
+    // Let reliable writers finish sending before the participant goes.
+    std::thread::sleep(Duration::from_millis(500));
+    report.recording_s = first_log.map_or(0.0, |f| (last_log - f) as f64 * 1e-9);
+    report.wall_s = started.elapsed().as_secs_f64();
+    Ok(report)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn ros_names_map_to_dds_names() {
+        assert_eq!(dds_topic("/imu/data"), "rt/imu/data");
+        assert_eq!(dds_type("sensor_msgs/Imu"), "sensor_msgs::msg::dds_::Imu_");
+        assert_eq!(dds_type("sensor_msgs/msg/Imu"), "sensor_msgs::msg::dds_::Imu_");
+        assert_eq!(ros_type("nav_msgs::msg::dds_::OccupancyGrid_").as_deref(), Some("nav_msgs/msg/OccupancyGrid"));
+    }
+
+    #[test]
+    fn timestamps_keep_nanoseconds() {
+        for ns in [0i64, 1, 2, 3, 499_999_999, 999_999_999, 1_000_000_000, 1_700_000_000_123_456_789] {
+            assert_eq!(timestamp_to_nanos(nanos_to_timestamp(ns)), ns);
+        }
+    }
+}
