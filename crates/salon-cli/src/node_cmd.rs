@@ -75,11 +75,23 @@ pub fn run(_: NodeArgs) -> Result<()> {
 #[cfg(not(feature = "ros2"))]
 pub const NOT_BUILT: &str = "this salon was built without ROS 2: `cargo build --release -p salon-cli --features ros2`";
 
+/// `salon replay --publish`'s options (read only by a build with the feature `ros2`).
+#[cfg_attr(not(feature = "ros2"), allow(dead_code))]
+pub struct PublishSettings {
+    pub domain_id: u16,
+    pub rate: f64,
+    pub discovery_s: f64,
+    pub exclude: Vec<String>,
+    pub passes: usize,
+}
+
 /// `salon replay --publish`: the recording onto DDS instead of through the pipeline.
 #[cfg(feature = "ros2")]
-pub fn publish(bag: &std::path::Path, domain: u16, rate: f64, discovery_s: f64, exclude: &[String]) -> Result<()> {
-    eprintln!("salon replay --publish: {} onto DDS domain {domain} at {rate}× …", bag.display());
-    let r = salon_pipeline::ros2::play(bag, domain, rate, discovery_s, exclude)?;
+pub fn publish(bag: &std::path::Path, settings: PublishSettings) -> Result<()> {
+    let PublishSettings { domain_id, rate, discovery_s, exclude, passes } = settings;
+    eprintln!("salon replay --publish: {} onto DDS domain {domain_id} at {rate}× …", bag.display());
+    let play = salon_pipeline::ros2::PlaySettings { domain_id, rate, discovery_s, exclude, passes };
+    let r = salon_pipeline::ros2::play(bag, &play)?;
     let total: usize = r.published.values().sum();
     println!(
         "published {total} messages of {:.1} s of recording in {:.1} s on {} topics",
@@ -97,6 +109,6 @@ pub fn publish(bag: &std::path::Path, domain: u16, rate: f64, discovery_s: f64, 
 }
 
 #[cfg(not(feature = "ros2"))]
-pub fn publish(_: &std::path::Path, _: u16, _: f64, _: f64, _: &[String]) -> Result<()> {
+pub fn publish(_: &std::path::Path, _: PublishSettings) -> Result<()> {
     anyhow::bail!(NOT_BUILT)
 }

@@ -43,11 +43,22 @@ pub struct ReplayArgs {
     /// With --publish: a topic not to publish (another publisher has it); repeat for more.
     #[arg(long)]
     exclude: Vec<String>,
+    /// With --publish: play the recording this many times in a row (a soak of `salon node`; the
+    /// messages' header stamps repeat, so the node restarts its clock at each pass).
+    #[arg(long = "loop", default_value_t = 1)]
+    passes: usize,
 }
 
 pub fn run(args: ReplayArgs) -> Result<()> {
     if args.publish {
-        return crate::node_cmd::publish(&args.bag, args.domain, args.rate, args.discovery_wait, &args.exclude);
+        let settings = crate::node_cmd::PublishSettings {
+            domain_id: args.domain,
+            rate: args.rate,
+            discovery_s: args.discovery_wait,
+            exclude: args.exclude.clone(),
+            passes: args.passes,
+        };
+        return crate::node_cmd::publish(&args.bag, settings);
     }
     let (Some(profile_path), Some(out)) = (&args.profile, &args.out) else {
         anyhow::bail!("salon replay needs --profile and --out (or --publish)");

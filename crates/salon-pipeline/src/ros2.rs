@@ -426,12 +426,20 @@ fn rates_line(r: &Rates) -> String {
             at(0.95)
         )
     };
+    let memory = resident_mb().map_or(String::new(), |mb| format!("; resident memory {mb:.0} MB"));
     format!(
-        "{elapsed_s:.0} s of messages: in {}; maps {:.2}/s ({} published); {latency}",
+        "{elapsed_s:.0} s of messages: in {}; maps {:.2}/s ({} published); {latency}{memory}",
         if topics.is_empty() { "nothing yet".to_string() } else { topics.join(", ") },
         per_s(r.maps),
         r.maps,
     )
+}
+
+/// This process's resident memory (MB), where /proc tells it (Linux).
+fn resident_mb() -> Option<f64> {
+    let statm = std::fs::read_to_string("/proc/self/statm").ok()?;
+    let pages: f64 = statm.split_whitespace().nth(1)?.parse().ok()?;
+    Some(pages * 4096.0 / 1e6)
 }
 
 /// What [`play`] did.
@@ -444,12 +452,30 @@ pub struct PlayReport {
     pub wall_s: f64,
 }
 
-/// `salon replay --publish`: the recording's messages onto DDS domain `domain_id` at `rate` times
-/// their recorded pace (0: as fast as possible), after `discovery_s` for readers to be found;
-/// the topics in `exclude` are left out (another publisher has them).
-pub fn play(bag: &Path, domain_id: u16, rate: f64, discovery_s: f64, exclude: &[String]) -> Result<PlayReport> {
+/// How [`play`] plays.
+#[derive(Debug, Clone)]
+pub struct PlaySettings {
+    pub domain_id: u16,
+    /// Times the recorded pace (0: as fast as possible).
+    pub rate: f64,
+    /// Seconds for readers to be discovered before the first message.
+    pub discovery_s: f64,
+    /// Topics left out (another publisher has them).
+    pub exclude: Vec<String>,
+    /// Plays the recording this many times, each pass's log times after the last's (the
+    /// messages' own header stamps are not changed: a node sees its clock jump back at each pass).
+    pub passes: usize,
+}
+
+/// `salon replay --publish`: the recording's messages onto DDS as `settings` say.
+pub fn play(bag: &Path, settings: &PlaySettings) -> Result<PlayReport> {
+    let (domain_id, rate, discovery_s, exclude) =
+        (settings.domain_id, settings.rate, settings.discovery_s, &settings.exclude);
     if !(rate.is_finite() && rate >= 0.0) {
         bail!("--rate must be 0 (as fast as possible) or more, not {rate}");
+    }
+    if settings.passes == 0 {
+        bail!("--loop must be at least 1");
     }
     let participant =
         DomainParticipant::new(domain_id).map_err(|e| anyhow::anyhow!("cannot join DDS domain {domain_id}: {e:?}"))?;
@@ -460,8 +486,10 @@ pub fn play(bag: &Path, domain_id: u16, rate: f64, discovery_s: f64, exclude: &[
     // Writers first, for every topic, so that readers find them before the first message.
     let mut first_pass = salon_io::Recording::open(bag)?;
     let mut topics: BTreeMap<String, String> = BTreeMap::new();
+    let (mut span_first, mut span_last) = (i64::MAX, i64::MIN);
     for m in first_pass.by_ref() {
         let Ok(m) = m else { break };
+        (span_first, span_last) = (span_first.min(m.log_time_ns), span_last.max(m.log_time_ns));
         if !exclude.contains(&m.channel.topic) {
             topics.entry(m.channel.topic.clone()).or_insert_with(|| m.channel.type_name.clone());
         }
@@ -498,27 +526,33 @@ pub fn play(bag: &Path, domain_id: u16, rate: f64, discovery_s: f64, exclude: &[
     let started = Instant::now();
     let mut first_log: Option<i64> = None;
     let mut last_log = 0;
-    for m in salon_io::Recording::open(bag)? {
-        let m = m.with_context(|| format!("reading {}", bag.display()))?;
-        if m.channel.wire() != Some(Wire::Cdr) {
-            *report
-                .skipped
-                .entry(format!("{}: not ROS 2 CDR (ROS 1 bags are not played)", m.channel.topic))
-                .or_default() += 1;
-            continue;
-        }
-        let first = *first_log.get_or_insert(m.log_time_ns);
-        last_log = last_log.max(m.log_time_ns);
-        if rate > 0.0 {
-            let due = Duration::from_secs_f64(((m.log_time_ns - first) as f64 * 1e-9 / rate).max(0.0));
-            if let Some(wait) = due.checked_sub(started.elapsed()) {
-                std::thread::sleep(wait);
+    // Each pass starts a second after the last one ended.
+    let pass_ns = (span_last - span_first).max(0) + 1_000_000_000;
+    for pass in 0..settings.passes {
+        let offset_ns = pass as i64 * pass_ns;
+        for m in salon_io::Recording::open(bag)? {
+            let m = m.with_context(|| format!("reading {}", bag.display()))?;
+            if m.channel.wire() != Some(Wire::Cdr) {
+                *report
+                    .skipped
+                    .entry(format!("{}: not ROS 2 CDR (ROS 1 bags are not played)", m.channel.topic))
+                    .or_default() += 1;
+                continue;
             }
-        }
-        let Some(writer) = writers.get(&m.channel.topic) else { continue };
-        match writer.write(Cdr(m.data), Some(nanos_to_timestamp(m.log_time_ns))) {
-            Ok(()) => *report.published.entry(m.channel.topic.clone()).or_default() += 1,
-            Err(e) => *report.skipped.entry(format!("{}: {e:?}", m.channel.topic)).or_default() += 1,
+            let log_time_ns = m.log_time_ns + offset_ns;
+            let first = *first_log.get_or_insert(log_time_ns);
+            last_log = last_log.max(log_time_ns);
+            if rate > 0.0 {
+                let due = Duration::from_secs_f64(((log_time_ns - first) as f64 * 1e-9 / rate).max(0.0));
+                if let Some(wait) = due.checked_sub(started.elapsed()) {
+                    std::thread::sleep(wait);
+                }
+            }
+            let Some(writer) = writers.get(&m.channel.topic) else { continue };
+            match writer.write(Cdr(m.data), Some(nanos_to_timestamp(log_time_ns))) {
+                Ok(()) => *report.published.entry(m.channel.topic.clone()).or_default() += 1,
+                Err(e) => *report.skipped.entry(format!("{}: {e:?}", m.channel.topic)).or_default() += 1,
+            }
         }
     }
     // Let reliable writers finish sending before the participant goes.
