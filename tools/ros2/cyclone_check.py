@@ -4,7 +4,7 @@ package `cyclonedds`, which ships its C library; the default middleware of ROS 2
 
 A simulated recording is played onto DDS by `salon replay --publish`, except its IMU topic: that
 comes from Cyclone, which publishes sensor_msgs/Imu built here from the recording's own samples
-(decoded by salon's CSV beside it). `salon node` maps it all, and Cyclone subscribes to the
+(salon sim's CSV beside it), in step with the player's nav_msgs/Odometry, which Cyclone reads. `salon node` maps it all, and Cyclone subscribes to the
 node's nav_msgs/OccupancyGrid on /salon/costmap. Checks:
 
 * Cyclone receives the costmaps, with the map's size and resolution, and values in -1..100;
@@ -102,6 +102,32 @@ class OccupancyGrid(IdlStruct, typename="nav_msgs::msg::dds_::OccupancyGrid_"):
 
 
 @dataclass
+class PoseWithCovariance(IdlStruct, typename="geometry_msgs::msg::dds_::PoseWithCovariance_"):
+    pose: Pose = field(default_factory=Pose)
+    covariance: array[float64, 36] = field(default_factory=lambda: [0.0] * 36)
+
+
+@dataclass
+class Twist(IdlStruct, typename="geometry_msgs::msg::dds_::Twist_"):
+    linear: Vector3 = field(default_factory=Vector3)
+    angular: Vector3 = field(default_factory=Vector3)
+
+
+@dataclass
+class TwistWithCovariance(IdlStruct, typename="geometry_msgs::msg::dds_::TwistWithCovariance_"):
+    twist: Twist = field(default_factory=Twist)
+    covariance: array[float64, 36] = field(default_factory=lambda: [0.0] * 36)
+
+
+@dataclass
+class Odometry(IdlStruct, typename="nav_msgs::msg::dds_::Odometry_"):
+    header: Header = field(default_factory=Header)
+    child_frame_id: str = ""
+    pose: PoseWithCovariance = field(default_factory=PoseWithCovariance)
+    twist: TwistWithCovariance = field(default_factory=TwistWithCovariance)
+
+
+@dataclass
 class Imu(IdlStruct, typename="sensor_msgs::msg::dds_::Imu_"):
     header: Header = field(default_factory=Header)
     orientation: Quaternion = field(default_factory=Quaternion)
@@ -156,14 +182,21 @@ def main():
             [args.salon, "replay", "--publish", "--bag", os.path.join(rec, "recording.mcap"), "--domain", str(domain),
              "--discovery-wait", "4", "--exclude", imu_topic],
             stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
-        # The player waits 4 s for discovery, then plays from the recording's start: the IMU goes
-        # out beside it, at its recorded pace, its stamps those of the recording.
-        time.sleep(4.0)
-        start, sent, grids = time.monotonic(), 0, []
-        first = float(samples[0]["time"])
+        # The IMU goes out beside the player's messages, at the recorded pace: Cyclone listens to
+        # the player's odometry (another type it decodes) and keeps its samples' times in step with it.
+        odometry = DataReader(participant, Topic(participant, "rt/odom", Odometry), qos=sensor_qos)
+        deadline, anchor = time.monotonic() + 60, None
+        while anchor is None and time.monotonic() < deadline:
+            for o in odometry.take(N=1):
+                if isinstance(o, Odometry):
+                    anchor = (time.monotonic(), o.header.stamp.sec + 1e-9 * o.header.stamp.nanosec)
+            time.sleep(0.005)
+        if anchor is None:
+            fail("Cyclone heard no nav_msgs/Odometry from the player within 60 s")
+        sent, grids = 0, []
         for s in samples:
             t = float(s["time"])
-            while time.monotonic() - start < t - first:
+            while time.monotonic() - anchor[0] < t - anchor[1]:
                 grids.extend(costmaps.take(N=10))
                 time.sleep(0.001)
             ns = int(round(t * 1e9))

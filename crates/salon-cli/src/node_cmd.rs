@@ -36,6 +36,11 @@ pub struct NodeArgs {
     /// publisher matches.
     #[arg(long)]
     reliable: bool,
+    /// Seconds to wait, before starting, for the first message of `topics.tf_static` (when the
+    /// profile lacks a sensor mount) and of `topics.camera_info` (when it lacks
+    /// `calibration.camera`; its intrinsics are then used).
+    #[arg(long, default_value_t = 30.0)]
+    startup_wait: f64,
 }
 
 #[cfg(feature = "ros2")]
@@ -56,6 +61,7 @@ pub fn run(args: NodeArgs) -> Result<()> {
         report_every_s: args.report_every,
         reader_depth: args.reader_depth,
         reliable: args.reliable,
+        startup_wait_s: args.startup_wait,
     };
     eprintln!(
         "salon node: `{}` on DDS domain {}; maps on /salon/maps, /salon/costmap, /salon/camera_costmap",

@@ -31,6 +31,30 @@ fn path(p: &Path) -> &str {
     p.to_str().unwrap()
 }
 
+/// `salon node` with `profile` in one process, `salon replay --publish` of `bag` in another, on
+/// a fresh DDS domain (tests running beside it do not hear each other); the node's summary.
+fn live_run(profile: &Path, bag: &Path, out: &Path) -> String {
+    static RUNS: std::sync::atomic::AtomicU32 = std::sync::atomic::AtomicU32::new(0);
+    let run = RUNS.fetch_add(1, std::sync::atomic::Ordering::SeqCst);
+    let domain = (100 + (std::process::id() * 2 + run) % 100).to_string();
+    let node = Command::new(env!("CARGO_BIN_EXE_salon"))
+        .args(["node", "--profile", path(profile), "--domain", &domain, "--until-idle", "4"])
+        .args(["--report-every", "0", "--out", path(out)])
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let played = salon(&["replay", "--publish", "--bag", path(bag), "--domain", &domain, "--discovery-wait", "4"]);
+    let said = String::from_utf8_lossy(&played.stdout).to_string();
+    assert!(said.contains("/camera/image: 100"), "{said}");
+    let node = node.wait_with_output().unwrap();
+    assert!(node.status.success(), "salon node: {}", String::from_utf8_lossy(&node.stderr));
+    let summary = std::fs::read_to_string(out.join("summary.md")).unwrap();
+    assert!(summary.contains("| `/camera/image` | sensor_msgs/Image | 100 | 100 |"), "{summary}");
+    assert!(summary.contains("## Live"), "{summary}");
+    summary
+}
+
 #[test]
 fn the_live_node_makes_the_maps_replay_makes_of_the_same_recording() {
     if !big_receive_buffers() {
@@ -70,27 +94,20 @@ fn the_live_node_makes_the_maps_replay_makes_of_the_same_recording() {
         "--quiet",
     ]);
 
-    // A fresh domain per run: tests running beside it do not hear each other.
-    let domain = (100 + std::process::id() % 100).to_string();
-    let node = Command::new(env!("CARGO_BIN_EXE_salon"))
-        .args(["node", "--profile", path(&profile_path), "--domain", &domain, "--until-idle", "4"])
-        .args(["--report-every", "0", "--out", path(&dir.join("node"))])
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let played = salon(&["replay", "--publish", "--bag", path(&bag), "--domain", &domain, "--discovery-wait", "4"]);
-    let said = String::from_utf8_lossy(&played.stdout).to_string();
-    assert!(said.contains("/camera/image: 100"), "{said}");
-    let node = node.wait_with_output().unwrap();
-    assert!(node.status.success(), "salon node: {}", String::from_utf8_lossy(&node.stderr));
-
-    let summary = std::fs::read_to_string(dir.join("node/summary.md")).unwrap();
-    assert!(summary.contains("| `/camera/image` | sensor_msgs/Image | 100 | 100 |"), "{summary}");
-    assert!(summary.contains("## Live"), "{summary}");
-    let live = std::fs::read(dir.join("node/maps.mcap")).unwrap();
     let replayed = std::fs::read(dir.join("replay/maps.mcap")).unwrap();
-    assert!(live.len() > 10_000, "{} bytes of maps", live.len());
-    assert!(live == replayed, "the node's maps differ from the replay's\n{summary}");
+
+    // The same with the profile's intrinsics, and without them: then the node waits for the
+    // recording's sensor_msgs/CameraInfo and takes them from it.
+    let mut uncalibrated = profile.clone();
+    uncalibrated["calibration"].as_table_mut().unwrap().remove("camera");
+    let uncalibrated_path = dir.join("atv_no_intrinsics.toml");
+    std::fs::write(&uncalibrated_path, toml::to_string(&uncalibrated).unwrap()).unwrap();
+    for (run, profile) in [("calibrated", &profile_path), ("from_camera_info", &uncalibrated_path)] {
+        let out = dir.join(run);
+        let summary = live_run(profile, &bag, &out);
+        let live = std::fs::read(out.join("maps.mcap")).unwrap();
+        assert!(live.len() > 10_000, "{run}: {} bytes of maps", live.len());
+        assert!(live == replayed, "{run}: the node's maps differ from the replay's\n{summary}");
+    }
     let _ = std::fs::remove_dir_all(&dir);
 }

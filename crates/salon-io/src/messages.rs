@@ -261,6 +261,53 @@ pub fn image_value(stamp_ns: i64, frame: &str, image: &RgbImage) -> Value {
     ])
 }
 
+/// sensor_msgs/CameraInfo of a distortion-free pinhole camera (`plumb_bob` with zero
+/// coefficients): K, and P = [K | 0], R the identity.
+pub fn camera_info_value(stamp_ns: i64, frame: &str, k: &salon_core::camera::Pinhole) -> Value {
+    let matrix = [k.fx, 0.0, k.cx, 0.0, k.fy, k.cy, 0.0, 0.0, 1.0];
+    let projection = [k.fx, 0.0, k.cx, 0.0, 0.0, k.fy, k.cy, 0.0, 0.0, 0.0, 1.0, 0.0];
+    let roi = Value::record([
+        ("x_offset", Value::UInt(0)),
+        ("y_offset", Value::UInt(0)),
+        ("height", Value::UInt(0)),
+        ("width", Value::UInt(0)),
+        ("do_rectify", Value::Bool(false)),
+    ]);
+    Value::record([
+        ("header", header(stamp_ns, frame)),
+        ("height", Value::UInt(k.height as u64)),
+        ("width", Value::UInt(k.width as u64)),
+        ("distortion_model", Value::Str("plumb_bob".into())),
+        ("d", Value::floats([0.0; 5])),
+        ("k", Value::floats(matrix)),
+        ("r", Value::floats([1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0])),
+        ("p", Value::floats(projection)),
+        ("binning_x", Value::UInt(0)),
+        ("binning_y", Value::UInt(0)),
+        ("roi", roi),
+    ])
+}
+
+/// The intrinsics of a sensor_msgs/CameraInfo (ROS 2 `k`, or ROS 1 `K`): fx, fy, cx, cy and
+/// the image size. Distortion is not applied: salon expects rectified images.
+pub fn camera_info(v: &Value) -> Result<salon_core::camera::Pinhole> {
+    let what = "sensor_msgs/CameraInfo";
+    let k = v.list_at("k").or_else(|_| v.list_at("K"))?;
+    let at = |i: usize| {
+        k.get(i).and_then(Value::as_f64).ok_or_else(|| message_error(what, format!("`k` has no number at {i}")))
+    };
+    let camera = salon_core::camera::Pinhole {
+        width: size_at(v, "width", what)?,
+        height: size_at(v, "height", what)?,
+        fx: at(0)?,
+        fy: at(4)?,
+        cx: at(2)?,
+        cy: at(5)?,
+    };
+    camera.validate().map_err(|e| message_error(what, e.to_string()))?;
+    Ok(camera)
+}
+
 /// An unordered float32 x, y, z cloud.
 pub fn point_cloud_value(stamp_ns: i64, frame: &str, points: &[[f32; 3]]) -> Value {
     let field = |name: &str, offset: u64| {
@@ -503,4 +550,25 @@ pub fn occupancy_value(g: &GridLayers, cost: &[f32], known: &[bool], full_cost: 
         ),
         ("data", Value::Bytes(data)),
     ])
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn camera_info_goes_through_cdr_and_back() {
+        let k = salon_core::camera::Pinhole { width: 640, height: 480, fx: 500.5, fy: 501.25, cx: 319.5, cy: 239.75 };
+        let t = crate::schemas::MessageType::new("sensor_msgs/CameraInfo").unwrap();
+        let bytes = t.encode(&camera_info_value(7, "camera", &k)).unwrap();
+        let channel = crate::Channel::new("/info", &t.name, &t.schema, Ok(crate::wire::Wire::Cdr));
+        let back = camera_info(&channel.decode(&bytes).unwrap()).unwrap();
+        assert_eq!(back, k);
+        let mut bad = camera_info_value(7, "camera", &salon_core::camera::Pinhole { fx: 0.0, ..k });
+        assert!(camera_info(&bad).is_err(), "fx 0 is refused");
+        if let Value::Record(fields) = &mut bad {
+            fields.retain(|(name, _)| name != "k");
+        }
+        assert!(camera_info(&bad).is_err());
+    }
 }

@@ -37,6 +37,9 @@ pub struct Topics {
     pub commanded_twist: String,
     pub tf: String,
     pub tf_static: String,
+    /// sensor_msgs/CameraInfo: `salon node` takes the intrinsics from it when the profile has no
+    /// `calibration.camera` (a replay takes the profile's). Empty: none.
+    pub camera_info: String,
 }
 
 impl Default for Topics {
@@ -51,6 +54,7 @@ impl Default for Topics {
             commanded_twist: String::new(),
             tf: "/tf".into(),
             tf_static: "/tf_static".into(),
+            camera_info: String::new(),
         }
     }
 }
@@ -307,11 +311,25 @@ impl Profile {
     pub fn validate(&self) -> Result<()> {
         self.salon.validate()?;
         if !self.topics.image.is_empty() {
-            let k = self.calibration.camera.ok_or_else(|| {
-                invalid("calibration.camera", "the image topic is set, so the camera intrinsics are needed")
-            })?;
-            if k.width == 0 || k.height == 0 || !(k.fx > 0.0 && k.fy > 0.0) || !k.cx.is_finite() || !k.cy.is_finite() {
-                return Err(invalid("calibration.camera", "needs a positive size and focal lengths"));
+            // Without intrinsics here, `salon node` takes them from `topics.camera_info`; a replay
+            // refuses to start without them.
+            match self.calibration.camera {
+                None if self.topics.camera_info.is_empty() => {
+                    return Err(invalid(
+                        "calibration.camera",
+                        "the image topic is set, so the camera intrinsics are needed (or topics.camera_info, for salon node)",
+                    ))
+                }
+                Some(k)
+                    if k.width == 0
+                        || k.height == 0
+                        || !(k.fx > 0.0 && k.fy > 0.0)
+                        || !k.cx.is_finite()
+                        || !k.cy.is_finite() =>
+                {
+                    return Err(invalid("calibration.camera", "needs a positive size and focal lengths"));
+                }
+                _ => {}
             }
         }
         if self.topics.odometry.is_empty() {
@@ -426,6 +444,9 @@ mod tests {
     fn an_image_topic_needs_intrinsics() {
         let err = Profile::parse("", "p.toml").unwrap_err().to_string();
         assert!(err.contains("calibration.camera"), "{err}");
+        // Or a CameraInfo topic to take them from, live.
+        let p = Profile::parse("[topics]\ncamera_info = \"/camera/camera_info\"\n", "p.toml").unwrap();
+        assert!(p.calibration.camera.is_none());
     }
 
     #[test]

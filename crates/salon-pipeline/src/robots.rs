@@ -170,6 +170,7 @@ pub fn sim_profile(name: &str) -> Result<Profile> {
             shock: "/shock".into(),
             shock_field: "rear_left".into(),
             commanded_twist: if legged { "/cmd_vel".into() } else { String::new() },
+            camera_info: "/camera/camera_info".into(),
             ..Topics::default()
         },
         frames: Frames { base: BASE_FRAME.into(), ..Frames::default() },

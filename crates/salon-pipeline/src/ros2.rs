@@ -180,6 +180,9 @@ pub struct NodeSettings {
     /// Read reliably (retransmissions asked for): nothing is lost, but only reliable publishers
     /// match (`salon replay --publish` is one; camera drivers are often best-effort).
     pub reliable: bool,
+    /// How long to wait, before starting, for what the pipeline needs first: `topics.tf_static`
+    /// (when the profile lacks a mount) and `topics.camera_info` (when it lacks the intrinsics).
+    pub startup_wait_s: f64,
 }
 
 /// The type a profile topic carries unless told otherwise.
@@ -195,6 +198,8 @@ fn default_type(profile: &Profile, topic: &str) -> Option<&'static str> {
         Some("nav_msgs/Odometry")
     } else if topic == t.commanded_twist {
         Some("geometry_msgs/TwistStamped")
+    } else if topic == t.camera_info {
+        Some("sensor_msgs/CameraInfo")
     } else if topic == t.tf || topic == t.tf_static {
         Some("tf2_msgs/TFMessage")
     } else if topic == t.shock {
@@ -212,7 +217,7 @@ struct Reader {
 }
 
 /// Per-topic counts and the node's latencies, for the rate report.
-#[derive(Default)]
+#[derive(Default, Clone)]
 struct Rates {
     /// When the first and the latest message came: rates are per second between the two.
     first: Option<Instant>,
@@ -225,23 +230,23 @@ struct Rates {
 
 /// The profile's topics as raw messages, in arrival order, until the node stops.
 struct LiveMessages {
+    /// Taken before the pipeline started (static transforms, the camera's intrinsics).
+    early: std::collections::VecDeque<RawMessage>,
     readers: Vec<Reader>,
     settings: NodeSettings,
     started: Instant,
     last_message: Option<Instant>,
     rates: Arc<std::sync::Mutex<Rates>>,
-    next: usize,
 }
 
-impl Iterator for LiveMessages {
-    type Item = salon_io::Result<RawMessage>;
-    fn next(&mut self) -> Option<Self::Item> {
-        loop {
-            // Round robin over the topics, one sample at a time: no topic starves another.
-            let count = self.readers.len();
-            for _ in 0..count {
-                let r = &mut self.readers[self.next];
-                self.next = (self.next + 1) % count;
+impl LiveMessages {
+    /// Everything the readers hold now, merged in log-time order into `early`: after a busy
+    /// spell (a map update, the start) a backlog of 100 Hz IMU is not read behind 10 Hz frames
+    /// of later times.
+    fn drain(&mut self) -> salon_io::Result<()> {
+        let mut batch = vec![];
+        for r in &mut self.readers {
+            loop {
                 match r.reader.take_next_sample() {
                     Ok(Some(sample)) => {
                         let log_time_ns = sample
@@ -255,21 +260,40 @@ impl Iterator for LiveMessages {
                             rates.last = Some(Instant::now());
                             *rates.received.entry(r.topic.clone()).or_default() += 1;
                         }
-                        self.last_message = Some(Instant::now());
-                        return Some(Ok(RawMessage {
-                            channel: Arc::clone(&r.channel),
-                            log_time_ns,
-                            data: sample.into_value().0,
-                        }));
+                        let data = sample.into_value().0;
+                        batch.push(RawMessage { channel: Arc::clone(&r.channel), log_time_ns, data });
                     }
-                    Ok(None) => {}
+                    Ok(None) => break,
                     Err(e) => {
-                        return Some(Err(salon_io::IoError::Decode {
+                        return Err(salon_io::IoError::Decode {
                             type_name: r.channel.type_name.clone(),
                             reason: format!("DDS read on {}: {e}", r.topic),
-                        }))
+                        })
                     }
                 }
+            }
+        }
+        if !batch.is_empty() {
+            self.last_message = Some(Instant::now());
+        }
+        batch.sort_by_key(|m| m.log_time_ns); // stable: one topic's samples keep their order
+        self.early.extend(batch);
+        Ok(())
+    }
+}
+
+impl Iterator for LiveMessages {
+    type Item = salon_io::Result<RawMessage>;
+    fn next(&mut self) -> Option<Self::Item> {
+        loop {
+            if let Some(m) = self.early.pop_front() {
+                return Some(Ok(m));
+            }
+            if let Err(e) = self.drain() {
+                return Some(Err(e));
+            }
+            if !self.early.is_empty() {
+                continue;
             }
             let now = Instant::now();
             if self.settings.max_seconds.is_some_and(|s| now.duration_since(self.started).as_secs_f64() > s) {
@@ -313,6 +337,10 @@ impl MapPublisher for DdsPublisher {
 /// `salon node`: the profile's topics in, the maps out, until the stream stops (`settings`);
 /// `out` receives `maps.mcap` and `summary.md` as `salon replay` writes them.
 pub fn run_node(profile: &Profile, settings: &NodeSettings, out: &Path) -> Result<ReplayReport> {
+    let mut profile = profile.clone();
+    let needs_camera_info = profile.calibration.camera.is_none()
+        && !profile.topics.image.is_empty()
+        && !profile.topics.camera_info.is_empty();
     let participant = DomainParticipant::new(settings.domain_id)
         .map_err(|e| anyhow::anyhow!("cannot join DDS domain {}: {e:?}", settings.domain_id))?;
     let subscriber = participant
@@ -320,8 +348,9 @@ pub fn run_node(profile: &Profile, settings: &NodeSettings, out: &Path) -> Resul
         .map_err(|e| anyhow::anyhow!("DDS subscriber: {e:?}"))?;
     let publisher = participant.create_publisher(&maps_qos()).map_err(|e| anyhow::anyhow!("DDS publisher: {e:?}"))?;
     let t = &profile.topics;
+    let camera_info = if needs_camera_info { &t.camera_info } else { &String::new() };
     let mut topics: Vec<&String> =
-        [&t.image, &t.points, &t.imu, &t.odometry, &t.shock, &t.commanded_twist, &t.tf, &t.tf_static]
+        [&t.image, &t.points, &t.imu, &t.odometry, &t.shock, &t.commanded_twist, &t.tf, &t.tf_static, camera_info]
             .into_iter()
             .filter(|name| !name.is_empty())
             .collect();
@@ -330,7 +359,7 @@ pub fn run_node(profile: &Profile, settings: &NodeSettings, out: &Path) -> Resul
     for topic in topics {
         let type_name = match settings.types.get(topic.as_str()) {
             Some(given) => given.clone(),
-            None => default_type(profile, topic)
+            None => default_type(&profile, topic)
                 .with_context(|| format!("no message type known for {topic}: pass --type {topic}=pkg/Type"))?
                 .to_string(),
         };
@@ -347,6 +376,7 @@ pub fn run_node(profile: &Profile, settings: &NodeSettings, out: &Path) -> Resul
             .map_err(|e| anyhow::anyhow!("DDS reader {topic}: {e:?}"))?;
         readers.push(Reader { topic: topic.clone(), channel, reader, received: 0 });
     }
+    // The maps' writers before the wait below, so that subscribers find them early.
     let mut writers = BTreeMap::new();
     for (topic, type_name) in MAP_TOPICS {
         let dds = participant
@@ -357,26 +387,58 @@ pub fn run_node(profile: &Profile, settings: &NodeSettings, out: &Path) -> Resul
             .map_err(|e| anyhow::anyhow!("DDS writer {topic}: {e:?}"))?;
         writers.insert(topic.to_string(), writer);
     }
+    // Every reader is up and holds what comes. What the pipeline cannot start without comes
+    // first: the static transforms (mounts the profile does not give), the intrinsics.
+    let mut early = std::collections::VecDeque::new();
+    let needs_static = !t.tf_static.is_empty()
+        && (profile.calibration.camera_extrinsic.is_none() || profile.calibration.points_extrinsic.is_none());
+    if needs_static {
+        match first_message(&mut readers, &t.tf_static, settings.startup_wait_s)? {
+            Some(m) => early.push_back(m),
+            None => eprintln!(
+                "salon node: nothing on {} within {} s; going on, the mounts looked up in TF as it comes",
+                t.tf_static, settings.startup_wait_s
+            ),
+        }
+    }
+    if needs_camera_info {
+        let m = first_message(&mut readers, &t.camera_info, settings.startup_wait_s)?.with_context(|| {
+            format!(
+                "no sensor_msgs/CameraInfo on {} within {} s, and the profile has no calibration.camera: give one or \
+                 the other",
+                t.camera_info, settings.startup_wait_s
+            )
+        })?;
+        let intrinsics =
+            salon_io::messages::camera_info(&m.channel.decode(&m.data)?).with_context(|| t.camera_info.clone())?;
+        eprintln!("salon node: the camera's intrinsics from {}: {intrinsics:?}", t.camera_info);
+        profile.calibration.camera = Some(intrinsics);
+        early.push_back(m);
+    }
+    let profile = &profile;
     let rates = Arc::new(std::sync::Mutex::new(Rates::default()));
     let last_message = Arc::new(std::sync::Mutex::new(None));
     let messages = LiveMessages {
+        early,
         readers,
         settings: settings.clone(),
         started: Instant::now(),
         last_message: None,
         rates: Arc::clone(&rates),
-        next: 0,
     };
     let arrivals = Arrivals { inner: messages, last: Arc::clone(&last_message) };
     let sink = DdsPublisher { writers, rates: Arc::clone(&rates), last_message };
     let started = Instant::now();
     let mut next_report = settings.report_every_s;
+    let mut mark: Option<Mark> = None;
     let mut report_rates = |_: i64, _: Option<(i64, i64)>| {
         let elapsed = started.elapsed().as_secs_f64();
         if settings.report_every_s > 0.0 && elapsed >= next_report {
             next_report += settings.report_every_s;
             if let Ok(r) = rates.lock() {
-                eprintln!("salon node: {}", rates_line(&r));
+                let since = mark.get_or_insert_with(|| Mark { at: started, ..Mark::of(&Rates::default()) });
+                eprintln!("salon node: {}", window_line(&r, since));
+                *since = Mark::of(&r);
             }
         }
     };
@@ -388,6 +450,28 @@ pub fn run_node(profile: &Profile, settings: &NodeSettings, out: &Path) -> Resul
         salon_io::atomic::write(out.join("summary.md"), &report.text).context("cannot write summary.md")?;
     }
     Ok(report)
+}
+
+/// The first message on `topic` within `wait_s` (None if none came), taken from its reader.
+fn first_message(readers: &mut [Reader], topic: &str, wait_s: f64) -> Result<Option<RawMessage>> {
+    let reader = readers.iter_mut().find(|r| r.topic == topic).with_context(|| format!("no reader for {topic}"))?;
+    let started = Instant::now();
+    while started.elapsed().as_secs_f64() < wait_s {
+        match reader.reader.take_next_sample() {
+            Ok(Some(sample)) => {
+                let log_time_ns = sample
+                    .sample_info()
+                    .source_timestamp()
+                    .map_or_else(|| timestamp_to_nanos(Timestamp::now()), timestamp_to_nanos);
+                reader.received += 1;
+                let data = sample.into_value().0;
+                return Ok(Some(RawMessage { channel: Arc::clone(&reader.channel), log_time_ns, data }));
+            }
+            Ok(None) => std::thread::sleep(Duration::from_millis(10)),
+            Err(e) => bail!("DDS read on {topic}: {e}"),
+        }
+    }
+    Ok(None)
 }
 
 /// Notes when each message arrives, for the latency to its map.
@@ -407,18 +491,48 @@ impl Iterator for Arrivals {
     }
 }
 
+/// Where the counts stood at the last periodic report: its line covers what came since.
+struct Mark {
+    at: Instant,
+    received: BTreeMap<String, usize>,
+    maps: usize,
+    latencies: usize,
+}
+
+impl Mark {
+    fn of(r: &Rates) -> Mark {
+        Mark { at: Instant::now(), received: r.received.clone(), maps: r.maps, latencies: r.latencies_s.len() }
+    }
+}
+
+/// The whole run so far: rates between the first and the latest message, latency over all maps.
 fn rates_line(r: &Rates) -> String {
     let elapsed_s = match (r.first, r.last) {
         (Some(first), Some(last)) => last.duration_since(first).as_secs_f64(),
         _ => 0.0,
     };
+    let none = Mark { at: Instant::now(), received: BTreeMap::new(), maps: 0, latencies: 0 };
+    format!("{elapsed_s:.0} s of messages: {}", counts_line(r, &none, elapsed_s))
+}
+
+/// What came since `since`: rates, maps, latency of those maps, resident memory now.
+fn window_line(r: &Rates, since: &Mark) -> String {
+    let elapsed_s = since.at.elapsed().as_secs_f64();
+    format!("the last {elapsed_s:.0} s: {}", counts_line(r, since, elapsed_s))
+}
+
+fn counts_line(r: &Rates, since: &Mark, elapsed_s: f64) -> String {
     let per_s = |n: usize| n as f64 / elapsed_s.max(1e-9);
-    let topics: Vec<String> = r.received.iter().map(|(t, &n)| format!("{t} {:.1}/s", per_s(n))).collect();
-    let mut sorted = r.latencies_s.clone();
+    let topics: Vec<String> = r
+        .received
+        .iter()
+        .map(|(t, &n)| format!("{t} {:.1}/s", per_s(n - since.received.get(t).copied().unwrap_or(0))))
+        .collect();
+    let mut sorted = r.latencies_s[since.latencies.min(r.latencies_s.len())..].to_vec();
     sorted.sort_by(f64::total_cmp);
     let at = |q: f64| 1e3 * sorted[((sorted.len() as f64 - 1.0) * q).round() as usize];
     let latency = if sorted.is_empty() {
-        "no map yet".to_string()
+        "no map".to_string()
     } else {
         format!(
             "from taking the newest message to its map published: {:.0} ms median, {:.0} ms at the 95th percentile",
@@ -427,11 +541,11 @@ fn rates_line(r: &Rates) -> String {
         )
     };
     let memory = resident_mb().map_or(String::new(), |mb| format!("; resident memory {mb:.0} MB"));
+    let maps = r.maps - since.maps;
     format!(
-        "{elapsed_s:.0} s of messages: in {}; maps {:.2}/s ({} published); {latency}{memory}",
-        if topics.is_empty() { "nothing yet".to_string() } else { topics.join(", ") },
-        per_s(r.maps),
-        r.maps,
+        "in {}; maps {:.2}/s ({maps} published); {latency}{memory}",
+        if topics.is_empty() { "nothing".to_string() } else { topics.join(", ") },
+        per_s(maps),
     )
 }
 

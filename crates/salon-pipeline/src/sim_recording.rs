@@ -28,7 +28,7 @@ use std::time::Instant;
 
 use crate::robots::{BASE_FRAME, CAMERA_FRAME, ODOM_FRAME, RANGE_FRAME};
 
-const TOPICS: [(&str, &str); 8] = [
+const TOPICS: [(&str, &str); 9] = [
     ("/camera/image", "sensor_msgs/Image"),
     ("/lidar/points", "sensor_msgs/PointCloud2"),
     ("/imu/data", "sensor_msgs/Imu"),
@@ -37,6 +37,7 @@ const TOPICS: [(&str, &str); 8] = [
     ("/cmd_vel", "geometry_msgs/TwistStamped"),
     ("/tf", "tf2_msgs/TFMessage"),
     ("/tf_static", "tf2_msgs/TFMessage"),
+    ("/camera/camera_info", "sensor_msgs/CameraInfo"),
 ];
 
 #[derive(Clone, Copy)]
@@ -49,6 +50,7 @@ pub enum Topic {
     Command,
     Tf,
     TfStatic,
+    CameraInfo,
 }
 
 pub struct SimRecorder {
@@ -223,6 +225,9 @@ pub fn simulate(args: &SimRun) -> Result<String> {
                         (sim.render_camera(), None)
                     };
                     recorder.write(Topic::Image, *stamp_ns, &msg::image_value(*stamp_ns, CAMERA_FRAME, &image))?;
+                    let intrinsics = sim.sensors.camera.intrinsics();
+                    let info = msg::camera_info_value(*stamp_ns, CAMERA_FRAME, &intrinsics);
+                    recorder.write(Topic::CameraInfo, *stamp_ns, &info)?;
                     if written {
                         let name = format!("camera/{frames:06}.png");
                         write_rgb_png(&out.join(&name), image.width, image.height, &image.rgb)?;
