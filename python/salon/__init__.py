@@ -55,6 +55,8 @@ class Maps:
     label_rows: int
     refitted: bool
     roughness: list = field(default_factory=list)
+    # Cells lethal for a tall obstacle (`maps.obstacle_step_m`); None when not given.
+    obstacle: np.ndarray = None
 
     def extent(self):
         """(x_min, x_max, y_min, y_max) of the maps in metres, for matplotlib's `imshow(extent=...)`."""
@@ -133,6 +135,7 @@ class Engine:
             cost=layer("cost", "<f4"),
             speed_mps=layer("speed_mps", "<f4"),
             ood=layer("ood", np.uint8).astype(bool),
+            obstacle=layer("obstacle", np.uint8).astype(bool),
             known=layer("known", np.uint8).astype(bool),
             resolution_m=u["resolution_m"],
             origin_m=tuple(u["origin_m"]),

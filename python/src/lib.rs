@@ -154,6 +154,7 @@ impl Engine {
         d.set_item("cost", f32_bytes(py, &m.cost))?;
         d.set_item("speed_mps", f32_bytes(py, &m.speed_mps))?;
         d.set_item("ood", flag_bytes(py, &m.ood))?;
+        d.set_item("obstacle", flag_bytes(py, &m.obstacle))?;
         d.set_item("known", flag_bytes(py, &m.known))?;
         d.set_item("alpha_s", m.alpha_s)?;
         d.set_item("cost_speed_mps", m.cost_speed_mps)?;

@@ -162,6 +162,20 @@ def test_simulate_and_replay_write_what_the_command_writes(tmp_path):
         salon.replay(tmp_path / "missing.mcap", profile, tmp_path / "bad_replay")
 
 
+def test_a_tall_trunk_is_lethal_whatever_it_looks_like():
+    engine = salon.Engine(k=3, config_toml=world.CONFIG)
+    # Flat ground every 0.25 m over 6 m x 6 m, and a trunk rising to 3 m at (1.1, 1.1); every
+    # point looks the same, so only its height can tell.
+    ground = [[x, y, 0.0] for x in np.arange(-3.0, 3.0, 0.25) for y in np.arange(-3.0, 3.0, 0.25)]
+    trunk = [[1.1, 1.1, z] for z in np.arange(0.0, 3.01, 0.5)]
+    points = np.array(ground + trunk)
+    engine.push_points(0, points, np.tile(world.SMOOTH, (len(points), 1)))
+    maps = engine.update(0)
+    cell = maps.cell_of(1.1, 1.1)
+    assert maps.obstacle[cell] and maps.cost[cell] == pytest.approx(1.0)
+    assert maps.obstacle.sum() == 1 and not maps.obstacle[maps.cell_of(-1.0, -1.0)]
+
+
 def test_the_node_example_converts_maps_as_salon_replay_does():
     # 0.125 -> 12.5 rounds away from zero, as Rust does (numpy's round would give 12).
     maps = salon.Maps(cost=np.array([[0.0, 0.5], [0.125, 2.0], [-1.0, 0.3]], dtype=np.float32),

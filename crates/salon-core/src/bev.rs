@@ -82,8 +82,13 @@ impl FusionConfig {
 pub const KNOWN_LAYER: &str = "known";
 pub const ELEVATION_LAYER: &str = "elevation";
 pub const LAST_SEEN_LAYER: &str = "last_seen_s";
+/// The highest and the lowest point height (m) any scan put in a cell (NaN before one did): the
+/// height span of what stands on it, for the tall-obstacle mask ([`crate::maps::ObstacleConfig`]).
+pub const TOP_LAYER: &str = "top_z";
+pub const BOTTOM_LAYER: &str = "bottom_z";
 
-/// The descriptor map: layers `d0..d{k−1}`, `known` (0 or 1), `elevation`, `last_seen_s`.
+/// The descriptor map: layers `d0..d{k−1}`, `known` (0 or 1), `elevation`, `last_seen_s`,
+/// `top_z`, `bottom_z`.
 #[derive(Debug, Clone)]
 pub struct BevMap {
     grid: GridMap,
@@ -92,6 +97,8 @@ pub struct BevMap {
     // Scratch reused across scans: per-cell sums and counts of the current scan.
     sums: Vec<f64>,
     height_sums: Vec<f64>,
+    scan_top: Vec<f32>,
+    scan_bottom: Vec<f32>,
     counts: Vec<u32>,
 }
 
@@ -109,6 +116,8 @@ impl BevMap {
         grid.add_layer(KNOWN_LAYER, 0.0);
         grid.add_layer(ELEVATION_LAYER, f32::NAN);
         grid.add_layer(LAST_SEEN_LAYER, f32::NEG_INFINITY);
+        grid.add_layer(TOP_LAYER, f32::NAN);
+        grid.add_layer(BOTTOM_LAYER, f32::NAN);
         let cells = grid.cell_count();
         Ok(BevMap {
             grid,
@@ -116,6 +125,8 @@ impl BevMap {
             config: fusion.clone(),
             sums: vec![0.0; cells * k],
             height_sums: vec![0.0; cells],
+            scan_top: vec![f32::NEG_INFINITY; cells],
+            scan_bottom: vec![f32::INFINITY; cells],
             counts: vec![0; cells],
         })
     }
@@ -166,6 +177,8 @@ impl BevMap {
         check_finite("point descriptors", descriptors.iter().map(|&x| x as f64))?;
         self.sums.iter_mut().for_each(|s| *s = 0.0);
         self.height_sums.iter_mut().for_each(|s| *s = 0.0);
+        self.scan_top.iter_mut().for_each(|s| *s = f32::NEG_INFINITY);
+        self.scan_bottom.iter_mut().for_each(|s| *s = f32::INFINITY);
         self.counts.iter_mut().for_each(|c| *c = 0);
         let mut used = 0;
         for (p, d) in points_in_world.iter().zip(descriptors.chunks_exact(self.k)) {
@@ -178,6 +191,8 @@ impl BevMap {
                 *s += x as f64;
             }
             self.height_sums[b] += p[2];
+            self.scan_top[b] = self.scan_top[b].max(p[2] as f32);
+            self.scan_bottom[b] = self.scan_bottom[b].min(p[2] as f32);
             self.counts[b] += 1;
             used += 1;
         }
@@ -199,6 +214,11 @@ impl BevMap {
             elevation[b] = if was_known { ema * height + (1.0 - ema) * elevation[b] } else { height };
             self.grid.raw_mut(known)[b] = 1.0;
             self.grid.raw_mut(known + 2)[b] = stamp_s as f32;
+            // f32::max and min take the other value over NaN (a cell's first scan).
+            let top = self.grid.raw_mut(known + 3);
+            top[b] = top[b].max(self.scan_top[b]);
+            let bottom = self.grid.raw_mut(known + 4);
+            bottom[b] = bottom[b].min(self.scan_bottom[b]);
         }
         if self.config.max_age_s > 0.0 {
             self.forget_older_than(stamp_s - self.config.max_age_s);
@@ -215,6 +235,8 @@ impl BevMap {
                 }
                 self.grid.raw_mut(known)[b] = 0.0;
                 self.grid.raw_mut(known + 1)[b] = f32::NAN;
+                self.grid.raw_mut(known + 3)[b] = f32::NAN;
+                self.grid.raw_mut(known + 4)[b] = f32::NAN;
             }
         }
     }
@@ -285,6 +307,22 @@ mod tests {
         assert_eq!(aging.known_cells().0.len(), 2);
         aging.fuse(1.2, &[[2.5, 0.5, 0.0]], &[1.0, 1.0], 0.0).unwrap();
         assert_eq!(aging.known_cells().0.len(), 1);
+    }
+
+    #[test]
+    fn a_cell_keeps_the_highest_and_lowest_point_of_every_scan() {
+        let mut m = map();
+        let (top, bottom) = (m.grid().layer_index(TOP_LAYER).unwrap(), m.grid().layer_index(BOTTOM_LAYER).unwrap());
+        let c = m.grid().cell_of([0.5, 0.5]).unwrap();
+        assert!(m.grid().get(top, c).is_nan());
+        m.fuse(0.0, &[[0.5, 0.5, 0.2], [0.6, 0.6, 3.0]], &[1.0; 4], 0.0).unwrap();
+        m.fuse(0.1, &[[0.5, 0.5, -0.1], [0.6, 0.6, 1.0]], &[1.0; 4], 0.0).unwrap();
+        assert_eq!((m.grid().get(top, c), m.grid().get(bottom, c)), (3.0, -0.1));
+        let fusion = FusionConfig { max_age_s: 1.0, ..Default::default() };
+        let mut aging = BevMap::new(&MapConfig { resolution_m: 1.0, length_m: 10.0 }, &fusion, 2, [0.0, 0.0]).unwrap();
+        aging.fuse(0.0, &[[0.5, 0.5, 3.0]], &[1.0, 1.0], 0.0).unwrap();
+        aging.fuse(2.0, &[[2.5, 0.5, 0.0]], &[1.0, 1.0], 0.0).unwrap();
+        assert!(aging.grid().get(top, c).is_nan() && aging.grid().get(bottom, c).is_nan());
     }
 
     #[test]

@@ -47,6 +47,15 @@ pub struct MapsConfig {
     pub maxpool_speedmap: bool,
     /// Added to each column's std when z-scoring the buffer.
     pub normalisation_epsilon: f64,
+    /// A known cell is lethal when its highest point stands this far (m) above the lowest point
+    /// of the cells around it: a tree trunk or a wall the camera's descriptor does not tell from
+    /// the ground (docs/deviations.md). 0 turns the mask off, as in the paper, where only the
+    /// click and OOD make cells lethal. Default 2.0: above the tallest ground cover a robot
+    /// drives through, below a tree.
+    pub obstacle_step_m: f64,
+    /// Half-width of the square of cells whose lowest point is the ground for that test
+    /// (1: the 3 × 3 around the cell).
+    pub obstacle_neighbourhood_cells: usize,
 }
 
 impl Default for MapsConfig {
@@ -65,6 +74,8 @@ impl Default for MapsConfig {
             lethal_cost: 1.0,
             maxpool_speedmap: true,
             normalisation_epsilon: 1e-6,
+            obstacle_step_m: 2.0,
+            obstacle_neighbourhood_cells: 1,
         }
     }
 }
@@ -82,6 +93,7 @@ impl MapsConfig {
             ("maps.lethal_cost", self.lethal_cost),
             ("maps.unknown_speed_mps", self.unknown_speed_mps),
             ("maps.warmup_speed_mps", self.warmup_speed_mps),
+            ("maps.obstacle_step_m", self.obstacle_step_m),
         ] {
             if !(v.is_finite() && v >= 0.0) {
                 return Err(CoreError::config(f, format!("must be a finite number ≥ 0, got {v}")));
@@ -206,6 +218,45 @@ pub fn ood_mask(descriptors: &[f32], k: usize, known: &[bool], size: [usize; 2],
     }
     let eroded = morphology(&raw, size, config.kernel_cells, true);
     morphology(&eroded, size, config.kernel_cells, false)
+}
+
+/// The tall-obstacle mask over map-order point heights: a known cell whose highest point
+/// (`top`) stands more than `step_m` above the lowest point (`bottom`) of the known cells within
+/// `neighbourhood` cells of it. `step_m` 0 gives no mask.
+pub fn obstacle_mask(
+    top: &[f32],
+    bottom: &[f32],
+    known: &[bool],
+    size: [usize; 2],
+    step_m: f64,
+    neighbourhood: usize,
+) -> Vec<bool> {
+    let cells = known.len();
+    if step_m <= 0.0 {
+        return vec![false; cells];
+    }
+    let [nx, ny] = size;
+    let n = neighbourhood;
+    let mut mask = vec![false; cells];
+    mask.par_chunks_mut(nx).enumerate().for_each(|(j, row)| {
+        for (i, lethal) in row.iter_mut().enumerate() {
+            let idx = j * nx + i;
+            if !known[idx] || !top[idx].is_finite() {
+                continue;
+            }
+            let mut ground = f32::INFINITY;
+            for v in j.saturating_sub(n)..(j + n + 1).min(ny) {
+                for u in i.saturating_sub(n)..(i + n + 1).min(nx) {
+                    let b = bottom[v * nx + u];
+                    if known[v * nx + u] && b < ground {
+                        ground = b;
+                    }
+                }
+            }
+            *lethal = (top[idx] - ground) as f64 > step_m;
+        }
+    });
+    mask
 }
 
 const DESCRIPTORS_MAGIC: &[u8; 8] = b"SALONXD\0";
@@ -766,6 +817,9 @@ pub struct Maps {
     pub costs_at: Vec<(f64, Vec<f32>)>,
     pub speed_mps: Vec<f32>,
     pub ood: Vec<bool>,
+    /// Cells lethal for a tall obstacle ([`MapsConfig::obstacle_step_m`]); their costs are
+    /// `lethal_cost`, as OOD cells' are.
+    pub obstacle: Vec<bool>,
     pub known: Vec<bool>,
     /// The α_S the speedmap was computed with.
     pub alpha_s: f64,
@@ -831,6 +885,10 @@ pub fn predict_maps_at(
     let mut storage = vec![0usize; cells];
     let layers: Vec<&[f32]> = (0..k).map(|c| grid.raw(c)).collect();
     let known_raw = grid.raw(known_layer);
+    let height_layer =
+        |name: &str| grid.layer_index(name).ok_or_else(|| CoreError::Empty(format!("BEV map lacks its {name} layer")));
+    let (top_raw, bottom_raw) =
+        (grid.raw(height_layer(crate::bev::TOP_LAYER)?), grid.raw(height_layer(crate::bev::BOTTOM_LAYER)?));
     descriptors
         .par_chunks_mut(nx * k)
         .zip(known.par_chunks_mut(nx))
@@ -883,8 +941,15 @@ pub fn predict_maps_at(
         }
     }
     let ood_cells = ood_mask(&descriptors, k, &known, size, ood);
+    let obstacle = if maps.obstacle_step_m > 0.0 {
+        let top: Vec<f32> = storage.iter().map(|&b| top_raw[b]).collect();
+        let bottom: Vec<f32> = storage.iter().map(|&b| bottom_raw[b]).collect();
+        obstacle_mask(&top, &bottom, &known, size, maps.obstacle_step_m, maps.obstacle_neighbourhood_cells)
+    } else {
+        vec![false; cells]
+    };
     for idx in 0..cells {
-        if ood_cells[idx] {
+        if ood_cells[idx] || obstacle[idx] {
             for map in costs.iter_mut() {
                 map[idx] = maps.lethal_cost as f32;
             }
@@ -901,6 +966,7 @@ pub fn predict_maps_at(
         costs_at: cost_speeds_mps[1..].iter().copied().zip(costs).collect(),
         speed_mps: speed,
         ood: ood_cells,
+        obstacle,
         known,
         alpha_s,
         cost_speed_mps,
@@ -991,5 +1057,54 @@ mod tests {
         assert!(m.iter().all(|&x| x));
         let near: Vec<f32> = (0..9).flat_map(|_| [10.0f32, 30.0]).collect();
         assert!(ood_mask(&near, 2, &known, size, &OodConfig::default()).iter().all(|&x| !x));
+    }
+
+    #[test]
+    fn a_post_is_an_obstacle_and_a_bank_of_grass_is_not() {
+        let lethal = |m: &[bool]| m.iter().enumerate().filter(|(_, &x)| x).map(|(i, _)| i).collect::<Vec<_>>();
+        // 5 × 3 cells on flat ground (bottom 0): a 3 m post in the middle, a 1.2 m bank of tall
+        // grass on the left, a 2.5 m point in an unknown cell on the right.
+        let size = [5, 3];
+        let mut top = vec![0.1f32; 15];
+        let bottom = vec![0.0f32; 15];
+        let mut known = vec![true; 15];
+        top[7] = 3.0;
+        top[5] = 1.2;
+        top[9] = 2.5;
+        known[9] = false;
+        assert_eq!(lethal(&obstacle_mask(&top, &bottom, &known, size, 2.0, 1)), vec![7]);
+        // The ground is the lowest point around: a cell on a 2.5 m shelf is not an obstacle
+        // against itself alone, but is against its neighbours' lower ground.
+        let shelf_bottom: Vec<f32> = (0..15).map(|i| if i == 2 { 2.5 } else { 0.0 }).collect();
+        let shelf_top: Vec<f32> = (0..15).map(|i| if i == 2 { 2.6 } else { 0.1 }).collect();
+        assert!(lethal(&obstacle_mask(&shelf_top, &shelf_bottom, &known, size, 2.0, 0)).is_empty());
+        assert_eq!(lethal(&obstacle_mask(&shelf_top, &shelf_bottom, &known, size, 2.0, 1)), vec![2]);
+        // A step of 0 turns the mask off (the paper).
+        assert!(lethal(&obstacle_mask(&top, &bottom, &known, size, 0.0, 1)).is_empty());
+    }
+
+    #[test]
+    fn the_maps_make_a_tall_obstacle_lethal_unless_turned_off() {
+        use crate::bev::{FusionConfig, MapConfig};
+        let map = MapConfig { resolution_m: 1.0, length_m: 5.0 };
+        let mut bev = BevMap::new(&map, &FusionConfig::default(), 2, [0.0, 0.0]).unwrap();
+        // Ground points in every cell, and a trunk 4 m tall in the cell at (0.5, 0.5).
+        let mut points = vec![];
+        for j in -2..3 {
+            for i in -2..3 {
+                points.push([i as f64 + 0.5, j as f64 + 0.5, 0.0]);
+            }
+        }
+        points.extend([[0.5, 0.5, 1.0], [0.5, 0.5, 4.0]]);
+        let descriptors = vec![5.0f32; points.len() * 2];
+        bev.fuse(0.0, &points, &descriptors, 0.0).unwrap();
+        let config = MapsConfig::default();
+        let maps = predict_maps(&bev, None, 1.0, 0.0, &config, &OodConfig::default()).unwrap();
+        let trunk = maps.index(maps.cell_of([0.5, 0.5]).unwrap());
+        assert_eq!(maps.obstacle.iter().filter(|&&x| x).count(), 1);
+        assert!(maps.obstacle[trunk] && maps.cost[trunk] == config.lethal_cost as f32);
+        let off = MapsConfig { obstacle_step_m: 0.0, ..config.clone() };
+        let maps = predict_maps(&bev, None, 1.0, 0.0, &off, &OodConfig::default()).unwrap();
+        assert!(!maps.obstacle[trunk] && maps.cost[trunk] == off.unknown_cost as f32);
     }
 }

@@ -43,8 +43,32 @@ pub struct RunResult {
     /// Camera frames a seeing method took, and the wall time (s) they cost on this machine
     /// (backbone, projection, fusion): the vision rate it could sustain in real time.
     pub vision: VisionStats,
-    /// Where the safety driver took over: position, and whether for being stuck (not a collision).
-    pub interventions: Vec<([f64; 2], bool)>,
+    /// Every take-over of the safety driver, in order.
+    pub interventions: Vec<Intervention>,
+}
+
+/// One take-over of the safety driver, and what the method's map said of the point it saved the
+/// vehicle from: the benchmark's record of where each method fails.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Intervention {
+    /// The lap it happened in (1 for the first).
+    pub lap: usize,
+    pub time_s: f64,
+    /// The vehicle's position and speed (m/s) when the driver took over.
+    pub position: [f64; 2],
+    pub speed_mps: f64,
+    /// The lethal point the swept footprint reached, its terrain class and what the planner's map
+    /// held there; None when the vehicle was stuck (no headway) rather than about to collide.
+    pub hit: Option<Hit>,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Hit {
+    pub point: [f64; 2],
+    /// The world's class index at `point`.
+    pub class: usize,
+    /// The planner's map cell over `point` (None before the first map).
+    pub map: Option<salon_nav::nav_map::CellValue>,
 }
 
 pub struct Snapshot {
@@ -307,7 +331,23 @@ pub fn run(
             progress_mark = None;
         }
         if let Verdict::Intervene { position, yaw } = verdict {
-            interventions.push(([s.x, s.y], stuck));
+            let hit = if stuck { None } else { judge.last_hit() };
+            let hit = hit.map(|point| {
+                // The map is in the odometry frame, the hit in the world's.
+                let in_odometry = sim.world_from_odometry().inverse().apply([point[0], point[1], 0.0]);
+                Hit {
+                    point,
+                    class: sim.world.class_at(point[0], point[1]),
+                    map: nav_map.as_ref().map(|m| m.value_at(in_odometry[0], in_odometry[1])),
+                }
+            });
+            interventions.push(Intervention {
+                lap: judge.laps().len() + 1,
+                time_s: t,
+                position: [s.x, s.y],
+                speed_mps: speed.abs(),
+                hit,
+            });
             sim.state = VehicleState::at(position[0], position[1], yaw);
             mppi.reset(0.0);
             command = Command::default();

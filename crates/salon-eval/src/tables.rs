@@ -96,11 +96,13 @@ pub fn run(args: NavBenchArgs) -> Result<String> {
     let mut results: Vec<(Row, RunResult)> = vec![];
     let mut csv =
         String::from("seed,method,r_max,lap,interventions,undesirable,mean_speed_mps,mean_roughness,duration_s\n");
+    let mut interventions_csv = String::from(INTERVENTIONS_HEADER);
     let mut bar = Progress::new("bench nav", (args.seeds.len() * rows.len()) as f64, "runs");
     let mut runs_done = 0;
     for &seed in &args.seeds {
         // For the path pictures: the same world every method of this seed drives in.
         let (world, vehicle, _) = salon_pipeline::scenario::scenario(args.world, &robot, seed)?;
+        let class_names: Vec<String> = world.config.classes.iter().map(|c| c.name.clone()).collect();
         for &row in &rows {
             let t = Instant::now();
             let config = LoopConfig { seed, ..base.clone() };
@@ -134,8 +136,11 @@ pub fn run(args: NavBenchArgs) -> Result<String> {
                     lap.duration_s
                 );
             }
+            interventions_csv.push_str(&intervention_rows(&class_names, &r, &r_max));
             // Written after every run, so an interrupted benchmark keeps what it measured.
             salon_io::atomic::write(args.out.join("laps.csv"), &csv).context("cannot write laps.csv")?;
+            salon_io::atomic::write(args.out.join("interventions.csv"), &interventions_csv)
+                .context("cannot write interventions.csv")?;
             let suffix = match row.r_max {
                 Some(r) if r_maxes.len() > 1 => format!("_rmax{r}"),
                 _ => String::new(),
@@ -177,6 +182,48 @@ pub fn run(args: NavBenchArgs) -> Result<String> {
     Ok(text)
 }
 
+const INTERVENTIONS_HEADER: &str =
+    "seed,method,r_max,lap,time_s,x_m,y_m,speed_mps,cause,hit_x_m,hit_y_m,map_lethal,map_cost_low,map_cost_high,map_speed_limit_mps\n";
+
+/// `interventions.csv`'s rows for one run: for each take-over, the class that was about to be hit
+/// (`stuck` when the vehicle made no headway) and what the method's map held at that point, so
+/// that a failure can be told apart: an object the map did not mark (a miss), or one it marked
+/// that the planner still drove at.
+pub fn intervention_rows(class_names: &[String], r: &RunResult, r_max: &str) -> String {
+    let mut text = String::new();
+    for i in &r.interventions {
+        let _ = write!(
+            text,
+            "{},{},{r_max},{},{:.2},{:.2},{:.2},{:.2},",
+            r.seed,
+            r.method.name(),
+            i.lap,
+            i.time_s,
+            i.position[0],
+            i.position[1],
+            i.speed_mps
+        );
+        match &i.hit {
+            None => text.push_str("stuck,,,,,,\n"),
+            Some(h) => {
+                let class = class_names.get(h.class).map_or("?", |c| c.as_str());
+                let _ = write!(text, "{class},{:.2},{:.2},", h.point[0], h.point[1]);
+                match h.map {
+                    Some(m) => {
+                        let _ = writeln!(
+                            text,
+                            "{},{:.3},{:.3},{:.2}",
+                            m.lethal as u8, m.cost_low, m.cost_high, m.speed_limit_mps
+                        );
+                    }
+                    None => text.push_str(",,,\n"),
+                }
+            }
+        }
+    }
+    text
+}
+
 /// The run's path over the world, blue (slow) to red (fast); interventions ringed in white,
 /// take-overs of a stuck vehicle in yellow.
 pub fn path_picture(
@@ -187,9 +234,9 @@ pub fn path_picture(
     let path: Vec<(f64, f64, f64)> = r.path.iter().map(|p| (p[0], p[1], p[2])).collect();
     let mut picture = salon_pipeline::sim_recording::world_picture(world, &path, max_speed)?;
     let scale = picture.width as f64 / world.config.size_m;
-    for (p, stuck) in &r.interventions {
-        let c = if *stuck { [255, 220, 0] } else { [255, 255, 255] };
-        picture.ring(p[0] * scale, (world.config.size_m - p[1]) * scale, 6.0, c);
+    for i in &r.interventions {
+        let c = if i.hit.is_none() { [255, 220, 0] } else { [255, 255, 255] };
+        picture.ring(i.position[0] * scale, (world.config.size_m - i.position[1]) * scale, 6.0, c);
     }
     Ok(picture)
 }
@@ -322,6 +369,31 @@ mod tests {
             vision: Default::default(),
             interventions: vec![],
         }
+    }
+
+    #[test]
+    fn each_intervention_names_what_was_hit_and_what_the_map_held_there() {
+        use crate::closed_loop::{Hit, Intervention};
+        use salon_nav::nav_map::CellValue;
+        let mut r = run(Method::Salon, 3, &[4.0]);
+        let map = CellValue { cost_low: 0.25, cost_high: 0.5, speed_limit_mps: 4.0, lethal: false };
+        r.interventions = vec![
+            Intervention {
+                lap: 1,
+                time_s: 12.5,
+                position: [10.0, 20.0],
+                speed_mps: 3.0,
+                hit: Some(Hit { point: [11.0, 23.0], class: 1, map: Some(map) }),
+            },
+            Intervention { lap: 2, time_s: 99.0, position: [1.0, 2.0], speed_mps: 0.0, hit: None },
+        ];
+        let names = vec!["trail".to_string(), "tree".to_string()];
+        let text = format!("{INTERVENTIONS_HEADER}{}", intervention_rows(&names, &r, "0.2"));
+        let lines: Vec<&str> = text.lines().collect();
+        let columns = lines[0].split(',').count();
+        assert!(lines.iter().all(|l| l.split(',').count() == columns), "{text}");
+        assert_eq!(lines[1], "3,salon,0.2,1,12.50,10.00,20.00,3.00,tree,11.00,23.00,0,0.250,0.500,4.00");
+        assert_eq!(lines[2], "3,salon,0.2,2,99.00,1.00,2.00,0.00,stuck,,,,,,");
     }
 
     #[test]

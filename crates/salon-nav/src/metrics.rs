@@ -121,6 +121,11 @@ impl Course {
 
 /// Whether a footprint rectangle at a pose covers a lethal point (sampled every 0.25 m).
 pub fn footprint_hits(truth: &dyn GroundTruth, p: [f64; 2], yaw: f64, footprint_m: [f64; 4]) -> bool {
+    footprint_hit(truth, p, yaw, footprint_m).is_some()
+}
+
+/// The first lethal point a footprint rectangle at a pose covers (sampled every 0.25 m), if any.
+pub fn footprint_hit(truth: &dyn GroundTruth, p: [f64; 2], yaw: f64, footprint_m: [f64; 4]) -> Option<[f64; 2]> {
     let [x0, x1, y0, y1] = footprint_m;
     let (sn, cs) = yaw.sin_cos();
     let nx = ((x1 - x0) / 0.25).ceil().max(1.0) as usize;
@@ -128,12 +133,13 @@ pub fn footprint_hits(truth: &dyn GroundTruth, p: [f64; 2], yaw: f64, footprint_
     for a in 0..=nx {
         for b in 0..=ny {
             let (fx, fy) = (x0 + (x1 - x0) * a as f64 / nx as f64, y0 + (y1 - y0) * b as f64 / ny as f64);
-            if truth.is_lethal(p[0] + cs * fx - sn * fy, p[1] + sn * fx + cs * fy) {
-                return true;
+            let q = [p[0] + cs * fx - sn * fy, p[1] + sn * fx + cs * fy];
+            if truth.is_lethal(q[0], q[1]) {
+                return Some(q);
             }
         }
     }
-    false
+    None
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -219,6 +225,8 @@ pub struct Judge {
     last_position: Option<[f64; 2]>,
     rough_since: Option<f64>,
     counted_this_episode: bool,
+    /// The lethal point of the last take-over for a coming collision.
+    last_hit: Option<[f64; 2]>,
     current: LapStats,
     roughness_sum: f64,
     laps: Vec<LapStats>,
@@ -238,6 +246,7 @@ impl Judge {
             last_position: None,
             rough_since: None,
             counted_this_episode: false,
+            last_hit: None,
             current: LapStats::default(),
             roughness_sum: 0.0,
             laps: vec![],
@@ -251,6 +260,12 @@ impl Judge {
     /// Completed laps.
     pub fn laps(&self) -> &[LapStats] {
         &self.laps
+    }
+
+    /// The lethal point the swept footprint reached at the last intervention, or None when the
+    /// last one was a take-over of a stuck vehicle (for the benchmark's list of what was hit).
+    pub fn last_hit(&self) -> Option<[f64; 2]> {
+        self.last_hit
     }
 
     /// Unwrapped arc length driven along the course since the start.
@@ -355,7 +370,8 @@ impl Judge {
         let steps = (reach / 0.25).ceil() as usize;
         let (mut q, mut heading) = (p, yaw);
         for _ in 0..=steps {
-            if footprint_hits(truth, q, heading, self.footprint_m) {
+            if let Some(hit) = footprint_hit(truth, q, heading, self.footprint_m) {
+                self.last_hit = Some(hit);
                 return self.intervene(truth, p, yaw);
             }
             q = [q[0] + direction * 0.25 * heading.cos(), q[1] + direction * 0.25 * heading.sin()];
@@ -369,6 +385,7 @@ impl Judge {
     pub fn take_over(&mut self, truth: &dyn GroundTruth) -> Verdict {
         let (p, yaw) = self.course.pose_at(self.progress);
         let at = self.last_position.unwrap_or(p);
+        self.last_hit = None;
         self.intervene(truth, at, yaw)
     }
 
@@ -522,6 +539,12 @@ mod tests {
         // Restart with the footprint behind at least 0.5 m past the disc's edge at 21, plus 4 m clear.
         assert!(position[0] >= 21.5 && position[0] < 23.0, "restarted at {position:?}");
         assert_eq!(judge.laps().len(), 0);
+        // What it saved the vehicle from: a point of the disc (radius 1 about (20, 0)).
+        let hit = judge.last_hit().expect("a collision take-over names its lethal point");
+        assert!((hit[0] - 20.0).hypot(hit[1]) < 1.0, "{hit:?}");
+        // A take-over of a stuck vehicle names none.
+        judge.take_over(&Toy);
+        assert_eq!(judge.last_hit(), None);
     }
 
     #[test]

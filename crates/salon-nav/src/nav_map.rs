@@ -168,7 +168,9 @@ impl NavMap {
                         cost_low: maps.cost[idx],
                         cost_high: cost_high[idx].max(maps.cost[idx]),
                         speed_limit_mps: maps.speed_mps[idx],
-                        lethal: maps.ood[idx] || maps.cost[idx] as f64 >= lethal_cost,
+                        lethal: maps.ood[idx]
+                            || maps.obstacle.get(idx).copied().unwrap_or(false)
+                            || maps.cost[idx] as f64 >= lethal_cost,
                     },
                 )?;
             }
@@ -238,6 +240,7 @@ mod tests {
             costs_at: vec![],
             speed_mps: vec![4.0, 1.0],
             ood: vec![false, true],
+            obstacle: vec![false; 2],
             known: vec![true, true],
             alpha_s: 0.3,
             cost_speed_mps: 2.0,

@@ -203,6 +203,7 @@ mod tests {
             costs_at: vec![],
             speed_mps: vec![1.0; n],
             ood: (0..n).map(|i| i == 0).collect(),
+            obstacle: vec![false; n],
             known: (0..n).map(|i| i != 1).collect(),
             alpha_s: 0.5,
             cost_speed_mps: 1.0,

@@ -97,6 +97,7 @@ mod tests {
             costs_at: vec![],
             speed_mps: vec![1.0],
             ood: vec![false],
+            obstacle: vec![false],
             known: vec![true],
             alpha_s: 0.5,
             cost_speed_mps: 1.0,
