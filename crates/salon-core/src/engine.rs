@@ -460,7 +460,7 @@ impl Salon {
                         .map(|&c| {
                             let v = m.cost_scale * c;
                             if v.is_finite() {
-                                v as f32
+                                m.written_cost(v as f32)
                             } else {
                                 m.unknown_cost as f32
                             }
@@ -477,7 +477,8 @@ impl Salon {
     }
 
     /// The costmap of the last [`Salon::update`]'s cells, at another speed: known cells from the
-    /// cost GP (CVaR at α_C, scaled), unknown cells at `unknown_cost`, OOD cells lethal. The
+    /// cost GP (CVaR at α_C, scaled), unknown cells at `unknown_cost`, OOD cells and tall
+    /// obstacles lethal. The
     /// planner blends two of these to cost each sampled speed.
     pub fn cost_at_speed(&self, maps: &Maps, speed_mps: f64) -> Result<Vec<f32>> {
         check_finite("cost speed", [speed_mps])?;
@@ -490,12 +491,13 @@ impl Salon {
             for (cell, c) in cells.iter().zip(&predicted) {
                 let v = m.cost_scale * c;
                 if let Some(slot) = cost.get_mut(maps.index(*cell)) {
-                    *slot = if v.is_finite() { v as f32 } else { m.unknown_cost as f32 };
+                    *slot = if v.is_finite() { m.written_cost(v as f32) } else { m.unknown_cost as f32 };
                 }
             }
         }
-        for (c, &ood) in cost.iter_mut().zip(&maps.ood) {
-            if ood {
+        let obstacle = |i: usize| maps.obstacle.get(i).copied().unwrap_or(false);
+        for (i, (c, &ood)) in cost.iter_mut().zip(&maps.ood).enumerate() {
+            if ood || obstacle(i) {
                 *c = m.lethal_cost as f32;
             }
         }

@@ -56,6 +56,10 @@ pub struct MapsConfig {
     /// Half-width of the square of cells whose lowest point is the ground for that test
     /// (1: the 3 × 3 around the cell).
     pub obstacle_neighbourhood_cells: usize,
+    /// Costs below zero are written as zero: a roughness cannot be negative, and a negative cost
+    /// (the GP's mean overshooting between a label row and the data) rewards the planner for
+    /// driving there. false keeps the GP's value, as the reference does.
+    pub clamp_negative_cost: bool,
 }
 
 impl Default for MapsConfig {
@@ -76,11 +80,21 @@ impl Default for MapsConfig {
             normalisation_epsilon: 1e-6,
             obstacle_step_m: 2.0,
             obstacle_neighbourhood_cells: 1,
+            clamp_negative_cost: true,
         }
     }
 }
 
 impl MapsConfig {
+    /// A predicted cost as the maps hold it ([`Self::clamp_negative_cost`]).
+    pub fn written_cost(&self, cost: f32) -> f32 {
+        if self.clamp_negative_cost {
+            cost.max(0.0)
+        } else {
+            cost
+        }
+    }
+
     pub fn validate(&self) -> Result<()> {
         check_positive("maps.max_velocity_mps", self.max_velocity_mps)?;
         check_positive("maps.cost_scale", self.cost_scale)?;
@@ -929,7 +943,7 @@ pub fn predict_maps_at(
         let finite_or = |v: f64, unknown: f64| if v.is_finite() { v as f32 } else { unknown as f32 };
         for (map, predicted) in costs.iter_mut().zip(&c) {
             for (&idx, &v) in known_idx.iter().zip(predicted) {
-                map[idx] = finite_or(maps.cost_scale * v, maps.unknown_cost);
+                map[idx] = maps.written_cost(finite_or(maps.cost_scale * v, maps.unknown_cost));
             }
         }
         match &s {
@@ -1106,5 +1120,13 @@ mod tests {
         let off = MapsConfig { obstacle_step_m: 0.0, ..config.clone() };
         let maps = predict_maps(&bev, None, 1.0, 0.0, &off, &OodConfig::default()).unwrap();
         assert!(!maps.obstacle[trunk] && maps.cost[trunk] == off.unknown_cost as f32);
+    }
+
+    #[test]
+    fn negative_costs_are_written_as_zero_unless_asked_to_keep_them() {
+        let clamped = MapsConfig::default();
+        assert_eq!((clamped.written_cost(-0.3), clamped.written_cost(0.4)), (0.0, 0.4));
+        let kept = MapsConfig { clamp_negative_cost: false, ..MapsConfig::default() };
+        assert_eq!(kept.written_cost(-0.3), -0.3);
     }
 }
