@@ -80,13 +80,15 @@ pub fn drive(d: &Drive) -> Result<DriveReport> {
     })?;
     let update = last.context("the drive was too short for a single map update")?;
     let maps = &update.maps;
-    // Compare with the ground truth: mean learned cost per true class over known, non-OOD cells
+    // Compare with the ground truth: mean learned cost per true class over known cells that are
+    // neither OOD nor tall obstacles (both lethal whatever the GP says)
     // (the maps are in the odometry's frame; each cell's class is where it truly is).
     let classes = &sim.world.config.classes;
     let world_from_odometry = sim.world_from_odometry();
     let mut sum = vec![0.0; classes.len()];
     let mut count = vec![0usize; classes.len()];
     let (mut ood_lethal, mut ood_flagged) = (0, 0);
+    let (mut obstacles, mut obstacles_lethal) = (0, 0);
     for j in 0..maps.size[1] {
         for i in 0..maps.size[0] {
             let idx = j * maps.size[0] + i;
@@ -102,6 +104,11 @@ pub fn drive(d: &Drive) -> Result<DriveReport> {
             if maps.ood[idx] {
                 ood_flagged += 1;
                 ood_lethal += classes[c].lethal as usize;
+                continue;
+            }
+            if maps.obstacle[idx] {
+                obstacles += 1;
+                obstacles_lethal += classes[c].lethal as usize;
                 continue;
             }
             sum[c] += maps.cost[idx] as f64;
@@ -127,5 +134,9 @@ pub fn drive(d: &Drive) -> Result<DriveReport> {
         let _ = writeln!(text, "| {} | {} | {:.3} | {:.3} |", class.name, count[c], mean, truth);
     }
     let _ = writeln!(text, "\nOOD cells: {ood_flagged}, of which {ood_lethal} truly lethal.");
+    let _ = writeln!(
+        text,
+        "Tall-obstacle cells: {obstacles}, of which {obstacles_lethal} truly lethal (the others mostly beside a trunk)."
+    );
     Ok(DriveReport { text })
 }

@@ -134,6 +134,8 @@ fn driving_the_figure_eight_teaches_the_costmap_what_is_rough() {
     assert!(rows > 100, "only {rows} experience rows");
     let (trail, gravel) = (cost(&summary, "trail").unwrap(), cost(&summary, "rough_gravel").unwrap());
     // Rough gravel shares its look with packed gravel (3× smoother), so its learned cost is pulled
-    // down towards its twin's; it is still well above the trail's.
-    assert!(gravel > trail + 0.1 && gravel > 3.0 * trail, "rough gravel {gravel} vs trail {trail}");
+    // down towards its twin's; it is still well above the trail's. (Since costs below zero are
+    // written as zero, deviation #29, the trail's mean is 0.065 where the GP's negative values made
+    // it 0.047, and the ratio 3.0 where it was 4.1: hence 2.5.)
+    assert!(gravel > trail + 0.1 && gravel > 2.5 * trail, "rough gravel {gravel} vs trail {trail}");
 }
