@@ -32,7 +32,10 @@ fn recording() -> &'static [RawMessage] {
     MESSAGES.get_or_init(|| {
         let out = temp("recording");
         simulate(&SimRun { camera_every: usize::MAX, ..SimRun::recording("offroad", 4, 20.0, &out) }).unwrap();
-        Recording::open(&out.join("recording.mcap")).unwrap().map(|m| m.unwrap()).collect()
+        let messages = Recording::open(&out.join("recording.mcap")).unwrap().map(|m| m.unwrap()).collect();
+        // Held in memory from here on; the files would stay behind in the temp folder.
+        let _ = std::fs::remove_dir_all(&out);
+        messages
     })
 }
 
@@ -119,6 +122,8 @@ fn replay_and_check(name: &str, bag: &Path, profile: &Profile, fault_end_s: Opti
         );
     }
     assert!(report.map_updates > 0, "{name}");
+    // Checked: the outputs go (a failed check above keeps them for a look).
+    let _ = std::fs::remove_dir_all(&out);
     (report.text, stamps)
 }
 
@@ -130,7 +135,10 @@ fn atv() -> Profile {
 fn inject(name: &str, to: f64, fault: &Fault<'_>) -> String {
     let dir = temp(name);
     let bag = faulty(&dir, fault);
-    replay_and_check(name, &bag, &atv(), Some(to)).0
+    let summary = replay_and_check(name, &bag, &atv(), Some(to)).0;
+    // The faulty recording goes once checked (the huge-cloud one is over 200 MB).
+    let _ = std::fs::remove_dir_all(&dir);
+    summary
 }
 
 /// The number after `marker` in the summary's prose.
@@ -399,6 +407,7 @@ fn faults_in_the_real_husky_recording() {
     }
     w.finish().unwrap();
     let (summary, _) = replay_and_check("husky", &path, &profile, None);
+    let _ = std::fs::remove_dir_all(&out);
     assert!(count(&summary, &format!("{imu}: rejected by the engine")) > 0, "{summary}");
     assert!(count(&summary, &format!("{odometry}: duplicate")) > 0, "{summary}");
 }
