@@ -83,7 +83,7 @@ pub const KNOWN_LAYER: &str = "known";
 pub const ELEVATION_LAYER: &str = "elevation";
 pub const LAST_SEEN_LAYER: &str = "last_seen_s";
 /// The highest and the lowest point height (m) any scan put in a cell (NaN before one did): the
-/// height span of what stands on it, for the tall-obstacle mask ([`crate::maps::ObstacleConfig`]).
+/// height span of what stands on it, for the tall-obstacle mask ([`crate::maps::MapsConfig::obstacle_step_m`]).
 pub const TOP_LAYER: &str = "top_z";
 pub const BOTTOM_LAYER: &str = "bottom_z";
 

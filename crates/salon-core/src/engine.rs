@@ -478,8 +478,7 @@ impl Salon {
 
     /// The costmap of the last [`Salon::update`]'s cells, at another speed: known cells from the
     /// cost GP (CVaR at α_C, scaled), unknown cells at `unknown_cost`, OOD cells and tall
-    /// obstacles lethal. The
-    /// planner blends two of these to cost each sampled speed.
+    /// obstacles lethal. The planner blends two of these to cost each sampled speed.
     pub fn cost_at_speed(&self, maps: &Maps, speed_mps: f64) -> Result<Vec<f32>> {
         check_finite("cost speed", [speed_mps])?;
         let m = &self.config.maps;
@@ -495,9 +494,8 @@ impl Salon {
                 }
             }
         }
-        let obstacle = |i: usize| maps.obstacle.get(i).copied().unwrap_or(false);
-        for (i, (c, &ood)) in cost.iter_mut().zip(&maps.ood).enumerate() {
-            if ood || obstacle(i) {
+        for (i, c) in cost.iter_mut().enumerate() {
+            if maps.masked_lethal(i) {
                 *c = m.lethal_cost as f32;
             }
         }

@@ -842,6 +842,12 @@ pub struct Maps {
 }
 
 impl Maps {
+    /// Whether a cell is lethal by a mask, whatever its cost: out of distribution, or a tall
+    /// obstacle.
+    pub fn masked_lethal(&self, idx: usize) -> bool {
+        self.ood[idx] || self.obstacle[idx]
+    }
+
     pub fn index(&self, cell: [usize; 2]) -> usize {
         cell[1] * self.size[0] + cell[0]
     }

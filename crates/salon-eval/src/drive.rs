@@ -134,9 +134,6 @@ pub fn drive(d: &Drive) -> Result<DriveReport> {
         let _ = writeln!(text, "| {} | {} | {:.3} | {:.3} |", class.name, count[c], mean, truth);
     }
     let _ = writeln!(text, "\nOOD cells: {ood_flagged}, of which {ood_lethal} truly lethal.");
-    let _ = writeln!(
-        text,
-        "Tall-obstacle cells: {obstacles}, of which {obstacles_lethal} truly lethal (the others mostly beside a trunk)."
-    );
+    let _ = writeln!(text, "Tall-obstacle cells: {obstacles}, of which {obstacles_lethal} truly lethal.");
     Ok(DriveReport { text })
 }

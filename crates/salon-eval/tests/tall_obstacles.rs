@@ -53,7 +53,7 @@ fn found(obstacle_step_m: f64) -> Found {
         }
         next_look_s += 10.0;
         let m = &update.maps;
-        let lethal = |idx: usize| m.ood[idx] || m.obstacle[idx] || m.cost[idx] >= lethal_cost;
+        let lethal = |idx: usize| m.masked_lethal(idx) || m.cost[idx] >= lethal_cost;
         let world_from_odometry = sim.world_from_odometry();
         let odometry_from_world = world_from_odometry.inverse();
         let centre = |i: usize, j: usize| {

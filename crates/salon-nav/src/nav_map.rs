@@ -168,9 +168,7 @@ impl NavMap {
                         cost_low: maps.cost[idx],
                         cost_high: cost_high[idx].max(maps.cost[idx]),
                         speed_limit_mps: maps.speed_mps[idx],
-                        lethal: maps.ood[idx]
-                            || maps.obstacle.get(idx).copied().unwrap_or(false)
-                            || maps.cost[idx] as f64 >= lethal_cost,
+                        lethal: maps.masked_lethal(idx) || maps.cost[idx] as f64 >= lethal_cost,
                     },
                 )?;
             }
