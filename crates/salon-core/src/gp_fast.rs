@@ -15,7 +15,10 @@
 //!   (`n × r`), and a pivoted Cholesky factorisation of `BᵀB` (the same cut as a column-pivoted
 //!   QR of `B`), stopped after `t` columns, turns it into `‖W_cᵀ k_O(Z, o)‖²` with one `r × t`
 //!   matrix per condition. Per cell that is an `r × t` product
-//!   instead of an `n²/2` solve.
+//!   instead of an `n²/2` solve. A QR factorisation `W_cᵀ = Q R` then replaces `W_cᵀ` by the
+//!   upper-trapezoidal `R` (the same norm, since `Q` is orthogonal): row `j` of `R` reads the
+//!   kernel row from entry `j` on, which saves `t²/2` of the `r·t` multiply-adds (a third for
+//!   the speed GP of the defaults, `t ≈ 133` of `r ≈ 229`).
 //!
 //! **Two GPs, one pass** ([`predict_together`]). The cost and the speed GP are fitted on the
 //! same buffer rows, and with the defaults their descriptor lengthscales are proportional
@@ -51,8 +54,8 @@ pub struct FastGp {
     columns: usize,
     /// The descriptor lengthscales (z-scored units).
     lengthscales: Vec<f64>,
-    /// Training descriptors scaled by their lengthscales, transposed (`k × columns`, zero
-    /// padding), single precision, in `order`.
+    /// Training descriptors scaled by their lengthscales, in blocks of sixteen columns
+    /// ([`simd::blocked_point`], zero padding), single precision, in `order`.
     points_t: Vec<f32>,
     /// Training row of each column of `points_t`. Its first `depth` columns hold every pivot,
     /// so that the variance needs only the leading `depth` entries of a cell's kernel row.
@@ -81,9 +84,9 @@ pub struct Projection {
     /// `dᵢ αᵢ` in the GP's column order (zero-padded), so that the mean is
     /// `m + k_O(o, ·) · weights`.
     weights: Vec<f32>,
-    /// `W_c` (`depth × width`, zero-padded to [`simd::PRODUCT_COLUMNS`], laid out by
-    /// [`simd::panel_major`]), by column: zero rows for the leading columns that are not this
-    /// GP's pivots.
+    /// `Rᵀ` of the QR factorisation `W_cᵀ = Q R` (`depth × width`, zero-padded to
+    /// [`simd::PRODUCT_COLUMNS`], laid out by [`simd::panel_major`]): lower trapezoidal, as
+    /// [`simd::Trapezoid`] requires.
     projection: Vec<f32>,
     width: usize,
     /// Columns of the variance factorisation kept (`t`).
@@ -181,7 +184,7 @@ impl FastGp {
         self.points_t = vec![0.0f32; k * columns];
         for (column, &i) in order.iter().enumerate() {
             for d in 0..k {
-                self.points_t[d * columns + column] = scaled[i * dim + d] as f32;
+                self.points_t[simd::blocked_point(k, column, d)] = scaled[i * dim + d] as f32;
             }
         }
         self.order = order;
@@ -259,14 +262,32 @@ impl FastGp {
             }
         }
         back_substitute_transposed(lz, r, &mut w, t);
-        // Row `a` of W belongs to pivot `a`, whose entry sits at column `pivot_columns[a]`.
-        let mut projection = vec![0.0f32; self.depth * width];
-        for (a, &column) in self.pivot_columns.iter().enumerate() {
+        // Row `a` of W belongs to pivot `a`, whose entry sits at kernel column
+        // `pivot_columns[a]`: Wᵀ over the leading `depth` kernel columns (t × depth).
+        let depth = self.depth;
+        let mut projection = vec![0.0f32; depth * width];
+        if t > 0 {
+            use faer::MatMut;
+            let mut wt = vec![0.0f64; t * depth];
+            for (a, &column) in self.pivot_columns.iter().enumerate() {
+                for j in 0..t {
+                    wt[j * depth + column] = w[a * t + j];
+                }
+            }
+            // ‖Wᵀ κ‖ = ‖Q R κ‖ = ‖R κ‖ for the QR factorisation Wᵀ = Q R, and R (t × depth) is
+            // upper trapezoidal: its row j reads κ from entry j on. Stored transposed, that is
+            // the lower-trapezoidal W the product skips the zeros of (a third of its work).
+            // faer's QR without its `rayon` feature runs on one thread: the same bits at any
+            // thread count.
+            let r_factor = MatMut::from_row_major_slice_mut(&mut wt, t, depth).qr();
+            let r_factor = r_factor.thin_R();
             for j in 0..t {
-                projection[column * width + j] = w[a * t + j] as f32;
+                for p in j..depth {
+                    projection[p * width + j] = r_factor[(j, p)] as f32;
+                }
             }
         }
-        let projection = simd::panel_major(&projection, self.depth, width);
+        let projection = simd::panel_major(&projection, depth, width);
         Projection { condition, weights, projection, width, rank: t }
     }
 
@@ -406,15 +427,9 @@ fn predict_shared(
             let (gp, projections) = parts[g];
             let proj = projections[p];
             if gp.depth > 0 && proj.rank > 0 {
-                simd::sum_of_squared_products(
-                    &kernels[g],
-                    padded,
-                    stored[g],
-                    gp.depth,
-                    &proj.projection,
-                    proj.width,
-                    q,
-                );
+                let trapezoid =
+                    simd::Trapezoid { panels: &proj.projection, depth: gp.depth, width: proj.width, rank: proj.rank };
+                simd::sum_of_squared_products(&kernels[g], padded, stored[g], &trapezoid, q);
             } else {
                 q.fill(0.0);
             }

@@ -475,10 +475,14 @@ impl TraversabilityModel {
     /// refit's part of the work, which the first update would otherwise do.
     pub fn prepare(&self, cost_speeds_mps: &[f64], r_max: f64) -> Result<()> {
         crate::error::check_finite("GP condition", cost_speeds_mps.iter().copied().chain([r_max]))?;
-        let mut wanted: Vec<(Which, f64)> = cost_speeds_mps.iter().map(|&s| (Which::Cost, s)).collect();
+        // The speed GP's projection first: it is the largest (its rank is about twice the
+        // cost GP's), and rayon's split of the list then gives it a thread of its own while
+        // the other thread makes the cost GP's.
+        let mut wanted: Vec<(Which, f64)> = vec![];
         if self.speed_gp.is_some() {
             wanted.push((Which::Speed, r_max));
         }
+        wanted.extend(cost_speeds_mps.iter().map(|&s| (Which::Cost, s)));
         wanted.par_iter().for_each(|&(which, c)| {
             self.projection(which, c);
         });

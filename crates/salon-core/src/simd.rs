@@ -168,6 +168,13 @@ pub const TILE_CELLS: usize = 8;
 /// its inputs are zero-padded to a multiple.
 pub const TILE_LANES: usize = 16;
 
+/// Where [`TileSpec::points_t`] keeps coordinate `d` of training column `i`: blocks of
+/// [`TILE_LANES`] columns one after another, each `k × TILE_LANES` row-major, so that one step
+/// of the kernel pass reads one contiguous block.
+pub fn blocked_point(k: usize, i: usize, d: usize) -> usize {
+    (i / TILE_LANES) * k * TILE_LANES + d * TILE_LANES + i % TILE_LANES
+}
+
 /// How one GP's descriptor kernel follows from the squared distance `D` that [`kernel_tile`]
 /// computes in the first GP's units (their lengthscales proportional, `ℓ_g = ℓ_0 / √p`).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -190,7 +197,8 @@ pub struct TileOutput {
 /// the weight vectors.
 #[derive(Debug, Clone, Copy)]
 pub struct TileSpec<'a> {
-    /// Training points stored transposed (`k × columns`, `columns` a multiple of [`TILE_LANES`]).
+    /// Training points in blocks of [`TILE_LANES`] columns ([`blocked_point`]; `columns` a
+    /// multiple of [`TILE_LANES`], zero padding).
     pub points_t: &'a [f32],
     pub columns: usize,
     /// One per GP.
@@ -259,65 +267,199 @@ fn exp_neg_half_avx2(s: std::arch::x86_64::__m256) -> std::arch::x86_64::__m256 
     _mm256_mul_ps(p, _mm256_castsi256_ps(scale))
 }
 
-/// [`kernel_tile`] with AVX2: each sixteen-column step as two halves of eight, the tile's
-/// eight cells' distances and exponentials of a half in registers.
+/// [`exp_neg_half_avx2`] of four vectors, step by step across the four: the steps of one
+/// exponential depend on each other (about forty cycles from input to output), and written one
+/// exponential after another they left the machine waiting.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+fn exp_neg_half_avx2_x4(s: [std::arch::x86_64::__m256; 4]) -> [std::arch::x86_64::__m256; 4] {
+    use std::arch::x86_64::*;
+    const ROUND: f32 = 12_582_912.0;
+    let (scale_in, floor, round) =
+        (_mm256_set1_ps(-0.5 * std::f32::consts::LOG2_E), _mm256_set1_ps(-126.0), _mm256_set1_ps(ROUND));
+    let mut t = [_mm256_setzero_ps(); 4];
+    let mut big = t;
+    let mut f = t;
+    let mut p = t;
+    for i in 0..4 {
+        t[i] = _mm256_max_ps(_mm256_mul_ps(s[i], scale_in), floor);
+        big[i] = _mm256_add_ps(t[i], round);
+    }
+    for i in 0..4 {
+        let r = _mm256_sub_ps(big[i], round);
+        f[i] = _mm256_mul_ps(_mm256_sub_ps(t[i], r), _mm256_set1_ps(std::f32::consts::LN_2));
+        p[i] = _mm256_set1_ps(1.0 / 720.0);
+    }
+    for c in [1.0 / 120.0, 1.0 / 24.0, 1.0 / 6.0, 0.5, 1.0, 1.0] {
+        let c = _mm256_set1_ps(c);
+        for i in 0..4 {
+            p[i] = _mm256_fmadd_ps(p[i], f[i], c);
+        }
+    }
+    let bias = _mm256_set1_epi32(127 - ROUND.to_bits() as i32);
+    let mut out = p;
+    for i in 0..4 {
+        // The exponent bits: (big − ROUND's bits) + 127, shifted into place.
+        let exponent = _mm256_add_epi32(_mm256_castps_si256(big[i]), bias);
+        out[i] = _mm256_mul_ps(p[i], _mm256_castsi256_ps(_mm256_slli_epi32::<23>(exponent)));
+    }
+    out
+}
+
+/// [`kernel_tile`] with AVX2, two cells at a time: first the two cells' whole kernel rows (one
+/// per GP) into a scratch row, then each weight vector's running sums over its GP's row while
+/// the row is in the L1 cache, then the leading `stored` entries copied out. Computing the
+/// sums beside the exponentials, as the AVX-512 version does, needs more than AVX2's sixteen
+/// registers (that version executed about 1.5 times the instructions per kernel value here),
+/// and one cell at a time waits on the latency of its distance and exponential chains.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
 fn kernel_tile_avx2(spec: &TileSpec, x: &[f32], kernels: &mut [f32], sums: &mut [f32]) {
+    thread_local! {
+        static ROWS: std::cell::RefCell<Vec<f32>> = const { std::cell::RefCell::new(Vec::new()) };
+    }
+    ROWS.with_borrow_mut(|rows| {
+        let need = PAIR * spec.outputs.len() * spec.columns;
+        if rows.len() < need {
+            rows.resize(need, 0.0);
+        }
+        // The descriptor length of the defaults (k-means centres) as a constant, so that the
+        // loop over the coordinates unrolls.
+        if x.len() == TILE_CELLS * 8 {
+            kernel_tile_avx2_rows::<8>(spec, x, kernels, sums, rows)
+        } else {
+            kernel_tile_avx2_rows::<0>(spec, x, kernels, sums, rows)
+        }
+    })
+}
+
+/// Cells per pass of [`kernel_tile_avx2`].
+const PAIR: usize = 2;
+const _: () = assert!(TILE_CELLS.is_multiple_of(PAIR));
+
+/// [`kernel_tile_avx2`] with the descriptor length `K` fixed, or read from `x` when `K` is 0.
+/// `rows` holds `PAIR × outputs` rows of `columns` (row `c · outputs + g`).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+fn kernel_tile_avx2_rows<const K: usize>(
+    spec: &TileSpec,
+    x: &[f32],
+    kernels: &mut [f32],
+    sums: &mut [f32],
+    rows: &mut [f32],
+) {
     let TileSpec { points_t, columns, outputs, weights, weight_gp } = *spec;
     use std::arch::x86_64::*;
     const L: usize = TILE_LANES;
     const C: usize = TILE_CELLS;
-    const HALF: usize = 8;
-    let k = x.len() / C;
-    let nw = weight_gp.len();
-    sums[..C * nw * L].fill(0.0);
-    let (pp, kp, wp, sp) = (points_t.as_ptr(), kernels.as_mut_ptr(), weights.as_ptr(), sums.as_mut_ptr());
-    for chunk in (0..columns).step_by(L) {
-        for half in [0, HALF] {
-            let column = chunk + half;
-            let mut dist = [_mm256_setzero_ps(); C];
+    let k = if K == 0 { x.len() / C } else { K };
+    let (nw, no) = (weight_gp.len(), outputs.len());
+    let (pp, rp, wp, xp) = (points_t.as_ptr(), rows.as_mut_ptr(), weights.as_ptr(), x.as_ptr());
+    for first_cell in (0..C).step_by(PAIR) {
+        // A block of sixteen columns per step, as two halves of eight, for both cells: four
+        // distances, each summed in two chains (even and odd coordinates), and four
+        // exponentials in flight.
+        for block in (0..columns).step_by(L) {
+            // In bounds: the block's k × 16 points lie below k · columns (checked by
+            // `check_tile_shapes`), and the pair's coordinates below C · k.
+            let pb = unsafe { pp.add(block * k) };
+            let mut chains = [[[_mm256_setzero_ps(); 2]; 2]; PAIR];
             for d in 0..k {
-                // In bounds: d < k, column + 8 ≤ columns (checked by `check_tile_shapes`).
-                let p = unsafe { _mm256_loadu_ps(pp.add(d * columns + column)) };
-                for (c, dc) in dist.iter_mut().enumerate() {
-                    let e = _mm256_sub_ps(_mm256_set1_ps(x[c * k + d]), p);
-                    *dc = _mm256_fmadd_ps(e, e, *dc);
+                let p = unsafe { [_mm256_loadu_ps(pb.add(d * L)), _mm256_loadu_ps(pb.add(d * L + 8))] };
+                for (c, chains_c) in chains.iter_mut().enumerate() {
+                    let xd = _mm256_set1_ps(unsafe { *xp.add((first_cell + c) * k + d) });
+                    for (half, chain) in chains_c.iter_mut().enumerate() {
+                        let e = _mm256_sub_ps(xd, p[half]);
+                        chain[d % 2] = _mm256_fmadd_ps(e, e, chain[d % 2]);
+                    }
                 }
             }
-            let base = dist.map(|dc| exp_neg_half_avx2(dc));
-            let mut offset = 0;
+            // Plain loops, not closures: a closure does not inherit the target features, and
+            // its intrinsics would not inline.
+            const _: () = assert!(PAIR == 2);
+            let mut dist = [[_mm256_setzero_ps(); 2]; PAIR];
+            for c in 0..PAIR {
+                for half in 0..2 {
+                    dist[c][half] = _mm256_add_ps(chains[c][half][0], chains[c][half][1]);
+                }
+            }
+            let [b00, b01, b10, b11] = exp_neg_half_avx2_x4([dist[0][0], dist[0][1], dist[1][0], dist[1][1]]);
+            let base = [[b00, b01], [b10, b11]];
             for (g, output) in outputs.iter().enumerate() {
-                let e: [__m256; C] = match output.power {
-                    KernelPower::Whole(p) => {
-                        let mut e = base;
-                        for _ in 1..p {
-                            for (ec, bc) in e.iter_mut().zip(&base) {
-                                *ec = _mm256_mul_ps(*ec, *bc);
+                let mut e = base;
+                match output.power {
+                    // The powers of the defaults without a loop (its counter cost more than
+                    // the multiplications).
+                    KernelPower::Whole(1) => {}
+                    KernelPower::Whole(4) => {
+                        for c in 0..PAIR {
+                            for half in 0..2 {
+                                let square = _mm256_mul_ps(base[c][half], base[c][half]);
+                                e[c][half] = _mm256_mul_ps(square, square);
                             }
                         }
-                        e
                     }
-                    KernelPower::Scaled(f) => dist.map(|dc| exp_neg_half_avx2(_mm256_mul_ps(_mm256_set1_ps(f), dc))),
-                };
-                if chunk < output.stored {
-                    for (c, ec) in e.iter().enumerate() {
-                        // In bounds: offset + (c + 1) · stored ≤ C · Σ stored ≤ kernels.len().
-                        unsafe { _mm256_storeu_ps(kp.add(offset + c * output.stored + column), *ec) };
+                    KernelPower::Whole(p) => {
+                        for _ in 1..p {
+                            for c in 0..PAIR {
+                                for half in 0..2 {
+                                    e[c][half] = _mm256_mul_ps(e[c][half], base[c][half]);
+                                }
+                            }
+                        }
                     }
-                }
-                offset += C * output.stored;
-                for (w, _) in weight_gp.iter().enumerate().filter(|&(_, &wg)| wg == g) {
-                    // In bounds: w < nw, column + 8 ≤ columns, (c · nw + w) · 16 + half + 8 ≤ sums.len().
-                    let wv = unsafe { _mm256_loadu_ps(wp.add(w * columns + column)) };
-                    for (c, ec) in e.iter().enumerate() {
-                        unsafe {
-                            let at = sp.add((c * nw + w) * L + half);
-                            _mm256_storeu_ps(at, _mm256_fmadd_ps(*ec, wv, _mm256_loadu_ps(at)));
+                    KernelPower::Scaled(f) => {
+                        for c in 0..PAIR {
+                            for half in 0..2 {
+                                e[c][half] = exp_neg_half_avx2(_mm256_mul_ps(_mm256_set1_ps(f), dist[c][half]));
+                            }
                         }
                     }
                 }
+                for (c, e_c) in e.iter().enumerate() {
+                    // In bounds: (c · no + g) · columns + block + 16 ≤ PAIR · no · columns ≤ rows.len().
+                    unsafe {
+                        let row = rp.add((c * no + g) * columns + block);
+                        _mm256_storeu_ps(row, e_c[0]);
+                        _mm256_storeu_ps(row.add(8), e_c[1]);
+                    }
+                }
             }
+        }
+        // The weight vectors' sums: both cells' in one pass over the columns, two chains
+        // each. Column i goes to lane i mod 16, as in the other versions.
+        for (w, &g) in weight_gp.iter().enumerate() {
+            let mut acc = [[_mm256_setzero_ps(); 2]; PAIR];
+            for column in (0..columns).step_by(L) {
+                // In bounds: column + 16 ≤ columns; g < outputs; w < nw.
+                unsafe {
+                    let wv = wp.add(w * columns + column);
+                    let (w0, w1) = (_mm256_loadu_ps(wv), _mm256_loadu_ps(wv.add(8)));
+                    for (c, acc_c) in acc.iter_mut().enumerate() {
+                        let row = rp.add((c * no + g) * columns + column);
+                        acc_c[0] = _mm256_fmadd_ps(_mm256_loadu_ps(row), w0, acc_c[0]);
+                        acc_c[1] = _mm256_fmadd_ps(_mm256_loadu_ps(row.add(8)), w1, acc_c[1]);
+                    }
+                }
+            }
+            for (c, acc_c) in acc.iter().enumerate() {
+                let at = ((first_cell + c) * nw + w) * L;
+                // In bounds: at + 16 ≤ C · nw · 16 ≤ sums.len().
+                unsafe {
+                    _mm256_storeu_ps(sums.as_mut_ptr().add(at), acc_c[0]);
+                    _mm256_storeu_ps(sums.as_mut_ptr().add(at + 8), acc_c[1]);
+                }
+            }
+        }
+        let mut offset = 0;
+        for (g, output) in outputs.iter().enumerate() {
+            for c in 0..PAIR {
+                let cell = first_cell + c;
+                let row = (c * no + g) * columns;
+                kernels[offset + cell * output.stored..offset + (cell + 1) * output.stored]
+                    .copy_from_slice(&rows[row..row + output.stored]);
+            }
+            offset += C * output.stored;
         }
     }
 }
@@ -354,7 +496,7 @@ fn kernel_tile_avx512(spec: &TileSpec, x: &[f32], kernels: &mut [f32], sums: &mu
         let mut dist = [_mm512_setzero_ps(); C];
         for d in 0..k {
             // In bounds: d < k, chunk + 16 ≤ columns (checked by `check_tile_shapes`).
-            let p = unsafe { _mm512_loadu_ps(pp.add(d * columns + chunk)) };
+            let p = unsafe { _mm512_loadu_ps(pp.add(chunk * k + d * L)) };
             for (c, dc) in dist.iter_mut().enumerate() {
                 let e = _mm512_sub_ps(_mm512_set1_ps(x[c * k + d]), p);
                 *dc = _mm512_fmadd_ps(e, e, *dc);
@@ -406,7 +548,7 @@ fn kernel_tile_body(spec: &TileSpec, x: &[f32], kernels: &mut [f32], sums: &mut 
     for chunk in (0..columns).step_by(L) {
         let mut dist = [[0.0f32; L]; TILE_CELLS];
         for d in 0..k {
-            let p = &points_t[d * columns + chunk..d * columns + chunk + L];
+            let p = &points_t[chunk * k + d * L..chunk * k + (d + 1) * L];
             for (c, row) in dist.iter_mut().enumerate() {
                 let xd = x[c * k + d];
                 for l in 0..L {
@@ -497,55 +639,55 @@ pub fn panel_major(w: &[f32], depth: usize, width: usize) -> Vec<f32> {
     out
 }
 
+/// `W` (`depth × width`) for [`sum_of_squared_products`]: laid out by [`panel_major`], and
+/// **lower trapezoidal**: `W[p, j] = 0` for `p < j` and for `j ≥ rank`. The product skips those
+/// zeros (a column group starting at `j` reads `A` from depth `j` on, and groups at or past
+/// `rank` are not visited), which for a square-ish `W` is about a third of the multiply-adds.
+/// Skipping a term that is exactly zero changes no sum, so the result is the full product's.
+#[derive(Debug, Clone, Copy)]
+pub struct Trapezoid<'a> {
+    pub panels: &'a [f32],
+    pub depth: usize,
+    /// A multiple of [`PRODUCT_COLUMNS`].
+    pub width: usize,
+    /// Columns that may be non-zero (`≤ width`).
+    pub rank: usize,
+}
+
 /// `q[i] = Σ_j (Σ_p a[i·stride + p] · W[p, j])²` for `i < rows`: the squared norm of each row
-/// of the product `A · W`, without storing the product, with `W` (`depth × width`) laid out by
-/// [`panel_major`]. `rows` must be a multiple of [`PRODUCT_ROWS`] and `width` of
-/// [`PRODUCT_COLUMNS`].
-pub fn sum_of_squared_products(
-    a: &[f32],
-    rows: usize,
-    stride: usize,
-    depth: usize,
-    w: &[f32],
-    width: usize,
-    q: &mut [f32],
-) {
+/// of the product `A · W`, without storing the product. `rows` must be a multiple of
+/// [`PRODUCT_ROWS`].
+pub fn sum_of_squared_products(a: &[f32], rows: usize, stride: usize, w: &Trapezoid, q: &mut [f32]) {
     assert!(
         rows.is_multiple_of(PRODUCT_ROWS)
-            && width.is_multiple_of(PRODUCT_COLUMNS)
-            && depth <= stride
+            && w.width.is_multiple_of(PRODUCT_COLUMNS)
+            && w.rank <= w.width
+            && w.depth <= stride
             && a.len() >= rows * stride
-            && w.len() >= depth * width
+            && w.panels.len() >= w.depth * w.width
             && q.len() >= rows,
         "sum_of_squared_products: shapes do not fit"
     );
     match isa() {
         #[cfg(target_arch = "x86_64")]
-        Isa::Avx512 => unsafe { sum_of_squared_products_avx512(a, rows, stride, depth, w, width, q) },
+        Isa::Avx512 => unsafe { sum_of_squared_products_avx512(a, rows, stride, w, q) },
         #[cfg(target_arch = "x86_64")]
-        Isa::Avx2 => unsafe { sum_of_squared_products_avx2(a, rows, stride, depth, w, width, q) },
-        _ => sum_of_squared_products_body(a, rows, stride, depth, w, width, q),
+        Isa::Avx2 => unsafe { sum_of_squared_products_avx2(a, rows, stride, w, q) },
+        _ => sum_of_squared_products_body(a, rows, stride, w, q),
     }
 }
 
 #[inline(always)]
-fn sum_of_squared_products_body(
-    a: &[f32],
-    rows: usize,
-    stride: usize,
-    depth: usize,
-    w: &[f32],
-    width: usize,
-    q: &mut [f32],
-) {
+fn sum_of_squared_products_body(a: &[f32], rows: usize, stride: usize, w: &Trapezoid, q: &mut [f32]) {
     const COLS: usize = 16;
+    let Trapezoid { panels: w, depth, rank, .. } = *w;
     for i in 0..rows {
-        let row = &a[i * stride..i * stride + depth];
         let mut total = 0.0f32;
-        for j in (0..width).step_by(COLS) {
+        for j in (0..rank).step_by(COLS) {
             let mut acc = [0.0f32; COLS];
             let panel = (j / PRODUCT_COLUMNS) * depth * PRODUCT_COLUMNS + j % PRODUCT_COLUMNS;
-            for (p, &av) in row.iter().enumerate() {
+            for p in j.min(depth)..depth {
+                let av = a[i * stride + p];
                 let wr = &w[panel + p * PRODUCT_COLUMNS..panel + p * PRODUCT_COLUMNS + COLS];
                 for l in 0..COLS {
                     acc[l] += av * wr[l];
@@ -569,30 +711,27 @@ const DEPTH_SLICE: usize = 64;
 /// of the machine's peak; this tile reuses each load six times.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
-fn sum_of_squared_products_avx2(
-    a: &[f32],
-    rows: usize,
-    stride: usize,
-    depth: usize,
-    w: &[f32],
-    width: usize,
-    q: &mut [f32],
-) {
+fn sum_of_squared_products_avx2(a: &[f32], rows: usize, stride: usize, w: &Trapezoid, q: &mut [f32]) {
     use std::arch::x86_64::*;
     const TILE_ROWS: usize = 6;
     const HALF: usize = PRODUCT_COLUMNS / 2;
     const _: () = assert!(PRODUCT_ROWS.is_multiple_of(TILE_ROWS) && HALF == 16);
+    let Trapezoid { panels: w, depth, width, rank } = *w;
     let (ap, wp) = (a.as_ptr(), w.as_ptr());
     // The same traversal as the AVX-512 version (see there), with each 32-column panel taken
-    // as two halves of sixteen columns.
+    // as two halves of sixteen columns, each half from depth `j + half·16` on.
     let groups = rows / TILE_ROWS;
     let mut state = vec![[_mm256_setzero_ps(); 2]; rows];
     q[..rows].fill(0.0);
     for j in (0..width).step_by(PRODUCT_COLUMNS) {
         for half in 0..2 {
+            let start = j + half * HALF;
+            if start >= rank {
+                break;
+            }
             let panel = j * depth + half * HALF;
             state.iter_mut().for_each(|s| *s = [_mm256_setzero_ps(); 2]);
-            for first in (0..depth).step_by(DEPTH_SLICE) {
+            for first in (start.min(depth)..depth).step_by(DEPTH_SLICE) {
                 let last = (first + DEPTH_SLICE).min(depth);
                 for g in 0..groups {
                     let i = g * TILE_ROWS;
@@ -630,16 +769,9 @@ fn sum_of_squared_products_avx2(
 /// with fewer multiply-adds per load, was no faster in any run here).
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
-fn sum_of_squared_products_avx512(
-    a: &[f32],
-    rows: usize,
-    stride: usize,
-    depth: usize,
-    w: &[f32],
-    width: usize,
-    q: &mut [f32],
-) {
+fn sum_of_squared_products_avx512(a: &[f32], rows: usize, stride: usize, w: &Trapezoid, q: &mut [f32]) {
     use std::arch::x86_64::*;
+    let Trapezoid { panels: w, depth, width, rank } = *w;
     let (ap, wp) = (a.as_ptr(), w.as_ptr());
     // Column panels outermost, and within a panel the depth in slices of DEPTH_SLICE: a slice
     // of the panel (DEPTH_SLICE × 32) and of the rows stays in the L1 cache while every row
@@ -649,10 +781,10 @@ fn sum_of_squared_products_avx512(
     let groups = rows / PRODUCT_ROWS;
     let mut state = vec![[_mm512_setzero_ps(); 2]; rows];
     q[..rows].fill(0.0);
-    for j in (0..width).step_by(PRODUCT_COLUMNS) {
+    for j in (0..width.min(rank.next_multiple_of(PRODUCT_COLUMNS))).step_by(PRODUCT_COLUMNS) {
         let panel = j * depth;
         state.iter_mut().for_each(|s| *s = [_mm512_setzero_ps(); 2]);
-        for first in (0..depth).step_by(DEPTH_SLICE) {
+        for first in (j.min(depth)..depth).step_by(DEPTH_SLICE) {
             let last = (first + DEPTH_SLICE).min(depth);
             for g in 0..groups {
                 let i = g * PRODUCT_ROWS;
@@ -703,25 +835,19 @@ mod tests {
     }
 
     /// The product by every version this machine can run (the dispatch picks one only).
-    fn product_by_every_isa(
-        a: &[f32],
-        rows: usize,
-        depth: usize,
-        w: &[f32],
-        width: usize,
-    ) -> Vec<(&'static str, Vec<f32>)> {
+    fn product_by_every_isa(a: &[f32], rows: usize, w: &Trapezoid) -> Vec<(&'static str, Vec<f32>)> {
         let mut out = vec![];
         let mut q = vec![0.0; rows];
-        sum_of_squared_products_body(a, rows, depth, depth, w, width, &mut q);
+        sum_of_squared_products_body(a, rows, w.depth, w, &mut q);
         out.push(("baseline", q.clone()));
         #[cfg(target_arch = "x86_64")]
         {
             if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
-                unsafe { sum_of_squared_products_avx2(a, rows, depth, depth, w, width, &mut q) };
+                unsafe { sum_of_squared_products_avx2(a, rows, w.depth, w, &mut q) };
                 out.push(("avx2", q.clone()));
             }
             if std::is_x86_feature_detected!("avx512f") {
-                unsafe { sum_of_squared_products_avx512(a, rows, depth, depth, w, width, &mut q) };
+                unsafe { sum_of_squared_products_avx512(a, rows, w.depth, w, &mut q) };
                 out.push(("avx512", q.clone()));
             }
         }
@@ -750,14 +876,25 @@ mod tests {
 
     #[test]
     fn the_product_matches_a_plain_double_precision_sum() {
-        // Three depth slices (the last one short) and three column panels.
-        let (rows, depth, width) = (2 * PRODUCT_ROWS, 150, 3 * PRODUCT_COLUMNS);
+        // Three depth slices (the last one short), three column panels, the last one partly
+        // past the rank; W lower trapezoidal, as the product requires.
+        let (rows, depth, width, rank) = (2 * PRODUCT_ROWS, 150, 3 * PRODUCT_COLUMNS, 2 * PRODUCT_COLUMNS + 5);
         let a: Vec<f32> = (0..rows * depth).map(|i| ((i * 7919) % 113) as f32 / 113.0 - 0.5).collect();
-        let w: Vec<f32> = (0..depth * width).map(|i| ((i * 104_729) % 97) as f32 / 97.0 - 0.5).collect();
+        let w: Vec<f32> = (0..depth * width)
+            .map(|i| {
+                let (p, j) = (i / width, i % width);
+                if p < j || j >= rank {
+                    0.0
+                } else {
+                    ((i * 104_729) % 97) as f32 / 97.0 - 0.5
+                }
+            })
+            .collect();
         let panels = panel_major(&w, depth, width);
+        let trapezoid = Trapezoid { panels: &panels, depth, width, rank };
         let mut dispatched = vec![0.0; rows];
-        sum_of_squared_products(&a, rows, depth, depth, &panels, width, &mut dispatched);
-        let mut versions = product_by_every_isa(&a, rows, depth, &panels, width);
+        sum_of_squared_products(&a, rows, depth, &trapezoid, &mut dispatched);
+        let mut versions = product_by_every_isa(&a, rows, &trapezoid);
         versions.push(("dispatched", dispatched));
         for (name, q) in &versions {
             for i in 0..rows {
@@ -769,6 +906,23 @@ mod tests {
                 assert!((q[i] as f64 - exact).abs() < 1e-5 * exact.max(1.0), "{name}, row {i}: {} vs {exact}", q[i]);
             }
         }
+        // The baseline skips the zeros; a dense sum of every term in the same order (the same
+        // per-column running sums of sixteen lanes) gives the same bits.
+        for i in 0..rows {
+            let mut total = 0.0f32;
+            for j in (0..width).step_by(16) {
+                let mut acc = [0.0f32; 16];
+                for p in 0..depth {
+                    for l in 0..16 {
+                        acc[l] += a[i * depth + p] * w[p * width + j + l];
+                    }
+                }
+                for v in acc {
+                    total += v * v;
+                }
+            }
+            assert_eq!(total.to_bits(), versions[0].1[i].to_bits(), "row {i}: skipping zeros changed a sum");
+        }
     }
 
     #[test]
@@ -778,7 +932,7 @@ mod tests {
         let mut pts = vec![0.0f32; k * columns];
         for d in 0..k {
             for i in 0..n {
-                pts[d * columns + i] = ((d * 31 + i * 17) % 23) as f32 * 0.15 - 1.6;
+                pts[blocked_point(k, i, d)] = ((d * 31 + i * 17) % 23) as f32 * 0.15 - 1.6;
             }
         }
         let x: Vec<f32> = (0..TILE_CELLS * k).map(|i| ((i * 13) % 19) as f32 * 0.12 - 1.0).collect();
@@ -813,7 +967,7 @@ mod tests {
             }
         }
         let exact = |c: usize, g: usize, i: usize| -> f64 {
-            let dist: f64 = (0..k).map(|d| (x[c * k + d] as f64 - pts[d * columns + i] as f64).powi(2)).sum();
+            let dist: f64 = (0..k).map(|d| (x[c * k + d] as f64 - pts[blocked_point(k, i, d)] as f64).powi(2)).sum();
             match outputs[g].power {
                 KernelPower::Whole(p) => (-0.5 * dist).exp().powi(p as i32),
                 KernelPower::Scaled(f) => (-0.5 * f as f64 * dist).exp(),
