@@ -571,7 +571,11 @@ impl TraversabilityModel {
         keys: Option<(&[usize], usize)>,
     ) -> Result<Vec<Predictions>> {
         self.check_descriptors(descriptors)?;
-        crate::error::check_finite("GP descriptors", descriptors.iter().map(|&v| v as f64))?;
+        // Every cell of a map on each update: a plain pass first (it vectorises), and the
+        // index-naming check only when it finds a bad value.
+        if !descriptors.iter().fold(true, |ok, v| ok & v.is_finite()) {
+            crate::error::check_finite("GP descriptors", descriptors.iter().map(|&v| v as f64))?;
+        }
         for (which, conditions) in requests {
             crate::error::check_finite("GP condition", conditions.iter().copied())?;
             if self.parts(*which).is_none() {
@@ -907,6 +911,7 @@ pub fn predict_maps_at(
     let mut descriptors = vec![0.0f32; cells * k];
     let mut known = vec![false; cells];
     let mut storage = vec![0usize; cells];
+    let (mut top, mut bottom) = (vec![0.0f32; cells], vec![0.0f32; cells]);
     let layers: Vec<&[f32]> = (0..k).map(|c| grid.raw(c)).collect();
     let known_raw = grid.raw(known_layer);
     let height_layer =
@@ -917,23 +922,25 @@ pub fn predict_maps_at(
         .par_chunks_mut(nx * k)
         .zip(known.par_chunks_mut(nx))
         .zip(storage.par_chunks_mut(nx))
+        .zip(top.par_chunks_mut(nx).zip(bottom.par_chunks_mut(nx)))
         .enumerate()
-        .for_each(|(j, ((row_descriptors, row_known), row_storage))| {
+        .for_each(|(j, (((row_descriptors, row_known), row_storage), (row_top, row_bottom)))| {
             let positions = grid.buffer_row(j).into_iter().flat_map(|(start, len)| start..start + len);
             for (i, b) in positions.enumerate() {
                 row_storage[i] = b;
                 row_known[i] = known_raw[b] > 0.5;
+                (row_top[i], row_bottom[i]) = (top_raw[b], bottom_raw[b]);
                 for (c, layer) in layers.iter().enumerate() {
                     row_descriptors[i * k + c] = layer[b];
                 }
             }
         });
     let known_idx: Vec<usize> = (0..cells).filter(|&idx| known[idx]).collect();
-    let keys: Vec<usize> = known_idx.iter().map(|&idx| storage[idx]).collect();
-    let mut known_desc = Vec::with_capacity(known_idx.len() * k);
-    for &idx in &known_idx {
-        known_desc.extend_from_slice(&descriptors[idx * k..(idx + 1) * k]);
-    }
+    let keys: Vec<usize> = known_idx.par_iter().map(|&idx| storage[idx]).collect();
+    let mut known_desc = vec![0.0f32; known_idx.len() * k];
+    known_desc.par_chunks_mut(k.max(1)).zip(&known_idx).with_min_len(1024).for_each(|(out, &idx)| {
+        out.copy_from_slice(&descriptors[idx * k..(idx + 1) * k]);
+    });
 
     let n_costs = cost_speeds_mps.len();
     let mut costs = vec![vec![maps.unknown_cost as f32; cells]; n_costs];
@@ -951,11 +958,11 @@ pub fn predict_maps_at(
         )?;
         // A non-finite prediction is treated as unknown (the reference writes 0, i.e. free).
         let finite_or = |v: f64, unknown: f64| if v.is_finite() { v as f32 } else { unknown as f32 };
-        for (map, predicted) in costs.iter_mut().zip(&c) {
+        costs.par_iter_mut().zip(&c).for_each(|(map, predicted)| {
             for (&idx, &v) in known_idx.iter().zip(predicted) {
                 map[idx] = maps.written_cost(finite_or(maps.cost_scale * v, maps.unknown_cost));
             }
-        }
+        });
         match &s {
             Some(s) => known_idx.iter().zip(s).for_each(|(&idx, &v)| speed[idx] = finite_or(v, maps.unknown_speed_mps)),
             None => known_idx.iter().for_each(|&idx| speed[idx] = maps.warmup_speed_mps as f32),
@@ -966,20 +973,22 @@ pub fn predict_maps_at(
     }
     let ood_cells = ood_mask(&descriptors, k, &known, size, ood);
     let obstacle = if maps.obstacle_step_m > 0.0 {
-        let top: Vec<f32> = storage.iter().map(|&b| top_raw[b]).collect();
-        let bottom: Vec<f32> = storage.iter().map(|&b| bottom_raw[b]).collect();
         obstacle_mask(&top, &bottom, &known, size, maps.obstacle_step_m, maps.obstacle_neighbourhood_cells)
     } else {
         vec![false; cells]
     };
-    for idx in 0..cells {
-        if ood_cells[idx] || obstacle[idx] {
-            for map in costs.iter_mut() {
-                map[idx] = maps.lethal_cost as f32;
+    let lethal = |idx: usize| ood_cells[idx] || obstacle[idx];
+    costs.par_iter_mut().for_each(|map| {
+        map.par_chunks_mut(nx).enumerate().for_each(|(j, row)| {
+            for (i, v) in row.iter_mut().enumerate() {
+                if lethal(j * nx + i) {
+                    *v = maps.lethal_cost as f32;
+                }
             }
-        }
-        speed[idx] = speed[idx].clamp(0.0, maps.max_velocity_mps as f32);
-    }
+        })
+    });
+    let top_speed = maps.max_velocity_mps as f32;
+    speed.par_iter_mut().with_min_len(4096).for_each(|v| *v = v.clamp(0.0, top_speed));
     let mut costs = costs.into_iter();
     let cost = costs.next().unwrap_or_default();
     Ok(Maps {
