@@ -15,7 +15,7 @@ use salon_core::{Maps, Salon};
 use salon_eval::closed_loop::{self, LoopConfig, Observer};
 use salon_eval::methods::Method;
 use salon_io::progress::Progress;
-use salon_pipeline::picture::animation::{enlarged, side_by_side, write_gif};
+use salon_pipeline::picture::animation::{enlarged, padded_to_largest, side_by_side, write_gif, SHEET};
 use salon_pipeline::picture::figure::{map_figure, Ramp};
 use salon_pipeline::picture::write_rgb_png;
 use salon_pipeline::robots::{for_world, sim_of};
@@ -185,6 +185,8 @@ pub fn run(args: DemoArgs) -> Result<()> {
         }
     }
     if !frames.is_empty() {
+        // On the side-by-side background, so that the padding does not show.
+        let frames = padded_to_largest(frames, SHEET);
         write_gif(&args.out.join("first_minute.gif"), &frames, ANIMATION_FRAME_S)?;
     }
     let (world, _, _) = salon_pipeline::scenario::scenario(&args.world, &robot, args.seed)?;

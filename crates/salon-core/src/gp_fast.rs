@@ -17,8 +17,8 @@
 //!   matrix per condition. Per cell that is an `r × t` product
 //!   instead of an `n²/2` solve. A QR factorisation `W_cᵀ = Q R` then replaces `W_cᵀ` by the
 //!   upper-trapezoidal `R` (the same norm, since `Q` is orthogonal): row `j` of `R` reads the
-//!   kernel row from entry `j` on, which saves `t²/2` of the `r·t` multiply-adds (a third for
-//!   the speed GP of the defaults, `t ≈ 133` of `r ≈ 229`).
+//!   kernel row from entry `j` on, which saves `t²/2` of the `r·t` multiply-adds (a third at
+//!   the benchmark's 408 rows, where the speed GP keeps `t` = 153 of a depth of 229).
 //!
 //! **Two GPs, one pass** ([`predict_together`]). The cost and the speed GP are fitted on the
 //! same buffer rows, and with the defaults their descriptor lengthscales are proportional

@@ -33,13 +33,16 @@ fn palette() -> Vec<u8> {
     p
 }
 
-/// Pictures (RGB, row-major) side by side on a light background, tops aligned, `gap` pixels
-/// apart.
+/// The light background of [`side_by_side`].
+pub const SHEET: [u8; 3] = [245, 245, 245];
+
+/// Pictures (RGB, row-major) side by side on a light background ([`SHEET`]), tops aligned,
+/// `gap` pixels apart.
 pub fn side_by_side(pictures: &[&Canvas], gap: usize) -> Canvas {
     let width = pictures.iter().map(|p| p.width).sum::<usize>() + gap * (pictures.len() + 1);
     let height = pictures.iter().map(|p| p.height).max().unwrap_or(0) + 2 * gap;
     let mut out = Canvas::new(width, height);
-    out.fill_rect(0, 0, width as i64, height as i64, [245, 245, 245]);
+    out.fill_rect(0, 0, width as i64, height as i64, SHEET);
     let mut x0 = gap;
     for p in pictures {
         for y in 0..p.height {
@@ -50,6 +53,29 @@ pub fn side_by_side(pictures: &[&Canvas], gap: usize) -> Canvas {
         x0 += p.width + gap;
     }
     out
+}
+
+/// `frames` on canvases of the largest frame's size, each at the top left on `background`:
+/// figures whose titles or legends differ in width (a map of many small cells is narrower than
+/// its title) become frames of one size, as a GIF needs.
+pub fn padded_to_largest(frames: Vec<Canvas>, background: [u8; 3]) -> Vec<Canvas> {
+    let width = frames.iter().map(|f| f.width).max().unwrap_or(0);
+    let height = frames.iter().map(|f| f.height).max().unwrap_or(0);
+    frames
+        .into_iter()
+        .map(|f| {
+            if (f.width, f.height) == (width, height) {
+                return f;
+            }
+            let mut out = Canvas::new(width, height);
+            out.fill_rect(0, 0, width as i64, height as i64, background);
+            for y in 0..f.height {
+                out.rgb[y * width * 3..(y * width + f.width) * 3]
+                    .copy_from_slice(&f.rgb[y * f.width * 3..(y + 1) * f.width * 3]);
+            }
+            out
+        })
+        .collect()
 }
 
 /// An RGB image enlarged `factor` times (each pixel a block).
@@ -133,6 +159,23 @@ mod tests {
         assert_eq!(&second[..3], &[0, 0, 0]);
         assert!(decoder.read_next_frame().unwrap().is_none());
         std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn frames_of_different_sizes_are_padded_to_the_largest() {
+        let mut a = Canvas::new(2, 3);
+        a.fill_rect(0, 0, 2, 3, [10, 20, 30]);
+        let mut b = Canvas::new(4, 1);
+        b.fill_rect(0, 0, 4, 1, [40, 50, 60]);
+        let padded = padded_to_largest(vec![a.clone(), b], [1, 2, 3]);
+        assert!(padded.iter().all(|f| (f.width, f.height) == (4, 3)));
+        let px = |f: &Canvas, x: usize, y: usize| f.rgb[(y * f.width + x) * 3..][..3].to_vec();
+        assert_eq!(px(&padded[0], 1, 2), vec![10, 20, 30]);
+        assert_eq!(px(&padded[0], 2, 0), vec![1, 2, 3]);
+        assert_eq!(px(&padded[1], 3, 0), vec![40, 50, 60]);
+        assert_eq!(px(&padded[1], 0, 1), vec![1, 2, 3]);
+        // Frames of one size pass unchanged, and so a GIF can be written from any mix.
+        assert_eq!(padded_to_largest(vec![a.clone()], [0, 0, 0])[0].rgb, a.rgb);
     }
 
     #[test]

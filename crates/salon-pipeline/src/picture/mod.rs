@@ -34,6 +34,7 @@ fn write_png(path: &Path, width: usize, height: usize, colour: png::ColorType, b
 }
 
 /// An RGB canvas with y pointing up in world terms (row 0 is the top of the picture).
+#[derive(Clone)]
 pub struct Canvas {
     pub width: usize,
     pub height: usize,
