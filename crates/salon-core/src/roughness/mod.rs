@@ -64,7 +64,7 @@ pub enum TermKind {
     BandPower,
     /// Mean of |x| over the window.
     MeanAbs,
-    /// Mean of |x[i] − x[i−1]| over the last `last_s` seconds.
+    /// Mean of |x\[i\] − x\[i−1\]| over the last `last_s` seconds.
     MeanAbsDiff,
 }
 
