@@ -927,7 +927,15 @@ mod tests {
 
     #[test]
     fn the_kernel_tile_matches_double_precision_for_each_power() {
-        let (k, n) = (5usize, 37usize);
+        // k = 8 (the defaults' descriptor length) takes the AVX2 version's unrolled path, k = 5
+        // its general one.
+        for k in [5usize, 8] {
+            kernel_tile_matches_double_precision(k);
+        }
+    }
+
+    fn kernel_tile_matches_double_precision(k: usize) {
+        let n = 37usize;
         let columns = n.div_ceil(TILE_LANES) * TILE_LANES;
         let mut pts = vec![0.0f32; k * columns];
         for d in 0..k {
