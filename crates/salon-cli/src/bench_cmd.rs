@@ -4,6 +4,7 @@ use crate::backbone_args::BackboneArgs;
 use anyhow::Result;
 use clap::{Args, Subcommand};
 use salon_eval::methods::Method;
+use salon_eval::training_cache::TrainingCache;
 use salon_eval::{learning_bench, parts_bench, tables};
 #[cfg(feature = "dinov2")]
 use std::time::Instant;
@@ -107,6 +108,16 @@ enum BenchWhat {
         nav_config: Option<std::path::PathBuf>,
         #[arg(long, default_value = "bench-nav")]
         out: std::path::PathBuf,
+        /// Where the trained rivals are kept between runs, keyed by everything that shapes them
+        /// (default: $SALON_CACHE_DIR, else ~/.cache/salon/training).
+        #[arg(long)]
+        cache: Option<std::path::PathBuf>,
+        /// Train the rivals afresh and keep nothing.
+        #[arg(long)]
+        no_cache: bool,
+        /// Runs driven at once (default: the machine's cores); the laps are the same either way.
+        #[arg(long)]
+        jobs: Option<usize>,
         #[command(flatten)]
         backbone: BackboneArgs,
     },
@@ -148,6 +159,9 @@ enum BenchWhat {
         /// ... and must hold this long.
         #[arg(long, default_value_t = 10.0)]
         hold: f64,
+        /// A class is ranked once the robot has driven on it for this many buffer rows.
+        #[arg(long, default_value_t = 10)]
+        min_rows: usize,
         #[command(flatten)]
         backbone: BackboneArgs,
     },
@@ -239,9 +253,9 @@ pub fn run(args: BenchArgs) -> Result<()> {
         BenchWhat::Buffer { seconds, capacity, backbone } => {
             print!("{}", learning_bench::bench_buffer(seconds, capacity, &backbone.spec()?)?)
         }
-        BenchWhat::Adapt { world, seeds, seconds, tau, hold, backbone } => {
+        BenchWhat::Adapt { world, seeds, seconds, tau, hold, min_rows, backbone } => {
             let seeds = tables::parse_seeds(&seeds)?;
-            print!("{}", learning_bench::bench_adapt(&world, &seeds, seconds, tau, hold, &backbone.spec()?)?)
+            print!("{}", learning_bench::bench_adapt(&world, &seeds, seconds, tau, hold, min_rows, &backbone.spec()?)?)
         }
         BenchWhat::Nav {
             world,
@@ -254,6 +268,9 @@ pub fn run(args: BenchArgs) -> Result<()> {
             r_max,
             nav_config,
             out,
+            cache,
+            no_cache,
+            jobs,
             backbone,
         } => {
             // With the robot profile's `[vision.builtin]` and `[vision.dinov2]` settings.
@@ -271,6 +288,8 @@ pub fn run(args: BenchArgs) -> Result<()> {
                 nav_config: nav_config.as_deref(),
                 out: &out,
                 backbone: &backbone,
+                cache_dir: if no_cache { None } else { cache.or_else(TrainingCache::default_dir) },
+                jobs: jobs.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get())),
             })?;
             print!("{text}");
         }

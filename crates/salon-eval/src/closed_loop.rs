@@ -14,7 +14,7 @@ use crate::truth::SimTruth;
 use anyhow::{bail, Context, Result};
 use salon_core::roughness::{RoughnessModel, Sample, SampleHistory, Signal};
 use salon_core::{Maps, Salon};
-use salon_nav::metrics::{Course, Judge, LapStats, Verdict};
+use salon_nav::metrics::{Course, Judge, LapStats, VehicleNow, Verdict};
 use salon_nav::motion::PlannerState;
 use salon_nav::mppi::{Mppi, MppiConfig};
 use salon_nav::nav_map::NavMap;
@@ -159,9 +159,19 @@ pub fn run(
     }
     let mut planner =
         robot.planner.clone().with_context(|| format!("robot `{}` has no [planner] section", robot.name))?;
-    if config.perfect_sensing {
+    // The true vehicle, as the safety driver and the oracle know it.
+    let plant = salon_pipeline::robots::plant_motion_model(&vehicle);
+    // The oracle plans with the vehicle's true model and state, and its own objective.
+    let knows_true_state = config.perfect_sensing || method == Method::Oracle;
+    if knows_true_state {
         planner.speed_lag_s = vehicle.speed_lag_s;
         planner.steer_lag_s = vehicle.steer_lag_s;
+    }
+    let mut mppi_config = MppiConfig { footprint_m: robot.robot.footprint_m, ..config.mppi.clone() };
+    if method == Method::Oracle {
+        planner = plant.clone();
+        mppi_config.weights = config.oracle.weights.clone();
+        mppi_config.speed_limit_at = config.oracle.speed_limit_at;
     }
     let planner_lags = (planner.speed_lag_s, planner.steer_lag_s);
     let (start, _) = salon_pipeline::scenario::figure_eight_follower(&world, 5.0, 1.0)?;
@@ -173,17 +183,18 @@ pub fn run(
     let cost_speeds = [config.cost_speed_fractions[0] * v_max, config.cost_speed_fractions[1] * v_max];
     // The planner plans with the profile's footprint; the judge checks the simulated vehicle's.
     let footprint = robot.robot.footprint_m;
-    let mut mppi = Mppi::new(MppiConfig { footprint_m: footprint, ..config.mppi.clone() }, planner)?;
+    let mut mppi = Mppi::new(mppi_config, planner)?;
     let inflation_m = {
         let [nx, ny] = config.mppi.footprint_points;
         let gap = |n: usize, a: f64, b: f64| if n > 1 { (b - a) / (n - 1) as f64 } else { b - a };
         0.5 * gap(nx, footprint[0], footprint[1]).hypot(gap(ny, footprint[2], footprint[3])) + config.inflation_margin_m
     };
     let course = Course::new(course_points)?;
-    let mut judge = Judge::new(config.judge.clone(), course, sim.vehicle.footprint_m, [start.x, start.y])?;
+    let mut judge = Judge::new(config.judge.clone(), course, sim.vehicle.footprint_m, plant, [start.x, start.y])?
+        .with_budget(robot.salon.maps.r_max);
+    let speed_floor = config.speed_floor_mps.min(v_max);
     // Every method maps on the robot's engine grid.
-    let map = robot.salon.map.clone();
-    let (res, map_cells) = crate::methods::grid(&map)?;
+    let (res, map_cells) = crate::methods::grid(&robot.salon.map)?;
     let engine_config = || {
         let describer = describer.context("the learned methods need the describer")?;
         anyhow::Ok((engine_config(robot, describer.residual_max), describer))
@@ -202,7 +213,7 @@ pub fn run(
         // The rivals get the robot's R_max, top speed and unknown cell, as SALON does.
         Method::Geometry => {
             let rivals = trained.rivals.as_ref().context("geometry needs its training (rivals::train_rivals)")?;
-            let searched = rivals.geometry.search(&config.geometry, robot.salon.maps.r_max, v_max)?;
+            let searched = rivals.geometry.search(&config.geometry_base(), robot.salon.maps.r_max, v_max)?;
             let geometry = salon_nav::geometry::GeometryConfig {
                 unknown_cost: robot.salon.maps.unknown_cost,
                 unknown_speed_mps: robot.salon.maps.unknown_speed_mps.min(v_max),
@@ -228,7 +239,9 @@ pub fn run(
                 VisionSchedule::new(config.vision_every_scans, config.vision_latency_s)?,
             )?)
         }
-        Method::Oracle => Box::new(Oracle::new(&truth, map, robot.salon.maps.r_max)),
+        Method::Oracle => {
+            Box::new(Oracle::new(&truth, res, &config.oracle, robot.salon.maps.r_max, v_max, config.speed_floor_mps)?)
+        }
     };
     let roughness_model = RoughnessModel::new(robot.salon.roughness.clone())?;
     let mut imu_history = SampleHistory::new(roughness_model.config());
@@ -286,6 +299,7 @@ pub fn run(
         if step.is_multiple_of(map_every) || nav_map.is_none() {
             let (mut map, maps) = maker.build_map(&sim, now_ns, cost_speeds)?;
             map.inflate_lethal(inflation_m);
+            map.floor_speed_limits(speed_floor);
             nav_map = Some(map);
             if let Some(maps) = maps {
                 if pending_snapshots.first().is_some_and(|&s| t + 1e-9 >= s) {
@@ -314,7 +328,15 @@ pub fn run(
         path.push([s.x, s.y, s.vx.hypot(s.vy)]);
         let laps_before = judge.laps().len();
         let speed = s.vx.signum() * s.vx.hypot(s.vy);
-        let mut verdict = judge.step(&truth.on(&sim.world), t, [s.x, s.y], s.yaw, speed, s.yaw_rate);
+        let now = VehicleNow {
+            position: [s.x, s.y],
+            yaw: s.yaw,
+            speed_mps: speed,
+            yaw_rate_rps: s.yaw_rate,
+            steer: s.steer_actuator,
+            lateral_mps: s.lateral_actuator,
+        };
+        let mut verdict = judge.step(&truth.on(&sim.world), t, &now);
         let mut stuck = false;
         if judge.laps().len() > laps_before {
             lap_started_s = t;
@@ -362,7 +384,7 @@ pub fn run(
         // puts the robot; the waypoint is given relative to the robot, as GPS waypoints are.
         let target = judge.next_waypoint(config.waypoint_spacing_m, config.waypoint_reached_m);
         let target = sim.world_from_odometry().inverse().apply([target[0], target[1], 0.0]);
-        let (speed, steer, lateral) = if config.perfect_sensing {
+        let (speed, steer, lateral) = if knows_true_state {
             (s.speed_actuator, s.steer_actuator, s.lateral_actuator)
         } else {
             (measured_speed, believed.steer, believed.lateral_mps)

@@ -4,7 +4,7 @@
 use anyhow::{ensure, Context, Result};
 use salon_nav::geometry::GeometryConfig;
 use salon_nav::metrics::JudgeConfig;
-use salon_nav::mppi::MppiConfig;
+use salon_nav::mppi::{CostWeights, MppiConfig, SpeedLimitAt};
 use serde::{Deserialize, Serialize};
 
 /// Settings of one closed-loop run. Every constant of the loop is here; all but the run's
@@ -55,7 +55,14 @@ pub struct LoopConfig {
     /// of course progress in the last `stuck_s` seconds.
     pub stuck_progress_m: f64,
     pub stuck_s: f64,
+    /// Every method's planner map is raised to at least this speed limit (m/s) on its
+    /// non-lethal cells, capped at the top speed: one floor for all, stated in the table's
+    /// header (0: none for all). In the loop it is also the geometry baseline's minimum speed
+    /// (`geometry.min_speed_mps` is replaced by it) and the semantic baseline's.
+    pub speed_floor_mps: f64,
     pub mppi: MppiConfig,
+    /// The oracle: its map and its planner's objective.
+    pub oracle: OracleConfig,
     pub judge: JudgeConfig,
     pub geometry: GeometryConfig,
     pub semantic: SemanticConfig,
@@ -89,6 +96,11 @@ impl LoopConfig {
         config.judge.validate().with_context(|| origin.to_string())?;
         config.geometry.validate().with_context(|| origin.to_string())?;
         config.training.validate().with_context(|| origin.to_string())?;
+        config.oracle.validate().with_context(|| origin.to_string())?;
+        anyhow::ensure!(
+            config.speed_floor_mps >= 0.0 && config.speed_floor_mps.is_finite(),
+            "{origin}: speed_floor_mps must be a non-negative number"
+        );
         anyhow::ensure!(
             config.map_period_s > 0.0 && config.control_period_s > 0.0,
             "{origin}: periods must be positive"
@@ -128,6 +140,12 @@ impl LoopConfig {
         }
     }
 
+    /// The geometry baseline's settings before its search, with the loop's speed floor as its
+    /// minimum speed.
+    pub fn geometry_base(&self) -> GeometryConfig {
+        GeometryConfig { min_speed_mps: self.speed_floor_mps, ..self.geometry.clone() }
+    }
+
     /// This configuration for another run.
     pub fn for_run(&self, world: &str, seed: u64, laps: usize) -> LoopConfig {
         LoopConfig { world: world.to_string(), seed, laps, ..self.clone() }
@@ -151,7 +169,9 @@ impl LoopConfig {
             inflation_margin_m: 0.5,
             stuck_progress_m: 2.0,
             stuck_s: 10.0,
+            speed_floor_mps: 1.0,
             mppi: MppiConfig::default(),
+            oracle: OracleConfig::default(),
             judge: JudgeConfig::default(),
             geometry: GeometryConfig::default(),
             semantic: SemanticConfig::default(),
@@ -172,14 +192,53 @@ pub struct SemanticConfig {
     /// (`training.min_windows`), and of cells the camera has not seen.
     pub default_cost: f64,
     pub default_speed_mps: f64,
-    /// The speed limit of a class is at least this (m/s): a class rougher than R_max at every
-    /// speed is crawled over, not refused.
-    pub min_speed_mps: f64,
 }
 
 impl Default for SemanticConfig {
     fn default() -> Self {
-        SemanticConfig { default_cost: 0.3, default_speed_mps: 3.0, min_speed_mps: 1.0 }
+        SemanticConfig { default_cost: 0.3, default_speed_mps: 3.0 }
+    }
+}
+
+/// The oracle ([`crate::methods::oracle`]): the truth over a map that covers its planner's
+/// reach, and an objective that asks for the fastest progress within the budget.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct OracleConfig {
+    /// Side of its square map (m), centred on the robot: at least twice the planner's reach at
+    /// top speed (10 m/s × 4 s for the ATV) plus the footprint, so it never plans past the edge.
+    pub map_length_m: f64,
+    /// Its speed limits are the exact speeds at which each cell reaches R_max × (1 − margin):
+    /// room for the speed actuator's lag.
+    pub budget_margin: f64,
+    /// Its planner's weights, in place of `[mppi.weights]`: the terrain term prices the time a
+    /// cell's limit costs (its map's cost is the seconds per metre lost against top speed), and
+    /// a steep price per (m/s)² over the limits holds the budget.
+    pub weights: CostWeights,
+    /// Where its planner reads a speed limit: `origin`, the cell under the point where the judge
+    /// measures the truth (the learned methods read the slowest cell under the footprint).
+    pub speed_limit_at: SpeedLimitAt,
+}
+
+impl Default for OracleConfig {
+    fn default() -> Self {
+        OracleConfig {
+            map_length_m: 100.0,
+            budget_margin: 0.0,
+            speed_limit_at: SpeedLimitAt::Origin,
+            weights: CostWeights { terrain: 30.0, speed_limit: 200.0, ..CostWeights::default() },
+        }
+    }
+}
+
+impl OracleConfig {
+    pub fn validate(&self) -> Result<()> {
+        ensure!(
+            self.map_length_m > 0.0 && self.map_length_m.is_finite(),
+            "oracle.map_length_m must be a positive number"
+        );
+        ensure!((0.0..1.0).contains(&self.budget_margin), "oracle.budget_margin must be in [0, 1)");
+        Ok(())
     }
 }
 

@@ -21,4 +21,5 @@ pub mod replay_bench;
 pub mod rivals;
 pub mod soak;
 pub mod tables;
+pub mod training_cache;
 pub mod truth;

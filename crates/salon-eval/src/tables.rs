@@ -4,11 +4,13 @@
 //! roughness, for each seed and averaged over the seeds.
 
 use crate::closed_loop::{self, LoopConfig, Observer, RunResult, Trained};
-use crate::methods::offline::train_offline;
+use crate::methods::offline::{train_offline, OfflineModel};
 use crate::methods::Method;
-use crate::rivals::train_rivals;
+use crate::rivals::{train_rivals, Rivals};
+use crate::training_cache::{training_key, CacheOutcome, TrainingCache};
 use anyhow::{Context, Result};
 use salon_io::progress::Progress;
+use salon_pipeline::robots::engine_config;
 use salon_pipeline::robots::for_world;
 use salon_pipeline::sim_drive::prior_describer;
 use salon_vision::spec::BackboneSpec;
@@ -32,6 +34,11 @@ pub struct NavBenchArgs<'a> {
     pub nav_config: Option<&'a Path>,
     pub backbone: &'a BackboneSpec,
     pub out: &'a Path,
+    /// Where trained rivals are kept between runs (`None`: trained every run).
+    pub cache_dir: Option<std::path::PathBuf>,
+    /// (seed, method, R_max) runs driven at once; 1 drives them one after another. The laps
+    /// are the same bits either way.
+    pub jobs: usize,
 }
 
 /// `a..b` (inclusive) or a comma-separated list.
@@ -54,34 +61,62 @@ pub fn run(args: NavBenchArgs) -> Result<String> {
     anyhow::ensure!(r_maxes.iter().all(|r| *r > 0.0 && r.is_finite()), "--r-max values must be positive");
     let vision =
         if needs_vision { Some(prior_describer(args.world, base.prior_seed, &robot, args.backbone)?) } else { None };
-    let offline = if args.methods.contains(&Method::Offline) {
+    let cache = TrainingCache::new(args.cache_dir.clone());
+    let (worlds, seconds) = (args.offline_worlds, args.offline_seconds);
+    // `offline`'s buffer and the rivals' training drive the same worlds independently: both at
+    // once, each read back from the cache when its key matches.
+    let train_offline_cached = || -> Result<Option<OfflineModel>> {
+        if !args.methods.contains(&Method::Offline) {
+            return Ok(None);
+        }
         let t = Instant::now();
         let vision = vision.as_ref().context("vision")?;
-        let model = train_offline(&base, &robot, vision, args.offline_worlds, args.offline_seconds)?;
+        let key = training_key("offline", &base, &robot, vision, worlds, seconds)?;
+        let buffer_config = engine_config(&robot, vision.residual_max).buffer;
+        let (model, outcome) = cache.get_or_train(
+            "offline",
+            &key,
+            || train_offline(&base, &robot, vision, worlds, seconds),
+            |m, e| m.encode(e),
+            |d| OfflineModel::decode(d, &buffer_config),
+        )?;
         eprintln!(
-            "offline: {} rows from {:.0} s of driving on {} other worlds ({:.0} s)",
+            "offline: {} rows from {:.0} s of driving on {worlds} other worlds ({}, {:.0} s)",
             model.buffer.data_count(),
             model.driving_s,
-            args.offline_worlds,
+            outcome_text(outcome),
             t.elapsed().as_secs_f64()
         );
-        Some(model)
-    } else {
-        None
+        Ok(Some(model))
     };
-    let mut trained = Trained { offline, rivals: None };
-    if args.methods.iter().any(|m| matches!(m, Method::Semantic | Method::Geometry)) {
+    let train_rivals_cached = || -> Result<Option<Rivals>> {
+        if !args.methods.iter().any(|m| matches!(m, Method::Semantic | Method::Geometry)) {
+            return Ok(None);
+        }
         let t = Instant::now();
         let vision = vision.as_ref().context("vision")?;
-        let rivals = train_rivals(&base, &robot, vision, args.offline_worlds, args.offline_seconds)?;
+        let key = training_key("rivals", &base, &robot, vision, worlds, seconds)?;
+        let (rivals, outcome) = cache.get_or_train(
+            "rivals",
+            &key,
+            || train_rivals(&base, &robot, vision, worlds, seconds),
+            |r, e| r.encode(e),
+            |d| Rivals::decode(d, &robot.salon.roughness),
+        )?;
         eprintln!(
-            "semantic and geometry: trained on {:.0} s of driving on the same {} worlds ({} segmenter pixels, {} geometry cells; {:.0} s)",
+            "semantic and geometry: trained on {:.0} s of driving on the same {worlds} worlds ({} segmenter pixels, {} geometry cells; {}, {:.0} s)",
             rivals.driving_s,
-            args.offline_worlds,
             rivals.semantic.pixels,
             rivals.geometry.samples.len(),
+            outcome_text(outcome),
             t.elapsed().as_secs_f64()
         );
+        Ok(Some(rivals))
+    };
+    let (offline, rivals) = rayon::join(train_offline_cached, train_rivals_cached);
+    let mut trained = Trained { offline: offline?, rivals: None };
+    if let Some(rivals) = rivals? {
+        let vision = vision.as_ref().context("vision")?;
         let top_speed = salon_pipeline::robots::sim_of(&robot)?.vehicle.max_speed_mps;
         // The segmenter's recall on a world seed after the training worlds (never a test seed).
         let held_out_seed = base.training.first_seed + args.offline_worlds as u64;
@@ -93,63 +128,89 @@ pub fn run(args: NavBenchArgs) -> Result<String> {
     }
     closed_loop::check_inputs(&args.methods, vision.as_ref(), &trained)?;
     let rows = table_rows(&args.methods, &r_maxes);
-    let mut results: Vec<(Row, RunResult)> = vec![];
-    let mut csv =
-        String::from("seed,method,r_max,lap,interventions,undesirable,mean_speed_mps,mean_roughness,duration_s\n");
+    // Every (seed, row) run is independent: they are driven on a pool of `jobs` threads and
+    // written in this order as soon as every run before them is done, so `laps.csv` is the same
+    // bytes whatever the number of jobs (and an interrupted benchmark keeps what it measured).
+    let jobs: Vec<(u64, Row)> = args.seeds.iter().flat_map(|&seed| rows.iter().map(move |&row| (seed, row))).collect();
+    let mut csv = String::from(LAPS_HEADER);
     let mut interventions_csv = String::from(INTERVENTIONS_HEADER);
-    let mut bar = Progress::new("bench nav", (args.seeds.len() * rows.len()) as f64, "runs");
-    let mut runs_done = 0;
-    for &seed in &args.seeds {
-        // For the path pictures: the same world every method of this seed drives in.
-        let (world, vehicle, _) = salon_pipeline::scenario::scenario(args.world, &robot, seed)?;
-        let class_names: Vec<String> = world.config.classes.iter().map(|c| c.name.clone()).collect();
-        for &row in &rows {
-            let t = Instant::now();
-            let config = LoopConfig { seed, ..base.clone() };
-            let mut robot = robot.clone();
-            if let Some(r) = row.r_max {
-                robot.salon.maps.r_max = r;
-            }
-            let method = row.method;
-            let r = closed_loop::run(&config, &robot, method, vision.as_ref(), &trained, &mut Observer::default())?;
-            bar.say(&format!(
-                "seed {seed} {:>16}: {} laps in {:.0} s simulated, {:.0} s wall{}",
-                row.label(),
-                r.laps.len(),
-                r.sim_s,
-                t.elapsed().as_secs_f64(),
-                if r.finished { "" } else { " (stopped: a lap took too long)" }
-            ));
-            runs_done += 1;
-            bar.update(runs_done as f64, &format!("seed {seed}"));
-            let r_max = row.r_max.map_or(String::new(), |r| r.to_string());
-            for (i, lap) in r.laps.iter().enumerate() {
-                let _ = writeln!(
-                    csv,
-                    "{seed},{},{r_max},{},{},{},{:.3},{:.4},{:.1}",
-                    method.name(),
-                    i + 1,
-                    lap.interventions,
-                    lap.undesirable,
-                    lap.mean_speed_mps,
-                    lap.mean_roughness,
-                    lap.duration_s
-                );
-            }
-            interventions_csv.push_str(&intervention_rows(&class_names, &r, &r_max));
-            // Written after every run, so an interrupted benchmark keeps what it measured.
-            salon_io::atomic::write(args.out.join("laps.csv"), &csv).context("cannot write laps.csv")?;
-            salon_io::atomic::write(args.out.join("interventions.csv"), &interventions_csv)
-                .context("cannot write interventions.csv")?;
-            let suffix = match row.r_max {
-                Some(r) if r_maxes.len() > 1 => format!("_rmax{r}"),
-                _ => String::new(),
-            };
-            path_picture(&world, &r, vehicle.max_speed_mps)?
-                .save(&args.out.join(format!("path_seed{seed}_{}{suffix}.png", method.name())))?;
-            results.push((row, r));
+    let mut bar = Progress::new("bench nav", jobs.len() as f64, "runs");
+    let drive = |(seed, row): (u64, Row)| -> Result<(RunResult, f64)> {
+        let t = Instant::now();
+        let config = LoopConfig { seed, ..base.clone() };
+        let mut robot = robot.clone();
+        if let Some(r) = row.r_max {
+            robot.salon.maps.r_max = r;
         }
-    }
+        let r = closed_loop::run(&config, &robot, row.method, vision.as_ref(), &trained, &mut Observer::default())?;
+        Ok((r, t.elapsed().as_secs_f64()))
+    };
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(args.jobs.max(1))
+        .build()
+        .context("cannot start the benchmark's threads")?;
+    let (sender, receiver) = std::sync::mpsc::channel::<(usize, Result<(RunResult, f64)>)>();
+    let mut results: Vec<(Row, RunResult)> = vec![];
+    // Once the writer has stopped (a run failed), the runs not yet started are skipped.
+    let stopped = std::sync::atomic::AtomicBool::new(false);
+    std::thread::scope(|scope| -> Result<()> {
+        let jobs_ref = &jobs;
+        let drive = &drive;
+        let pool = &pool;
+        let stopped = &stopped;
+        scope.spawn(move || {
+            pool.install(|| {
+                use rayon::prelude::*;
+                use std::sync::atomic::Ordering;
+                jobs_ref.par_iter().enumerate().for_each_with(sender, |sender, (i, &job)| {
+                    if !stopped.load(Ordering::Relaxed) && sender.send((i, drive(job))).is_err() {
+                        stopped.store(true, Ordering::Relaxed);
+                    }
+                });
+            })
+        });
+        let mut done: Vec<Option<(RunResult, f64)>> = (0..jobs.len()).map(|_| None).collect();
+        let mut next = 0;
+        let mut world_of_seed: Option<(u64, salon_sim::world::World, f64)> = None;
+        for (i, result) in receiver {
+            done[i] = Some(result?);
+            while next < jobs.len() && done[next].is_some() {
+                let (seed, row) = jobs[next];
+                let (r, wall_s) = done[next].take().context("a finished run")?;
+                // For the path pictures: the same world every method of this seed drives in.
+                if world_of_seed.as_ref().is_none_or(|w| w.0 != seed) {
+                    let (world, vehicle, _) = salon_pipeline::scenario::scenario(args.world, &robot, seed)?;
+                    world_of_seed = Some((seed, world, vehicle.max_speed_mps));
+                }
+                let (_, world, top_speed) = world_of_seed.as_ref().context("the seed's world")?;
+                let class_names: Vec<String> = world.config.classes.iter().map(|c| c.name.clone()).collect();
+                bar.say(&format!(
+                    "seed {seed} {:>16}: {} laps in {:.0} s simulated, {wall_s:.0} s wall{}",
+                    row.label(),
+                    r.laps.len(),
+                    r.sim_s,
+                    if r.finished { "" } else { " (stopped: a lap took too long)" }
+                ));
+                next += 1;
+                bar.update(next as f64, &format!("seed {seed}"));
+                let r_max = row.r_max.map_or(String::new(), |r| r.to_string());
+                csv.push_str(&lap_rows(&r, &r_max));
+                interventions_csv.push_str(&intervention_rows(&class_names, &r, &r_max));
+                salon_io::atomic::write(args.out.join("laps.csv"), &csv).context("cannot write laps.csv")?;
+                salon_io::atomic::write(args.out.join("interventions.csv"), &interventions_csv)
+                    .context("cannot write interventions.csv")?;
+                let suffix = match row.r_max {
+                    Some(r) if r_maxes.len() > 1 => format!("_rmax{r}"),
+                    _ => String::new(),
+                };
+                path_picture(world, &r, *top_speed)?
+                    .save(&args.out.join(format!("path_seed{seed}_{}{suffix}.png", row.method.name())))?;
+                results.push((row, r));
+            }
+        }
+        Ok(())
+    })?;
+    let runs_done = results.len();
     bar.finish(runs_done as f64, "");
     let mut text = String::new();
     let seeds: Vec<String> = args.seeds.iter().map(|s| s.to_string()).collect();
@@ -161,6 +222,7 @@ pub fn run(args: NavBenchArgs) -> Result<String> {
         args.laps,
         r_maxes.iter().map(|r| r.to_string()).collect::<Vec<_>>().join(", ")
     );
+    let _ = writeln!(text, "{}\n", instruments_line(&base));
     if let Some(o) = &trained.offline {
         let _ = writeln!(
             text,
@@ -180,6 +242,61 @@ pub fn run(args: NavBenchArgs) -> Result<String> {
     }
     salon_io::atomic::write(args.out.join("table.md"), &text).context("cannot write table.md")?;
     Ok(text)
+}
+
+/// What every method is held to, for the table's header: the speed floor, the safety driver's
+/// rule, and what "over budget" means.
+pub fn instruments_line(config: &LoopConfig) -> String {
+    let floor = if config.speed_floor_mps > 0.0 {
+        format!(
+            "every method's planner map is raised to a speed floor of {} m/s on non-lethal cells",
+            config.speed_floor_mps
+        )
+    } else {
+        "no method has a speed floor".to_string()
+    };
+    let rule = match config.judge.rule {
+        salon_nav::metrics::TakeOverRule::Imminent => format!(
+            "the safety driver takes over when no steering or braking after a {} s reaction would avoid a lethal point",
+            config.judge.reaction_s
+        ),
+        salon_nav::metrics::TakeOverRule::Sweep => format!(
+            "the safety driver takes over when the footprint swept {} s along the current arc touches a lethal point",
+            config.judge.time_to_collision_s
+        ),
+    };
+    format!("For all: {floor}; {rule}; over budget is the share of driving time whose true roughness exceeds the run's R_max.")
+}
+
+const LAPS_HEADER: &str =
+    "seed,method,r_max,lap,interventions,undesirable,mean_speed_mps,mean_roughness,over_budget_share,duration_s\n";
+
+/// `laps.csv`'s rows for one run, a lap each.
+pub fn lap_rows(r: &RunResult, r_max: &str) -> String {
+    let mut text = String::new();
+    for (i, lap) in r.laps.iter().enumerate() {
+        let _ = writeln!(
+            text,
+            "{},{},{r_max},{},{},{},{:.3},{:.4},{:.4},{:.1}",
+            r.seed,
+            r.method.name(),
+            i + 1,
+            lap.interventions,
+            lap.undesirable,
+            lap.mean_speed_mps,
+            lap.mean_roughness,
+            lap.over_budget_share(),
+            lap.duration_s
+        );
+    }
+    text
+}
+
+fn outcome_text(outcome: CacheOutcome) -> &'static str {
+    match outcome {
+        CacheOutcome::Reused => "read from the training cache",
+        CacheOutcome::Trained => "trained",
+    }
 }
 
 const INTERVENTIONS_HEADER: &str =
@@ -266,12 +383,14 @@ pub fn table_rows(methods: &[Method], r_maxes: &[f64]) -> Vec<Row> {
 
 type Metric = fn(&salon_nav::metrics::LapStats) -> f64;
 
-/// Table III's four metrics: name, value of a lap, decimals shown.
-const METRICS: [(&str, Metric, usize); 4] = [
+/// Table III's four metrics, and the share of driving time over the roughness budget: name,
+/// value of a lap, decimals shown.
+const METRICS: [(&str, Metric, usize); 5] = [
     ("interventions", |l| l.interventions as f64, 1),
     ("undesirable", |l| l.undesirable as f64, 1),
     ("avg speed (m/s)", |l| l.mean_speed_mps, 2),
     ("avg roughness", |l| l.mean_roughness, 3),
+    ("over budget (%)", |l| 100.0 * l.over_budget_share(), 1),
 ];
 
 /// The spread across seeds: for each row and metric, laps 2 to the last, the mean per lap over
@@ -356,6 +475,7 @@ mod tests {
             mean_speed_mps: v,
             mean_roughness: 0.1,
             roughness_samples: 1000,
+            over_budget_s: 10.0,
         };
         RunResult {
             method,

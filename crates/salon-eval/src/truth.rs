@@ -38,6 +38,25 @@ impl SimTruth {
         SimTruth { speed_step, table, roughness: roughness.clone() }
     }
 
+    /// For the training cache: the table, its speed step first.
+    pub(crate) fn encode(&self, e: &mut crate::training_cache::Encoder) {
+        e.f64(self.speed_step);
+        e.usize(self.table.len());
+        self.table.iter().for_each(|row| e.f64s(row));
+    }
+
+    /// What [`SimTruth::encode`] wrote, with the robot's roughness signal (part of the cache key).
+    pub(crate) fn decode(
+        d: &mut crate::training_cache::Decoder,
+        roughness: &RoughnessConfig,
+    ) -> anyhow::Result<SimTruth> {
+        let speed_step = d.f64()?;
+        let rows = d.count(8)?;
+        let table = (0..rows).map(|_| d.f64s()).collect::<anyhow::Result<Vec<_>>>()?;
+        anyhow::ensure!(table.iter().all(|r| r.len() >= 2), "a truth table row of fewer than two speeds");
+        Ok(SimTruth { speed_step, table, roughness: roughness.clone() })
+    }
+
     /// The truth about `world` (the one the table was built from), for the judge.
     pub fn on<'a>(&'a self, world: &'a World) -> WorldTruth<'a> {
         WorldTruth { truth: self, world }
@@ -76,6 +95,28 @@ impl SimTruth {
             }
         }
         best
+    }
+
+    /// The fastest speed at which a class stays within `r_max` where the roughness field's factor
+    /// is `factor`, exactly as the judge measures it: the truth is linear in speed between
+    /// tabulated speeds (band power interpolated linearly, then scaled), so the first crossing of
+    /// `r_max` is found by linear interpolation. The top tabulated speed when it never crosses;
+    /// 0 when even standing still is over.
+    pub fn exact_speed_limit(&self, class: usize, factor: f64, r_max: f64) -> f64 {
+        let mut previous = (0.0, self.roughness_with_factor(class, factor, 0.0));
+        if previous.1 > r_max {
+            return 0.0;
+        }
+        for i in 1..=40 {
+            let speed = i as f64 * self.speed_step;
+            let r = self.roughness_with_factor(class, factor, speed);
+            if r > r_max {
+                let (v0, r0) = previous;
+                return v0 + (speed - v0) * ((r_max - r0) / (r - r0)).clamp(0.0, 1.0);
+            }
+            previous = (speed, r);
+        }
+        previous.0
     }
 
     /// [`speed_limit_with_factor`](Self::speed_limit_with_factor) where the field is 1.

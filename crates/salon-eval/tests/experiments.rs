@@ -77,10 +77,11 @@ fn the_balanced_buffer_keeps_more_diverse_experience_than_fifo() {
 #[test]
 fn the_cost_ranking_correlates_with_the_truth_within_half_a_minute() {
     let text =
-        salon_eval::learning_bench::bench_adapt("offroad", &[1], 30.0, 0.4, 2.0, &BackboneSpec::default()).unwrap();
+        salon_eval::learning_bench::bench_adapt("offroad", &[1], 30.0, 0.4, 2.0, 10, &BackboneSpec::default()).unwrap();
     let row = text.lines().find(|l| l.starts_with("| 1 |")).unwrap_or_else(|| panic!("{text}"));
+    // "12.5 s (3.0 s)": first met, and how long it then held.
     let first = row.split('|').nth(2).unwrap().trim();
-    let seconds: f64 = first.trim_end_matches(" s").parse().unwrap_or_else(|_| panic!("never right: {row}"));
+    let seconds: f64 = first.split(" s").next().unwrap().parse().unwrap_or_else(|_| panic!("never right: {row}"));
     assert!(seconds < 30.0, "{row}");
 }
 

@@ -1,20 +1,30 @@
 //! What a navigation run is judged by (paper Table III), against a ground
 //! truth the caller provides:
 //!
-//! * **intervention**: the safety driver's check, run every control step: if the
-//!   footprint, swept along the vehicle's current arc (its speed and yaw rate held)
-//!   for `time_to_collision_s` (and at least `min_lookahead_m`), touches a truly
-//!   lethal point, the driver stops the vehicle and sets it back on the course past
-//!   the obstacle ([`Course::clear_pose_after`]). A vehicle that stands still too
-//!   long is also taken over ([`Judge::take_over`]);
+//! * **intervention**: the safety driver's check, run every control step. By default
+//!   ([`TakeOverRule::Imminent`]) the driver takes over when a collision can no longer be
+//!   avoided by anything the vehicle could do after the driver's reaction time: the
+//!   actuators held for `reaction_s`, then every steering target across the limits (reached
+//!   through the true actuator lag), at the present speed or braking at the acceleration
+//!   limit, leaves the footprint on a truly lethal point before the vehicle could have
+//!   stopped. The paper-era rule ([`TakeOverRule::Sweep`]) takes over as soon as the
+//!   footprint, swept along the vehicle's current arc (its speed and yaw rate held) for
+//!   `time_to_collision_s` (and at least `min_lookahead_m`), touches a lethal point, which
+//!   also stops a vehicle about to turn away. Either way the driver stops the vehicle and
+//!   sets it back on the course past the obstacle ([`Course::clear_pose_after`]). A vehicle
+//!   that stands still too long is also taken over ([`Judge::take_over`]);
 //! * **undesirable behaviour**: more than `min_duration_s` in a row during which
 //!   the true roughness under the robot at its speed exceeds `roughness_threshold`
 //!   while a non-lethal point at most `lateral_search_m` to the side (at the same
 //!   speed) is less than half as rough. Each such episode counts once;
+//! * **over budget**: the share of the lap's driving time during which the true roughness
+//!   under the robot at its speed exceeds the run's tolerated roughness R_max
+//!   ([`Judge::with_budget`]): whether a method kept to what the operator asked for;
 //! * per lap: average speed, and average *measured* roughness (the roughness
 //!   signal of the vehicle's own IMU, the same signal SALON learns from).
 
 use crate::error::{config_error, positive, Result};
+use crate::motion::{Control, MotionModel, PlannerState};
 use serde::{Deserialize, Serialize};
 
 /// What the judge knows of the world.
@@ -142,12 +152,36 @@ pub fn footprint_hit(truth: &dyn GroundTruth, p: [f64; 2], yaw: f64, footprint_m
     None
 }
 
+/// When the safety driver takes over before a collision.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum TakeOverRule {
+    /// When no manoeuvre started after `reaction_s` (any steering target, at the present speed
+    /// or braking) keeps the footprint clear of lethal points until the vehicle could stop.
+    Imminent,
+    /// When the footprint swept along the current arc for `time_to_collision_s` (at least
+    /// `min_lookahead_m`) touches a lethal point: the rule of the first benchmark, which also
+    /// stops a vehicle that is about to turn away.
+    Sweep,
+}
+
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct JudgeConfig {
-    /// The safety driver looks this many seconds ahead at the current speed ...
+    /// Which take-over rule the safety driver follows.
+    pub rule: TakeOverRule,
+    /// `imminent`: the driver's reaction time (s), during which the actuators hold their state.
+    pub reaction_s: f64,
+    /// `imminent`: steering targets tried, spread evenly from full left to full right (at
+    /// least 2).
+    pub escape_steers: usize,
+    /// `imminent`: time step of the escape manoeuvres (s); each runs until the vehicle could
+    /// have stopped from its present speed at its acceleration limit (two speed lags added),
+    /// and at least `min_lookahead_m` of travel or one second.
+    pub escape_step_s: f64,
+    /// `sweep`: the safety driver looks this many seconds ahead at the current speed ...
     pub time_to_collision_s: f64,
-    /// ... and never less than this far (m).
+    /// ... and never less than this far (m; `imminent` too).
     pub min_lookahead_m: f64,
     /// After an intervention the vehicle restarts where this much course ahead is clear (m).
     pub restart_clearance_m: f64,
@@ -164,6 +198,10 @@ pub struct JudgeConfig {
 impl Default for JudgeConfig {
     fn default() -> Self {
         JudgeConfig {
+            rule: TakeOverRule::Imminent,
+            reaction_s: 0.3,
+            escape_steers: 9,
+            escape_step_s: 0.05,
             time_to_collision_s: 1.0,
             min_lookahead_m: 1.0,
             restart_clearance_m: 4.0,
@@ -178,6 +216,11 @@ impl Default for JudgeConfig {
 impl JudgeConfig {
     pub fn validate(&self) -> Result<()> {
         positive("judge.time_to_collision_s", self.time_to_collision_s)?;
+        crate::error::non_negative("judge.reaction_s", self.reaction_s)?;
+        positive("judge.escape_step_s", self.escape_step_s)?;
+        if self.escape_steers < 2 {
+            return Err(config_error("judge.escape_steers", "need at least 2 steering targets (full left and right)"));
+        }
         positive("judge.min_lookahead_m", self.min_lookahead_m)?;
         positive("judge.restart_clearance_m", self.restart_clearance_m)?;
         positive("judge.roughness_threshold", self.roughness_threshold)?;
@@ -200,6 +243,40 @@ pub struct LapStats {
     /// Mean of the measured roughness samples during the lap.
     pub mean_roughness: f64,
     pub roughness_samples: usize,
+    /// Driving time (s) during which the true roughness under the robot exceeded the budget.
+    pub over_budget_s: f64,
+}
+
+impl LapStats {
+    /// The share of the lap's driving time spent over the roughness budget (0 to 1).
+    pub fn over_budget_share(&self) -> f64 {
+        if self.duration_s > 0.0 {
+            self.over_budget_s / self.duration_s
+        } else {
+            0.0
+        }
+    }
+}
+
+/// The vehicle as the judge sees it at a control step.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct VehicleNow {
+    pub position: [f64; 2],
+    pub yaw: f64,
+    /// Speed (m/s), negative when reversing.
+    pub speed_mps: f64,
+    pub yaw_rate_rps: f64,
+    /// The steering actuator (angle, or yaw rate for a skid-steer or legged base) and the
+    /// sideways speed actuator, for the escape manoeuvres of [`TakeOverRule::Imminent`].
+    pub steer: f64,
+    pub lateral_mps: f64,
+}
+
+impl VehicleNow {
+    /// A vehicle driving straight with its steering centred.
+    pub fn straight(position: [f64; 2], yaw: f64, speed_mps: f64) -> VehicleNow {
+        VehicleNow { position, yaw, speed_mps, ..VehicleNow::default() }
+    }
 }
 
 /// What the judge tells the driving loop after a step.
@@ -218,6 +295,10 @@ pub struct Judge {
     config: JudgeConfig,
     course: Course,
     footprint_m: [f64; 4],
+    /// The vehicle's true kinematics and actuators, for the escape manoeuvres.
+    vehicle: MotionModel,
+    /// The tolerated roughness: time above it counts as over budget.
+    budget: f64,
     /// Unwrapped arc length of the vehicle's course position.
     progress: f64,
     start_progress: f64,
@@ -233,13 +314,25 @@ pub struct Judge {
 }
 
 impl Judge {
-    pub fn new(config: JudgeConfig, course: Course, footprint_m: [f64; 4], start: [f64; 2]) -> Result<Judge> {
+    /// A judge of the vehicle `vehicle` (its true kinematics and actuator lags) with footprint
+    /// `footprint_m`, starting at `start` on `course`. No time counts as over budget until
+    /// [`Judge::with_budget`] sets the tolerated roughness.
+    pub fn new(
+        config: JudgeConfig,
+        course: Course,
+        footprint_m: [f64; 4],
+        vehicle: MotionModel,
+        start: [f64; 2],
+    ) -> Result<Judge> {
         config.validate()?;
+        vehicle.validate()?;
         let (progress, _) = course.project_near(start, 0.0, 0.0, course.length_m());
         Ok(Judge {
             config,
             course,
             footprint_m,
+            vehicle,
+            budget: f64::INFINITY,
             progress,
             start_progress: progress,
             last_time_s: None,
@@ -251,6 +344,12 @@ impl Judge {
             roughness_sum: 0.0,
             laps: vec![],
         })
+    }
+
+    /// Time whose true roughness exceeds `r_max` counts as over budget.
+    pub fn with_budget(mut self, r_max: f64) -> Judge {
+        self.budget = r_max;
+        self
     }
 
     pub fn course(&self) -> &Course {
@@ -293,20 +392,15 @@ impl Judge {
         }
     }
 
-    /// One control step: the vehicle is at `position` with heading `yaw`, speed `speed_mps`
-    /// (negative when reversing) and yaw rate `yaw_rate_rps` at `time_s`.
-    pub fn step(
-        &mut self,
-        truth: &dyn GroundTruth,
-        time_s: f64,
-        position: [f64; 2],
-        yaw: f64,
-        speed_mps: f64,
-        yaw_rate_rps: f64,
-    ) -> Verdict {
+    /// One control step: the vehicle as it is at `time_s`.
+    pub fn step(&mut self, truth: &dyn GroundTruth, time_s: f64, now: &VehicleNow) -> Verdict {
+        let (position, yaw, speed_mps) = (now.position, now.yaw, now.speed_mps);
         let dt = self.last_time_s.map_or(0.0, |t| (time_s - t).max(0.0));
         self.last_time_s = Some(time_s);
         self.current.duration_s += dt;
+        if truth.roughness(position[0], position[1], speed_mps.abs()) > self.budget {
+            self.current.over_budget_s += dt;
+        }
         if let Some(last) = self.last_position {
             self.current.distance_m += (position[0] - last[0]).hypot(position[1] - last[1]);
         }
@@ -314,7 +408,17 @@ impl Judge {
         let (s, _) = self.course.project_near(position, self.progress, 5.0, 20.0);
         self.progress = s.max(self.progress);
         self.undesirable(truth, time_s, position, yaw, speed_mps.abs());
-        let verdict = self.safety_driver(truth, position, yaw, speed_mps, yaw_rate_rps);
+        let hit = match self.config.rule {
+            TakeOverRule::Sweep => self.swept_arc_hit(truth, position, yaw, speed_mps, now.yaw_rate_rps),
+            TakeOverRule::Imminent => self.unavoidable_hit(truth, now),
+        };
+        let verdict = match hit {
+            Some(point) => {
+                self.last_hit = Some(point);
+                self.intervene(truth, position, yaw)
+            }
+            None => Verdict::Continue,
+        };
         if self.progress - self.start_progress >= self.course.length_m() * (self.laps.len() + 1) as f64 {
             self.close_lap();
         }
@@ -361,7 +465,16 @@ impl Judge {
         }
     }
 
-    fn safety_driver(&mut self, truth: &dyn GroundTruth, p: [f64; 2], yaw: f64, speed: f64, yaw_rate: f64) -> Verdict {
+    /// [`TakeOverRule::Sweep`]: the first lethal point the footprint meets swept along the
+    /// current arc for `time_to_collision_s` at the present speed (at least `min_lookahead_m`).
+    fn swept_arc_hit(
+        &self,
+        truth: &dyn GroundTruth,
+        p: [f64; 2],
+        yaw: f64,
+        speed: f64,
+        yaw_rate: f64,
+    ) -> Option<[f64; 2]> {
         let c = &self.config;
         let reach = (speed.abs() * c.time_to_collision_s).max(c.min_lookahead_m);
         // The footprint swept along the current arc, every 0.25 m, forwards or backwards.
@@ -371,13 +484,78 @@ impl Judge {
         let (mut q, mut heading) = (p, yaw);
         for _ in 0..=steps {
             if let Some(hit) = footprint_hit(truth, q, heading, self.footprint_m) {
-                self.last_hit = Some(hit);
-                return self.intervene(truth, p, yaw);
+                return Some(hit);
             }
             q = [q[0] + direction * 0.25 * heading.cos(), q[1] + direction * 0.25 * heading.sin()];
             heading += direction * 0.25 * curvature;
         }
-        Verdict::Continue
+        None
+    }
+
+    /// [`TakeOverRule::Imminent`]: `None` while some manoeuvre the vehicle could start after the
+    /// driver's reaction time keeps its footprint clear until it could have stopped; else the
+    /// lethal point the vehicle meets on its present course (or on the first manoeuvre tried).
+    fn unavoidable_hit(&self, truth: &dyn GroundTruth, now: &VehicleNow) -> Option<[f64; 2]> {
+        let c = &self.config;
+        let model = &self.vehicle;
+        let dt = c.escape_step_s;
+        let footprint = self.footprint_m;
+        let hits = |s: &PlannerState| footprint_hit(truth, [s.x as f64, s.y as f64], s.yaw as f64, footprint);
+        let mut state = PlannerState {
+            x: now.position[0] as f32,
+            y: now.position[1] as f32,
+            yaw: now.yaw as f32,
+            speed: now.speed_mps as f32,
+            steer: now.steer as f32,
+            lateral: now.lateral_mps as f32,
+        };
+        if let Some(hit) = hits(&state) {
+            return Some(hit);
+        }
+        // The reaction time: what the actuators do now, they keep doing.
+        let held: Control = [state.speed, state.steer, state.lateral];
+        let reaction_steps = (c.reaction_s / dt).round() as usize;
+        for _ in 0..reaction_steps {
+            model.step(&mut state, &held, dt);
+            if let Some(hit) = hits(&state) {
+                return Some(hit);
+            }
+        }
+        // Each manoeuvre runs until the vehicle could have stopped from here at its acceleration
+        // limit (the speed lag twice more for the actuator's approach), and at least a second or
+        // `min_lookahead_m` of travel.
+        let speed = (state.speed as f64).abs();
+        let horizon_s =
+            (speed / model.max_accel_mps2 + 2.0 * model.speed_lag_s).max(1.0).max(c.min_lookahead_m / speed.max(1e-3));
+        let steps = (horizon_s / dt).ceil() as usize;
+        let bound = model.control_bounds()[1];
+        // The present course first (the actuators held on), braking on it second, then the
+        // steering targets from full left to full right, each at the present speed and braking.
+        let mut manoeuvres: Vec<Control> = vec![held, [0.0, held[1], 0.0]];
+        for k in 0..c.escape_steers {
+            let steer = bound[0] + (bound[1] - bound[0]) * k as f32 / (c.escape_steers - 1) as f32;
+            manoeuvres.push([held[0], steer, held[2]]);
+            manoeuvres.push([0.0, steer, 0.0]);
+        }
+        let mut first_hit = None;
+        for u in &manoeuvres {
+            let mut s = state;
+            let mut hit = None;
+            for _ in 0..steps {
+                model.step(&mut s, u, dt);
+                hit = hits(&s);
+                if hit.is_some() || (u[0] == 0.0 && s.speed.abs() < 0.05) {
+                    break;
+                }
+            }
+            match hit {
+                None => return None,
+                Some(point) => {
+                    first_hit.get_or_insert(point);
+                }
+            }
+        }
+        first_hit
     }
 
     /// The safety driver takes over for another reason (the vehicle is stuck): one intervention,
@@ -467,6 +645,30 @@ mod tests {
         }
     }
 
+    /// An ATV-like vehicle: 2 m wheelbase, 0.5 rad of steering, 3 m/s² and the plant's lags.
+    fn atv() -> MotionModel {
+        MotionModel {
+            kind: crate::motion::MotionKind::Ackermann,
+            wheelbase_m: 2.0,
+            max_steer_rad: 0.5,
+            max_yaw_rate_rps: 1.5,
+            max_speed_mps: 10.0,
+            max_reverse_mps: 0.0,
+            max_lateral_mps: 0.0,
+            max_accel_mps2: 3.0,
+            speed_lag_s: 0.5,
+            steer_lag_s: 0.2,
+        }
+    }
+
+    fn judge(config: JudgeConfig, footprint_m: [f64; 4], start: [f64; 2]) -> Judge {
+        Judge::new(config, square(), footprint_m, atv(), start).unwrap()
+    }
+
+    fn straight(x: f64, y: f64, speed: f64) -> VehicleNow {
+        VehicleNow::straight([x, y], 0.0, speed)
+    }
+
     fn square() -> Course {
         // 100 m × 20 m rectangle, counter-clockwise from the origin along +x.
         let mut pts = vec![];
@@ -502,29 +704,30 @@ mod tests {
     #[test]
     fn waypoints_cut_the_course_into_whole_stretches_and_advance_when_reached() {
         // 240 m at a 50 m spacing: five stretches of 48 m, the first cut at (48, 0).
-        let mut judge = Judge::new(JudgeConfig::default(), square(), [-0.5, 1.5, -0.5, 0.5], [0.0, 0.0]).unwrap();
+        let mut judge = judge(JudgeConfig::default(), [-0.5, 1.5, -0.5, 0.5], [0.0, 0.0]);
         assert_eq!(judge.next_waypoint(50.0, 5.0), [48.0, 0.0]);
         for k in 0..=44 {
-            judge.step(&Toy, k as f64 * 0.1, [k as f64, -3.0], 0.0, 1.0, 0.0);
+            judge.step(&Toy, k as f64 * 0.1, &straight(k as f64, -3.0, 1.0));
         }
         // 44 m along: within 5 m of the cut, so the next one (96 m) is the target.
         assert_eq!(judge.next_waypoint(50.0, 5.0), [96.0, 0.0]);
         assert_eq!(judge.next_waypoint(50.0, 3.0), [48.0, 0.0]);
         // The cut past the corner: 144 m is 100 m along x, 20 m up, and 24 m back.
         for k in 45..=92 {
-            judge.step(&Toy, k as f64 * 0.1, [k as f64, 0.0], 0.0, 1.0, 0.0);
+            judge.step(&Toy, k as f64 * 0.1, &straight(k as f64, 0.0, 1.0));
         }
         let w = judge.next_waypoint(50.0, 5.0);
         assert!((w[0] - 76.0).abs() < 1e-9 && (w[1] - 20.0).abs() < 1e-9, "{w:?}");
     }
 
     #[test]
-    fn the_safety_driver_stops_before_the_disc_and_restarts_past_it() {
-        let mut judge = Judge::new(JudgeConfig::default(), square(), [-0.5, 1.5, -0.5, 0.5], [0.0, 0.0]).unwrap();
+    fn the_sweeping_safety_driver_stops_before_the_disc_and_restarts_past_it() {
+        let sweep = JudgeConfig { rule: TakeOverRule::Sweep, ..JudgeConfig::default() };
+        let mut judge = judge(sweep, [-0.5, 1.5, -0.5, 0.5], [0.0, 0.0]);
         let mut verdicts = vec![];
         for k in 0..40 {
             let x = k as f64 * 0.5;
-            match judge.step(&Toy, k as f64 * 0.1, [x, 0.0], 0.0, 5.0, 0.0) {
+            match judge.step(&Toy, k as f64 * 0.1, &straight(x, 0.0, 5.0)) {
                 Verdict::Continue => {}
                 v => {
                     verdicts.push((x, v));
@@ -547,35 +750,96 @@ mod tests {
         assert_eq!(judge.last_hit(), None);
     }
 
+    /// Drives the ATV model at 5 m/s from the origin along +x towards the disc at (20, 0),
+    /// turning to full left lock from `turn_at_x` on (never, if None), and returns the x of the
+    /// first take-over, if any, and whether the footprint ever touched the disc.
+    fn drive_at_the_disc(rule: TakeOverRule, turn_at_x: Option<f64>) -> (Option<f64>, bool) {
+        let config = JudgeConfig { rule, ..JudgeConfig::default() };
+        let footprint = [-0.5, 1.5, -0.5, 0.5];
+        let mut judge = judge(config, footprint, [0.0, 0.0]);
+        let model = atv();
+        let mut s = PlannerState { speed: 5.0, ..PlannerState::default() };
+        let mut touched = false;
+        for k in 0..60 {
+            let steer = if turn_at_x.is_some_and(|x| s.x as f64 >= x) { 0.5 } else { 0.0 };
+            let before = s.yaw;
+            model.step(&mut s, &[5.0, steer, 0.0], 0.1);
+            touched |= footprint_hits(&Toy, [s.x as f64, s.y as f64], s.yaw as f64, footprint);
+            let now = VehicleNow {
+                position: [s.x as f64, s.y as f64],
+                yaw: s.yaw as f64,
+                speed_mps: s.speed as f64,
+                yaw_rate_rps: (s.yaw - before) as f64 / 0.1,
+                steer: s.steer as f64,
+                lateral_mps: 0.0,
+            };
+            if let Verdict::Intervene { .. } = judge.step(&Toy, k as f64 * 0.1, &now) {
+                return (Some(s.x as f64), touched);
+            }
+        }
+        (None, touched)
+    }
+
     #[test]
-    fn rough_driving_with_a_smooth_side_counts_once_per_episode() {
-        let mut judge = Judge::new(JudgeConfig::default(), square(), [-0.5, 1.5, -0.5, 0.5], [30.0, 0.0]).unwrap();
+    fn the_imminent_rule_lets_a_late_swerve_pass_and_still_stops_a_vehicle_that_keeps_on() {
+        // Straight on: the footprint's front (x + 1.5) would touch the disc at x = 17.5. Both
+        // rules take over before that; the imminent one later, when no swerve and no braking
+        // after 0.3 s would still miss it (a 1.5 m side step on a 3.7 m turning circle, or
+        // 4.2 m of braking from 5 m/s at 3 m/s², behind a 0.3 s reaction and the actuator lags).
+        let (sweep, touched) = drive_at_the_disc(TakeOverRule::Sweep, None);
+        assert!(!touched);
+        let (imminent, touched) = drive_at_the_disc(TakeOverRule::Imminent, None);
+        assert!(!touched, "the imminent rule let the vehicle touch the disc");
+        let (sweep, imminent) = (sweep.unwrap(), imminent.expect("driving on into the disc is taken over"));
+        assert!((12.0..=13.0).contains(&sweep), "sweep took over at x = {sweep}");
+        assert!(imminent > sweep + 0.5 && imminent < 17.5 - 1.5, "imminent took over at x = {imminent}");
+        // Turning away at full lock from x = 13, past where the sweep saw the disc dead
+        // ahead: the vehicle passes it, so the imminent rule leaves it alone.
+        let (sweep_turning, touched) = drive_at_the_disc(TakeOverRule::Sweep, Some(13.0));
+        assert!(sweep_turning.is_some() && !touched, "{sweep_turning:?} {touched}");
+        let (imminent, touched) = drive_at_the_disc(TakeOverRule::Imminent, Some(13.0));
+        assert_eq!(imminent, None);
+        assert!(!touched);
+        // Turning away too late is taken over, before contact.
+        let (late, touched) = drive_at_the_disc(TakeOverRule::Imminent, Some(16.0));
+        assert!(late.is_some() && !touched, "{late:?}");
+    }
+
+    #[test]
+    fn rough_driving_with_a_smooth_side_counts_once_per_episode_and_time_over_budget_is_timed() {
+        let mut judge = judge(JudgeConfig::default(), [-0.5, 1.5, -0.5, 0.5], [30.0, 0.0]).with_budget(0.5);
         // 4 m/s along the strip: roughness 0.8 > 0.5, while 0.2 lies 1.5 m aside; 20 m take 5 s.
         let mut t = 0.0;
         for k in 0..=100 {
-            judge.step(&Toy, t, [30.0 + k as f64 * 0.4, 0.0], 0.0, 4.0, 0.0);
+            judge.step(&Toy, t, &straight(30.0 + k as f64 * 0.4, 0.0, 4.0));
             t += 0.1;
         }
         // Slowly over the same strip (0.2 · 2 = 0.4 < 0.5): nothing.
         for k in 0..=100 {
-            judge.step(&Toy, t, [40.0 + k as f64 * 0.2, 0.0], 0.0, 2.0, 0.0);
+            judge.step(&Toy, t, &straight(40.0 + k as f64 * 0.2, 0.0, 2.0));
             t += 0.1;
         }
         assert_eq!(judge.current.undesirable, 1);
+        // Over budget (0.8 > 0.5) from x = 40 to 60 at 4 m/s: steps k = 26..75 end on the
+        // strip, 50 steps of 0.1 s; the slow pass never is (0.4).
+        assert!((judge.current.over_budget_s - 5.0).abs() < 1e-9, "{}", judge.current.over_budget_s);
+        assert!((judge.current.duration_s - 20.1).abs() < 1e-9, "{}", judge.current.duration_s);
+        assert!((judge.current.over_budget_share() - 5.0 / 20.1).abs() < 1e-12);
     }
 
     #[test]
     fn laps_close_with_their_averages() {
         let course = square();
-        let mut judge =
-            Judge::new(JudgeConfig::default(), course.clone(), [-0.5, 0.5, -0.5, 0.5], [50.0, 10.0]).unwrap();
+        let mut judge = Judge::new(JudgeConfig::default(), course.clone(), [-0.5, 0.5, -0.5, 0.5], atv(), [50.0, 10.0])
+            .unwrap()
+            .with_budget(0.2);
         let mut t = 0.0;
         let mut s = 60.0;
         // Two laps along the course at 2 m/s in 0.1 s steps.
         while judge.laps().len() < 2 && t < 400.0 {
             let (p, yaw) = course.pose_at(s);
             judge.record_roughness(0.3);
-            let _ = judge.step(&NoLethal, t, p, yaw, 2.0, 0.0);
+            let _ = judge.step(&NoLethal, t, &VehicleNow::straight(p, yaw, 2.0));
             s += 0.2;
             t += 0.1;
         }
@@ -585,6 +849,8 @@ mod tests {
         assert!((lap.duration_s - 120.0).abs() < 1.0, "{}", lap.duration_s);
         assert!((lap.mean_roughness - 0.3).abs() < 1e-12);
         assert_eq!(lap.interventions, 0);
+        // The truth is 0.1 everywhere, under the budget of 0.2.
+        assert_eq!(lap.over_budget_s, 0.0);
     }
 
     struct NoLethal;

@@ -6,7 +6,7 @@
 //! Per step, a rollout pays for: the mean cost under its footprint points at its
 //! speed, per metre driven (so standing still costs no terrain, and a slow
 //! crossing of rough ground costs less than a fast one when the map says so); the square of its speed above the lowest speed limit under the
-//! footprint; a lethal penalty for any footprint point on a lethal cell (a hard
+//! footprint (or the limit under its origin, [`MppiConfig::speed_limit_at`]); a lethal penalty for any footprint point on a lethal cell (a hard
 //! constraint in effect: such samples get no weight while any sample avoids
 //! them); its distance to the target (progress); and the change of its controls
 //! (smoothness). The final state pays its distance to the target once more.
@@ -80,7 +80,19 @@ pub struct MppiConfig {
     /// stopped nominal rarely does.
     pub primitive_samples: usize,
     pub primitive_speed_fraction: f64,
+    /// Where a rollout reads its speed limit: the slowest of its footprint points (`footprint`,
+    /// the cautious reading of an estimated map), or the cell under the robot's origin
+    /// (`origin`: where the judge measures the roughness a speed causes).
+    pub speed_limit_at: SpeedLimitAt,
     pub seed: u64,
+}
+
+/// Where a rollout reads the speed limit of the map ([`MppiConfig::speed_limit_at`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SpeedLimitAt {
+    Footprint,
+    Origin,
 }
 
 impl Default for MppiConfig {
@@ -97,6 +109,7 @@ impl Default for MppiConfig {
             weights: CostWeights::default(),
             primitive_samples: 8,
             primitive_speed_fraction: 0.3,
+            speed_limit_at: SpeedLimitAt::Footprint,
             seed: 0,
         }
     }
@@ -250,6 +263,7 @@ struct RolloutContext<'a> {
     weights: [f32; 5],
     dt: f32,
     smoothness: [f32; 3],
+    limit_at_origin: bool,
     seed: u64,
     iteration: u64,
 }
@@ -328,6 +342,11 @@ impl RolloutContext<'_> {
                     rise[l] += cell[1] - cell[0];
                     limit[l] = limit[l].min(cell[2]);
                     lethal[l] = lethal[l].max(cell[3]);
+                }
+            }
+            if self.limit_at_origin {
+                for l in 0..LANES {
+                    limit[l] = cells[self.map.index_of(s.x[l], s.y[l])][2];
                 }
             }
             for l in 0..LANES {
@@ -438,6 +457,7 @@ impl Mppi {
             weights: [w.terrain, w.speed_limit, w.progress, w.terminal_progress, w.lethal].map(|v| v as f32),
             dt: c.dt_s as f32,
             smoothness: w.smoothness.map(|v| v as f32),
+            limit_at_origin: c.speed_limit_at == SpeedLimitAt::Origin,
             seed: c.seed,
             iteration: self.iteration,
         };

@@ -120,6 +120,16 @@ impl NavMap {
         }
     }
 
+    /// Raises the speed limit of every non-lethal cell (and of the outside) to at least
+    /// `floor_mps`: a common speed floor, so that no planner crawls or stops where its map's
+    /// limit says less.
+    pub fn floor_speed_limits(&mut self, floor_mps: f64) {
+        let floor = floor_mps as f32;
+        for cell in self.cells.iter_mut().filter(|c| c[3] <= 0.5) {
+            cell[2] = cell[2].max(floor);
+        }
+    }
+
     /// World position of a cell's centre.
     pub fn cell_centre(&self, cell: [usize; 2]) -> [f64; 2] {
         let r = self.resolution_m as f64;

@@ -137,6 +137,18 @@ pub const PLANNER_SPEED_LAG_BELIEF: f64 = 0.8;
 pub const PLANNER_STEER_LAG_BELIEF: f64 = 1.25;
 
 fn sim_planner(v: &VehicleConfig) -> MotionModel {
+    let plant = plant_motion_model(v);
+    MotionModel {
+        speed_lag_s: PLANNER_SPEED_LAG_BELIEF * v.speed_lag_s,
+        steer_lag_s: PLANNER_STEER_LAG_BELIEF * v.steer_lag_s,
+        ..plant
+    }
+}
+
+/// The simulated vehicle as it truly is, in the planner's terms: its kind, limits and its own
+/// actuator lags (what the safety driver and the oracle know; the planner of a learned method
+/// believes the lags of [`PLANNER_SPEED_LAG_BELIEF`] and [`PLANNER_STEER_LAG_BELIEF`]).
+pub fn plant_motion_model(v: &VehicleConfig) -> MotionModel {
     MotionModel {
         kind: match v.kind {
             VehicleKind::Ackermann => MotionKind::Ackermann,
@@ -150,8 +162,8 @@ fn sim_planner(v: &VehicleConfig) -> MotionModel {
         max_reverse_mps: 0.2 * v.max_speed_mps,
         max_lateral_mps: if v.kind == VehicleKind::Legged { 0.5 * v.max_speed_mps } else { 0.0 },
         max_accel_mps2: v.max_accel_mps2,
-        speed_lag_s: PLANNER_SPEED_LAG_BELIEF * v.speed_lag_s,
-        steer_lag_s: PLANNER_STEER_LAG_BELIEF * v.steer_lag_s,
+        speed_lag_s: v.speed_lag_s,
+        steer_lag_s: v.steer_lag_s,
     }
 }
 

@@ -13,6 +13,11 @@ use crate::profile::{IsoClass, ProfileTable};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
+/// The generator's version: bump it when [`World::generate`] makes a different world from the
+/// same configuration and seed, so that whatever was trained on the old worlds (the benchmark's
+/// cached rivals, `salon_eval::training_cache`) is trained again.
+pub const GENERATOR_VERSION: u32 = 1;
+
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct TerrainClass {

@@ -58,6 +58,22 @@ pub fn train_offline(
     Ok(OfflineModel { buffer: salon.buffer().clone(), driving_s: worlds as f64 * seconds_each })
 }
 
+impl OfflineModel {
+    pub(crate) fn encode(&self, e: &mut crate::training_cache::Encoder) {
+        e.blob(&self.buffer.to_bytes());
+        e.f64(self.driving_s);
+    }
+
+    /// What [`OfflineModel::encode`] wrote, under the robot's buffer settings (part of the key).
+    pub(crate) fn decode(
+        d: &mut crate::training_cache::Decoder,
+        config: &salon_core::buffer::BufferConfig,
+    ) -> Result<OfflineModel> {
+        let buffer = ExperienceBuffer::from_bytes(d.bytes()?, config.clone()).context("the cached buffer")?;
+        Ok(OfflineModel { buffer, driving_s: d.f64()? })
+    }
+}
+
 /// The frozen engine on the trained buffer: it maps, but learns nothing more.
 pub fn offline<'d>(
     mut engine_config: salon_core::SalonConfig,

@@ -1,23 +1,54 @@
-//! The oracle: the true roughness of every cell at both cost speeds (its class and the world's
-//! roughness field there), and the true speed limit at the robot's R_max, everywhere (an upper bound no method can beat).
+//! The oracle: the bound every method is measured against. It knows the true roughness of every
+//! cell at every speed (its class and the world's roughness field there) over a map large enough
+//! that it never plans past its edge, drives with the vehicle's true kinematics and actuator
+//! state, and asks its planner for the fastest progress that keeps the true roughness within the
+//! run's R_max: its speed limits are the exact speeds at which each cell reaches R_max (a steep
+//! price per (m/s)² over them), and the cost of a cell is not its roughness but the time a metre
+//! of it takes at its limit beyond what it takes at top speed, so that its planner's terrain term
+//! prices time, not roughness below the budget (`[oracle.weights]`). The learned methods and the
+//! rivals instead trade speed against an estimated roughness per metre (`[mppi.weights]`)
+//! (docs/navigation.md, "The oracle").
 
 use super::MapMethod;
+use crate::config::OracleConfig;
 use crate::truth::SimTruth;
-use anyhow::Result;
-use salon_core::bev::MapConfig;
+use anyhow::{ensure, Result};
 use salon_core::Maps;
 use salon_nav::nav_map::{CellValue, NavMap};
 use salon_sim::sim::Simulator;
 
 pub struct Oracle<'t> {
     truth: &'t SimTruth,
-    map: MapConfig,
-    r_max: f64,
+    resolution_m: f64,
+    cells_per_side: usize,
+    /// The speed limits are taken at this roughness: R_max less the configured margin.
+    planned_r_max: f64,
+    top_speed_mps: f64,
+    /// The loop's speed floor: the slowest the planner is ever asked to go on a free cell.
+    speed_floor_mps: f64,
 }
 
 impl<'t> Oracle<'t> {
-    pub fn new(truth: &'t SimTruth, map: MapConfig, r_max: f64) -> Oracle<'t> {
-        Oracle { truth, map, r_max }
+    /// The oracle on the engine's grid resolution, over `config.map_length_m`, for `r_max`, with
+    /// the loop's speed floor.
+    pub fn new(
+        truth: &'t SimTruth,
+        resolution_m: f64,
+        config: &OracleConfig,
+        r_max: f64,
+        top_speed_mps: f64,
+        speed_floor_mps: f64,
+    ) -> Result<Oracle<'t>> {
+        config.validate()?;
+        ensure!(resolution_m > 0.0, "the oracle's map needs a positive resolution");
+        Ok(Oracle {
+            truth,
+            resolution_m,
+            cells_per_side: (config.map_length_m / resolution_m).round().max(1.0) as usize,
+            planned_r_max: r_max * (1.0 - config.budget_margin),
+            top_speed_mps,
+            speed_floor_mps: speed_floor_mps.min(top_speed_mps),
+        })
     }
 }
 
@@ -28,15 +59,19 @@ impl MapMethod for Oracle<'_> {
 
     fn build_map(&mut self, sim: &Simulator, _now_ns: i64, cost_speeds: [f64; 2]) -> Result<(NavMap, Option<Maps>)> {
         let classes = &sim.world.config.classes;
-        let (res, half) = (self.map.resolution_m, 0.5 * self.map.length_m);
-        let cells = self.map.cells_per_side()?;
-        let size = [cells, cells];
+        let res = self.resolution_m;
+        let top = self.top_speed_mps;
+        // Seconds a metre takes at `limit` beyond the time it takes at top speed.
+        let time_lost = |limit: f64| (1.0 / limit.max(self.speed_floor_mps).max(0.1) - 1.0 / top) as f32;
+        let half = 0.5 * self.cells_per_side as f64 * res;
+        let size = [self.cells_per_side; 2];
         // The map is in the odometry's frame, as every method's; the oracle looks up the truth
-        // where each cell truly is.
+        // where each cell truly is. It is as large as the planner's reach, so what lies outside
+        // is never planned over; it reads as free at top speed rather than as a made-up cap.
         let [x, y, _] = sim.odometry_planar();
         let world_from_odometry = sim.world_from_odometry();
         let origin = [((x - half) / res).floor() * res, ((y - half) / res).floor() * res];
-        let free = CellValue::flat(0.0, 1.0);
+        let free = CellValue::flat(0.0, top);
         let mut nav = NavMap::new(size, res, origin, cost_speeds, free, free)?;
         for j in 0..size[1] {
             for i in 0..size[0] {
@@ -44,12 +79,14 @@ impl MapMethod for Oracle<'_> {
                 let p = world_from_odometry.apply([centre[0], centre[1], 0.0]);
                 let c = sim.world.class_at(p[0], p[1]);
                 let factor = sim.world.roughness_factor(p[0], p[1]);
+                let limit = self.truth.exact_speed_limit(c, factor, self.planned_r_max).min(top);
+                let lost = time_lost(limit);
                 nav.set(
                     [i, j],
                     CellValue {
-                        cost_low: self.truth.roughness_with_factor(c, factor, cost_speeds[0]) as f32,
-                        cost_high: self.truth.roughness_with_factor(c, factor, cost_speeds[1]) as f32,
-                        speed_limit_mps: self.truth.speed_limit_with_factor(c, factor, self.r_max) as f32,
+                        cost_low: lost,
+                        cost_high: lost,
+                        speed_limit_mps: limit as f32,
                         lethal: classes[c].lethal,
                     },
                 )?;

@@ -26,6 +26,37 @@ pub struct GeometrySamples {
 }
 
 impl GeometrySamples {
+    pub(crate) fn encode(&self, e: &mut crate::training_cache::Encoder) {
+        e.usize(self.samples.len());
+        for s in &self.samples {
+            s.features.iter().chain(&s.roughness).for_each(|&v| e.f64(v));
+            e.bool(s.lethal);
+            e.usize(s.class);
+            e.f64(s.factor);
+        }
+        self.truth.encode(e);
+    }
+
+    pub(crate) fn decode(
+        d: &mut crate::training_cache::Decoder,
+        roughness: &salon_core::roughness::RoughnessConfig,
+    ) -> Result<GeometrySamples> {
+        let n = d.count(57)?;
+        let mut samples = Vec::with_capacity(n);
+        for _ in 0..n {
+            let features = [d.f64()?, d.f64()?, d.f64()?];
+            let roughness = [d.f64()?, d.f64()?];
+            samples.push(GeometrySample {
+                features,
+                roughness,
+                lethal: d.bool()?,
+                class: d.usize()?,
+                factor: d.f64()?,
+            });
+        }
+        Ok(GeometrySamples { samples, truth: SimTruth::decode(d, roughness)? })
+    }
+
     /// The geometry baseline's settings for `r_max`, found on the training worlds by a search
     /// in three steps (docs/benchmarks.md), starting from `base` (its neighbourhood, feature
     /// scales, minimum speed and unknown cells are kept):

@@ -40,6 +40,23 @@ pub struct Rivals {
 }
 
 impl Rivals {
+    pub(crate) fn encode(&self, e: &mut crate::training_cache::Encoder) {
+        self.semantic.encode(e);
+        self.geometry.encode(e);
+        e.f64(self.driving_s);
+    }
+
+    pub(crate) fn decode(
+        d: &mut crate::training_cache::Decoder,
+        roughness: &salon_core::roughness::RoughnessConfig,
+    ) -> Result<Rivals> {
+        Ok(Rivals {
+            semantic: SemanticModel::decode(d)?,
+            geometry: GeometrySamples::decode(d, roughness)?,
+            driving_s: d.f64()?,
+        })
+    }
+
     /// What they learned, as Markdown: per class the roughness windows, the fitted line and the
     /// speed limit at each R_max; the geometry settings the search found at each R_max.
     ///
@@ -83,7 +100,9 @@ impl Rivals {
             let v: Vec<CellValue> =
                 r_maxes.iter().map(|&r| m.cell_value(c, speeds, r, top_speed_mps, &config.semantic)).collect();
             let fitted = if m.lines[c].is_some() { "" } else { " (default)" };
-            let limits: String = v.iter().map(|v| format!(" {:.2} |", v.speed_limit_mps)).collect();
+            // As the planner gets them: raised to the loop's speed floor.
+            let floor = config.speed_floor_mps.min(top_speed_mps) as f32;
+            let limits: String = v.iter().map(|v| format!(" {:.2} |", v.speed_limit_mps.max(floor))).collect();
             let _ = writeln!(
                 t,
                 "| {name} | {recall} | {} | {:.3}{fitted} | {:.3}{fitted} |{limits}",
@@ -93,7 +112,7 @@ impl Rivals {
         let _ = writeln!(t, "\n| geometry at R_max | lethal step (m) | lethal slope (rad) | weights slope, step, residual | residual scale (m) |");
         let _ = writeln!(t, "|---|---|---|---|---|");
         for &r in r_maxes {
-            let g = self.geometry.search(&config.geometry, r, top_speed_mps)?;
+            let g = self.geometry.search(&config.geometry_base(), r, top_speed_mps)?;
             let _ = writeln!(
                 t,
                 "| {r} | {:.2} | {:.2} | {:.3}, {:.3}, {:.3} | {:.3} |",

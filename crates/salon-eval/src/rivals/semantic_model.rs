@@ -3,6 +3,7 @@
 
 use super::linalg::{cholesky, cholesky_solve};
 use crate::config::SemanticConfig;
+use crate::training_cache::{Decoder, Encoder};
 use anyhow::{ensure, Context, Result};
 use salon_nav::nav_map::CellValue;
 
@@ -110,6 +111,23 @@ impl Segmenter {
     pub fn channels(&self) -> usize {
         self.channels
     }
+
+    pub(crate) fn encode(&self, e: &mut Encoder) {
+        e.usize(self.channels);
+        e.f64s(&self.weights);
+        e.f64s(&self.offsets);
+    }
+
+    pub(crate) fn decode(d: &mut Decoder) -> Result<Segmenter> {
+        let (channels, weights, offsets) = (d.usize()?, d.f64s()?, d.f64s()?);
+        ensure!(
+            weights.len() == offsets.len() * channels,
+            "a segmenter of {} weights for {} classes",
+            weights.len(),
+            offsets.len()
+        );
+        Ok(Segmenter { channels, weights, offsets })
+    }
 }
 
 /// What `semantic` knows after training: its segmenter, and per class the roughness the robot
@@ -128,8 +146,41 @@ pub struct SemanticModel {
 }
 
 impl SemanticModel {
+    pub(crate) fn encode(&self, e: &mut Encoder) {
+        e.usize(self.classes.len());
+        for c in 0..self.classes.len() {
+            e.string(&self.classes[c]);
+            e.bool(self.lethal[c]);
+            match self.lines[c] {
+                Some([a, b]) => {
+                    e.bool(true);
+                    e.f64(a);
+                    e.f64(b);
+                }
+                None => e.bool(false),
+            }
+            e.usize(self.windows[c]);
+        }
+        self.segmenter.encode(e);
+        e.usize(self.pixels);
+    }
+
+    pub(crate) fn decode(d: &mut Decoder) -> Result<SemanticModel> {
+        let n = d.count(18)?;
+        let (mut classes, mut lethal, mut lines, mut windows) = (vec![], vec![], vec![], vec![]);
+        for _ in 0..n {
+            classes.push(d.string()?);
+            lethal.push(d.bool()?);
+            lines.push(if d.bool()? { Some([d.f64()?, d.f64()?]) } else { None });
+            windows.push(d.usize()?);
+        }
+        let segmenter = Segmenter::decode(d)?;
+        ensure!(segmenter.offsets.len() == n, "a segmenter of {} classes for {n}", segmenter.offsets.len());
+        Ok(SemanticModel { classes, lethal, segmenter, lines, windows, pixels: d.usize()? })
+    }
+
     /// What the planner gets for a cell of `class`: lethal for a lethal class; else the fitted
-    /// roughness at the two cost speeds and the fastest speed (within `[min, top]`) whose fitted
+    /// roughness at the two cost speeds and the fastest speed (within `[0, top]`; the loop raises it to its floor) whose fitted
     /// roughness stays within `r_max`; the defaults for a class without a line.
     pub fn cell_value(
         &self,
@@ -156,7 +207,8 @@ impl SemanticModel {
         CellValue {
             cost_low: at(cost_speeds[0]),
             cost_high: at(cost_speeds[1]),
-            speed_limit_mps: limit.clamp(config.min_speed_mps.min(top_speed_mps), top_speed_mps) as f32,
+            // The loop's speed floor (`speed_floor_mps`, the same for every method) raises it later.
+            speed_limit_mps: limit.clamp(0.0, top_speed_mps) as f32,
             lethal: false,
         }
     }
