@@ -9,14 +9,18 @@ import sys
 from collections import defaultdict
 
 METRICS = [("interventions", "interventions per lap", 2), ("undesirable", "undesirable per lap", 2),
-           ("mean_speed_mps", "avg speed (m/s)", 2), ("mean_roughness", "avg roughness", 3)]
+           ("mean_speed_mps", "avg speed (m/s)", 2), ("mean_roughness", "avg roughness", 3),
+           ("over_budget_share", "over budget (share of time)", 3)]
 
 
 def main(path):
     laps = defaultdict(list)  # (method, r_max) -> seed -> rows of laps 2..N
     order = []
     with open(path, newline="") as f:
-        rows = list(csv.DictReader(f))
+        reader = csv.DictReader(f)
+        rows = list(reader)
+    # Files written before the over-budget column have four metrics.
+    metrics = [m for m in METRICS if m[0] in (reader.fieldnames or [])]
     for r in rows:
         key = (r["method"], r["r_max"])
         if key not in order:
@@ -29,27 +33,27 @@ def main(path):
     seeds = sorted({int(r["seed"]) for r in rows})
     print(f"Laps 2–{n_laps}, seeds {', '.join(map(str, seeds))}: mean per lap over the seeds "
           f"[lowest – highest seed]\n")
-    print("| method | R_max | seeds | " + " | ".join(m[1] for m in METRICS) + " |")
-    print("|---|---|---|" + "---|" * len(METRICS))
+    print("| method | R_max | seeds | " + " | ".join(m[1] for m in metrics) + " |")
+    print("|---|---|---|" + "---|" * len(metrics))
     for key in order:
         by_seed = per_seed[key]
         if not by_seed:
             continue
         cells = []
-        for field, _, digits in METRICS:
+        for field, _, digits in metrics:
             means = [sum(float(r[field]) for r in laps_) / len(laps_) for laps_ in by_seed.values()]
             mean = sum(means) / len(means)
             cells.append(f"{mean:.{digits}f} [{min(means):.{digits}f} – {max(means):.{digits}f}]")
         print(f"| {key[0]} | {key[1]} | {len(by_seed)} | " + " | ".join(cells) + " |")
     print("\nSeed by seed, laps 2–N (mean per lap):\n")
-    print("| seed | method | R_max | laps | " + " | ".join(m[1] for m in METRICS) + " |")
-    print("|---|---|---|---|" + "---|" * len(METRICS))
+    print("| seed | method | R_max | laps | " + " | ".join(m[1] for m in metrics) + " |")
+    print("|---|---|---|---|" + "---|" * len(metrics))
     for seed in seeds:
         for key in order:
             laps_ = per_seed[key].get(seed)
             if not laps_:
                 continue
-            cells = [f"{sum(float(r[f]) for r in laps_) / len(laps_):.{d}f}" for f, _, d in METRICS]
+            cells = [f"{sum(float(r[f]) for r in laps_) / len(laps_):.{d}f}" for f, _, d in metrics]
             print(f"| {seed} | {key[0]} | {key[1]} | {len(laps_)} | " + " | ".join(cells) + " |")
 
 

@@ -139,3 +139,41 @@ impl GroundTruth for WorldTruth<'_> {
         self.truth.roughness_with_factor(self.world.class_at(x, y), self.world.roughness_factor(x, y), speed_mps)
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::SimTruth;
+
+    #[test]
+    fn the_exact_speed_limit_is_where_the_judges_truth_reaches_r_max() {
+        let robot = salon_pipeline::robots::for_world("offroad", None).unwrap();
+        let (world, vehicle, _) = salon_pipeline::scenario::scenario("offroad", &robot, 1).unwrap();
+        let truth = SimTruth::new(&world, &vehicle, &robot.salon.roughness);
+        let top = 40.0 * truth.speed_step;
+        let mut crossings = 0;
+        for class in 0..world.config.classes.len() {
+            for factor in [0.7, 1.0, 1.6] {
+                for r_max in [0.05, 0.2, 0.4] {
+                    let v = truth.exact_speed_limit(class, factor, r_max);
+                    let at = truth.roughness_with_factor(class, factor, v);
+                    if v == 0.0 {
+                        // Over R_max even standing still.
+                        assert!(at > r_max);
+                        continue;
+                    }
+                    assert!(at <= r_max + 1e-9, "class {class} factor {factor}: {at} at {v} m/s");
+                    if v < top {
+                        // A crossing: the truth is at R_max there and above it just past, and the
+                        // tabulated limit is the table speed at or below it.
+                        crossings += 1;
+                        assert!((at - r_max).abs() < 1e-9, "class {class}: {at} at {v}");
+                        assert!(truth.roughness_with_factor(class, factor, v + 0.01) > r_max);
+                        let tabulated = truth.speed_limit_with_factor(class, factor, r_max);
+                        assert!(tabulated <= v && v - tabulated < truth.speed_step + 1e-12, "{tabulated} {v}");
+                    }
+                }
+            }
+        }
+        assert!(crossings >= 6, "only {crossings} limits below top speed: the test checks too little");
+    }
+}
