@@ -10,7 +10,8 @@ from collections import defaultdict
 
 METRICS = [("interventions", "interventions per lap", 2), ("undesirable", "undesirable per lap", 2),
            ("mean_speed_mps", "avg speed (m/s)", 2), ("mean_roughness", "avg roughness", 3),
-           ("over_budget_share", "over budget (share of time)", 3)]
+           ("over_budget_share", "over budget (share of time)", 3),
+           ("sweep_alarms", "old-rule (sweep) alarms per lap", 2)]
 
 
 def main(path):
@@ -19,7 +20,7 @@ def main(path):
     with open(path, newline="") as f:
         reader = csv.DictReader(f)
         rows = list(reader)
-    # Files written before the over-budget column have four metrics.
+    # Files written before the over-budget and old-rule columns have fewer metrics.
     metrics = [m for m in METRICS if m[0] in (reader.fieldnames or [])]
     for r in rows:
         key = (r["method"], r["r_max"])
@@ -55,6 +56,33 @@ def main(path):
                 continue
             cells = [f"{sum(float(r[f]) for r in laps_) / len(laps_):.{d}f}" for f, _, d in metrics]
             print(f"| {seed} | {key[0]} | {key[1]} | {len(laps_)} | " + " | ".join(cells) + " |")
+    bound_check(per_seed, order)
+
+
+def bound_check(per_seed, order):
+    """Issue 32's goal for the oracle, per R_max: its speed at least that of every method whose
+    over-budget share is no larger than its own, its over-budget share at most 5 %, and at most 0.25
+    interventions per lap (means over the seeds of each seed's laps 2..N)."""
+    def mean_of(key, field):
+        means = [sum(float(r[field]) for r in laps_) / len(laps_) for laps_ in per_seed[key].values()]
+        return sum(means) / len(means) if means else None
+
+    r_maxes = [k[1] for k in order if k[0] == "oracle"]
+    if not r_maxes or "over_budget_share" not in next(iter(next(iter(per_seed.values())).values()))[0]:
+        return
+    print("\nThe oracle as the bound (speed ≥ every method no more over budget; over budget ≤ 5 %; "
+          "interventions ≤ 0.25 per lap):\n")
+    print("| R_max | oracle speed | oracle over budget | oracle interventions | methods no more over budget, "
+          "their speed | met |")
+    print("|---|---|---|---|---|---|")
+    for r_max in r_maxes:
+        speed, over, inter = (mean_of(("oracle", r_max), f) for f in
+                              ("mean_speed_mps", "over_budget_share", "interventions"))
+        rivals = [(m, mean_of((m, rm), "mean_speed_mps")) for m, rm in order
+                  if rm == r_max and m != "oracle" and mean_of((m, rm), "over_budget_share") <= over]
+        met = all(v <= speed for _, v in rivals) and over <= 0.05 and inter <= 0.25
+        listed = ", ".join(f"{m} {v:.2f}" for m, v in rivals) or "none"
+        print(f"| {r_max} | {speed:.2f} | {100 * over:.1f} % | {inter:.2f} | {listed} | {'yes' if met else 'no'} |")
 
 
 if __name__ == "__main__":

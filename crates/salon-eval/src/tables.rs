@@ -265,11 +265,15 @@ pub fn instruments_line(config: &LoopConfig) -> String {
             config.judge.time_to_collision_s
         ),
     };
-    format!("For all: {floor}; {rule}; over budget is the share of driving time whose true roughness exceeds the run's R_max.")
+    format!(
+        "For all: {floor}; {rule}; over budget is the share of driving time whose true roughness exceeds the run's R_max; \
+         old-rule alarms count the times the footprint swept {} s along the current arc came to touch a lethal point (the first benchmark's take-over, watched on the same drive).",
+        config.judge.time_to_collision_s
+    )
 }
 
 const LAPS_HEADER: &str =
-    "seed,method,r_max,lap,interventions,undesirable,mean_speed_mps,mean_roughness,over_budget_share,duration_s\n";
+    "seed,method,r_max,lap,interventions,undesirable,mean_speed_mps,mean_roughness,over_budget_share,duration_s,sweep_alarms\n";
 
 /// `laps.csv`'s rows for one run, a lap each.
 pub fn lap_rows(r: &RunResult, r_max: &str) -> String {
@@ -277,7 +281,7 @@ pub fn lap_rows(r: &RunResult, r_max: &str) -> String {
     for (i, lap) in r.laps.iter().enumerate() {
         let _ = writeln!(
             text,
-            "{},{},{r_max},{},{},{},{:.3},{:.4},{:.4},{:.1}",
+            "{},{},{r_max},{},{},{},{:.3},{:.4},{:.4},{:.1},{}",
             r.seed,
             r.method.name(),
             i + 1,
@@ -286,7 +290,8 @@ pub fn lap_rows(r: &RunResult, r_max: &str) -> String {
             lap.mean_speed_mps,
             lap.mean_roughness,
             lap.over_budget_share(),
-            lap.duration_s
+            lap.duration_s,
+            lap.sweep_alarms
         );
     }
     text
@@ -383,14 +388,15 @@ pub fn table_rows(methods: &[Method], r_maxes: &[f64]) -> Vec<Row> {
 
 type Metric = fn(&salon_nav::metrics::LapStats) -> f64;
 
-/// Table III's four metrics, and the share of driving time over the roughness budget: name,
-/// value of a lap, decimals shown.
-const METRICS: [(&str, Metric, usize); 5] = [
+/// Table III's four metrics, the share of driving time over the roughness budget, and how often
+/// the old take-over rule would have fired on the same drive: name, value of a lap, decimals shown.
+const METRICS: [(&str, Metric, usize); 6] = [
     ("interventions", |l| l.interventions as f64, 1),
     ("undesirable", |l| l.undesirable as f64, 1),
     ("avg speed (m/s)", |l| l.mean_speed_mps, 2),
     ("avg roughness", |l| l.mean_roughness, 3),
     ("over budget (%)", |l| 100.0 * l.over_budget_share(), 1),
+    ("old-rule alarms", |l| l.sweep_alarms as f64, 1),
 ];
 
 /// The spread across seeds: for each row and metric, laps 2 to the last, the mean per lap over

@@ -245,6 +245,10 @@ pub struct LapStats {
     pub roughness_samples: usize,
     /// Driving time (s) during which the true roughness under the robot exceeded the budget.
     pub over_budget_s: f64,
+    /// How often the old rule ([`TakeOverRule::Sweep`]) would have taken over on this very drive:
+    /// the times its condition (the current arc's footprint meets a lethal point) came on after
+    /// being off. Under `sweep` it counts that rule's own take-overs for collisions.
+    pub sweep_alarms: usize,
 }
 
 impl LapStats {
@@ -308,6 +312,8 @@ pub struct Judge {
     counted_this_episode: bool,
     /// The lethal point of the last take-over for a coming collision.
     last_hit: Option<[f64; 2]>,
+    /// Whether the old rule's condition held at the last step (for [`LapStats::sweep_alarms`]).
+    sweep_alarm_on: bool,
     current: LapStats,
     roughness_sum: f64,
     laps: Vec<LapStats>,
@@ -340,6 +346,7 @@ impl Judge {
             rough_since: None,
             counted_this_episode: false,
             last_hit: None,
+            sweep_alarm_on: false,
             current: LapStats::default(),
             roughness_sum: 0.0,
             laps: vec![],
@@ -408,8 +415,14 @@ impl Judge {
         let (s, _) = self.course.project_near(position, self.progress, 5.0, 20.0);
         self.progress = s.max(self.progress);
         self.undesirable(truth, time_s, position, yaw, speed_mps.abs());
+        // The old rule is watched under either rule, so one run gives both counts side by side.
+        let swept = self.swept_arc_hit(truth, position, yaw, speed_mps, now.yaw_rate_rps);
+        if swept.is_some() && !self.sweep_alarm_on {
+            self.current.sweep_alarms += 1;
+        }
+        self.sweep_alarm_on = swept.is_some();
         let hit = match self.config.rule {
-            TakeOverRule::Sweep => self.swept_arc_hit(truth, position, yaw, speed_mps, now.yaw_rate_rps),
+            TakeOverRule::Sweep => swept,
             TakeOverRule::Imminent => self.unavoidable_hit(truth, now),
         };
         let verdict = match hit {
@@ -570,6 +583,7 @@ impl Judge {
     fn intervene(&mut self, truth: &dyn GroundTruth, p: [f64; 2], yaw: f64) -> Verdict {
         let c = &self.config;
         self.current.interventions += 1;
+        self.sweep_alarm_on = false;
         self.rough_since = None;
         self.counted_this_episode = false;
         match self.course.clear_pose_after(truth, self.progress + 1.0, self.footprint_m, c.restart_clearance_m) {
@@ -752,8 +766,9 @@ mod tests {
 
     /// Drives the ATV model at 5 m/s from the origin along +x towards the disc at (20, 0),
     /// turning to full left lock from `turn_at_x` on (never, if None), and returns the x of the
-    /// first take-over, if any, and whether the footprint ever touched the disc.
-    fn drive_at_the_disc(rule: TakeOverRule, turn_at_x: Option<f64>) -> (Option<f64>, bool) {
+    /// first take-over, if any, whether the footprint ever touched the disc, and the old rule's
+    /// alarms on the way.
+    fn drive_at_the_disc(rule: TakeOverRule, turn_at_x: Option<f64>) -> (Option<f64>, bool, usize) {
         let config = JudgeConfig { rule, ..JudgeConfig::default() };
         let footprint = [-0.5, 1.5, -0.5, 0.5];
         let mut judge = judge(config, footprint, [0.0, 0.0]);
@@ -774,10 +789,10 @@ mod tests {
                 lateral_mps: 0.0,
             };
             if let Verdict::Intervene { .. } = judge.step(&Toy, k as f64 * 0.1, &now) {
-                return (Some(s.x as f64), touched);
+                return (Some(s.x as f64), touched, judge.current.sweep_alarms);
             }
         }
-        (None, touched)
+        (None, touched, judge.current.sweep_alarms)
     }
 
     #[test]
@@ -786,22 +801,26 @@ mod tests {
         // rules take over before that; the imminent one later, when no swerve and no braking
         // after 0.3 s would still miss it (a 1.5 m side step on a 3.7 m turning circle, or
         // 4.2 m of braking from 5 m/s at 3 m/s², behind a 0.3 s reaction and the actuator lags).
-        let (sweep, touched) = drive_at_the_disc(TakeOverRule::Sweep, None);
+        let (sweep, touched, alarms) = drive_at_the_disc(TakeOverRule::Sweep, None);
         assert!(!touched);
-        let (imminent, touched) = drive_at_the_disc(TakeOverRule::Imminent, None);
+        assert_eq!(alarms, 1, "under sweep, its one take-over is its one alarm");
+        let (imminent, touched, alarms) = drive_at_the_disc(TakeOverRule::Imminent, None);
         assert!(!touched, "the imminent rule let the vehicle touch the disc");
+        assert_eq!(alarms, 1, "the old rule's condition came on once on the way in");
         let (sweep, imminent) = (sweep.unwrap(), imminent.expect("driving on into the disc is taken over"));
         assert!((12.0..=13.0).contains(&sweep), "sweep took over at x = {sweep}");
         assert!(imminent > sweep + 0.5 && imminent < 17.5 - 1.5, "imminent took over at x = {imminent}");
         // Turning away at full lock from x = 13, past where the sweep saw the disc dead
-        // ahead: the vehicle passes it, so the imminent rule leaves it alone.
-        let (sweep_turning, touched) = drive_at_the_disc(TakeOverRule::Sweep, Some(13.0));
+        // ahead: the vehicle passes it, so the imminent rule leaves it alone, while the old
+        // rule, watched on the same drive, would have taken over once.
+        let (sweep_turning, touched, _) = drive_at_the_disc(TakeOverRule::Sweep, Some(13.0));
         assert!(sweep_turning.is_some() && !touched, "{sweep_turning:?} {touched}");
-        let (imminent, touched) = drive_at_the_disc(TakeOverRule::Imminent, Some(13.0));
+        let (imminent, touched, alarms) = drive_at_the_disc(TakeOverRule::Imminent, Some(13.0));
         assert_eq!(imminent, None);
         assert!(!touched);
+        assert_eq!(alarms, 1);
         // Turning away too late is taken over, before contact.
-        let (late, touched) = drive_at_the_disc(TakeOverRule::Imminent, Some(16.0));
+        let (late, touched, _) = drive_at_the_disc(TakeOverRule::Imminent, Some(16.0));
         assert!(late.is_some() && !touched, "{late:?}");
     }
 
