@@ -482,6 +482,7 @@ mod tests {
             mean_roughness: 0.1,
             roughness_samples: 1000,
             over_budget_s: 10.0,
+            sweep_alarms: 2,
         };
         RunResult {
             method,
@@ -520,6 +521,21 @@ mod tests {
         assert!(lines.iter().all(|l| l.split(',').count() == columns), "{text}");
         assert_eq!(lines[1], "3,salon,0.2,1,12.50,10.00,20.00,3.00,tree,11.00,23.00,0,0.250,0.500,4.00");
         assert_eq!(lines[2], "3,salon,0.2,2,99.00,1.00,2.00,0.00,stuck,,,,,,");
+    }
+
+    #[test]
+    fn a_lap_row_holds_every_header_column_with_the_budget_share_and_the_old_rule_alarms() {
+        let text = format!("{LAPS_HEADER}{}", lap_rows(&run(Method::Salon, 4, &[2.5]), "0.3"));
+        let lines: Vec<&str> = text.lines().collect();
+        let header: Vec<&str> = lines[0].split(',').collect();
+        let row: Vec<&str> = lines[1].split(',').collect();
+        assert_eq!(header.len(), row.len(), "{text}");
+        let field = |name: &str| row[header.iter().position(|h| *h == name).unwrap()];
+        // 10 s of 100 s over budget; 2 alarms of the old rule.
+        assert_eq!(field("over_budget_share"), "0.1000");
+        assert_eq!(field("sweep_alarms"), "2");
+        assert_eq!(field("mean_speed_mps"), "2.500");
+        assert_eq!((field("seed"), field("method"), field("r_max"), field("lap")), ("4", "salon", "0.3", "1"));
     }
 
     #[test]
