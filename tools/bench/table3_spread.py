@@ -14,8 +14,12 @@ METRICS = [("interventions", "interventions per lap", 2), ("undesirable", "undes
            ("sweep_alarms", "old-rule (sweep) alarms per lap", 2)]
 
 
+def seed_means(by_seed, field):
+    """Each seed's mean per lap of `field` (by_seed: seed -> rows of laps 2..N)."""
+    return [sum(float(r[field]) for r in laps_) / len(laps_) for laps_ in by_seed.values()]
+
+
 def main(path):
-    laps = defaultdict(list)  # (method, r_max) -> seed -> rows of laps 2..N
     order = []
     with open(path, newline="") as f:
         reader = csv.DictReader(f)
@@ -42,7 +46,7 @@ def main(path):
             continue
         cells = []
         for field, _, digits in metrics:
-            means = [sum(float(r[field]) for r in laps_) / len(laps_) for laps_ in by_seed.values()]
+            means = seed_means(by_seed, field)
             mean = sum(means) / len(means)
             cells.append(f"{mean:.{digits}f} [{min(means):.{digits}f} – {max(means):.{digits}f}]")
         print(f"| {key[0]} | {key[1]} | {len(by_seed)} | " + " | ".join(cells) + " |")
@@ -56,7 +60,8 @@ def main(path):
                 continue
             cells = [f"{sum(float(r[f]) for r in laps_) / len(laps_):.{d}f}" for f, _, d in metrics]
             print(f"| {seed} | {key[0]} | {key[1]} | {len(laps_)} | " + " | ".join(cells) + " |")
-    bound_check(per_seed, order)
+    if "over_budget_share" in (reader.fieldnames or []):
+        bound_check(per_seed, order)
 
 
 def bound_check(per_seed, order):
@@ -64,11 +69,13 @@ def bound_check(per_seed, order):
     over-budget share is no larger than its own, its over-budget share at most 5 %, and at most 0.25
     interventions per lap (means over the seeds of each seed's laps 2..N)."""
     def mean_of(key, field):
-        means = [sum(float(r[field]) for r in laps_) / len(laps_) for laps_ in per_seed[key].values()]
-        return sum(means) / len(means) if means else None
+        means = seed_means(per_seed[key], field)
+        return sum(means) / len(means)
 
+    # Rows with laps 2..N only (a run cut short after lap 1 has nothing to compare).
+    order = [k for k in order if per_seed[k]]
     r_maxes = [k[1] for k in order if k[0] == "oracle"]
-    if not r_maxes or "over_budget_share" not in next(iter(next(iter(per_seed.values())).values()))[0]:
+    if not r_maxes:
         return
     print("\nThe oracle as the bound (speed ≥ every method no more over budget; over budget ≤ 5 %; "
           "interventions ≤ 0.25 per lap):\n")

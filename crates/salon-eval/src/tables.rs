@@ -267,7 +267,7 @@ pub fn instruments_line(config: &LoopConfig) -> String {
     };
     format!(
         "For all: {floor}; {rule}; over budget is the share of driving time whose true roughness exceeds the run's R_max; \
-         old-rule alarms count the times the footprint swept {} s along the current arc came to touch a lethal point (the first benchmark's take-over, watched on the same drive).",
+         old-rule alarms count the times the first benchmark's take-over (its {} s arc sweep) would have fired on the same drive.",
         config.judge.time_to_collision_s
     )
 }
