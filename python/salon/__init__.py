@@ -57,6 +57,9 @@ class Maps:
     roughness: list = field(default_factory=list)
     # Cells lethal for a tall obstacle (`maps.obstacle_step_m`); None when not given.
     obstacle: np.ndarray = None
+    # Every layer the engine made, by name (cost, speed, ood, obstacle, known, top_z, bottom_z, and
+    # whatever is added later), each (ny, nx): float32, or bool for a mask.
+    layers: dict = field(default_factory=dict)
 
     def extent(self):
         """(x_min, x_max, y_min, y_max) of the maps in metres, for matplotlib's `imshow(extent=...)`."""
@@ -130,13 +133,18 @@ class Engine:
         `cost_speed_mps`, else at the current speed)."""
         u = self._engine.update(int(stamp_ns), cost_speed_mps)
         nx, ny = u["size"]
-        layer = lambda name, dtype: np.frombuffer(u[name], dtype=dtype).reshape(ny, nx)
+        def layer(kind, raw):
+            values = np.frombuffer(raw, dtype="<f4") if kind == "<f4" else np.frombuffer(raw, np.uint8).astype(bool)
+            return values.reshape(ny, nx)
+
+        layers = {name: layer(kind, raw) for name, (kind, raw) in u["layers"].items()}
         return Maps(
-            cost=layer("cost", "<f4"),
-            speed_mps=layer("speed_mps", "<f4"),
-            ood=layer("ood", np.uint8).astype(bool),
-            obstacle=layer("obstacle", np.uint8).astype(bool),
-            known=layer("known", np.uint8).astype(bool),
+            cost=layers["cost"],
+            speed_mps=layers["speed"],
+            ood=layers["ood"],
+            obstacle=layers["obstacle"],
+            known=layers["known"],
+            layers=layers,
             resolution_m=u["resolution_m"],
             origin_m=tuple(u["origin_m"]),
             alpha_s=u["alpha_s"],

@@ -8,7 +8,7 @@ use pyo3::prelude::*;
 use pyo3::types::{PyBytes, PyDict};
 use salon_core::codebook::{Codebook as CoreCodebook, KMeansConfig, KMeansMetric};
 use salon_core::roughness::{roughness_series, RoughnessModel, Sample, Signal};
-use salon_core::{ImuSample, Label, Odometry, Salon};
+use salon_core::{ImuSample, Label, LayerValues, Odometry, Salon};
 use std::path::PathBuf;
 
 fn value_error(e: impl std::fmt::Display) -> PyErr {
@@ -151,11 +151,16 @@ impl Engine {
         d.set_item("size", (m.size[0], m.size[1]))?;
         d.set_item("resolution_m", m.resolution_m)?;
         d.set_item("origin_m", (m.origin_m[0], m.origin_m[1]))?;
-        d.set_item("cost", f32_bytes(py, &m.cost))?;
-        d.set_item("speed_mps", f32_bytes(py, &m.speed_mps))?;
-        d.set_item("ood", flag_bytes(py, &m.ood))?;
-        d.set_item("obstacle", flag_bytes(py, &m.obstacle))?;
-        d.set_item("known", flag_bytes(py, &m.known))?;
+        // Every layer the engine made, by name: a new layer reaches Python with no change here.
+        let layers = PyDict::new(py);
+        for layer in m.layers() {
+            let value = match &layer.values {
+                LayerValues::Scalar(v) => ("<f4", f32_bytes(py, v)),
+                LayerValues::Mask(v) => ("mask", flag_bytes(py, v)),
+            };
+            layers.set_item(&layer.name, value)?;
+        }
+        d.set_item("layers", layers)?;
         d.set_item("alpha_s", m.alpha_s)?;
         d.set_item("cost_speed_mps", m.cost_speed_mps)?;
         d.set_item("buffer_rows", update.buffer_rows)?;

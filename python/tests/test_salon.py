@@ -41,6 +41,9 @@ def test_the_engine_learns_the_toy_world_from_numpy_arrays():
     engine, maps = learned()
     assert maps.cost.shape == maps.speed_mps.shape == maps.known.shape == (60, 60)
     assert maps.cost.dtype == np.float32 and maps.known.dtype == bool
+    # Every layer the engine makes arrives by name, the core ones first.
+    assert list(maps.layers) == ["cost", "speed", "ood", "obstacle", "known", "top_z", "bottom_z"]
+    assert maps.layers["speed"] is maps.speed_mps and maps.layers["top_z"].dtype == np.float32
     cost = lambda x, y: float(maps.cost[maps.cell_of(x, y)])
     speed = lambda x, y: float(maps.speed_mps[maps.cell_of(x, y)])
     # Rough ground (8x the vibration) costs more and must be driven slower than smooth ground.

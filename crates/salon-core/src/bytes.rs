@@ -54,28 +54,10 @@ impl<'a> Reader<'a> {
     }
 }
 
-/// CRC-32 (IEEE 802.3, the polynomial of zlib, PNG and MCAP), bitwise over a 256-entry table.
+/// CRC-32 (IEEE 802.3, the polynomial of zlib, PNG and MCAP), by crc32fast: the one CRC of the
+/// workspace (salon-io's MCAP and PNG checks use the same crate).
 pub fn crc32(bytes: &[u8]) -> u32 {
-    const TABLE: [u32; 256] = {
-        let mut table = [0u32; 256];
-        let mut i = 0;
-        while i < 256 {
-            let mut c = i as u32;
-            let mut bit = 0;
-            while bit < 8 {
-                c = if c & 1 != 0 { 0xEDB8_8320 ^ (c >> 1) } else { c >> 1 };
-                bit += 1;
-            }
-            table[i] = c;
-            i += 1;
-        }
-        table
-    };
-    let mut c = !0u32;
-    for &b in bytes {
-        c = TABLE[((c ^ b as u32) & 0xFF) as usize] ^ (c >> 8);
-    }
-    !c
+    crc32fast::hash(bytes)
 }
 
 /// Appends the CRC-32 of everything written so far: the last four bytes of a saved file.

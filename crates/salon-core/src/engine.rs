@@ -482,7 +482,7 @@ impl Salon {
     pub fn cost_at_speed(&self, maps: &Maps, speed_mps: f64) -> Result<Vec<f32>> {
         check_finite("cost speed", [speed_mps])?;
         let m = &self.config.maps;
-        let mut cost = vec![m.unknown_cost as f32; maps.cost.len()];
+        let mut cost = vec![m.unknown_cost as f32; maps.cost().len()];
         if let Some(model) = &self.model {
             let (cells, keys, descriptors) = self.known_cells_keyed();
             let keyed = Some((keys.as_slice(), self.bev.grid().cell_count()));
@@ -514,14 +514,14 @@ impl Salon {
         let Some(predicted) = model.speed_keyed(&descriptors, r_max, maps.alpha_s, m.cvar_form, keyed)? else {
             return Ok(None);
         };
-        let mut speed = maps.speed_mps.clone();
+        let mut speed = maps.speed_mps().to_vec();
         for (cell, v) in cells.iter().zip(&predicted) {
             if let Some(slot) = speed.get_mut(maps.index(*cell)) {
                 *slot = if v.is_finite() { *v as f32 } else { m.unknown_speed_mps as f32 };
             }
         }
         if m.maxpool_speedmap {
-            speed = crate::maps::maxpool_known(&speed, &maps.known, maps.size);
+            speed = crate::maps::maxpool_known(&speed, maps.known(), maps.size);
         }
         speed.iter_mut().for_each(|v| *v = v.clamp(0.0, m.max_velocity_mps as f32));
         Ok(Some(speed))
@@ -547,8 +547,8 @@ impl Salon {
             let p = pose.transform(tyre);
             if let Some(cell) = maps.cell_of([p[0], p[1]]) {
                 let idx = maps.index(cell);
-                if maps.known[idx] {
-                    sum += maps.speed_mps[idx] as f64;
+                if maps.known()[idx] {
+                    sum += maps.speed_mps()[idx] as f64;
                     n += 1;
                 }
             }

@@ -39,8 +39,8 @@ pub struct GpConfig {
     pub include_noise_in_variance: bool,
     /// Predict maps with the fast path (`gp_fast`: exact mean, low-rank variance) instead of the
     /// exact per-cell solve. The exact path stays the reference (`--exact`, the golden tests).
-    /// A fast GP is also factorised by faer's blocked Cholesky and a vectorised `exp`, whose
-    /// last bits follow the machine's vector width; an exact one by the reference factor.
+    /// A fast GP also takes a vectorised `exp`, whose last bits follow the machine's vector
+    /// width; both paths factor by faer's blocked Cholesky ([`cholesky_lower`]).
     pub fast: bool,
     /// Fast path: the pivoted Cholesky of the descriptor kernel stops when every training row's
     /// residual variance (relative to s²) is at most this.
@@ -125,17 +125,13 @@ impl Hyperparameters {
     }
 }
 
-crate::simd::dispatch!(
-    /// In-place lower Cholesky factor of a symmetric `n × n` row-major matrix (only the lower
-    /// triangle is read). Returns false if not positive definite. The same fixed-order sums at
-    /// any vector width, so the factor is bit-identical on every machine.
-    cholesky_in_place => cholesky_rows(a: &mut [f64], n: usize) -> bool
-);
-
-/// Lower Cholesky factor as [`cholesky_in_place`], by faer's blocked factorisation on one
-/// thread: several times faster at a few hundred rows, but its sums follow faer's blocking and
-/// the machine's vector width, so its last bits are not the reference's.
-fn cholesky_blocked(a: &mut [f64], n: usize) -> bool {
+/// In-place lower Cholesky factor of a symmetric `n × n` row-major matrix (only the lower
+/// triangle is read; the upper is zeroed), by faer's blocked factorisation on one thread: the
+/// workspace's one Cholesky (the GPs, exact and fast, and the rivals' fits). Returns false if
+/// the matrix is not positive definite or holds a NaN. Its sums follow faer's blocking and the
+/// machine's vector width, so the last bits can differ between CPUs, never between runs or
+/// thread counts on one machine.
+pub fn cholesky_lower(a: &mut [f64], n: usize) -> bool {
     use faer::dyn_stack::{MemBuffer, MemStack};
     use faer::linalg::cholesky::llt::factor;
     use faer::{MatMut, Par};
@@ -153,27 +149,10 @@ fn cholesky_blocked(a: &mut [f64], n: usize) -> bool {
     true
 }
 
-#[inline(always)]
-fn cholesky_rows(a: &mut [f64], n: usize) -> bool {
-    for i in 0..n {
-        for j in 0..=i {
-            let (row_i, row_j) = (i * n, j * n);
-            let s = dot_f64(&a[row_i..row_i + j], &a[row_j..row_j + j]);
-            let v = a[row_i + j] - s;
-            if i == j {
-                if !(v > 0.0) || !v.is_finite() {
-                    return false;
-                }
-                a[row_i + i] = v.sqrt();
-            } else {
-                a[row_i + j] = v / a[row_j + j];
-            }
-        }
-        for j in i + 1..n {
-            a[i * n + j] = 0.0;
-        }
-    }
-    true
+/// Solves `A x = b` in place given the lower Cholesky factor `l` of `A` ([`cholesky_lower`]).
+pub fn cholesky_solve_in_place(l: &[f64], n: usize, b: &mut [f64]) {
+    forward_substitute(l, n, b);
+    backward_substitute(l, n, b);
 }
 
 /// Solves `L x = b` for lower-triangular row-major `L`.
@@ -266,10 +245,7 @@ impl ExactGp {
             for i in 0..n {
                 a[i * n + i] += jitter * mean_diag;
             }
-            // The fast path's GPs take faer's blocked factor; the exact path keeps the
-            // reference factor, the same bits on every machine.
-            let factored = if config.fast { cholesky_blocked(&mut a, n) } else { cholesky_in_place(&mut a, n) };
-            if factored {
+            if cholesky_lower(&mut a, n) {
                 break a;
             }
             if next > config.jitter_max * (1.0 + 1e-12) {
@@ -279,8 +255,7 @@ impl ExactGp {
             next *= 10.0;
         };
         let mut alpha: Vec<f64> = y.iter().map(|v| v - hyper.mean).collect();
-        forward_substitute(&chol, n, &mut alpha);
-        backward_substitute(&chol, n, &mut alpha);
+        cholesky_solve_in_place(&chol, n, &mut alpha);
         Ok(ExactGp {
             dim,
             n,
@@ -493,7 +468,7 @@ mod tests {
     fn cholesky_reconstructs_the_matrix() {
         let a = [4.0, 2.0, 0.4, 2.0, 5.0, 1.0, 0.4, 1.0, 3.0];
         let mut l = a;
-        assert!(cholesky_in_place(&mut l, 3));
+        assert!(cholesky_lower(&mut l, 3));
         for i in 0..3 {
             for j in 0..3 {
                 let v: f64 = (0..3).map(|k| l[i * 3 + k] * l[j * 3 + k]).sum();
@@ -501,7 +476,7 @@ mod tests {
             }
         }
         let mut singular = [1.0, 1.0, 1.0, 1.0];
-        assert!(!cholesky_in_place(&mut singular, 2));
+        assert!(!cholesky_lower(&mut singular, 2));
     }
 
     /// The unit RBF kernel matrix of 1-D points, plus `noise` on the diagonal.
@@ -517,20 +492,24 @@ mod tests {
     }
 
     #[test]
-    fn the_blocked_factor_agrees_with_the_reference_and_refuses_the_same_matrices() {
+    fn the_factor_of_a_kernel_matrix_solves_it_and_bad_matrices_are_refused() {
         let n = 300;
         let x: Vec<f64> = (0..n).map(|i| ((i * 7919) % 1009) as f64 / 97.0).collect();
         let a = rbf_matrix(&x, 1e-2);
-        let (mut blocked, mut reference) = (a.clone(), a.clone());
-        assert!(cholesky_blocked(&mut blocked, n) && cholesky_in_place(&mut reference, n));
-        let worst = blocked.iter().zip(&reference).map(|(p, q)| (p - q).abs()).fold(0.0, f64::max);
-        assert!(worst < 1e-10, "largest difference {worst}");
+        let mut l = a.clone();
+        assert!(cholesky_lower(&mut l, n));
+        // A x = b for a known x.
+        let want: Vec<f64> = (0..n).map(|i| (i as f64 * 0.37).sin()).collect();
+        let mut b: Vec<f64> = (0..n).map(|i| (0..n).map(|j| a[i * n + j] * want[j]).sum()).collect();
+        cholesky_solve_in_place(&l, n, &mut b);
+        let worst = b.iter().zip(&want).map(|(p, q)| (p - q).abs()).fold(0.0, f64::max);
+        assert!(worst < 1e-6, "largest error {worst}");
         let mut singular = [1.0, 1.0, 1.0, 1.0];
-        assert!(!cholesky_blocked(&mut singular, 2));
+        assert!(!cholesky_lower(&mut singular, 2));
         let mut indefinite = [1.0, 2.0, 2.0, 1.0];
-        assert!(!cholesky_blocked(&mut indefinite, 2));
+        assert!(!cholesky_lower(&mut indefinite, 2));
         let mut nan = [1.0, f64::NAN, f64::NAN, 1.0];
-        assert!(!cholesky_blocked(&mut nan, 2));
+        assert!(!cholesky_lower(&mut nan, 2));
     }
 
     #[test]

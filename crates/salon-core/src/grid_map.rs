@@ -50,6 +50,29 @@ fn lattice_index(x: f64, resolution_m: f64) -> i64 {
     (x / resolution_m).floor() as i64
 }
 
+/// The world position of the centre of `cell` in a grid whose cell [0, 0] has its lower-left
+/// corner at `origin_m`: the one definition every map, planner and benchmark uses.
+pub fn cell_centre_m(origin_m: [f64; 2], resolution_m: f64, cell: [usize; 2]) -> [f64; 2] {
+    [origin_m[0] + (cell[0] as f64 + 0.5) * resolution_m, origin_m[1] + (cell[1] as f64 + 0.5) * resolution_m]
+}
+
+/// The cell of a `size` grid (origin and resolution as in [`cell_centre_m`]) that holds
+/// `position`, if any.
+pub fn cell_containing(
+    origin_m: [f64; 2],
+    resolution_m: f64,
+    size: [usize; 2],
+    position: [f64; 2],
+) -> Option<[usize; 2]> {
+    let i = ((position[0] - origin_m[0]) / resolution_m).floor();
+    let j = ((position[1] - origin_m[1]) / resolution_m).floor();
+    if i >= 0.0 && j >= 0.0 && (i as usize) < size[0] && (j as usize) < size[1] {
+        Some([i as usize, j as usize])
+    } else {
+        None
+    }
+}
+
 impl GridMap {
     /// A map of `size_x × size_y` cells centred (to the lattice) on `centre`.
     pub fn new(resolution_m: f64, size_x: usize, size_y: usize, centre: [f64; 2]) -> Result<GridMap> {
@@ -134,10 +157,7 @@ impl GridMap {
 
     /// World position of a cell's centre.
     pub fn cell_centre(&self, cell: [usize; 2]) -> [f64; 2] {
-        [
-            (self.origin_cell[0] + cell[0] as i64) as f64 * self.resolution_m + 0.5 * self.resolution_m,
-            (self.origin_cell[1] + cell[1] as i64) as f64 * self.resolution_m + 0.5 * self.resolution_m,
-        ]
+        cell_centre_m(self.origin_m(), self.resolution_m, cell)
     }
 
     /// Position in the flat storage of map cell [i, j] (i < size_x, j < size_y).

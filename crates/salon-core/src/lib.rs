@@ -34,5 +34,5 @@ pub use bytes::crc32;
 pub use config::SalonConfig;
 pub use engine::{DescriptorCosts, ImuSample, Label, MapUpdate, Salon};
 pub use error::{CoreError, Result};
-pub use maps::Maps;
+pub use maps::{CoreLayers, LayerValues, MapLayer, Maps};
 pub use pose::Odometry;

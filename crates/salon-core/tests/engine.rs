@@ -111,9 +111,9 @@ fn an_empty_buffer_gives_the_unknown_cell_defaults() {
     scan(&mut salon, 0);
     let m = salon.update(0).unwrap().maps;
     let c = &salon.config().maps;
-    assert!(m.cost.iter().all(|&v| v == c.unknown_cost as f32 || v == c.lethal_cost as f32));
-    assert!(m.known.iter().any(|&k| k));
-    assert!(m.speed_mps.iter().all(|&v| v == c.unknown_speed_mps as f32));
+    assert!(m.cost().iter().all(|&v| v == c.unknown_cost as f32 || v == c.lethal_cost as f32));
+    assert!(m.known().iter().any(|&k| k));
+    assert!(m.speed_mps().iter().all(|&v| v == c.unknown_speed_mps as f32));
 }
 
 #[test]
@@ -123,22 +123,22 @@ fn the_engine_learns_that_rough_terrain_costs_more_and_must_be_driven_slower() {
     let buffer = salon.buffer();
     assert!(buffer.data_count() > 50, "only {} rows learned", buffer.data_count());
     assert_eq!(buffer.label_count(), 8);
-    let smooth = last.cost[at(last, 2.0, -3.0)];
-    let rough = last.cost[at(last, 20.0, -3.0)];
+    let smooth = last.cost()[at(last, 2.0, -3.0)];
+    let rough = last.cost()[at(last, 20.0, -3.0)];
     assert!(rough > smooth + 0.2, "rough {rough} vs smooth {smooth}");
-    let v_smooth = last.speed_mps[at(last, 2.0, -3.0)];
-    let v_rough = last.speed_mps[at(last, 20.0, -3.0)];
+    let v_smooth = last.speed_mps()[at(last, 2.0, -3.0)];
+    let v_rough = last.speed_mps()[at(last, 20.0, -3.0)];
     assert!(v_smooth > v_rough + 0.5, "speed limits: smooth {v_smooth}, rough {v_rough}");
     // The clicked tree is expensive although the robot never drove over one.
-    let tree = last.cost[at(last, 15.0, -7.0)];
+    let tree = last.cost()[at(last, 15.0, -7.0)];
     assert!(tree > rough, "tree {tree} vs rough {rough}");
     // Foreign object: out of distribution, lethal, flagged.
     let foreign = at(last, 5.0, 7.0);
-    assert!(last.ood[foreign] && last.cost[foreign] == salon.config().maps.lethal_cost as f32);
-    assert!(!last.ood[at(last, 2.0, -3.0)]);
+    assert!(last.ood()[foreign] && last.cost()[foreign] == salon.config().maps.lethal_cost as f32);
+    assert!(!last.ood()[at(last, 2.0, -3.0)]);
     // Never observed: the defaults.
     let outside = at(last, 40.0, 20.0);
-    assert!(!last.known[outside] && last.cost[outside] == salon.config().maps.unknown_cost as f32);
+    assert!(!last.known()[outside] && last.cost()[outside] == salon.config().maps.unknown_cost as f32);
     assert!(last.alpha_s < 1.0);
 }
 
@@ -148,9 +148,9 @@ fn same_inputs_give_the_same_maps_bit_for_bit_at_any_thread_count() {
     let three = rayon::ThreadPoolBuilder::new().num_threads(3).build().unwrap().install(run).1;
     assert_eq!(one.len(), three.len());
     for (a, b) in one.iter().zip(&three) {
-        let bits = |m: &Maps| m.cost.iter().chain(&m.speed_mps).map(|v| v.to_bits()).collect::<Vec<_>>();
+        let bits = |m: &Maps| m.cost().iter().chain(m.speed_mps()).map(|v| v.to_bits()).collect::<Vec<_>>();
         assert_eq!(bits(a), bits(b));
-        assert_eq!(a.ood, b.ood);
+        assert_eq!(a.ood(), b.ood());
     }
 }
 
@@ -252,7 +252,7 @@ fn a_legged_robot_learns_from_its_velocity_tracking_error() {
         }
     }
     let m = last.unwrap();
-    let (smooth, rough) = (m.cost[at(&m, 2.0, -3.0)], m.cost[at(&m, 20.0, -3.0)]);
+    let (smooth, rough) = (m.cost()[at(&m, 2.0, -3.0)], m.cost()[at(&m, 20.0, -3.0)]);
     assert!(rough > smooth + 0.3, "rough {rough} vs smooth {smooth}");
     let mut imu_engine = Salon::new(config(), 3).unwrap();
     assert!(imu_engine.push_velocity_tracking(0, &[0.0; 6], &[0.0; 6]).is_err());
@@ -263,7 +263,7 @@ fn the_costmap_at_another_speed_agrees_with_the_update_at_its_own_speed() {
     let (salon, maps) = run();
     let last = maps.last().unwrap();
     let again = salon.cost_at_speed(last, last.cost_speed_mps).unwrap();
-    assert!(again == last.cost, "the same speed must give the same costmap, bit for bit");
+    assert!(again == last.cost(), "the same speed must give the same costmap, bit for bit");
     // Rough terrain costs more at a higher speed (the buffer holds speeds 0.5–3 m/s).
     let slow = salon.cost_at_speed(last, 0.5).unwrap();
     let fast = salon.cost_at_speed(last, 3.0).unwrap();
@@ -273,7 +273,7 @@ fn the_costmap_at_another_speed_agrees_with_the_update_at_its_own_speed() {
     // The speedmap at the update's own R_max is the update's; a larger tolerance allows more speed.
     let r_max = salon.config().maps.r_max;
     let same = salon.speed_at_r_max(last, r_max).unwrap().unwrap();
-    assert!(same == last.speed_mps, "the update's own R_max must give its speedmap, bit for bit");
+    assert!(same == last.speed_mps(), "the update's own R_max must give its speedmap, bit for bit");
     let strict = salon.speed_at_r_max(last, 0.5 * r_max).unwrap().unwrap();
     let lenient = salon.speed_at_r_max(last, 2.0 * r_max).unwrap().unwrap();
     assert!(lenient[rough] > strict[rough], "rough cell: {} vs {}", lenient[rough], strict[rough]);
@@ -300,11 +300,11 @@ fn descriptors_off_the_map_get_the_cost_and_ood_their_cells_get() {
     let mut compared = 0;
     for (i, cell) in cells.iter().enumerate() {
         let idx = last.index(*cell);
-        if !last.ood[idx] && !described.ood[i] {
-            assert_eq!(cost[i], last.cost[idx], "cell {cell:?}");
+        if !last.ood()[idx] && !described.ood[i] {
+            assert_eq!(cost[i], last.cost()[idx], "cell {cell:?}");
             compared += 1;
         }
-        if last.ood[idx] {
+        if last.ood()[idx] {
             assert!(described.ood[i], "cell {cell:?} is OOD on the map (after the opening) but not alone");
         }
     }

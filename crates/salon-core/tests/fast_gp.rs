@@ -113,11 +113,11 @@ fn fast_means_and_sigmas_match_the_exact_path_on_a_recorded_buffer() {
         // The maps built from them: within 1 % of their range, the same OOD and lethal cells.
         let bev = map(&descriptors, 80);
         let (f, e) = (maps(&bev, &fast), maps(&bev, &exact));
-        assert!(worst(&f.cost, &e.cost) <= 0.01 * range(&e.cost), "{dir}: costmap");
+        assert!(worst(&f.cost(), &e.cost()) <= 0.01 * range(&e.cost()), "{dir}: costmap");
         assert!(worst(&f.costs_at[0].1, &e.costs_at[0].1) <= 0.01 * range(&e.costs_at[0].1), "{dir}: costmap at 8 m/s");
-        assert!(worst(&f.speed_mps, &e.speed_mps) <= 0.01 * range(&e.speed_mps), "{dir}: speedmap");
-        assert_eq!(f.ood, e.ood);
-        let lethal = |m: &Maps| m.cost.iter().map(|&c| c >= 0.95).collect::<Vec<_>>();
+        assert!(worst(&f.speed_mps(), &e.speed_mps()) <= 0.01 * range(&e.speed_mps()), "{dir}: speedmap");
+        assert_eq!(f.ood(), e.ood());
+        let lethal = |m: &Maps| m.cost().iter().map(|&c| c >= 0.95).collect::<Vec<_>>();
         assert_eq!(lethal(&f), lethal(&e), "{dir}: lethal cells");
     }
 }
@@ -148,7 +148,7 @@ fn the_fast_maps_are_the_same_at_any_thread_count_and_when_updated_incrementally
     let incremental = maps(&moving, &warm);
     let cold = maps(&moving, &fitted.clone());
     assert_eq!(incremental, cold);
-    assert_ne!(incremental.cost, one.cost, "the re-observed cells changed");
+    assert_ne!(incremental.cost(), one.cost(), "the re-observed cells changed");
 }
 
 #[test]
@@ -163,7 +163,7 @@ fn a_model_that_takes_over_an_old_cache_predicts_as_a_fresh_one() {
     new.reuse_cache_of(&old);
     let reused = maps(&bev, &new);
     assert_eq!(reused, maps(&bev, &model(&large, true)));
-    assert_ne!(reused.cost, before.cost, "the two models differ, so a stale cache would show");
+    assert_ne!(reused.cost(), before.cost(), "the two models differ, so a stale cache would show");
 }
 
 #[test]

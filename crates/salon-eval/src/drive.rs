@@ -67,10 +67,10 @@ pub fn drive(d: &Drive) -> Result<DriveReport> {
             if t + 1e-9 >= next_picture {
                 let m = &update.maps;
                 let title = format!("costmap at {:.1} m/s, {t:.0} s", m.cost_speed_mps);
-                map_figure(m, &m.cost, &Ramp::cost(), &title, None)
+                map_figure(m, &m.cost(), &Ramp::cost(), &title, None)
                     .save(&dir.join(format!("costmap_{:03}s.png", t.round() as u64)))?;
                 let title = format!("speed limit for r_max {:.2}, {t:.0} s", r_max);
-                map_figure(m, &m.speed_mps, &Ramp::speed(max_velocity), &title, None)
+                map_figure(m, &m.speed_mps(), &Ramp::speed(max_velocity), &title, None)
                     .save(&dir.join(format!("speedmap_{:03}s.png", t.round() as u64)))?;
                 next_picture += maps_every;
             }
@@ -92,26 +92,23 @@ pub fn drive(d: &Drive) -> Result<DriveReport> {
     for j in 0..maps.size[1] {
         for i in 0..maps.size[0] {
             let idx = j * maps.size[0] + i;
-            if !maps.known[idx] {
+            if !maps.known()[idx] {
                 continue;
             }
-            let p = world_from_odometry.apply([
-                maps.origin_m[0] + (i as f64 + 0.5) * maps.resolution_m,
-                maps.origin_m[1] + (j as f64 + 0.5) * maps.resolution_m,
-                0.0,
-            ]);
+            let [cx, cy] = maps.cell_centre_m([i, j]);
+            let p = world_from_odometry.apply([cx, cy, 0.0]);
             let c = sim.world.class_at(p[0], p[1]);
-            if maps.ood[idx] {
+            if maps.ood()[idx] {
                 ood_flagged += 1;
                 ood_lethal += classes[c].lethal as usize;
                 continue;
             }
-            if maps.obstacle[idx] {
+            if maps.obstacle()[idx] {
                 obstacles += 1;
                 obstacles_lethal += classes[c].lethal as usize;
                 continue;
             }
-            sum[c] += maps.cost[idx] as f64;
+            sum[c] += maps.cost()[idx] as f64;
             count[c] += 1;
         }
     }

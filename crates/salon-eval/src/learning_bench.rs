@@ -219,16 +219,13 @@ pub fn bench_adapt(
             for j in 0..maps.size[1] {
                 for i in 0..maps.size[0] {
                     let idx = maps.index([i, j]);
-                    if !maps.known[idx] || maps.ood[idx] {
+                    if !maps.known()[idx] || maps.ood()[idx] {
                         continue;
                     }
-                    let p = world_from_odometry.apply([
-                        maps.origin_m[0] + (i as f64 + 0.5) * maps.resolution_m,
-                        maps.origin_m[1] + (j as f64 + 0.5) * maps.resolution_m,
-                        0.0,
-                    ]);
+                    let [cx, cy] = maps.cell_centre_m([i, j]);
+                    let p = world_from_odometry.apply([cx, cy, 0.0]);
                     let c = sim.world.class_at(p[0], p[1]);
-                    sum[c] += maps.cost[idx] as f64;
+                    sum[c] += maps.cost()[idx] as f64;
                     count[c] += 1;
                 }
             }

@@ -19,6 +19,7 @@ pub mod mppi_bench;
 pub mod parts_bench;
 pub mod replay_bench;
 pub mod rivals;
+pub mod sensing;
 pub mod soak;
 pub mod tables;
 pub mod training_cache;

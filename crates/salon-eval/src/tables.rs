@@ -54,7 +54,7 @@ pub fn parse_seeds(text: &str) -> Result<Vec<u64>> {
 pub fn run(args: NavBenchArgs) -> Result<String> {
     std::fs::create_dir_all(args.out).with_context(|| format!("cannot create {}", args.out.display()))?;
     // The rivals train on the same drives as `semantic`, whose segmenter uses the backbone.
-    let needs_vision = !args.methods.iter().all(|m| *m == Method::Oracle);
+    let needs_vision = args.methods.iter().any(|m| m.needs().describer || m.needs().rival_training);
     let base = LoopConfig::load(args.nav_config)?.for_run(args.world, 0, args.laps);
     let robot = for_world(args.world, args.robot)?;
     let r_maxes = if args.r_max.is_empty() { vec![robot.salon.maps.r_max] } else { args.r_max.clone() };
@@ -66,7 +66,7 @@ pub fn run(args: NavBenchArgs) -> Result<String> {
     // `offline`'s buffer and the rivals' training drive the same worlds independently: both at
     // once, each read back from the cache when its key matches.
     let train_offline_cached = || -> Result<Option<OfflineModel>> {
-        if !args.methods.contains(&Method::Offline) {
+        if !args.methods.iter().any(|m| m.needs().offline_training) {
             return Ok(None);
         }
         let t = Instant::now();
@@ -90,7 +90,7 @@ pub fn run(args: NavBenchArgs) -> Result<String> {
         Ok(Some(model))
     };
     let train_rivals_cached = || -> Result<Option<Rivals>> {
-        if !args.methods.iter().any(|m| matches!(m, Method::Semantic | Method::Geometry)) {
+        if !args.methods.iter().any(|m| m.needs().rival_training) {
             return Ok(None);
         }
         let t = Instant::now();

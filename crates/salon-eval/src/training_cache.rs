@@ -22,7 +22,7 @@ use std::path::{Path, PathBuf};
 /// simulator's vehicle and sensors) changes what it produces for the same inputs: every cached
 /// entry is then retrained. A change of the world generator is caught by the world's
 /// fingerprint in the key as well.
-pub const TRAINING_CODE_VERSION: u32 = 1;
+pub const TRAINING_CODE_VERSION: u32 = 2;
 
 const MAGIC: &[u8; 8] = b"SALONTRN";
 const FORMAT_VERSION: u32 = 1;

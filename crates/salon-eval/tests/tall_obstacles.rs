@@ -53,7 +53,7 @@ fn found(obstacle_step_m: f64) -> Found {
         }
         next_look_s += 10.0;
         let m = &update.maps;
-        let lethal = |idx: usize| m.masked_lethal(idx) || m.cost[idx] >= lethal_cost;
+        let lethal = |idx: usize| m.masked_lethal(idx) || m.cost()[idx] >= lethal_cost;
         let world_from_odometry = sim.world_from_odometry();
         let odometry_from_world = world_from_odometry.inverse();
         let centre = |i: usize, j: usize| {
@@ -68,7 +68,7 @@ fn found(obstacle_step_m: f64) -> Found {
                 for i in 0..m.size[0] {
                     let p = centre(i, j);
                     let idx = j * m.size[0] + i;
-                    if m.known[idx] && (p[0] - c[0]).hypot(p[1] - c[1]) <= radius {
+                    if m.known()[idx] && (p[0] - c[0]).hypot(p[1] - c[1]) <= radius {
                         known += 1;
                         hit |= lethal(idx);
                     }
@@ -86,7 +86,7 @@ fn found(obstacle_step_m: f64) -> Found {
                 let idx = j * m.size[0] + i;
                 let o = centre(i, j);
                 let p = world_from_odometry.apply([o[0], o[1], 0.0]);
-                if !m.known[idx] || truly_lethal(p[0], p[1]) {
+                if !m.known()[idx] || truly_lethal(p[0], p[1]) {
                     continue;
                 }
                 out.free_cells += 1;

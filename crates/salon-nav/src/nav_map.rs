@@ -132,8 +132,8 @@ impl NavMap {
 
     /// World position of a cell's centre.
     pub fn cell_centre(&self, cell: [usize; 2]) -> [f64; 2] {
-        let r = self.resolution_m as f64;
-        [self.origin_m[0] as f64 + (cell[0] as f64 + 0.5) * r, self.origin_m[1] as f64 + (cell[1] as f64 + 0.5) * r]
+        let origin = [self.origin_m[0] as f64, self.origin_m[1] as f64];
+        salon_core::grid_map::cell_centre_m(origin, self.resolution_m as f64, cell)
     }
 
     pub fn set(&mut self, cell: [usize; 2], value: CellValue) -> Result<()> {
@@ -175,10 +175,10 @@ impl NavMap {
                 nav.set(
                     [i, j],
                     CellValue {
-                        cost_low: maps.cost[idx],
-                        cost_high: cost_high[idx].max(maps.cost[idx]),
-                        speed_limit_mps: maps.speed_mps[idx],
-                        lethal: maps.masked_lethal(idx) || maps.cost[idx] as f64 >= lethal_cost,
+                        cost_low: maps.cost()[idx],
+                        cost_high: cost_high[idx].max(maps.cost()[idx]),
+                        speed_limit_mps: maps.speed_mps()[idx],
+                        lethal: maps.masked_lethal(idx) || maps.cost()[idx] as f64 >= lethal_cost,
                     },
                 )?;
             }
@@ -240,18 +240,23 @@ mod tests {
     #[test]
     fn the_engine_maps_become_planner_cells() {
         // 2 × 1 cells of 0.5 m from (10, 20): a smooth known cell and an OOD cell.
-        let maps = salon_core::Maps {
-            size: [2, 1],
-            resolution_m: 0.5,
-            origin_m: [10.0, 20.0],
-            cost: vec![0.2, 0.96],
-            costs_at: vec![],
-            speed_mps: vec![4.0, 1.0],
-            ood: vec![false, true],
-            obstacle: vec![false; 2],
-            known: vec![true, true],
-            alpha_s: 0.3,
-            cost_speed_mps: 2.0,
+        let maps = {
+            let mut maps = salon_core::Maps::new(
+                [2, 1],
+                0.5,
+                [10.0, 20.0],
+                salon_core::CoreLayers {
+                    cost: vec![0.2, 0.96],
+                    speed_mps: vec![4.0, 1.0],
+                    ood: vec![false, true],
+                    obstacle: vec![false; 2],
+                    known: vec![true, true],
+                },
+            )
+            .unwrap();
+            maps.alpha_s = 0.3;
+            maps.cost_speed_mps = 2.0;
+            maps
         };
         let outside = super::CellValue::flat(0.5, 3.0);
         // The high-speed cost of the first cell is below its low-speed cost: raised to it.
@@ -260,7 +265,8 @@ mod tests {
         assert_eq!((first.cost_low, first.cost_high, first.speed_limit_mps, first.lethal), (0.2, 0.2, 4.0, false));
         assert!(nav.value_at(10.75, 20.25).lethal);
         assert_eq!(nav.value_at(0.0, 0.0), outside);
-        let maps_not_ood = salon_core::Maps { ood: vec![false, false], ..maps.clone() };
+        let mut maps_not_ood = maps.clone();
+        maps_not_ood.ood_mut().fill(false);
         // Not OOD, but its low-speed cost reaches the lethal cost.
         assert!(
             super::NavMap::from_maps(&maps_not_ood, &[0.1, 0.99], [2.0, 6.0], 0.95, outside)

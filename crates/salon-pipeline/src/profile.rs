@@ -204,6 +204,9 @@ pub struct ReplaySettings {
     pub map_period_s: f64,
     /// PNG snapshots of the costmap and speedmap every this many seconds (0: none).
     pub snapshot_every_s: f64,
+    /// The map layers drawn at each snapshot, by name (`snapshots/<layer>_NNNN.png`): any of
+    /// cost, speed, ood, obstacle, known, top_z, bottom_z. Default: cost and speed.
+    pub snapshot_layers: Vec<String>,
     /// Messages are merged in log-time order within this window; later arrivals are dropped.
     pub reorder_window_s: f64,
     /// A point cloud is described with the latest image if that is at most this old (plus
@@ -238,6 +241,7 @@ impl Default for ReplaySettings {
         ReplaySettings {
             map_period_s: 1.0,
             snapshot_every_s: 10.0,
+            snapshot_layers: vec!["cost".into(), "speed".into()],
             reorder_window_s: 0.5,
             max_image_age_s: 0.15,
             vision_latency_s: 0.0,
@@ -369,6 +373,10 @@ impl Profile {
             if !(v > 0.0 && v.is_finite()) {
                 return Err(invalid(name, "must be a positive number"));
             }
+        }
+        if let Some(unknown) = r.snapshot_layers.iter().find(|n| !salon_core::maps::layer::ALL.contains(&n.as_str())) {
+            let known = salon_core::maps::layer::ALL.join(", ");
+            return Err(invalid("replay.snapshot_layers", format!("no map layer `{unknown}` (the layers: {known})")));
         }
         for (name, v) in [
             ("replay.snapshot_every_s", r.snapshot_every_s),

@@ -12,14 +12,14 @@
 
 use crate::describe::{ood_normaliser, Describer};
 use crate::driver::{Driver, Fed, Reading, Source};
-use crate::picture::figure::{cell_colour, map_figure, Ramp, RobotMark};
+use crate::picture::figure::{cell_colour, layer_figure, Ramp, RobotMark};
 use crate::profile::Profile;
 use crate::recording::{decode_image, Outcome, RecordingSource};
 use anyhow::{bail, Context, Result};
 use salon_core::codebook::Codebook;
 use salon_core::config::RoughnessSource;
 use salon_core::image::RgbImage;
-use salon_core::maps::Maps;
+use salon_core::maps::{layer, Maps};
 use salon_core::pose::Odometry;
 use salon_core::Salon;
 use salon_io::mcap::WriteOptions;
@@ -151,7 +151,7 @@ fn overlay(image: &RgbImage, points: &[([f64; 2], [f64; 2])], maps: &Maps) -> Rg
     let ramp = Ramp::cost();
     for (uv, xy) in points {
         let Some(cell) = maps.cell_of(*xy) else { continue };
-        let Some(c) = cell_colour(maps, &maps.cost, maps.index(cell), &ramp) else { continue };
+        let Some(c) = cell_colour(maps, &maps.cost(), maps.index(cell), &ramp) else { continue };
         let (x0, y0) = (uv[0].round() as i64, uv[1].round() as i64);
         for (dx, dy) in [(0, 0), (1, 0), (0, 1), (1, 1)] {
             let (x, y) = (x0 + dx, y0 + dy);
@@ -309,8 +309,7 @@ impl Replayer<'_> {
             .into_iter()
             .find(|f| !f.is_empty())
             .map_or("odom", |f| f.as_str());
-        let flags = |f: &[bool]| f.iter().map(|&b| b as u8 as f32).collect::<Vec<f32>>();
-        let (ood, known) = (flags(&maps.ood), flags(&maps.known));
+        let values = gridmap_layers(maps);
         let layers = GridLayers {
             stamp_ns: now,
             frame,
@@ -318,11 +317,12 @@ impl Replayer<'_> {
             resolution_m: maps.resolution_m,
             origin_m: maps.origin_m,
             z_m: z,
-            layers: vec![("cost", &maps.cost), ("speed", &maps.speed_mps), ("ood", &ood), ("known", &known)],
+            layers: values.iter().map(|(name, v)| (*name, v.as_slice())).collect(),
         };
         let grid = msg::grid_map_value(&layers)?;
         self.output.write(GRID, now, &grid)?;
-        let occupancy = msg::occupancy_value(&layers, &maps.cost, &maps.known, self.profile.replay.occupancy_full_cost);
+        let occupancy =
+            msg::occupancy_value(&layers, maps.cost(), maps.known(), self.profile.replay.occupancy_full_cost);
         self.output.write(OCCUPANCY, now, &occupancy)?;
         if let (Some(frame), Some((_, image))) = (source.image_frame(), self.driver.latest_image()) {
             let drawn = overlay(image, &self.overlay_points, maps);
@@ -349,17 +349,27 @@ impl Replayer<'_> {
                 path: vec![],
             });
             let at = (now - source.first_log_ns.unwrap_or(now)) as f64 * 1e-9;
-            let title = format!("costmap at {:.1} m/s, {at:.0} s", maps.cost_speed_mps);
-            map_figure(maps, &maps.cost, &Ramp::cost(), &title, robot.as_ref())
-                .save(&dir.join(format!("cost_{n:04}.png")))?;
             let r_max = self.driver.engine.config().maps.r_max;
-            let title = format!("speed limit for r_max {r_max:.2}, {at:.0} s");
-            map_figure(maps, &maps.speed_mps, &Ramp::speed(v_max), &title, robot.as_ref())
-                .save(&dir.join(format!("speed_{n:04}.png")))?;
+            for name in &self.profile.replay.snapshot_layers {
+                let title = match name.as_str() {
+                    layer::COST => format!("costmap at {:.1} m/s, {at:.0} s", maps.cost_speed_mps),
+                    layer::SPEED => format!("speed limit for r_max {r_max:.2}, {at:.0} s"),
+                    other => format!("{other}, {at:.0} s"),
+                };
+                let figure = layer_figure(maps, name, v_max, &title, robot.as_ref())
+                    .with_context(|| format!("replay.snapshot_layers: the maps have no layer `{name}`"))?;
+                figure.save(&dir.join(format!("{name}_{n:04}.png")))?;
+            }
             self.snapshots += 1;
         }
         Ok(())
     }
+}
+
+/// Every layer of the maps as a GridMap layer, by its name, masks as 0 / 1: what `maps.mcap`
+/// holds, so a new layer is written with no change here.
+pub fn gridmap_layers(maps: &Maps) -> Vec<(&str, Vec<f32>)> {
+    maps.layers().iter().map(|l| (l.name.as_str(), l.values.to_f32())).collect()
 }
 
 /// Where a replay is: the newest log time read, and the recording's span when its index

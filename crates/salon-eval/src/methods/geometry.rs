@@ -1,7 +1,7 @@
 //! The geometric baseline: slope, step height and planarity of the lidar height map
 //! (salon-nav's `HeightMap`), as elevation_mapping_cupy users build it.
 
-use super::MapMethod;
+use super::{MapMethod, MethodContext, Needs};
 use anyhow::Result;
 use salon_core::Maps;
 use salon_nav::geometry::{GeometryConfig, HeightMap};
@@ -18,23 +18,27 @@ impl Geometry {
     }
 }
 
-/// The range scan now into `height`, placed where the odometry puts the robot (as on a robot),
-/// the map re-centred there: what the baseline does in the loop and its training does on the
-/// training worlds.
-pub(crate) fn map_scan(height: &mut HeightMap, sim: &Simulator) -> Result<()> {
-    let (points, robot_from_sensor) = sim.range_scan();
-    let odometry_from_sensor = sim.odometry_pose().compose(&robot_from_sensor);
-    let mapped: Vec<[f64; 3]> =
-        points.iter().map(|p| odometry_from_sensor.apply([p[0] as f64, p[1] as f64, p[2] as f64])).collect();
-    let [x, y, _] = sim.odometry_planar();
-    height.move_to([x, y])?;
-    height.add_points(&mapped);
-    Ok(())
+/// Needs the geometry search run on other worlds.
+pub const NEEDS: Needs = Needs { describer: false, offline_training: false, rival_training: true };
+
+/// The baseline with the thresholds, weights and speed scale searched on other worlds, and the
+/// robot's R_max, top speed and unknown cell, as SALON has them.
+pub fn build<'a>(c: &MethodContext<'a, '_>) -> Result<Box<dyn MapMethod + 'a>> {
+    let rivals = c.rivals("geometry")?;
+    let m = &c.robot.salon.maps;
+    let searched = rivals.geometry.search(&c.config.geometry_base(), m.r_max, c.top_speed_mps)?;
+    let geometry = GeometryConfig {
+        unknown_cost: m.unknown_cost,
+        unknown_speed_mps: m.unknown_speed_mps.min(c.top_speed_mps),
+        ..searched
+    };
+    let (res, cells) = c.grid;
+    Ok(Box::new(Geometry::new(res, cells, geometry)?))
 }
 
 impl MapMethod for Geometry {
     fn on_scan(&mut self, sim: &Simulator, _stamp_ns: i64) -> Result<()> {
-        map_scan(&mut self.height, sim)
+        crate::sensing::map_scan(&mut self.height, sim)
     }
 
     fn build_map(&mut self, sim: &Simulator, _now_ns: i64, cost_speeds: [f64; 2]) -> Result<(NavMap, Option<Maps>)> {

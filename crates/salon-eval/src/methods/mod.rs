@@ -10,55 +10,165 @@
 //!   for Velociraptor and HDIF);
 //! * [`oracle`]: the true roughness at every speed, everywhere (an upper bound).
 //!
-//! A new method is a new file here, a [`Method`] variant and its arm in
-//! [`crate::closed_loop::run`]'s constructor.
+//! A new method is a new file here with its [`Needs`] (`NEEDS`) and its constructor (`build`,
+//! from a [`MethodContext`]), and one line in the `register_methods!` call below: `bench nav
+//! --methods`, the loop and the tables know it from there.
 
-pub mod geometry;
-pub mod offline;
-pub mod oracle;
-pub mod salon;
-pub mod semantic;
-
-use anyhow::{Context, Result};
+use crate::config::LoopConfig;
+use crate::rivals::Rivals;
+use crate::truth::SimTruth;
+use anyhow::{bail, Context, Result};
+use offline::OfflineModel;
 use salon_core::{ImuSample, Maps, Odometry, Salon};
+use salon_nav::mppi::{CostWeights, SpeedLimitAt};
 use salon_nav::nav_map::NavMap;
+use salon_pipeline::describe::Describer;
+use salon_pipeline::profile::Profile;
 use salon_sim::sim::Simulator;
 
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Method {
-    Salon,
-    Geometry,
-    Semantic,
-    Offline,
-    Oracle,
+/// Declares the methods: for each, its variant of [`Method`] and its module, whose name is the
+/// method's name on the command line and in the tables.
+macro_rules! register_methods {
+    ($($variant:ident => $module:ident),* $(,)?) => {
+        $(pub mod $module;)*
+
+        #[derive(Debug, Clone, Copy, PartialEq, Eq)]
+        pub enum Method {
+            $($variant),*
+        }
+
+        impl Method {
+            /// Every method, in the tables' order.
+            pub const ALL: &'static [Method] = &[$(Method::$variant),*];
+
+            pub fn name(self) -> &'static str {
+                match self {
+                    $(Method::$variant => stringify!($module)),*
+                }
+            }
+
+            /// What the method needs prepared before it drives.
+            pub fn needs(self) -> Needs {
+                match self {
+                    $(Method::$variant => $module::NEEDS),*
+                }
+            }
+
+            /// The method, ready to drive the run that `context` describes.
+            pub fn build<'a>(self, context: &MethodContext<'a, '_>) -> Result<Box<dyn MapMethod + 'a>> {
+                match self {
+                    $(Method::$variant => $module::build(context)),*
+                }
+            }
+        }
+    };
+}
+
+// One line a method.
+register_methods! {
+    Geometry => geometry,
+    Semantic => semantic,
+    Offline => offline,
+    Salon => salon,
+    Oracle => oracle,
 }
 
 impl Method {
-    pub const ALL: [Method; 5] = [Method::Geometry, Method::Semantic, Method::Offline, Method::Salon, Method::Oracle];
-
-    pub fn name(self) -> &'static str {
-        match self {
-            Method::Salon => "salon",
-            Method::Geometry => "geometry",
-            Method::Semantic => "semantic",
-            Method::Offline => "offline",
-            Method::Oracle => "oracle",
-        }
-    }
-
     /// `all` or a comma-separated list of method names.
     pub fn parse_list(text: &str) -> Result<Vec<Method>> {
         if text == "all" {
             return Ok(Method::ALL.to_vec());
         }
+        let known: Vec<&str> = Method::ALL.iter().map(|m| m.name()).collect();
         text.split(',')
             .map(|name| {
-                Method::ALL.into_iter().find(|m| m.name() == name.trim()).with_context(|| {
-                    format!("unknown method `{name}` (known: salon, geometry, semantic, offline, oracle, all)")
-                })
+                Method::ALL
+                    .iter()
+                    .copied()
+                    .find(|m| m.name() == name.trim())
+                    .with_context(|| format!("unknown method `{name}` (known: {}, all)", known.join(", ")))
             })
             .collect()
     }
+}
+
+/// What a method needs prepared before it drives.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Needs {
+    /// The backbone, codebook and projection (the methods that see).
+    pub describer: bool,
+    /// `offline`'s buffer, trained on other worlds.
+    pub offline_training: bool,
+    /// The rivals' training on other worlds (segmenter, roughness lines, geometry search).
+    pub rival_training: bool,
+}
+
+/// What the methods trained beforehand bring to the loop (a bench trains them once, for every
+/// seed): `offline`'s buffer, and the segmenter, roughness lines and geometry samples of
+/// `semantic` and `geometry`.
+#[derive(Default)]
+pub struct Trained {
+    pub offline: Option<OfflineModel>,
+    pub rivals: Option<Rivals>,
+}
+
+/// Checks a method list against what the caller prepared.
+pub fn check_inputs(methods: &[Method], describer: Option<&Describer>, trained: &Trained) -> Result<()> {
+    for m in methods {
+        let needs = m.needs();
+        if needs.describer && describer.is_none() {
+            bail!("method {} needs the describer", m.name())
+        }
+        if needs.offline_training && trained.offline.is_none() {
+            bail!("method {} needs its trained buffer", m.name())
+        }
+        if needs.rival_training && trained.rivals.is_none() {
+            bail!("method {} needs its training on other worlds", m.name())
+        }
+    }
+    Ok(())
+}
+
+/// Everything a method is built from: the run's settings, the robot, the scene and what was
+/// trained.
+pub struct MethodContext<'a, 's> {
+    pub config: &'a LoopConfig,
+    pub robot: &'a Profile,
+    pub describer: Option<&'a Describer>,
+    pub trained: &'a Trained,
+    /// The simulator as the run starts (borrowed only while the method is built).
+    pub sim: &'s Simulator,
+    pub truth: &'a SimTruth,
+    /// Where the vehicle starts, in the world.
+    pub start: [f64; 2],
+    /// The robot's engine grid, which every method maps on: resolution (m), cells per side.
+    pub grid: (f64, usize),
+    /// The vehicle's top speed (m/s).
+    pub top_speed_mps: f64,
+}
+
+impl<'a> MethodContext<'a, '_> {
+    /// The describer, for a method that sees.
+    pub fn describer(&self) -> Result<&'a Describer> {
+        self.describer.context("the learned methods need the describer")
+    }
+    /// The rivals' training.
+    pub fn rivals(&self, method: &str) -> Result<&'a Rivals> {
+        self.trained.rivals.as_ref().with_context(|| format!("{method} needs its training (rivals::train_rivals)"))
+    }
+    /// The robot's engine configuration, for the learned methods.
+    pub fn engine_config(&self) -> Result<(salon_core::SalonConfig, &'a Describer)> {
+        let describer = self.describer()?;
+        Ok((salon_pipeline::robots::engine_config(self.robot, describer.residual_max), describer))
+    }
+}
+
+/// A planner that is not the robot's: the vehicle's true model, fed its true state, with its own
+/// objective (the oracle's).
+#[derive(Debug, Clone, PartialEq)]
+pub struct TruePlanner {
+    pub weights: CostWeights,
+    pub speed_limit_at: SpeedLimitAt,
 }
 
 /// When a method's vision takes a camera frame, and when what it made of the frame reaches its
@@ -132,6 +242,10 @@ pub trait MapMethod {
     fn vision_stats(&self) -> VisionStats {
         VisionStats::default()
     }
+    /// The planner this method drives with when not the robot's (the oracle's).
+    fn true_planner(&self) -> Option<TruePlanner> {
+        None
+    }
 }
 
 /// Camera frames taken, and their wall time on this machine (not part of any map).
@@ -150,11 +264,6 @@ impl VisionStats {
         self.wall_s += start.elapsed().as_secs_f64();
         out
     }
-}
-
-/// The grid every method maps on: the robot's engine map (resolution, cells per side).
-pub(crate) fn grid(map: &salon_core::bev::MapConfig) -> Result<(f64, usize)> {
-    Ok((map.resolution_m, map.cells_per_side().context("the map's size")?))
 }
 
 #[cfg(test)]

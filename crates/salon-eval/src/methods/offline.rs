@@ -2,6 +2,7 @@
 //! (the stand-in for Velociraptor and HDIF, which learn offline).
 
 use super::salon::Learned;
+use super::{MapMethod, MethodContext, Needs};
 use crate::config::LoopConfig;
 use anyhow::{Context, Result};
 use salon_core::buffer::ExperienceBuffer;
@@ -72,6 +73,15 @@ impl OfflineModel {
         let buffer = ExperienceBuffer::from_bytes(d.bytes()?, config.clone()).context("the cached buffer")?;
         Ok(OfflineModel { buffer, driving_s: d.f64()? })
     }
+}
+
+/// Needs the backbone, and its buffer trained on other worlds.
+pub const NEEDS: Needs = Needs { describer: true, offline_training: true, rival_training: false };
+
+/// SALON's engine on the robot's configuration, frozen on the trained buffer.
+pub fn build<'a>(c: &MethodContext<'a, '_>) -> Result<Box<dyn MapMethod + 'a>> {
+    let (engine_config, describer) = c.engine_config()?;
+    Ok(Box::new(offline(engine_config, describer, c.trained.offline.as_ref(), c.config)?))
 }
 
 /// The frozen engine on the trained buffer: it maps, but learns nothing more.

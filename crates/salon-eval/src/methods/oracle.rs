@@ -9,13 +9,25 @@
 //! rivals instead trade speed against an estimated roughness per metre (`[mppi.weights]`)
 //! (docs/navigation.md, "The oracle").
 
-use super::MapMethod;
+use super::{MapMethod, MethodContext, Needs, TruePlanner};
 use crate::config::OracleConfig;
 use crate::truth::SimTruth;
 use anyhow::{ensure, Result};
 use salon_core::Maps;
 use salon_nav::nav_map::{CellValue, NavMap};
 use salon_sim::sim::Simulator;
+
+/// Needs nothing prepared: it reads the truth.
+pub const NEEDS: Needs = Needs { describer: false, offline_training: false, rival_training: false };
+
+/// The oracle on the engine's grid resolution for the robot's R_max, with the loop's speed floor
+/// and its own planner objective.
+pub fn build<'a>(c: &MethodContext<'a, '_>) -> Result<Box<dyn MapMethod + 'a>> {
+    let (res, _) = c.grid;
+    let config = &c.config.oracle;
+    let r_max = c.robot.salon.maps.r_max;
+    Ok(Box::new(Oracle::new(c.truth, res, config, r_max, c.top_speed_mps, c.config.speed_floor_mps)?))
+}
 
 pub struct Oracle<'t> {
     truth: &'t SimTruth,
@@ -26,6 +38,8 @@ pub struct Oracle<'t> {
     top_speed_mps: f64,
     /// The loop's speed floor: the slowest the planner is ever asked to go on a free cell.
     speed_floor_mps: f64,
+    /// Its planner's objective.
+    planner: TruePlanner,
 }
 
 impl<'t> Oracle<'t> {
@@ -48,6 +62,7 @@ impl<'t> Oracle<'t> {
             planned_r_max: r_max * (1.0 - config.budget_margin),
             top_speed_mps,
             speed_floor_mps: speed_floor_mps.min(top_speed_mps),
+            planner: TruePlanner { weights: config.weights.clone(), speed_limit_at: config.speed_limit_at },
         })
     }
 }
@@ -55,6 +70,10 @@ impl<'t> Oracle<'t> {
 impl MapMethod for Oracle<'_> {
     fn on_scan(&mut self, _sim: &Simulator, _stamp_ns: i64) -> Result<()> {
         Ok(())
+    }
+
+    fn true_planner(&self) -> Option<TruePlanner> {
+        Some(self.planner.clone())
     }
 
     fn build_map(&mut self, sim: &Simulator, _now_ns: i64, cost_speeds: [f64; 2]) -> Result<(NavMap, Option<Maps>)> {

@@ -1,7 +1,7 @@
 //! SALON itself: the engine learns online from the robot's own driving (and, for the
 //! `offline` method, drives frozen on a buffer trained beforehand).
 
-use super::{MapMethod, VisionSchedule, VisionStats};
+use super::{MapMethod, MethodContext, Needs, VisionSchedule, VisionStats};
 use anyhow::{Context, Result};
 use salon_core::config::RoughnessSource;
 use salon_core::{ImuSample, Label, Maps, Odometry, Salon};
@@ -57,6 +57,18 @@ impl<'d> Learned<'d> {
             None => Ok(()),
         }
     }
+}
+
+/// Needs the backbone; nothing trained.
+pub const NEEDS: Needs = Needs { describer: true, offline_training: false, rival_training: false };
+
+/// SALON on the robot's configuration with the run's clicks, seeing on the loop's vision
+/// schedule.
+pub fn build<'a>(c: &MethodContext<'a, '_>) -> Result<Box<dyn MapMethod + 'a>> {
+    let (engine_config, describer) = c.engine_config()?;
+    let clicks = c.config.clicks(c.robot, describer)?;
+    let vision = VisionSchedule::new(c.config.vision_every_scans, c.config.vision_latency_s)?;
+    Ok(Box::new(salon(engine_config, describer, &clicks, vision, c.config.lethal_cost)?))
 }
 
 /// SALON from an empty buffer and the clicks made before driving (on a prior run's frames).

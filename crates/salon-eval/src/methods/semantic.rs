@@ -2,7 +2,7 @@
 //! class-id frames labels what the camera sees (on the same backbone features SALON uses), and
 //! each class gets the cost and speed limit measured on it in training ([`crate::rivals`]).
 
-use super::{MapMethod, VisionSchedule, VisionStats};
+use super::{MapMethod, MethodContext, Needs, VisionSchedule, VisionStats};
 use crate::config::SemanticConfig;
 use crate::rivals::SemanticModel;
 use anyhow::{ensure, Context, Result};
@@ -12,6 +12,34 @@ use salon_nav::nav_map::{CellValue, NavMap};
 use salon_pipeline::describe::Describer;
 use salon_sim::sim::Simulator;
 use salon_vision::camera::project_points;
+
+/// Needs the backbone (it segments its features) and its segmenter and roughness lines trained
+/// on other worlds.
+pub const NEEDS: Needs = Needs { describer: true, offline_training: false, rival_training: true };
+
+/// The segmenter on the robot's grid, with the robot's unknown cell, R_max and top speed, as
+/// SALON has them, seeing on the loop's vision schedule.
+pub fn build<'a>(c: &MethodContext<'a, '_>) -> Result<Box<dyn MapMethod + 'a>> {
+    let rivals = c.rivals("semantic")?;
+    let describer =
+        c.describer.context("semantic segments the backbone's features: it needs the describer")?;
+    let m = &c.robot.salon.maps;
+    let (res, cells) = c.grid;
+    let v_max = c.top_speed_mps;
+    Ok(Box::new(Semantic::new(
+        res,
+        cells,
+        c.start,
+        &rivals.semantic,
+        &c.sim.world.config.classes,
+        describer,
+        c.config.semantic.clone(),
+        CellValue::flat(m.unknown_cost, m.unknown_speed_mps.min(v_max)),
+        m.r_max,
+        v_max,
+        VisionSchedule::new(c.config.vision_every_scans, c.config.vision_latency_s)?,
+    )?))
+}
 
 pub struct Semantic<'d> {
     labels: GridMap,

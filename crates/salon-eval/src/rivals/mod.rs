@@ -142,7 +142,7 @@ pub fn train_rivals(
     t.validate()?;
     ensure!(worlds > 0 && seconds_each > 0.0, "the rivals need at least one training world and a positive duration");
     let roughness_model = RoughnessModel::new(robot.salon.roughness.clone())?;
-    let (res, cells) = crate::methods::grid(&robot.salon.map)?;
+    let (res, cells) = crate::sensing::grid(&robot.salon.map)?;
     let mut segmenter: Option<SegmenterSums> = None;
     let mut windows: Vec<Vec<(f64, f64)>> = vec![];
     let mut samples = vec![];
@@ -199,7 +199,7 @@ pub fn train_rivals(
                     SensorEvent::Imu(imu) => {
                         history.push(Signal::Az, Sample { stamp_ns: imu.stamp_ns, value: imu.accel_mps2[2] })?;
                     }
-                    SensorEvent::RangeDue { .. } => crate::methods::geometry::map_scan(&mut height, &sim)?,
+                    SensorEvent::RangeDue { .. } => crate::sensing::map_scan(&mut height, &sim)?,
                     _ => {}
                 }
             }

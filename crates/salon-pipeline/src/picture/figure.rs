@@ -5,6 +5,7 @@
 
 use super::text::{text_width, GLYPH_H};
 use super::{colour, Canvas};
+use salon_core::maps::{layer, LayerValues};
 use salon_core::Maps;
 
 const BACKGROUND: [u8; 3] = [245, 245, 245];
@@ -39,12 +40,44 @@ impl Ramp {
     }
 }
 
+impl Ramp {
+    /// The ramp a layer is drawn on, by its name: the costmap's and the speedmap's own (up to
+    /// `max_speed_mps`), 0 to 1 for a mask, 0 to the largest finite value for any other layer.
+    /// None for a layer the maps do not have.
+    pub fn for_layer(maps: &Maps, name: &str, max_speed_mps: f64) -> Option<Ramp> {
+        let values = &maps.layer(name)?.values;
+        Some(match (name, values) {
+            (layer::COST, _) => Ramp::cost(),
+            (layer::SPEED, _) => Ramp::speed(max_speed_mps),
+            (_, LayerValues::Mask(_)) => Ramp { max: 1.0, unit: name.into(), ..Ramp::cost() },
+            (_, LayerValues::Scalar(v)) => {
+                let max = v.iter().filter(|x| x.is_finite()).fold(0.0f32, |m, &x| m.max(x));
+                Ramp { max: if max > 0.0 { max as f64 } else { 1.0 }, unit: name.into(), ..Ramp::cost() }
+            }
+        })
+    }
+}
+
+/// A figure of any layer of the maps, by its name, on [`Ramp::for_layer`]: how a new layer gets
+/// its picture with no code of its own. None for a layer the maps do not have.
+pub fn layer_figure(
+    maps: &Maps,
+    name: &str,
+    max_speed_mps: f64,
+    title: &str,
+    robot: Option<&RobotMark>,
+) -> Option<Canvas> {
+    let ramp = Ramp::for_layer(maps, name, max_speed_mps)?;
+    let values = maps.layer(name)?.values.to_f32();
+    Some(map_figure(maps, &values, &ramp, title, robot))
+}
+
 /// The colour of cell `idx` of `maps` with value `values[idx]` on `ramp`: None for a cell never
 /// seen, magenta for one out of distribution. Every picture of a map colours its cells so.
 pub fn cell_colour(maps: &Maps, values: &[f32], idx: usize, ramp: &Ramp) -> Option<[u8; 3]> {
-    if !maps.known[idx] {
+    if !maps.known()[idx] {
         None
-    } else if maps.ood[idx] {
+    } else if maps.ood()[idx] {
         Some(OUT_OF_DISTRIBUTION)
     } else {
         Some(colour(values[idx] as f64 / ramp.max, ramp.cold, ramp.hot))
@@ -195,18 +228,23 @@ mod tests {
 
     fn maps(nx: usize, ny: usize) -> Maps {
         let n = nx * ny;
-        Maps {
-            size: [nx, ny],
-            resolution_m: 0.5,
-            origin_m: [-10.0, -10.0],
-            cost: (0..n).map(|i| (i % nx) as f32 / nx as f32).collect(),
-            costs_at: vec![],
-            speed_mps: vec![1.0; n],
-            ood: (0..n).map(|i| i == 0).collect(),
-            obstacle: vec![false; n],
-            known: (0..n).map(|i| i != 1).collect(),
-            alpha_s: 0.5,
-            cost_speed_mps: 1.0,
+        {
+            let mut maps = Maps::new(
+                [nx, ny],
+                0.5,
+                [-10.0, -10.0],
+                salon_core::maps::CoreLayers {
+                    cost: (0..n).map(|i| (i % nx) as f32 / nx as f32).collect(),
+                    speed_mps: vec![1.0; n],
+                    ood: (0..n).map(|i| i == 0).collect(),
+                    obstacle: vec![false; n],
+                    known: (0..n).map(|i| i != 1).collect(),
+                },
+            )
+            .unwrap();
+            maps.alpha_s = 0.5;
+            maps.cost_speed_mps = 1.0;
+            maps
         }
     }
 
@@ -232,7 +270,7 @@ mod tests {
             footprint_m: [-1.0, 1.0, -0.5, 0.5],
             path: vec![[0.0, 0.0], [0.0, 8.0]],
         };
-        let figure = map_figure(&m, &m.cost, &ramp, "cost", Some(&robot));
+        let figure = map_figure(&m, &m.cost(), &ramp, "cost", Some(&robot));
         let at = |x: usize, y: usize| -> [u8; 3] {
             let i = (y * figure.width + x) * 3;
             [figure.rgb[i], figure.rgb[i + 1], figure.rgb[i + 2]]

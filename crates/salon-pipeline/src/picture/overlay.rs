@@ -89,29 +89,34 @@ mod tests {
         // y = -y): the 1 m cell from (0, 0) to (1, 1) at 2 m depth, with f = 100 px and the
         // centre at (50, 50), covers pixels 50..100 in u and 0..50 in v.
         let camera = Pinhole { fx: 100.0, fy: 100.0, cx: 50.0, cy: 50.0, width: 100, height: 100 };
-        let maps = Maps {
-            size: [1, 1],
-            resolution_m: 1.0,
-            origin_m: [0.0, 0.0],
-            cost: vec![1.0],
-            costs_at: vec![],
-            speed_mps: vec![1.0],
-            ood: vec![false],
-            obstacle: vec![false],
-            known: vec![true],
-            alpha_s: 0.5,
-            cost_speed_mps: 1.0,
+        let maps = {
+            let mut maps = Maps::new(
+                [1, 1],
+                1.0,
+                [0.0, 0.0],
+                salon_core::maps::CoreLayers {
+                    cost: vec![1.0],
+                    speed_mps: vec![1.0],
+                    ood: vec![false],
+                    obstacle: vec![false],
+                    known: vec![true],
+                },
+            )
+            .unwrap();
+            maps.alpha_s = 0.5;
+            maps.cost_speed_mps = 1.0;
+            maps
         };
         let image = RgbImage { width: 100, height: 100, rgb: vec![0; 100 * 100 * 3] };
         let ramp = Ramp { cold: [0.0; 3], hot: [1.0; 3], max: 1.0, unit: "cost".into() };
-        let drawn = camera_overlay(&image, &camera, &maps, &maps.cost, &ramp, &|p| [p[0], -p[1], 2.0]);
+        let drawn = camera_overlay(&image, &camera, &maps, &maps.cost(), &ramp, &|p| [p[0], -p[1], 2.0]);
         let at = |u: usize, v: usize| drawn.rgb[(v * 100 + u) * 3];
         // Half of white over black inside, untouched outside.
         assert_eq!(at(75, 25), 128);
         assert_eq!(at(25, 25), 0);
         assert_eq!(at(75, 75), 0);
         // A cell behind the camera is not drawn.
-        let behind = camera_overlay(&image, &camera, &maps, &maps.cost, &ramp, &|p| [p[0], -p[1], -2.0]);
+        let behind = camera_overlay(&image, &camera, &maps, &maps.cost(), &ramp, &|p| [p[0], -p[1], -2.0]);
         assert!(behind.rgb.iter().all(|&b| b == 0));
     }
 }
