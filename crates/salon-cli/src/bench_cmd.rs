@@ -5,9 +5,7 @@ use anyhow::Result;
 use clap::{Args, Subcommand};
 use salon_eval::methods::Method;
 use salon_eval::training_cache::TrainingCache;
-use salon_eval::{learning_bench, parts_bench, tables};
-#[cfg(feature = "dinov2")]
-use std::time::Instant;
+use salon_eval::{bench_nav, learning_bench, parts_bench};
 
 #[derive(Args)]
 pub struct BenchArgs {
@@ -41,7 +39,7 @@ enum BenchWhat {
         #[arg(long)]
         candle: bool,
         /// Input sizes, `WxH` (multiples of 14), comma-separated.
-        #[arg(long, default_value = "224x224,686x364", value_delimiter = ',', value_parser = parse_size)]
+        #[arg(long, default_value = "224x224,686x364", value_delimiter = ',', value_parser = salon_vision::dinov2_bench::parse_size)]
         inputs: Vec<(usize, usize)>,
         /// Registers to time: `0`, `4` or `0,4`.
         #[arg(long, default_value = "0,4", value_delimiter = ',')]
@@ -254,7 +252,7 @@ pub fn run(args: BenchArgs) -> Result<()> {
             print!("{}", learning_bench::bench_buffer(seconds, capacity, &backbone.spec()?)?)
         }
         BenchWhat::Adapt { world, seeds, seconds, tau, hold, min_rows, backbone } => {
-            let seeds = tables::parse_seeds(&seeds)?;
+            let seeds = bench_nav::parse_seeds(&seeds)?;
             print!("{}", learning_bench::bench_adapt(&world, &seeds, seconds, tau, hold, min_rows, &backbone.spec()?)?)
         }
         BenchWhat::Nav {
@@ -276,10 +274,10 @@ pub fn run(args: BenchArgs) -> Result<()> {
             // With the robot profile's `[vision.builtin]` and `[vision.dinov2]` settings.
             let vision = salon_pipeline::robots::for_world(&world, robot.as_deref())?.vision;
             let backbone = backbone.spec_in(&vision)?;
-            let text = tables::run(tables::NavBenchArgs {
+            let text = bench_nav::run(bench_nav::NavBenchArgs {
                 world: &world,
                 robot: robot.as_deref(),
-                seeds: tables::parse_seeds(&seeds)?,
+                seeds: bench_nav::parse_seeds(&seeds)?,
                 laps,
                 methods: Method::parse_list(&methods)?,
                 offline_worlds,
@@ -295,80 +293,8 @@ pub fn run(args: BenchArgs) -> Result<()> {
         }
         #[cfg(feature = "dinov2")]
         BenchWhat::Dinov2 { repeats, only, candle, inputs, registers, json } => {
-            bench_dinov2(repeats, only.as_deref(), candle, &inputs, &registers, json)?
-        }
-    }
-    Ok(())
-}
-
-/// An input size `WxH`, such as `686x364`.
-#[cfg(feature = "dinov2")]
-fn parse_size(text: &str) -> std::result::Result<(usize, usize), String> {
-    let size = text.split_once('x').and_then(|(w, h)| Some((w.trim().parse().ok()?, h.trim().parse().ok()?)));
-    size.ok_or_else(|| format!("`{text}` is not WxH, such as 686x364"))
-}
-
-#[cfg(feature = "dinov2")]
-fn bench_dinov2(
-    repeats: usize,
-    only: Option<&str>,
-    candle: bool,
-    inputs: &[(usize, usize)],
-    register_counts: &[usize],
-    json: bool,
-) -> Result<()> {
-    use salon_vision::dinov2::candle_core::{Device, Tensor};
-    use salon_vision::dinov2::{Dinov2, Dinov2Config};
-    let threads = rayon::current_num_threads();
-    if !json {
-        println!("## salon bench dinov2 --repeats {repeats}\n");
-        println!("threads: {threads}, float32, random weights, one image, one warm-up pass first\n");
-        println!("| implementation | model | registers | input | tokens | median | best |");
-        println!("|---|---|---|---|---|---|---|");
-    }
-    for (name, dim, heads) in [("ViT-S/14", 384, 6), ("ViT-B/14", 768, 12)] {
-        if only.is_some_and(|o| o != name) {
-            continue;
-        }
-        for &registers in register_counts {
-            for &(w, h) in inputs {
-                let config = Dinov2Config { input_width: w, input_height: h, ..Dinov2Config::default() };
-                let ours = Dinov2::random(dim, 12, heads, registers, config.clone(), 0)?;
-                // Values in [0, 1), as a preprocessed image (zeros would make every patch alike).
-                let n = 3 * h * w;
-                let data: Vec<f32> = (0..n).map(|i| ((i as u64 * 2_654_435_761) % 1000) as f32 / 1000.0).collect();
-                let pixels = Tensor::from_vec(data, (3, h, w), &Device::Cpu)?;
-                let mut models = vec![("salon", ours)];
-                if candle {
-                    let graph = Dinov2::random(dim, 12, heads, registers, config, 0)?.with_candle_graph();
-                    models.push(("candle 0.11 graph", graph));
-                }
-                for (implementation, model) in &models {
-                    std::hint::black_box(model.patch_tokens(&pixels)?);
-                    let mut times = vec![];
-                    for _ in 0..repeats.max(1) {
-                        let t = Instant::now();
-                        std::hint::black_box(model.patch_tokens(&pixels)?);
-                        times.push(t.elapsed().as_secs_f64() * 1e3);
-                    }
-                    times.sort_by(f64::total_cmp);
-                    let median = times[times.len() / 2];
-                    let best = times[0];
-                    let tokens = 1 + registers + (w / 14) * (h / 14);
-                    if json {
-                        println!(
-                            "{{\"impl\": \"{implementation}\", \"model\": \"{name}\", \"registers\": {registers}, \
-                             \"input\": \"{w}x{h}\", \"tokens\": {tokens}, \"precision\": \"f32\", \"threads\": {threads}, \
-                             \"ms_median\": {median:.2}, \"ms_min\": {best:.2}, \"repeats\": {}}}",
-                            times.len()
-                        );
-                    } else {
-                        println!(
-                            "| {implementation} | {name} | {registers} | {w}×{h} | {tokens} | {median:.1} ms | {best:.1} ms |"
-                        );
-                    }
-                }
-            }
+            let text = salon_vision::dinov2_bench::bench(repeats, only.as_deref(), candle, &inputs, &registers, json);
+            print!("{}", text.map_err(|e| anyhow::anyhow!("{e}"))?)
         }
     }
     Ok(())

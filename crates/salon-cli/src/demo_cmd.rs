@@ -13,14 +13,11 @@ use anyhow::{Context, Result};
 use clap::Args;
 use salon_core::{Maps, Salon};
 use salon_eval::closed_loop::{self, LoopConfig, Observer};
+use salon_eval::demo;
 use salon_eval::methods::Method;
 use salon_io::progress::Progress;
-use salon_pipeline::picture::animation::{enlarged, padded_to_largest, side_by_side, write_gif, SHEET};
-use salon_pipeline::picture::figure::{map_figure, Ramp};
-use salon_pipeline::picture::write_rgb_png;
 use salon_pipeline::robots::{for_world, sim_of};
-use salon_pipeline::sim_drive::prior_describer;
-use std::fmt::Write as _;
+use salon_pipeline::sim_source::prior_describer;
 use std::path::PathBuf;
 use std::time::Instant;
 
@@ -73,28 +70,6 @@ pub struct DemoArgs {
     backbone: BackboneArgs,
 }
 
-/// Times of the still snapshots (s of driving): how far the maps have come after 5, 10 and 60 s.
-const STILLS_S: [f64; 3] = [5.0, 10.0, 60.0];
-/// Seconds each frame of `first_minute.gif` is shown.
-const ANIMATION_FRAME_S: f64 = 0.5;
-
-/// The snapshot times: the stills and every `every` seconds up to `until` (none for 0), in order.
-fn snapshot_times(stills: &[f64], until: f64, every: f64) -> Result<Vec<f64>> {
-    anyhow::ensure!(until.is_finite() && until >= 0.0, "--animation-seconds must be 0 or more, not {until}");
-    let mut times = stills.to_vec();
-    if until > 0.0 {
-        anyhow::ensure!(every.is_finite() && every > 0.0, "--animation-every must be positive, not {every}");
-        anyhow::ensure!(
-            until / every <= 1000.0,
-            "--animation-seconds / --animation-every asks for more than 1,000 frames"
-        );
-        times.extend((1..=(until / every + 1e-9).floor() as usize).map(|k| k as f64 * every));
-    }
-    times.sort_by(f64::total_cmp);
-    times.dedup_by(|a, b| (*a - *b).abs() < 1e-9);
-    Ok(times)
-}
-
 fn parse_pixel(text: &str) -> std::result::Result<[usize; 2], String> {
     let parts: Vec<&str> = text.split(',').collect();
     let number = |s: &str| s.trim().parse::<usize>().map_err(|_| format!("`{text}` is not X,Y in pixels"));
@@ -125,34 +100,11 @@ pub fn run(args: DemoArgs) -> Result<()> {
         let interventions: usize = stats.iter().map(|l| l.interventions).sum();
         bar.update(laps_driven, &format!("{t:.0} s driven · {interventions} interventions in the laps done"));
     };
-    let out = args.out.clone();
-    let save_state = args.save_state;
-    let mut risk_pictures = |engine: &Salon, maps: &Maps| -> Result<()> {
-        if save_state {
-            salon_io::atomic::write(out.join("experience.bin"), engine.buffer().to_bytes())
-                .context("cannot write experience.bin")?;
-            let (_, descriptors) = engine.bev().known_cells();
-            let bytes = salon_core::maps::descriptors_to_bytes(&descriptors, engine.bev().descriptor_len());
-            salon_io::atomic::write(out.join("descriptors.bin"), bytes).context("cannot write descriptors.bin")?;
-        }
-        for f in [0.2, 0.4, 0.6, 0.8] {
-            let speed = f * v_max;
-            let cost = engine.cost_at_speed(maps, speed)?;
-            let title = format!("cost at {speed:.1} m/s, end of the run");
-            map_figure(maps, &cost, &Ramp::cost(), &title, None)
-                .save(&out.join(format!("cost_at_{speed:.1}mps.png")))?;
-        }
-        for r in [0.1, 0.2, 0.3, 0.5] {
-            if let Some(speed) = engine.speed_at_r_max(maps, r)? {
-                let title = format!("speed limit for r_max {r:.1}, end of the run");
-                map_figure(maps, &speed, &Ramp::speed(v_max), &title, None)
-                    .save(&out.join(format!("speed_at_rmax_{r:.1}.png")))?;
-            }
-        }
-        Ok(())
-    };
+    let (out, save_state) = (args.out.clone(), args.save_state);
+    let mut risk_pictures =
+        |engine: &Salon, maps: &Maps| demo::end_of_run_pictures(engine, maps, &out, v_max, save_state);
     let mut observer = Observer {
-        snapshot_times_s: snapshot_times(&STILLS_S, args.animation_seconds, args.animation_every)?,
+        snapshot_times_s: demo::snapshot_times(args.animation_seconds, args.animation_every)?,
         progress: Some(&mut progress),
         at_end: Some(&mut risk_pictures),
         clock: None,
@@ -162,87 +114,8 @@ pub fn run(args: DemoArgs) -> Result<()> {
     drop(observer);
     let interventions: usize = result.laps.iter().map(|l| l.interventions).sum();
     bar.finish(result.laps.len() as f64, &format!("{:.0} s driven · {interventions} interventions", result.sim_s));
-    // The stills: the first snapshot at or after each of their times.
-    let stills: Vec<usize> =
-        STILLS_S.iter().filter_map(|&t| result.snapshots.iter().position(|s| s.time_s + 1e-9 >= t)).collect();
-    let mut frames = vec![];
-    for (n, s) in result.snapshots.iter().enumerate() {
-        let title = format!("costmap at {:.1} m/s, {:.0} s", s.maps.cost_speed_mps, s.time_s);
-        let costmap = map_figure(&s.maps, &s.maps.cost(), &Ramp::cost(), &title, s.robot.as_ref());
-        let title = format!("speed limit for r_max {:.2}, {:.0} s", robot.salon.maps.r_max, s.time_s);
-        let speedmap = map_figure(&s.maps, &s.maps.speed_mps(), &Ramp::speed(v_max), &title, s.robot.as_ref());
-        let c = &s.camera_with_costmap;
-        if stills.contains(&n) {
-            let tag = format!("{:03.0}s", s.time_s);
-            write_rgb_png(&args.out.join(format!("camera_{tag}.png")), s.camera.width, s.camera.height, &s.camera.rgb)?;
-            write_rgb_png(&args.out.join(format!("camera_costmap_{tag}.png")), c.width, c.height, &c.rgb)?;
-            costmap.save(&args.out.join(format!("costmap_{tag}.png")))?;
-            speedmap.save(&args.out.join(format!("speedmap_{tag}.png")))?;
-        }
-        if s.time_s <= args.animation_seconds + 1e-9 && args.animation_seconds > 0.0 {
-            let camera = enlarged(c.width, c.height, &c.rgb, 2);
-            frames.push(side_by_side(&[&camera, &costmap, &speedmap], 12));
-        }
-    }
-    if !frames.is_empty() {
-        // On the side-by-side background, so that the padding does not show.
-        let frames = padded_to_largest(frames, SHEET);
-        write_gif(&args.out.join("first_minute.gif"), &frames, ANIMATION_FRAME_S)?;
-    }
-    let (world, _, _) = salon_pipeline::scenario::scenario(&args.world, &robot, args.seed)?;
-    salon_eval::tables::path_picture(&world, &result, v_max)?.save(&args.out.join("path.png"))?;
-    let row = salon_eval::tables::Row { method: Method::Salon, r_max: None };
-    let runs = [(row, result)];
-    let table = salon_eval::tables::table(&runs, &[row], args.laps, None);
-    let result = &runs[0].1;
-    salon_io::atomic::write(args.out.join("laps.md"), &table).context("cannot write laps.md")?;
-    let mut text = String::new();
-    let _ = writeln!(text, "# salon demo --world {} --seed {} --laps {}\n", args.world, args.seed, args.laps);
-    let _ = writeln!(
-        text,
-        "{} laps in {:.0} s of driving ({:.0} s wall), {} experience rows learned, {} safety-driver interventions.\n",
-        result.laps.len(),
-        result.sim_s,
-        wall.elapsed().as_secs_f64(),
-        result.buffer_rows,
-        result.interventions.len()
-    );
-    if result.vision.frames > 0 {
-        let v = result.vision;
-        let _ = writeln!(
-            text,
-            "Vision: {} camera frames described ({:.1} per second of driving), {:.0} ms of wall time each on this \
-             machine (backbone, projection and fusion: {:.1} frames/s at most in real time); `vision_latency_s` {} s.\n",
-            v.frames,
-            v.frames as f64 / result.sim_s.max(1e-9),
-            1e3 * v.wall_s / v.frames as f64,
-            v.frames as f64 / v.wall_s.max(1e-9),
-            config.vision_latency_s
-        );
-    }
-    if !result.finished {
-        let why = if result.sim_s >= config.max_total_s {
-            format!("--max-seconds {}", config.max_total_s)
-        } else {
-            format!("a lap took longer than {:.0} s", config.max_lap_s)
-        };
-        let _ = writeln!(text, "**The run stopped before its last lap: {why}.**\n");
-    }
-    text.push_str(&table);
-    let _ = writeln!(text, "\n## Pictures\n");
-    for s in &result.snapshots {
-        let tag = format!("{:03.0}s", s.time_s);
-        let _ = writeln!(text, "- at {:.0} s: `camera_{tag}.png`, `costmap_{tag}.png`, `speedmap_{tag}.png`", s.time_s);
-    }
-    let _ = writeln!(
-        text,
-        "- at the end: `cost_at_*mps.png` (costmap at rising speeds), `speed_at_rmax_*.png` (speedmap at rising R_max)"
-    );
-    let _ = writeln!(
-        text,
-        "- `path.png`: the path, blue (slow) to red (fast); white rings: interventions; yellow: take-overs when stuck"
-    );
-    salon_io::atomic::write(args.out.join("summary.md"), &text).context("cannot write summary.md")?;
+    let header = demo::DemoHeader { world: &args.world, seed: args.seed, laps: args.laps };
+    let text = demo::write_outputs(&args.out, &header, result, &config, &robot, args.animation_seconds, wall)?;
     print!("{text}");
     Ok(())
 }

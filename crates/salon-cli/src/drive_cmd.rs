@@ -9,7 +9,7 @@
 use crate::backbone_args::BackboneArgs;
 use anyhow::{Context, Result};
 use clap::Args;
-use salon_eval::drive::{drive, Drive};
+use salon_eval::open_loop::{drive, Drive};
 use std::path::PathBuf;
 
 #[derive(Args)]

@@ -3,28 +3,20 @@
 //! of each pixel drawn on them; a click saves a label and the overlays follow.
 
 use crate::backbone_args::BackboneArgs;
-use crate::label_server;
 use anyhow::{bail, Context, Result};
 use clap::Args;
 use salon_core::codebook::Codebook;
-use salon_core::{Maps, Salon};
-use salon_eval::closed_loop::{self, LoopConfig, Observer};
-use salon_eval::methods::Method;
+use salon_eval::label_frames;
 use salon_io::image::read_png;
-use salon_pipeline::describe::Describer;
-use salon_pipeline::labeler::{Frame, LabelSession, LabelerSettings};
+use salon_pipeline::label_server;
+use salon_pipeline::labeler::{LabelSession, LabelerSettings};
 use salon_pipeline::profile::Profile;
-use salon_pipeline::replay::{replay_keeping, KeepFrames};
+use salon_pipeline::replay::KeepFrames;
 use salon_pipeline::robots::for_world;
-use salon_pipeline::sim_drive::{click_pixel, prior_describer};
 use salon_vision::labels::{click_descriptor, LabelEntry, LabelFile};
-use std::collections::BTreeMap;
 use std::io::Write as _;
 use std::net::TcpListener;
 use std::path::{Path, PathBuf};
-
-/// The page the labeler serves.
-const PAGE: &str = include_str!("label_page.html");
 
 #[derive(Args)]
 pub struct LabelArgs {
@@ -164,14 +156,26 @@ fn run_serve(args: LabelArgs) -> Result<()> {
     // Bind first: a taken port is reported before minutes of driving.
     let listener = TcpListener::bind((s.bind.as_str(), s.port))
         .with_context(|| format!("cannot listen on {}:{}", s.bind, s.port))?;
+    let keep = KeepFrames { every_s: s.every, max_frames: s.max_frames };
     let (describer, engine, frames) = if let Some(bag) = &s.bag {
-        recording_frames(bag, s, &args.backbone)?
+        let profile_path = s.profile.as_deref().context("--bag needs --profile")?;
+        let mut profile = Profile::load(profile_path)?;
+        if args.backbone.backbone != "builtin" || args.backbone.weights.is_some() {
+            profile.vision.backbone = args.backbone.backbone.clone();
+            if let Some(w) = &args.backbone.weights {
+                profile.vision.weights = w.display().to_string();
+            }
+        }
+        label_frames::recording(bag, &profile, &s.site.join("replay"), keep)
+            .with_context(|| format!("{} with {}", bag.display(), profile_path.display()))?
     } else {
-        simulated_frames(s, &args.backbone)?
+        let robot = for_world(&s.world, s.robot.as_deref())?;
+        let backbone = args.backbone.spec_in(&robot.vision)?;
+        label_frames::simulated(&s.world, robot, s.seed, s.seconds, keep, &backbone)?
     };
     let settings = LabelerSettings { view_speed_mps: s.speed, click_radius_px: args.radius };
     let session = LabelSession::new(describer, engine, frames, &args.out, settings)?;
-    write_site(&s.site, &session)?;
+    label_server::write_site(&s.site, &session)?;
     let address = listener.local_addr()?;
     if !address.ip().is_loopback() {
         eprintln!("note: serving on {address}: anyone who reaches it can add labels to {}", args.out.display());
@@ -183,102 +187,4 @@ fn run_serve(args: LabelArgs) -> Result<()> {
     );
     std::io::stdout().flush()?;
     label_server::serve(listener, session, &s.site)
-}
-
-/// The page and the frames into the served folder (the overlays are drawn when asked for).
-fn write_site(site: &Path, session: &LabelSession) -> Result<()> {
-    for dir in ["frames", "overlays"] {
-        let path = site.join(dir);
-        std::fs::create_dir_all(&path).with_context(|| format!("cannot create {}", path.display()))?;
-    }
-    salon_io::atomic::write(site.join("index.html"), PAGE).context("cannot write the page")?;
-    // The labels are descriptors over this codebook: `salon label --image` takes it too.
-    salon_io::atomic::write(site.join("codebook.bin"), session.describer().codebook.to_bytes())
-        .context("cannot write codebook.bin")?;
-    for f in session.frames() {
-        let path = site.join("frames").join(format!("{}.png", f.name));
-        salon_pipeline::picture::write_rgb_png(&path, f.image.width, f.image.height, &f.image.rgb)?;
-    }
-    Ok(())
-}
-
-/// SALON drives the simulated world for `--seconds` from an empty buffer, with no label; its
-/// camera frames and its experience are served.
-fn simulated_frames(s: &ServeArgs, backbone: &BackboneArgs) -> Result<(Describer, Salon, Vec<Frame>)> {
-    if !(s.seconds.is_finite() && s.seconds > 0.0) {
-        bail!("--seconds must be a positive number, not {}", s.seconds);
-    }
-    let mut robot = for_world(&s.world, s.robot.as_deref())?;
-    // The person labels in the browser: no automatic click before driving.
-    if let Some(sim) = robot.sim.as_mut() {
-        sim.click_classes.clear();
-    }
-    let mut config = LoopConfig::default().for_run(&s.world, s.seed, 1000);
-    config.max_total_s = s.seconds;
-    eprintln!("salon label: fitting the codebook on a prior world (seed {}) …", config.prior_seed);
-    let describer = prior_describer(&s.world, config.prior_seed, &robot, &backbone.spec_in(&robot.vision)?)?;
-    let count = ((s.seconds / s.every).floor() as usize).clamp(1, s.max_frames);
-    let times: Vec<f64> = (0..count).map(|i| (i + 1) as f64 * s.every).collect();
-    let mut learned: Option<Salon> = None;
-    let mut keep_engine = |engine: &Salon, _: &Maps| -> Result<()> {
-        let mut copy = Salon::new(engine.config().clone(), engine.bev().descriptor_len())?;
-        copy.replace_buffer(engine.buffer().clone())?;
-        learned = Some(copy);
-        Ok(())
-    };
-    let mut observer = Observer { snapshot_times_s: times, at_end: Some(&mut keep_engine), ..Default::default() };
-    eprintln!(
-        "salon label: SALON drives `{}` for {:.0} s, learning, before the frames are served …",
-        s.world, s.seconds
-    );
-    let result =
-        closed_loop::run(&config, &robot, Method::Salon, Some(&describer), &Default::default(), &mut observer)?;
-    drop(observer);
-    let engine = learned.context("the drive ended before its first map")?;
-    let classes = salon_pipeline::scenario::world_config(&s.world)?.classes;
-    let frames = result
-        .snapshots
-        .into_iter()
-        .enumerate()
-        .map(|(i, snap)| {
-            let truth = classes
-                .iter()
-                .enumerate()
-                .filter_map(|(c, class)| {
-                    click_pixel(&snap.camera_classes, snap.camera.width, c as u8).map(|p| (class.name.clone(), p))
-                })
-                .collect();
-            Frame { name: format!("{i:04}"), time_s: snap.time_s, image: snap.camera, truth }
-        })
-        .collect();
-    Ok((describer, engine, frames))
-}
-
-/// The recording replayed with its profile (into `--site`/replay); frames kept every `--every` s.
-fn recording_frames(bag: &Path, s: &ServeArgs, backbone: &BackboneArgs) -> Result<(Describer, Salon, Vec<Frame>)> {
-    let profile_path = s.profile.as_deref().context("--bag needs --profile")?;
-    let mut profile = Profile::load(profile_path)?;
-    if backbone.backbone != "builtin" || backbone.weights.is_some() {
-        profile.vision.backbone = backbone.backbone.clone();
-        if let Some(w) = &backbone.weights {
-            profile.vision.weights = w.display().to_string();
-        }
-    }
-    eprintln!("salon label: replaying {} …", bag.display());
-    let keep = KeepFrames { every_s: s.every, max_frames: s.max_frames };
-    let (report, end) = replay_keeping(bag, &profile, &s.site.join("replay"), &mut |_, _| {}, Some(keep))?;
-    eprintln!("salon label: {} map updates, {} rows of experience", report.map_updates, report.buffer_rows);
-    let describer = end.describer.with_context(|| {
-        format!("{}: the profile names no camera and points, so there is nothing to label", profile_path.display())
-    })?;
-    if end.frames.is_empty() {
-        bail!("{}: no camera frame reached a map update", bag.display());
-    }
-    let frames = end
-        .frames
-        .into_iter()
-        .enumerate()
-        .map(|(i, (time_s, image))| Frame { name: format!("{i:04}"), time_s, image, truth: BTreeMap::new() })
-        .collect();
-    Ok((describer, end.engine, frames))
 }

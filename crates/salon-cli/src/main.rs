@@ -9,7 +9,6 @@ mod demo_cmd;
 mod drive_cmd;
 mod fuzz_cmd;
 mod label_cmd;
-mod label_server;
 mod node_cmd;
 mod profile_cmd;
 mod replay_cmd;

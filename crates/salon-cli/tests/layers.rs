@@ -91,3 +91,79 @@ fn every_crate_without_unsafe_forbids_it() {
         }
     }
 }
+
+/// The command stays a shell: past this many lines, code that a test or a binding could reuse
+/// is living in the binary (docs/design.md, floor 5).
+const CLI_MAX_LINES: usize = 1500;
+
+#[test]
+fn the_command_line_stays_under_its_line_budget() {
+    let mut files = vec![];
+    sources(&repo().join("crates/salon-cli/src"), &mut files);
+    let lines: usize = files.iter().map(|f| std::fs::read_to_string(f).unwrap().lines().count()).sum();
+    assert!(
+        lines < CLI_MAX_LINES,
+        "crates/salon-cli/src holds {lines} lines, the budget {CLI_MAX_LINES}: move code to a library"
+    );
+}
+
+/// Every name defined in the workspace's sources (functions, types, traits, macros, constants,
+/// modules, enum variants), for checking what the docs name.
+fn defined_names() -> std::collections::BTreeSet<String> {
+    let mut files = vec![];
+    for (_, dir) in crates() {
+        sources(&dir.join("src"), &mut files);
+    }
+    let mut names = std::collections::BTreeSet::new();
+    let keywords = ["fn", "struct", "enum", "trait", "type", "const", "mod", "macro_rules!"];
+    for f in &files {
+        let text = std::fs::read_to_string(f).unwrap();
+        let words: Vec<&str> =
+            text.split(|c: char| !(c.is_alphanumeric() || c == '_' || c == '!')).filter(|w| !w.is_empty()).collect();
+        for pair in words.windows(2) {
+            if keywords.contains(&pair[0]) {
+                names.insert(pair[1].trim_end_matches('!').to_string());
+            }
+        }
+        // Enum variants and struct fields: `Name,` `Name {` `Name(` at the start of a line.
+        for line in text.lines() {
+            let t = line.trim_start().trim_start_matches("pub ");
+            let word: String = t.chars().take_while(|c| c.is_alphanumeric() || *c == '_').collect();
+            if !word.is_empty() && t[word.len()..].starts_with([',', ' ', '(', ':']) {
+                names.insert(word);
+            }
+        }
+    }
+    names
+}
+
+#[test]
+fn the_design_notes_change_table_names_only_what_exists() {
+    let doc = std::fs::read_to_string(repo().join("docs/design.md")).unwrap();
+    let start = doc.find("## Where to make a change").expect("docs/design.md has its change table");
+    let end = start + doc[start..].find("\n## ").unwrap_or(doc.len() - start);
+    let names = defined_names();
+    let mut checked = 0;
+    for row in doc[start..end].lines().filter(|l| l.starts_with("| a ")) {
+        for token in row.split('`').skip(1).step_by(2) {
+            if token.starts_with("crates/") || token.starts_with("profiles/") {
+                // A path; `<name>` stands for the new file, whose folder must exist.
+                let path = match token.find('<') {
+                    Some(at) => repo().join(&token[..at]),
+                    None => repo().join(token),
+                };
+                assert!(path.exists(), "docs/design.md names {token}, which does not exist");
+                checked += 1;
+            } else if token.chars().all(|c| c.is_alphanumeric() || c == '_' || c == ':' || c == '!')
+                && token.chars().next().is_some_and(|c| c.is_ascii_uppercase() || c.is_ascii_lowercase())
+            {
+                // A symbol, or `Type::member`: each part defined somewhere.
+                for part in token.trim_end_matches('!').split("::") {
+                    assert!(names.contains(part), "docs/design.md names `{token}`: no `{part}` is defined");
+                }
+                checked += 1;
+            }
+        }
+    }
+    assert!(checked >= 30, "only {checked} names checked: has the table's form changed?");
+}

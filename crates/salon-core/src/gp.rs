@@ -37,7 +37,7 @@ pub struct GpConfig {
     pub jitter_max: f64,
     /// Predictive variance includes the noise σₙ² (gpytorch's `likelihood(model(x))`, as the reference uses).
     pub include_noise_in_variance: bool,
-    /// Predict maps with the fast path (`gp_fast`: exact mean, low-rank variance) instead of the
+    /// Predict maps with the fast path (`gp_low_rank`: exact mean, low-rank variance) instead of the
     /// exact per-cell solve. The exact path stays the reference (`--exact`, the golden tests).
     /// A fast GP also takes a vectorised `exp`, whose last bits follow the machine's vector
     /// width; both paths factor by faer's blocked Cholesky ([`cholesky_lower`]).

@@ -17,7 +17,7 @@ pub mod config;
 pub mod engine;
 pub mod error;
 pub mod gp;
-pub mod gp_fast;
+pub mod gp_low_rank;
 pub mod grid_map;
 pub mod image;
 pub mod maps;

@@ -133,10 +133,10 @@ impl LoopConfig {
         match &self.click {
             Some((path, pixel, name)) => {
                 let image = salon_io::image::read_png(path)?;
-                Ok(vec![salon_pipeline::sim_drive::click_on_image(describer, &image, *pixel, name)
+                Ok(vec![salon_pipeline::sim_source::click_on_image(describer, &image, *pixel, name)
                     .with_context(|| format!("the click on {}", path.display()))?])
             }
-            None => salon_pipeline::sim_drive::prior_clicks(&self.world, self.prior_seed, robot, describer),
+            None => salon_pipeline::sim_source::prior_clicks(&self.world, self.prior_seed, robot, describer),
         }
     }
 

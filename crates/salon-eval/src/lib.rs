@@ -8,19 +8,21 @@
 #![forbid(unsafe_code)]
 
 pub mod appearance_bench;
+pub mod bench_nav;
 pub mod closed_loop;
 pub mod config;
-pub mod drive;
+pub mod demo;
 pub mod engine_bench;
 pub mod fuzz;
+pub mod label_frames;
 pub mod learning_bench;
 pub mod methods;
 pub mod mppi_bench;
+pub mod open_loop;
 pub mod parts_bench;
 pub mod replay_bench;
 pub mod rivals;
 pub mod sensing;
 pub mod soak;
-pub mod tables;
 pub mod training_cache;
 pub mod truth;

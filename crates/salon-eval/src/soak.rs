@@ -275,7 +275,7 @@ pub fn closed_loop(
     config.max_lap_s = f64::INFINITY;
     let robot = salon_pipeline::robots::for_world(world, None)?;
     let spec = robot.vision.backbone_spec()?;
-    let describer = salon_pipeline::sim_drive::prior_describer(world, config.prior_seed, &robot, &spec)?;
+    let describer = salon_pipeline::sim_source::prior_describer(world, config.prior_seed, &robot, &spec)?;
     let mut pacer = Pacer::new(speed);
     let watched = watched(every_s, |progress| {
         let mut clock = |t: f64| {

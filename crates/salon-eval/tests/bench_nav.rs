@@ -2,8 +2,8 @@
 //! the cache bit for bit, and runs driven at once give the same `laps.csv` as runs driven one
 //! after another.
 
+use salon_eval::bench_nav::{run, NavBenchArgs};
 use salon_eval::methods::Method;
-use salon_eval::tables::{run, NavBenchArgs};
 use salon_vision::spec::BackboneSpec;
 use std::path::{Path, PathBuf};
 

@@ -4,7 +4,7 @@
 use salon_eval::closed_loop::{self, LoopConfig, Observer, Trained};
 use salon_eval::methods::Method;
 use salon_pipeline::robots::for_world;
-use salon_pipeline::sim_drive::prior_describer;
+use salon_pipeline::sim_source::prior_describer;
 use salon_vision::spec::BackboneSpec;
 
 #[test]
@@ -114,7 +114,7 @@ fn cost(summary: &str, class: &str) -> Option<f64> {
 #[test]
 fn driving_the_figure_eight_teaches_the_costmap_what_is_rough() {
     let backbone = BackboneSpec::default();
-    let drive = salon_eval::drive::Drive {
+    let drive = salon_eval::open_loop::Drive {
         world: "offroad",
         robot: None,
         seed: 0,
@@ -125,7 +125,7 @@ fn driving_the_figure_eight_teaches_the_costmap_what_is_rough() {
         out: None,
         backbone: &backbone,
     };
-    let summary = salon_eval::drive::drive(&drive).unwrap().text;
+    let summary = salon_eval::open_loop::drive(&drive).unwrap().text;
     let rows: usize = summary
         .lines()
         .find(|l| l.contains("experience rows"))

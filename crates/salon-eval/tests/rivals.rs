@@ -7,7 +7,7 @@ use salon_eval::rivals::{segmenter_recall, train_rivals};
 use salon_eval::truth::SimTruth;
 use salon_nav::metrics::kendall_tau;
 use salon_pipeline::robots::for_world;
-use salon_pipeline::sim_drive::prior_describer;
+use salon_pipeline::sim_source::prior_describer;
 use salon_vision::spec::BackboneSpec;
 
 #[test]

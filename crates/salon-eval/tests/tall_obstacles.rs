@@ -12,7 +12,7 @@
 use salon_core::Salon;
 use salon_eval::closed_loop::LoopConfig;
 use salon_pipeline::robots::{engine_config, for_world};
-use salon_pipeline::sim_drive::{open_loop_drive, prior_clicks, prior_describer, OpenLoopDrive};
+use salon_pipeline::sim_source::{open_loop_drive, prior_clicks, prior_describer, OpenLoopDrive};
 use salon_vision::spec::BackboneSpec;
 use std::collections::BTreeMap;
 

@@ -27,7 +27,7 @@ pub struct Frame {
     pub time_s: f64,
     pub image: RgbImage,
     /// Simulator frames only: for each terrain class that the frame shows clearly, the pixel a
-    /// person would click (the benches' rule, [`crate::sim_drive::click_pixel`]).
+    /// person would click (the benches' rule, [`crate::sim_source::click_pixel`]).
     pub truth: BTreeMap<String, [usize; 2]>,
 }
 

@@ -2,7 +2,7 @@
 //!
 //! One pipeline, many sources. A source yields what a robot senses: camera frames,
 //! range scans, IMU, shock, odometry, the commanded twist, calibration and TF. Two are
-//! built in, the simulator ([`sim_drive`], [`scenario`]) and recordings ([`replay`]:
+//! built in, the simulator ([`sim_source`], [`scenario`]) and recordings ([`replay`]:
 //! ROS 1 bags, ROS 2 MCAP, read by salon-io); both go through one [`describe::Describer`]
 //! (backbone + codebook + projection with a depth test) into the engine.
 //!
@@ -13,8 +13,9 @@
 
 pub mod config_file;
 pub mod describe;
-pub mod driver;
+pub mod engine_feed;
 pub mod imu_csv;
+pub mod label_server;
 pub mod labeler;
 pub mod picture;
 pub mod profile;
@@ -24,5 +25,5 @@ pub mod robots;
 #[cfg(feature = "ros2")]
 pub mod ros2;
 pub mod scenario;
-pub mod sim_drive;
 pub mod sim_recording;
+pub mod sim_source;

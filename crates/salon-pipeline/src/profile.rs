@@ -449,6 +449,18 @@ mod tests {
     }
 
     #[test]
+    fn snapshot_layers_are_map_layers() {
+        let atv = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../../profiles/atv.toml")).unwrap();
+        let from = "snapshot_layers = [\"cost\", \"speed\"]";
+        assert!(atv.contains(from), "profiles/atv.toml has no `{from}`");
+        let p = Profile::parse(&atv.replace(from, "snapshot_layers = [\"top_z\", \"obstacle\"]"), "atv.toml").unwrap();
+        assert_eq!(p.replay.snapshot_layers, ["top_z", "obstacle"]);
+        let err = Profile::parse(&atv.replace(from, "snapshot_layers = [\"relief\"]"), "atv.toml").unwrap_err();
+        let err = err.to_string();
+        assert!(err.contains("replay.snapshot_layers") && err.contains("`relief`") && err.contains("top_z"), "{err}");
+    }
+
+    #[test]
     fn an_image_topic_needs_intrinsics() {
         let err = Profile::parse("", "p.toml").unwrap_err().to_string();
         assert!(err.contains("calibration.camera"), "{err}");

@@ -7,7 +7,7 @@
 //! Each poll releases one message. What became of it is [`RecordingSource::last`]: its
 //! topic and whether it gave readings, was only looked at, or was dropped (and why).
 
-use crate::driver::{RangeScan, Reading, Source};
+use crate::engine_feed::{RangeScan, Reading, Source};
 use crate::profile::Profile;
 use salon_core::image::RgbImage;
 use salon_core::transform::Rigid;

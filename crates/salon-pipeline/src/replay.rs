@@ -11,7 +11,7 @@
 //! was used, what was dropped and why.
 
 use crate::describe::{ood_normaliser, Describer};
-use crate::driver::{Driver, Fed, Reading, Source};
+use crate::engine_feed::{EngineFeed, Fed, Reading, Source};
 use crate::picture::figure::{cell_colour, layer_figure, Ramp, RobotMark};
 use crate::profile::Profile;
 use crate::recording::{decode_image, Outcome, RecordingSource};
@@ -167,7 +167,7 @@ fn overlay(image: &RgbImage, points: &[([f64; 2], [f64; 2])], maps: &Maps) -> Rg
 struct Replayer<'a> {
     profile: &'a Profile,
     /// The engine, fed through the one driver (which keeps the latest image and its features).
-    driver: Driver<'a>,
+    driver: EngineFeed<'a>,
     /// Described points of the latest cloud: image pixel and world (x, y).
     overlay_points: Vec<([f64; 2], [f64; 2])>,
     clock_ns: Option<i64>,
@@ -471,7 +471,7 @@ fn run(
     let velocity_tracking = engine.config().roughness_source == RoughnessSource::VelocityTracking;
     let mut r = Replayer {
         profile,
-        driver: Driver::new(engine, describer.as_ref(), max_image_age_s)
+        driver: EngineFeed::new(engine, describer.as_ref(), max_image_age_s)
             .with_vision_latency(profile.replay.vision_latency_s)
             .map_err(|e| anyhow::anyhow!("replay.vision_latency_s: {e}"))?,
         overlay_points: vec![],

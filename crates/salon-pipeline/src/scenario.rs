@@ -4,7 +4,8 @@
 use crate::profile::Profile;
 use anyhow::{Context, Result};
 use salon_core::transform::Rigid;
-use salon_sim::sim::{RangeSensor, SensorConfig, WaypointFollower};
+use salon_nav::motion::MotionModel;
+use salon_sim::sim::{RangeSensor, SensorConfig, Simulator, WaypointFollower};
 use salon_sim::vehicle::{VehicleConfig, VehicleState};
 use salon_sim::world::{World, WorldConfig};
 
@@ -42,6 +43,31 @@ pub fn figure_eight_follower(
     let start =
         VehicleState::at(course[0][0], course[0][1], (course[1][1] - course[0][1]).atan2(course[1][0] - course[0][0]));
     Ok((start, WaypointFollower::new(course, lookahead_m, speed_mps)?))
+}
+
+/// A closed-loop run's scene: the robot's simulator in the world, started on the figure-8, the
+/// course it laps (1 m between points) and the vehicle's true motion model.
+pub struct LapScene {
+    pub sim: Simulator,
+    pub start: VehicleState,
+    pub course_points: Vec<[f64; 2]>,
+    /// The vehicle's true motion model, as the safety driver and the oracle know it.
+    pub plant: MotionModel,
+}
+
+/// The scene of `world` at `seed` with `robot`'s vehicle and sensors (its odometry exact with
+/// `exact_odometry`).
+pub fn lap_scene(world: &str, robot: &Profile, seed: u64, exact_odometry: bool) -> Result<LapScene> {
+    let (world, vehicle, mut sensors) = scenario(world, robot, seed)?;
+    if exact_odometry {
+        sensors = sensors.with_exact_odometry();
+    }
+    let plant = crate::robots::plant_motion_model(&vehicle);
+    let (start, _) = figure_eight_follower(&world, 5.0, 1.0)?;
+    let course_points =
+        salon_sim::course::figure_eight([world.config.size_m / 2.0; 2], world.config.course_radius_m, 1.0);
+    let sim = Simulator::new(world, vehicle, sensors, start, seed)?;
+    Ok(LapScene { sim, start, course_points, plant })
 }
 
 pub fn start_state(world: &World) -> VehicleState {

@@ -195,7 +195,7 @@ pub fn simulate(args: &SimRun) -> Result<String> {
                     recorder.write(Topic::Shock, *stamp_ns, &msg::shock_value(*stamp_ns, BASE_FRAME, *travel_m))?;
                 }
                 SensorEvent::Odometry(o) => {
-                    recorder.odometry(o, &crate::sim_drive::tracking_twists(&sim.state, sim.measured_twist()).0)?;
+                    recorder.odometry(o, &crate::sim_source::tracking_twists(&sim.state, sim.measured_twist()).0)?;
                     let _ = writeln!(
                         odom,
                         "{:.6},{},{},{},{},{},{},{},{},{},{},{},{},{}",

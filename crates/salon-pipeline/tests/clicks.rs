@@ -2,7 +2,7 @@
 //! blob of the class, one per class the robot's paper clicks.
 
 use salon_pipeline::robots::for_world;
-use salon_pipeline::sim_drive::{click_on_image, click_pixel, prior_clicks, prior_describer, MIN_CLICK_PIXELS};
+use salon_pipeline::sim_source::{click_on_image, click_pixel, prior_clicks, prior_describer, MIN_CLICK_PIXELS};
 use salon_vision::spec::BackboneSpec;
 
 #[test]

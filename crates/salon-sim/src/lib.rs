@@ -8,7 +8,7 @@ pub mod course;
 pub mod error;
 pub mod lidar;
 pub mod noise;
-pub mod profile;
+pub mod road_profile;
 pub mod sim;
 pub mod suspension;
 pub mod textures;

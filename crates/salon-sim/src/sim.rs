@@ -5,7 +5,7 @@
 use crate::camera::{render, CameraConfig};
 use crate::error::{config_error, positive, Result};
 use crate::lidar::{beam_directions, depth_points, scan_directions, DepthConfig, LidarConfig};
-use crate::profile::IsoClass;
+use crate::road_profile::IsoClass;
 use crate::suspension::QuarterCar;
 use crate::vehicle::{Command, VehicleConfig, VehicleState};
 use crate::world::World;
@@ -546,7 +546,7 @@ pub fn expected_band_power(
             continue;
         }
         let gain = vehicle.suspension.acceleration_gain(std::f64::consts::TAU * f);
-        sum += gain * gain * crate::profile::displacement_psd(gd, n) / speed_mps * df;
+        sum += gain * gain * crate::road_profile::displacement_psd(gd, n) / speed_mps * df;
     }
     sum / corners
 }

@@ -9,7 +9,7 @@
 use crate::course;
 use crate::error::{config_error, positive, Result};
 use crate::noise;
-use crate::profile::{IsoClass, ProfileTable};
+use crate::road_profile::{IsoClass, ProfileTable};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 

@@ -12,6 +12,8 @@ pub mod builtin;
 pub mod camera;
 #[cfg(feature = "dinov2")]
 pub mod dinov2;
+#[cfg(feature = "dinov2")]
+pub mod dinov2_bench;
 pub mod dinov2_config;
 pub mod error;
 pub mod features;

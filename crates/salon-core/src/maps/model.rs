@@ -5,7 +5,7 @@ use super::config::MapsConfig;
 use crate::buffer::ExperienceBuffer;
 use crate::error::{CoreError, Result};
 use crate::gp::{ExactGp, GpConfig, Hyperparameters, ZScore};
-use crate::gp_fast::{self, FastGp, Predictions, Projection};
+use crate::gp_low_rank::{self, FastGp, Predictions, Projection};
 use crate::risk::{cvar_factor, cvar_with_factor, CvarForm};
 use rayon::prelude::*;
 use std::sync::{Arc, Mutex};
@@ -130,7 +130,7 @@ impl TraversabilityModel {
         };
         // The two GPs are independent: one per thread, each fitted and factorised. Then the
         // speed GP's rows go after the cost GP's pivots, and the cost GP takes that order, so
-        // that one pass over the kernel rows serves both (`gp_fast::predict_together`).
+        // that one pass over the kernel rows serves both (`gp_low_rank::predict_together`).
         let with_speed = data_rows >= maps.min_rows_for_speed;
         let fit_and_factor = |x: &[f64], y: &[f64], cfg: &GpConfig| -> Result<(ExactGp, Option<FastGp>)> {
             let gp = fit_one(x, y, cfg)?;
@@ -434,7 +434,7 @@ impl TraversabilityModel {
                 fast_parts.iter().map(|(_, _, p)| p.iter().map(|p| &**p).collect()).collect();
             let parts: Vec<(&FastGp, &[&Projection])> =
                 fast_parts.iter().zip(&refs).map(|((_, fast, _), p)| (*fast, p.as_slice())).collect();
-            for ((r, _, _), predictions) in fast_parts.iter().zip(gp_fast::predict_together(&parts, &z)?) {
+            for ((r, _, _), predictions) in fast_parts.iter().zip(gp_low_rank::predict_together(&parts, &z)?) {
                 out[*r] = Some(predictions);
             }
         }

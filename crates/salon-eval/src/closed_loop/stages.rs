@@ -19,27 +19,20 @@ use salon_pipeline::profile::Profile;
 use salon_sim::sim::{SensorEvent, Simulator};
 use salon_sim::vehicle::{Command, VehicleState};
 
-/// The world a run drives in, its truth, where it starts and the course it laps.
+/// The world a run drives in (the simulator, where it starts, the course it laps, the
+/// vehicle's true model) and its truth.
 pub(super) struct Scene {
     pub sim: Simulator,
     pub truth: SimTruth,
     pub start: VehicleState,
-    /// The vehicle's true motion model, as the safety driver and the oracle know it.
     pub plant: MotionModel,
     pub course_points: Vec<[f64; 2]>,
 }
 
 /// Stage 1: the world of `config.world` at the run's seed, the robot's vehicle and sensors in it.
 pub(super) fn scene(config: &LoopConfig, robot: &Profile) -> Result<Scene> {
-    let (world, vehicle, mut sensors) = salon_pipeline::scenario::scenario(&config.world, robot, config.seed)?;
-    if config.perfect_sensing {
-        sensors = sensors.with_exact_odometry();
-    }
-    let plant = salon_pipeline::robots::plant_motion_model(&vehicle);
-    let (start, _) = salon_pipeline::scenario::figure_eight_follower(&world, 5.0, 1.0)?;
-    let course_points =
-        salon_sim::course::figure_eight([world.config.size_m / 2.0; 2], world.config.course_radius_m, 1.0);
-    let sim = Simulator::new(world, vehicle, sensors, start, config.seed)?;
+    let salon_pipeline::scenario::LapScene { sim, start, course_points, plant } =
+        salon_pipeline::scenario::lap_scene(&config.world, robot, config.seed, config.perfect_sensing)?;
     let truth = SimTruth::new(&sim.world, &sim.vehicle, &robot.salon.roughness);
     Ok(Scene { sim, truth, start, plant, course_points })
 }

@@ -10,7 +10,7 @@ use salon_core::Salon;
 use salon_pipeline::describe::Describer;
 use salon_pipeline::profile::Profile;
 use salon_pipeline::robots::engine_config;
-use salon_pipeline::sim_drive::{open_loop_drive, OpenLoopDrive};
+use salon_pipeline::sim_source::{open_loop_drive, OpenLoopDrive};
 
 /// An experience buffer gathered beforehand on other worlds, for the `offline` method.
 pub struct OfflineModel {

@@ -7,13 +7,13 @@ use salon_core::config::RoughnessSource;
 use salon_core::{ImuSample, Label, Maps, Odometry, Salon};
 use salon_nav::nav_map::{CellValue, NavMap};
 use salon_pipeline::describe::Describer;
-use salon_pipeline::driver::{Driver, Reading};
-use salon_pipeline::sim_drive::{proprioception, scan_readings};
+use salon_pipeline::engine_feed::{EngineFeed, Reading};
+use salon_pipeline::sim_source::{proprioception, scan_readings};
 use salon_sim::sim::Simulator;
 
 /// A learned method: the engine fed by the one driver, as every source feeds it.
 pub struct Learned<'d> {
-    driver: Driver<'d>,
+    driver: EngineFeed<'d>,
     /// Whether the engine learns from velocity tracking (legged) instead of the IMU.
     velocity_tracking: bool,
     /// Which scans' frames are described, and when their points reach the engine.
@@ -31,7 +31,7 @@ impl<'d> Learned<'d> {
         lethal_cost: f64,
     ) -> Learned<'d> {
         let velocity_tracking = engine.config().roughness_source == RoughnessSource::VelocityTracking;
-        let driver = Driver::new(engine, Some(describer), None);
+        let driver = EngineFeed::new(engine, Some(describer), None);
         Learned { driver, velocity_tracking, vision, vision_stats: VisionStats::default(), lethal_cost }
     }
 

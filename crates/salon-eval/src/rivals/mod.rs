@@ -156,7 +156,7 @@ pub fn train_rivals(
     for w in 0..worlds {
         let seed = t.first_seed + w as u64;
         let (world, vehicle, sensors) = salon_pipeline::scenario::scenario(&config.world, robot, seed)?;
-        // The follower as `offline`'s drives set it up (salon_pipeline::sim_drive::SimSource).
+        // The follower as `offline`'s drives set it up (salon_pipeline::sim_source::SimSource).
         let v_max = vehicle.max_speed_mps;
         let first = t.speed_fraction(w, worlds, 0.0) * v_max;
         let (start, mut follower) =

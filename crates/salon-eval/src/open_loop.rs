@@ -7,7 +7,7 @@ use anyhow::{Context, Result};
 use salon_core::Salon;
 use salon_pipeline::picture::figure::{map_figure, Ramp};
 use salon_pipeline::robots::{engine_config, for_world, sim_of};
-use salon_pipeline::sim_drive::{open_loop_drive, prior_clicks, prior_describer, OpenLoopDrive};
+use salon_pipeline::sim_source::{open_loop_drive, prior_clicks, prior_describer, OpenLoopDrive};
 use salon_vision::spec::BackboneSpec;
 use std::fmt::Write as _;
 use std::path::Path;

@@ -12,7 +12,7 @@ use anyhow::{Context, Result};
 use salon_io::progress::Progress;
 use salon_pipeline::robots::engine_config;
 use salon_pipeline::robots::for_world;
-use salon_pipeline::sim_drive::prior_describer;
+use salon_pipeline::sim_source::prior_describer;
 use salon_vision::spec::BackboneSpec;
 use std::fmt::Write as _;
 use std::path::Path;

@@ -5,10 +5,10 @@ use salon_core::codebook::KMeansConfig;
 use salon_core::transform::Rigid;
 use salon_core::{ImuSample, Salon, SalonConfig};
 use salon_pipeline::describe::Describer;
-use salon_pipeline::driver::{Driver, Fed, Reading};
+use salon_pipeline::engine_feed::{EngineFeed, Fed, Reading};
 use salon_pipeline::robots::{engine_config, for_world};
 use salon_pipeline::scenario::{figure_eight_follower, scenario};
-use salon_pipeline::sim_drive::scan_readings;
+use salon_pipeline::sim_source::scan_readings;
 use salon_sim::sim::{SensorEvent, Simulator};
 use salon_sim::vehicle::Command;
 use salon_vision::spec::BackboneSpec;
@@ -33,7 +33,7 @@ fn a_scan_is_described_with_the_latest_frame_and_fused() {
     let mut sim = simulator();
     let describer = describer(&sim);
     let atv = for_world("offroad", None).unwrap();
-    let mut driver = Driver::new(Salon::new(engine_config(&atv, None), 4).unwrap(), Some(&describer), Some(0.15));
+    let mut driver = EngineFeed::new(Salon::new(engine_config(&atv, None), 4).unwrap(), Some(&describer), Some(0.15));
     // Half a second standing still: the engine has its pose (the map centres on it).
     for _ in 0..50 {
         for event in sim.advance(&Command::default()) {
@@ -72,11 +72,13 @@ fn with_a_vision_latency_frames_wait_busy_ones_are_skipped_and_points_move_with_
     let describer = describer(&sim);
     let atv = for_world("offroad", None).unwrap();
     let engine = Salon::new(engine_config(&atv, None), 4).unwrap();
-    let mut driver = Driver::new(engine, Some(&describer), Some(0.15)).with_vision_latency(0.3).unwrap();
-    assert!(Driver::new(Salon::new(SalonConfig::default(), 4).unwrap(), None, None).with_vision_latency(-1.0).is_err());
+    let mut driver = EngineFeed::new(engine, Some(&describer), Some(0.15)).with_vision_latency(0.3).unwrap();
+    assert!(EngineFeed::new(Salon::new(SalonConfig::default(), 4).unwrap(), None, None)
+        .with_vision_latency(-1.0)
+        .is_err());
     // Driving at 4 m/s, odometry fed as it comes; a camera frame and a scan every 0.1 s.
     let forward = Command { speed_mps: 4.0, ..Command::default() };
-    let step = |sim: &mut Simulator, driver: &mut Driver| {
+    let step = |sim: &mut Simulator, driver: &mut EngineFeed| {
         for _ in 0..10 {
             for event in sim.advance(&forward) {
                 if let SensorEvent::Odometry(o) = event {
@@ -136,7 +138,7 @@ fn with_a_vision_latency_frames_wait_busy_ones_are_skipped_and_points_move_with_
 
 #[test]
 fn proprioception_goes_where_the_engine_learns_from() {
-    let mut imu_driver = Driver::new(Salon::new(SalonConfig::default(), 4).unwrap(), None, None);
+    let mut imu_driver = EngineFeed::new(Salon::new(SalonConfig::default(), 4).unwrap(), None, None);
     let twists = || Reading::Twists { stamp_ns: 0, commanded: [1.0, 0.0, 0.0, 0.0, 0.0, 0.0], measured: [0.9; 6] };
     assert!(matches!(imu_driver.feed(twists()), Ok(Fed::Ignored)));
     let imu = ImuSample { stamp_ns: 0, accel_mps2: [0.0, 0.0, 9.8], gyro_rps: [0.0; 3] };
@@ -145,7 +147,7 @@ fn proprioception_goes_where_the_engine_learns_from() {
     let bad = ImuSample { stamp_ns: 1, accel_mps2: [f64::NAN, 0.0, 9.8], gyro_rps: [0.0; 3] };
     assert!(imu_driver.feed(Reading::Imu(bad)).err().is_some_and(|e| e.starts_with("rejected by the engine")));
     // Without a describer, scans are refused.
-    let scan = salon_pipeline::driver::RangeScan {
+    let scan = salon_pipeline::engine_feed::RangeScan {
         stamp_ns: 2,
         points: vec![[1.0, 0.0, 0.0]],
         camera_from_points: Rigid::IDENTITY,
@@ -158,7 +160,7 @@ fn proprioception_goes_where_the_engine_learns_from() {
 #[test]
 fn a_recording_comes_out_in_log_time_order_within_its_window_and_late_messages_are_counted() {
     use salon_io::schemas::TypedWriter;
-    use salon_pipeline::driver::Source;
+    use salon_pipeline::engine_feed::Source;
     use salon_pipeline::recording::{Outcome, RecordingSource};
     let dir = std::env::temp_dir().join(format!("salon-pipeline-window-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();

@@ -1,8 +1,8 @@
 //! One stream of readings into the engine, whatever produced it.
 //!
-//! Every source turns what it senses into [`Reading`]s: the simulator (`sim_drive::readings`),
+//! Every source turns what it senses into [`Reading`]s: the simulator (`sim_source::readings`),
 //! a recording (`replay`, after decoding, reordering and looking up TF), and later a live
-//! robot. One [`Driver`] feeds them to the engine: proprioception as it comes, camera frames
+//! robot. One [`EngineFeed`] feeds them to the engine: proprioception as it comes, camera frames
 //! kept until a range scan arrives, and each scan described with the latest frame through
 //! the one [`Describer`]. With a vision latency, a frame is usable only that long after its
 //! time (the backbone's time on the robot), and frames that arrive meanwhile are skipped. Nothing that sources do differently lives here; nothing here is
@@ -55,7 +55,7 @@ pub enum Reading {
     Scan(Box<RangeScan>),
 }
 
-/// Where readings come from: the simulator ([`crate::sim_drive::SimSource`]), a recording
+/// Where readings come from: the simulator ([`crate::sim_source::SimSource`]), a recording
 /// ([`crate::recording::RecordingSource`]), later a live robot. Each poll takes the source one
 /// event further (a sensor event of the simulator, a message of a recording) and appends that
 /// event's readings, in time order; an event may give none (a message only looked at).
@@ -76,7 +76,7 @@ pub enum Fed {
 }
 
 /// The engine (owned, or borrowed: `E` is `Salon` or `&mut Salon`), fed by readings.
-pub struct Driver<'d, E: BorrowMut<Salon> = Salon> {
+pub struct EngineFeed<'d, E: BorrowMut<Salon> = Salon> {
     pub engine: E,
     describer: Option<&'d Describer>,
     /// A scan is described with the latest frame only if that is at most this old (s).
@@ -91,11 +91,19 @@ pub struct Driver<'d, E: BorrowMut<Salon> = Salon> {
     features: Option<(i64, Features)>,
 }
 
-impl<'d, E: BorrowMut<Salon>> Driver<'d, E> {
+impl<'d, E: BorrowMut<Salon>> EngineFeed<'d, E> {
     /// Without a describer scans are refused (no codebook); `max_image_age_s` bounds how old
     /// a frame may be for a scan (None: any).
-    pub fn new(engine: E, describer: Option<&'d Describer>, max_image_age_s: Option<f64>) -> Driver<'d, E> {
-        Driver { engine, describer, max_image_age_s, camera: None, in_work: None, vision_latency_ns: 0, features: None }
+    pub fn new(engine: E, describer: Option<&'d Describer>, max_image_age_s: Option<f64>) -> EngineFeed<'d, E> {
+        EngineFeed {
+            engine,
+            describer,
+            max_image_age_s,
+            camera: None,
+            in_work: None,
+            vision_latency_ns: 0,
+            features: None,
+        }
     }
 
     /// A frame becomes usable `latency_s` after its time (the backbone's time per frame on

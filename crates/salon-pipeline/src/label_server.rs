@@ -1,6 +1,5 @@
-//! The web side of `salon label --serve`: a small HTTP/1.1 server on the standard library.
-//!
-//! It serves one folder (the page, the frames and their overlays) and a few JSON calls:
+//! The web side of `salon label --serve`, on tiny_http: one folder (the page, the frames and
+//! their overlays) and a few JSON calls over a [`LabelSession`]:
 //!
 //! * `GET /api/state`: the frames, the labels, the viewing speed, the session's version;
 //! * `POST /api/label` (form fields `frame`, `x`, `y`, `name`, `cost`): one click;
@@ -9,26 +8,43 @@
 //! * anything else: a file of the served folder. A path that would leave the folder (`..`, a
 //!   link pointing out) is refused with 403.
 //!
-//! One thread per connection (a browser keeps idle connections open); the session is behind
-//! one lock, so clicks are taken one at a time, in order.
+//! tiny_http reads each connection on a thread of its own; the requests are answered here one
+//! at a time, in order, so clicks are taken in the order they came.
 
-use anyhow::{Context, Result};
-use salon_pipeline::labeler::LabelSession;
+use crate::labeler::LabelSession;
+use anyhow::{bail, Context, Result};
 use serde_json::json;
 use std::collections::BTreeMap;
-use std::io::{BufRead, BufReader, Write};
-use std::net::{TcpListener, TcpStream};
+use std::io::Read;
+use std::net::TcpListener;
 use std::path::{Component, Path, PathBuf};
-use std::sync::{Arc, Mutex};
-use std::time::Duration;
 
-/// The largest request head and body taken (bytes): a click is a few dozen.
-const MAX_HEAD_BYTES: usize = 16 * 1024;
+/// The page the labeler serves.
+pub const PAGE: &str = include_str!("label_page.html");
+
+/// The largest request body taken (bytes): a click is a few dozen.
 const MAX_BODY_BYTES: usize = 64 * 1024;
-/// How long a connection may stay silent before it is closed.
-const READ_TIMEOUT: Duration = Duration::from_secs(10);
 
-struct Shared {
+/// The page and the session's frames into the served folder `site` (the overlays are drawn
+/// when asked for), with the codebook the labels are descriptors over (`codebook.bin`, which
+/// `salon label --image` takes too).
+pub fn write_site(site: &Path, session: &LabelSession) -> Result<()> {
+    for dir in ["frames", "overlays"] {
+        let path = site.join(dir);
+        std::fs::create_dir_all(&path).with_context(|| format!("cannot create {}", path.display()))?;
+    }
+    salon_io::atomic::write(site.join("index.html"), PAGE).context("cannot write the page")?;
+    salon_io::atomic::write(site.join("codebook.bin"), session.describer().codebook.to_bytes())
+        .context("cannot write codebook.bin")?;
+    for f in session.frames() {
+        let path = site.join("frames").join(format!("{}.png", f.name));
+        crate::picture::write_rgb_png(&path, f.image.width, f.image.height, &f.image.rgb)?;
+    }
+    Ok(())
+}
+
+/// What the server keeps besides the session.
+struct Served {
     session: LabelSession,
     /// The session version each frame's overlay file was drawn at.
     drawn: BTreeMap<String, u64>,
@@ -38,28 +54,37 @@ struct Shared {
 /// Serves `session` from `root` on `listener` until the process ends.
 pub fn serve(listener: TcpListener, session: LabelSession, root: &Path) -> Result<()> {
     let root = root.canonicalize().with_context(|| format!("cannot open the served folder {}", root.display()))?;
-    let shared = Arc::new(Mutex::new(Shared { session, drawn: BTreeMap::new(), root }));
-    for stream in listener.incoming() {
-        let Ok(stream) = stream else { continue };
-        let shared = Arc::clone(&shared);
-        std::thread::spawn(move || {
-            let _ = handle(stream, &shared);
-        });
+    let server = tiny_http::Server::from_listener(listener, None).map_err(|e| anyhow::anyhow!("cannot serve: {e}"))?;
+    let mut served = Served { session, drawn: BTreeMap::new(), root };
+    for mut request in server.incoming_requests() {
+        let response = match read_body(&mut request) {
+            Ok(body) => route(request.method().as_str(), request.url(), &body, &mut served),
+            Err(e) => Response::error(400, format!("{e:#}")),
+        };
+        // A client that left before its answer is no reason to stop serving the others.
+        let _ = request.respond(response.into_http());
     }
     Ok(())
 }
 
-struct Request {
-    method: String,
-    path: String,
-    query: BTreeMap<String, String>,
-    body: Vec<u8>,
+fn read_body(request: &mut tiny_http::Request) -> Result<Vec<u8>> {
+    if request.body_length().is_some_and(|n| n > MAX_BODY_BYTES) {
+        bail!("request body over {MAX_BODY_BYTES} bytes");
+    }
+    let mut body = vec![];
+    request.as_reader().take(MAX_BODY_BYTES as u64 + 1).read_to_end(&mut body)?;
+    if body.len() > MAX_BODY_BYTES {
+        bail!("request body over {MAX_BODY_BYTES} bytes");
+    }
+    Ok(body)
 }
 
-struct Response {
-    status: u16,
-    content_type: &'static str,
-    body: Vec<u8>,
+/// One answer: a status, what it holds and its bytes.
+#[derive(Debug)]
+pub struct Response {
+    pub status: u16,
+    pub content_type: &'static str,
+    pub body: Vec<u8>,
 }
 
 impl Response {
@@ -69,96 +94,33 @@ impl Response {
     fn error(status: u16, message: impl std::fmt::Display) -> Response {
         Response::json(status, json!({ "error": message.to_string() }))
     }
+    fn into_http(self) -> tiny_http::Response<std::io::Cursor<Vec<u8>>> {
+        let header = |name: &str, value: &str| tiny_http::Header::from_bytes(name.as_bytes(), value.as_bytes());
+        let mut response = tiny_http::Response::from_data(self.body).with_status_code(self.status);
+        for h in [header("Content-Type", self.content_type), header("Cache-Control", "no-store")].into_iter().flatten()
+        {
+            response = response.with_header(h);
+        }
+        response
+    }
 }
 
-fn handle(stream: TcpStream, shared: &Mutex<Shared>) -> Result<()> {
-    stream.set_read_timeout(Some(READ_TIMEOUT))?;
-    let mut reader = BufReader::new(stream.try_clone()?);
-    let response = match read_request(&mut reader) {
-        Ok(Some(request)) => route(&request, shared),
-        Ok(None) => return Ok(()),
-        Err(e) => Response::error(400, e),
-    };
-    write_response(stream, &response)
-}
-
-/// One request, or `None` when the client closed without sending one.
-fn read_request(reader: &mut impl BufRead) -> Result<Option<Request>> {
-    let mut head = vec![];
-    let mut line = String::new();
-    loop {
-        line.clear();
-        let n = reader.read_line(&mut line)?;
-        if n == 0 {
-            if head.is_empty() {
-                return Ok(None);
+/// The answer to `method url` with `body`.
+fn route(method: &str, url: &str, body: &[u8], served: &mut Served) -> Response {
+    let result = (|| {
+        let (path, query) = url.split_once('?').unwrap_or((url, ""));
+        let (path, query) = (percent_decode(path)?, form_fields(query)?);
+        match (method, path.as_str()) {
+            ("GET", "/api/state") => Ok(Response::json(200, state(&served.session))),
+            ("GET", "/api/cost") => cost(&served.session, &query),
+            ("POST", "/api/label") => {
+                let fields = form_fields(std::str::from_utf8(body).context("the form is not UTF-8")?)?;
+                label(&mut served.session, &fields)
             }
-            anyhow::bail!("the request ends inside its head");
+            ("GET", path) => file(served, path),
+            (method, _) => Ok(Response::error(405, format!("{method} is not served here"))),
         }
-        if line == "\r\n" || line == "\n" {
-            break;
-        }
-        head.push(line.trim_end().to_string());
-        if head.iter().map(String::len).sum::<usize>() > MAX_HEAD_BYTES {
-            anyhow::bail!("request head over {MAX_HEAD_BYTES} bytes");
-        }
-    }
-    let mut parts = head.first().context("empty request")?.split_whitespace();
-    let (Some(method), Some(target)) = (parts.next(), parts.next()) else {
-        anyhow::bail!("bad request line {:?}", head[0]);
-    };
-    let mut length = 0usize;
-    for h in &head[1..] {
-        if let Some((name, value)) = h.split_once(':') {
-            if name.trim().eq_ignore_ascii_case("content-length") {
-                length = value.trim().parse().with_context(|| format!("bad Content-Length {value:?}"))?;
-            }
-        }
-    }
-    if length > MAX_BODY_BYTES {
-        anyhow::bail!("request body of {length} bytes (at most {MAX_BODY_BYTES})");
-    }
-    let mut body = vec![0u8; length];
-    reader.read_exact(&mut body)?;
-    let (path, query) = target.split_once('?').unwrap_or((target, ""));
-    Ok(Some(Request { method: method.to_string(), path: percent_decode(path)?, query: form_fields(query)?, body }))
-}
-
-fn write_response(mut stream: TcpStream, response: &Response) -> Result<()> {
-    let reason = match response.status {
-        200 => "OK",
-        400 => "Bad Request",
-        403 => "Forbidden",
-        404 => "Not Found",
-        405 => "Method Not Allowed",
-        _ => "Internal Server Error",
-    };
-    write!(
-        stream,
-        "HTTP/1.1 {} {reason}\r\nContent-Type: {}\r\nContent-Length: {}\r\nCache-Control: no-store\r\nConnection: close\r\n\r\n",
-        response.status,
-        response.content_type,
-        response.body.len()
-    )?;
-    stream.write_all(&response.body)?;
-    Ok(stream.flush()?)
-}
-
-fn route(request: &Request, shared: &Mutex<Shared>) -> Response {
-    let mut shared = match shared.lock() {
-        Ok(s) => s,
-        Err(poisoned) => poisoned.into_inner(),
-    };
-    let result = match (request.method.as_str(), request.path.as_str()) {
-        ("GET", "/api/state") => Ok(Response::json(200, state(&shared.session))),
-        ("GET", "/api/cost") => cost(&shared.session, &request.query),
-        ("POST", "/api/label") => match std::str::from_utf8(&request.body).map_err(anyhow::Error::from) {
-            Ok(body) => form_fields(body).and_then(|fields| label(&mut shared.session, &fields)),
-            Err(e) => Err(e),
-        },
-        ("GET", path) => file(&mut shared, path),
-        (method, _) => Ok(Response::error(405, format!("{method} is not served here"))),
-    };
+    })();
     result.unwrap_or_else(|e| Response::error(400, format!("{e:#}")))
 }
 
@@ -221,26 +183,26 @@ fn label(session: &mut LabelSession, fields: &BTreeMap<String, String>) -> Resul
 }
 
 /// A file of the served folder; overlays are redrawn first when a label came since.
-fn file(shared: &mut Shared, path: &str) -> Result<Response> {
+fn file(served: &mut Served, path: &str) -> Result<Response> {
     let path = if path == "/" { "/index.html" } else { path };
     let Some(relative) = inside(path) else {
         return Ok(Response::error(403, format!("{path} is outside the served folder")));
     };
     if let Some(name) = path.strip_prefix("/overlays/").and_then(|p| p.strip_suffix(".png")) {
-        let version = shared.session.version();
-        if shared.session.frames().iter().any(|f| f.name == name) && shared.drawn.get(name) != Some(&version) {
-            let image = shared.session.overlay(name)?;
-            let target = shared.root.join("overlays").join(format!("{name}.png"));
-            salon_pipeline::picture::write_rgb_png(&target, image.width, image.height, &image.rgb)?;
-            shared.drawn.insert(name.to_string(), version);
+        let version = served.session.version();
+        if served.session.frames().iter().any(|f| f.name == name) && served.drawn.get(name) != Some(&version) {
+            let image = served.session.overlay(name)?;
+            let target = served.root.join("overlays").join(format!("{name}.png"));
+            crate::picture::write_rgb_png(&target, image.width, image.height, &image.rgb)?;
+            served.drawn.insert(name.to_string(), version);
         }
     }
-    let full = shared.root.join(relative);
+    let full = served.root.join(relative);
     let Ok(real) = full.canonicalize() else {
         return Ok(Response::error(404, format!("{path}: no such file")));
     };
     // A link inside the folder that points out of it is refused like `..`.
-    if !real.starts_with(&shared.root) {
+    if !real.starts_with(&served.root) {
         return Ok(Response::error(403, format!("{path} is outside the served folder")));
     }
     if !real.is_file() {
@@ -275,28 +237,20 @@ fn inside(path: &str) -> Option<PathBuf> {
     Some(out)
 }
 
-/// `%XX` escapes (and `+` for a space in form fields) decoded; bad escapes or non-UTF-8 refused.
+/// `%XX` escapes decoded by the percent-encoding crate; an escape that is not two hex digits, or
+/// bytes that are not UTF-8, are refused rather than passed on as they are.
 fn percent_decode(text: &str) -> Result<String> {
     let bytes = text.as_bytes();
-    let mut out = Vec::with_capacity(bytes.len());
-    let mut i = 0;
-    while i < bytes.len() {
-        match bytes[i] {
-            b'%' => {
-                let hex = text.get(i + 1..i + 3).with_context(|| format!("bad escape in {text:?}"))?;
-                out.push(u8::from_str_radix(hex, 16).with_context(|| format!("bad escape %{hex} in {text:?}"))?);
-                i += 3;
-            }
-            b => {
-                out.push(b);
-                i += 1;
-            }
-        }
+    if let Some(at) = (0..bytes.len())
+        .find(|&i| bytes[i] == b'%' && !(bytes.get(i + 1..i + 3).is_some_and(|h| h.iter().all(u8::is_ascii_hexdigit))))
+    {
+        bail!("bad escape at byte {at} of {text:?}");
     }
-    String::from_utf8(out).with_context(|| format!("{text:?} is not UTF-8"))
+    let decoded = percent_encoding::percent_decode_str(text).decode_utf8();
+    Ok(decoded.with_context(|| format!("{text:?} is not UTF-8"))?.into_owned())
 }
 
-/// `a=1&b=two` (URL query or form body) as fields.
+/// `a=1&b=two` (URL query or form body) as fields, `+` read as a space.
 fn form_fields(text: &str) -> Result<BTreeMap<String, String>> {
     let mut fields = BTreeMap::new();
     for pair in text.split('&').filter(|p| !p.is_empty()) {
@@ -329,5 +283,6 @@ mod tests {
         assert_eq!(f["x"], "12");
         assert!(form_fields("x=%zz").is_err());
         assert!(form_fields("x=%ff").is_err());
+        assert!(form_fields("x=%4").is_err());
     }
 }

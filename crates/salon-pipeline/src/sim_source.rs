@@ -3,7 +3,7 @@
 //! one describer, the clicks on a prior run's frame, and open-loop drives.
 
 use crate::describe::{ood_normaliser, Describer};
-use crate::driver::{Driver, RangeScan, Reading, Source};
+use crate::engine_feed::{EngineFeed, RangeScan, Reading, Source};
 use crate::profile::Profile;
 use anyhow::Result;
 use salon_core::codebook::KMeansConfig;
@@ -283,7 +283,7 @@ pub fn open_loop_drive(
     for label in drive.clicks {
         salon.add_label(label)?;
     }
-    let mut driver = Driver::new(salon, Some(describer), None);
+    let mut driver = EngineFeed::new(salon, Some(describer), None);
     let (mut readings, mut scans) = (vec![], 0);
     while source.poll(&mut readings)? {
         for r in readings.drain(..) {
