@@ -113,9 +113,9 @@ fn fast_means_and_sigmas_match_the_exact_path_on_a_recorded_buffer() {
         // The maps built from them: within 1 % of their range, the same OOD and lethal cells.
         let bev = map(&descriptors, 80);
         let (f, e) = (maps(&bev, &fast), maps(&bev, &exact));
-        assert!(worst(&f.cost(), &e.cost()) <= 0.01 * range(&e.cost()), "{dir}: costmap");
+        assert!(worst(f.cost(), e.cost()) <= 0.01 * range(e.cost()), "{dir}: costmap");
         assert!(worst(&f.costs_at[0].1, &e.costs_at[0].1) <= 0.01 * range(&e.costs_at[0].1), "{dir}: costmap at 8 m/s");
-        assert!(worst(&f.speed_mps(), &e.speed_mps()) <= 0.01 * range(&e.speed_mps()), "{dir}: speedmap");
+        assert!(worst(f.speed_mps(), e.speed_mps()) <= 0.01 * range(e.speed_mps()), "{dir}: speedmap");
         assert_eq!(f.ood(), e.ood());
         let lethal = |m: &Maps| m.cost().iter().map(|&c| c >= 0.95).collect::<Vec<_>>();
         assert_eq!(lethal(&f), lethal(&e), "{dir}: lethal cells");

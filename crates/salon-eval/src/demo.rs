@@ -88,9 +88,9 @@ pub fn write_outputs(
     let mut frames = vec![];
     for (n, s) in result.snapshots.iter().enumerate() {
         let title = format!("costmap at {:.1} m/s, {:.0} s", s.maps.cost_speed_mps, s.time_s);
-        let costmap = map_figure(&s.maps, &s.maps.cost(), &Ramp::cost(), &title, s.robot.as_ref());
+        let costmap = map_figure(&s.maps, s.maps.cost(), &Ramp::cost(), &title, s.robot.as_ref());
         let title = format!("speed limit for r_max {:.2}, {:.0} s", robot.salon.maps.r_max, s.time_s);
-        let speedmap = map_figure(&s.maps, &s.maps.speed_mps(), &Ramp::speed(v_max), &title, s.robot.as_ref());
+        let speedmap = map_figure(&s.maps, s.maps.speed_mps(), &Ramp::speed(v_max), &title, s.robot.as_ref());
         let c = &s.camera_with_costmap;
         if stills.contains(&n) {
             let tag = format!("{:03.0}s", s.time_s);

@@ -240,8 +240,8 @@ pub fn run(repeats: usize, exact_repeats: usize, json: bool, row_counts: &[usize
     let (f, e) = (update(&bev, &fit(&buffer, true)?)?, update(&bev, &fit(&buffer, false)?)?);
     let range =
         |v: &[f32]| v.iter().fold(f32::NEG_INFINITY, |a, &b| a.max(b)) - v.iter().fold(f32::INFINITY, |a, &b| a.min(b));
-    let (cost_max, cost_p99) = spread(&f.cost(), &e.cost());
-    let (speed_max, speed_p99) = spread(&f.speed_mps(), &e.speed_mps());
+    let (cost_max, cost_p99) = spread(f.cost(), e.cost());
+    let (speed_max, speed_p99) = spread(f.speed_mps(), e.speed_mps());
     if json {
         for t in &timings {
             println!(
@@ -256,8 +256,8 @@ pub fn run(repeats: usize, exact_repeats: usize, json: bool, row_counts: &[usize
         }
         println!(
             "{{\"setting\":\"accuracy\",\"cost_max\":{cost_max:.3e},\"cost_p99\":{cost_p99:.3e},\"cost_range\":{:.3},\"speed_max\":{speed_max:.3e},\"speed_p99\":{speed_p99:.3e},\"speed_range\":{:.3},\"ood_identical\":{}}}",
-            range(&e.cost()),
-            range(&e.speed_mps()),
+            range(e.cost()),
+            range(e.speed_mps()),
             f.ood() == e.ood()
         );
         return Ok(());
@@ -280,8 +280,8 @@ pub fn run(repeats: usize, exact_repeats: usize, json: bool, row_counts: &[usize
     let _ = writeln!(
         text,
         "\nFast against exact (400 rows): costmap max {cost_max:.2e} (p99 {cost_p99:.2e}) of a range {:.3}; speedmap max {speed_max:.2e} m/s (p99 {speed_p99:.2e}) of a range {:.2}; OOD masks identical: {}",
-        range(&e.cost()),
-        range(&e.speed_mps()),
+        range(e.cost()),
+        range(e.speed_mps()),
         f.ood() == e.ood()
     );
     print!("{text}");

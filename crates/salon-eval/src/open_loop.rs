@@ -67,10 +67,10 @@ pub fn drive(d: &Drive) -> Result<DriveReport> {
             if t + 1e-9 >= next_picture {
                 let m = &update.maps;
                 let title = format!("costmap at {:.1} m/s, {t:.0} s", m.cost_speed_mps);
-                map_figure(m, &m.cost(), &Ramp::cost(), &title, None)
+                map_figure(m, m.cost(), &Ramp::cost(), &title, None)
                     .save(&dir.join(format!("costmap_{:03}s.png", t.round() as u64)))?;
                 let title = format!("speed limit for r_max {:.2}, {t:.0} s", r_max);
-                map_figure(m, &m.speed_mps(), &Ramp::speed(max_velocity), &title, None)
+                map_figure(m, m.speed_mps(), &Ramp::speed(max_velocity), &title, None)
                     .save(&dir.join(format!("speedmap_{:03}s.png", t.round() as u64)))?;
                 next_picture += maps_every;
             }

@@ -151,7 +151,7 @@ fn overlay(image: &RgbImage, points: &[([f64; 2], [f64; 2])], maps: &Maps) -> Rg
     let ramp = Ramp::cost();
     for (uv, xy) in points {
         let Some(cell) = maps.cell_of(*xy) else { continue };
-        let Some(c) = cell_colour(maps, &maps.cost(), maps.index(cell), &ramp) else { continue };
+        let Some(c) = cell_colour(maps, maps.cost(), maps.index(cell), &ramp) else { continue };
         let (x0, y0) = (uv[0].round() as i64, uv[1].round() as i64);
         for (dx, dy) in [(0, 0), (1, 0), (0, 1), (1, 1)] {
             let (x, y) = (x0 + dx, y0 + dy);

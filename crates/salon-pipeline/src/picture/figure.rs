@@ -270,7 +270,7 @@ mod tests {
             footprint_m: [-1.0, 1.0, -0.5, 0.5],
             path: vec![[0.0, 0.0], [0.0, 8.0]],
         };
-        let figure = map_figure(&m, &m.cost(), &ramp, "cost", Some(&robot));
+        let figure = map_figure(&m, m.cost(), &ramp, "cost", Some(&robot));
         let at = |x: usize, y: usize| -> [u8; 3] {
             let i = (y * figure.width + x) * 3;
             [figure.rgb[i], figure.rgb[i + 1], figure.rgb[i + 2]]

@@ -109,14 +109,14 @@ mod tests {
         };
         let image = RgbImage { width: 100, height: 100, rgb: vec![0; 100 * 100 * 3] };
         let ramp = Ramp { cold: [0.0; 3], hot: [1.0; 3], max: 1.0, unit: "cost".into() };
-        let drawn = camera_overlay(&image, &camera, &maps, &maps.cost(), &ramp, &|p| [p[0], -p[1], 2.0]);
+        let drawn = camera_overlay(&image, &camera, &maps, maps.cost(), &ramp, &|p| [p[0], -p[1], 2.0]);
         let at = |u: usize, v: usize| drawn.rgb[(v * 100 + u) * 3];
         // Half of white over black inside, untouched outside.
         assert_eq!(at(75, 25), 128);
         assert_eq!(at(25, 25), 0);
         assert_eq!(at(75, 75), 0);
         // A cell behind the camera is not drawn.
-        let behind = camera_overlay(&image, &camera, &maps, &maps.cost(), &ramp, &|p| [p[0], -p[1], -2.0]);
+        let behind = camera_overlay(&image, &camera, &maps, maps.cost(), &ramp, &|p| [p[0], -p[1], -2.0]);
         assert!(behind.rgb.iter().all(|&b| b == 0));
     }
 }
