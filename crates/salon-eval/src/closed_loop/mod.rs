@@ -148,23 +148,20 @@ pub fn run(
             continue;
         }
         drive.plan(config, &scene.sim, &judge, &mut planner)?;
-        if let Some(report) = observer.progress.as_mut() {
-            if drive.step.is_multiple_of(drive.control_every * 50) {
-                let done = judge.laps().len() as f64;
-                let driven = judge.progress_m() / judge.course().length_m();
+        match observer.progress.as_mut() {
+            Some(report) if drive.step.is_multiple_of(drive.control_every * 50) => {
+                let (done, driven) = (judge.laps().len() as f64, judge.progress_m() / judge.course().length_m());
                 report(t, driven.clamp(done, done + 0.99), judge.laps());
             }
+            _ => {}
         }
     };
-    let buffer_rows = match maker.engine() {
-        Some(engine) => {
-            if let (Some(hook), Some(maps)) = (observer.at_end.as_mut(), drive.last_maps.as_ref()) {
-                hook(engine, maps)?;
-            }
-            engine.buffer().data_count()
-        }
-        None => 0,
-    };
+    // The learned methods' engine: its last maps to the observer, its experience counted.
+    let engine = maker.engine();
+    if let (Some(engine), Some(hook), Some(maps)) = (engine, observer.at_end.as_mut(), drive.last_maps.as_ref()) {
+        hook(engine, maps)?;
+    }
+    let buffer_rows = engine.map_or(0, |e| e.buffer().data_count());
     Ok(RunResult {
         method,
         seed: config.seed,
