@@ -37,6 +37,15 @@ pub struct DriveArgs {
     out: PathBuf,
     #[command(flatten)]
     backbone: BackboneArgs,
+    /// A class is "driven on" (ranked, paired) after this many seconds under the vehicle.
+    #[arg(long, default_value_t = 2.0)]
+    min_driven_s: f64,
+    /// Lethal cells within this distance (m) of the path are checked against the map.
+    #[arg(long, default_value_t = 20.0)]
+    lethal_reach_m: f64,
+    /// Print one JSON object per class and one for the drive instead of the summary.
+    #[arg(long)]
+    json: bool,
 }
 
 pub fn run(args: DriveArgs) -> Result<()> {
@@ -54,8 +63,10 @@ pub fn run(args: DriveArgs) -> Result<()> {
         maps_every: args.maps_every,
         out: Some(&args.out),
         backbone: &backbone,
+        min_driven_s: args.min_driven_s,
+        lethal_reach_m: args.lethal_reach_m,
     })?;
     salon_io::atomic::write(args.out.join("summary.md"), &report.text).context("cannot write summary.md")?;
-    print!("{}", report.text);
+    print!("{}", if args.json { report.json_lines() } else { report.text });
     Ok(())
 }

@@ -476,6 +476,24 @@ impl Salon {
         Ok(DescriptorCosts { cost, ood })
     }
 
+    /// The cost GP's mean roughness for descriptors (`k` entries each) at `speed_mps`: no
+    /// CVaR, no scaling, no mask; what the GP believes a cell's roughness is, for checking its
+    /// calibration against a truth. `None` while there is no model.
+    pub fn mean_roughness(&self, descriptors: &[f32], speed_mps: f64) -> Result<Option<Vec<f64>>> {
+        check_finite("speed", [speed_mps])?;
+        let k = self.bev.descriptor_len();
+        if !descriptors.len().is_multiple_of(k) {
+            return Err(CoreError::Dimension {
+                what: "descriptors (k entries each)".into(),
+                expected: k * descriptors.len().div_ceil(k),
+                got: descriptors.len(),
+            });
+        }
+        let Some(model) = &self.model else { return Ok(None) };
+        // α = 0: the CVaR factor is 0, so the prediction is the GP's mean.
+        Ok(Some(model.costs(descriptors, &[speed_mps], 0.0, self.config.maps.cvar_form, None)?.remove(0)))
+    }
+
     /// The costmap of the last [`Salon::update`]'s cells, at another speed: known cells from the
     /// cost GP (CVaR at α_C, scaled), unknown cells at `unknown_cost`, OOD cells and tall
     /// obstacles lethal. The planner blends two of these to cost each sampled speed.

@@ -321,3 +321,31 @@ fn descriptors_off_the_map_get_the_cost_and_ood_their_cells_get() {
     let d = fresh.describe_descriptors(&FOREIGN, 1.0).unwrap();
     assert_eq!((d.cost, d.ood), (None, vec![true]));
 }
+
+#[test]
+fn the_gp_mean_is_the_costmap_without_its_risk_term() {
+    let (salon, maps) = run();
+    let speed = maps.last().unwrap().cost_speed_mps;
+    let looks = [SMOOTH, ROUGH].concat();
+    let mean = salon.mean_roughness(&looks, speed).unwrap().expect("a model after 60 s");
+    let cvar = salon.describe_descriptors(&looks, speed).unwrap().cost.unwrap();
+    // Rough ground's 8× vibration: its mean is higher; the CVaR (α_C > 0, σ > 0) lies above the
+    // mean, by less than the distance between the two looks.
+    assert!(mean[1] > mean[0] + 0.2, "means {mean:?}");
+    for (c, m) in cvar.iter().zip(&mean) {
+        assert!(*c as f64 >= *m - 1e-6 && (*c as f64) < m + 0.2, "cvar {c} vs mean {m}");
+    }
+    // With α_C = 0 the costmap's CVaR is the mean itself (scale 1, neither clamped nor lethal).
+    let mut config = config();
+    config.maps.cost_alpha = 0.0;
+    let mut zero = Salon::new(config, 3).unwrap();
+    zero.add_label(&Label { name: "tree".into(), descriptor: TREE.to_vec(), cost: 1.0 }).unwrap();
+    drive(&mut zero, 60.0);
+    let mean = zero.mean_roughness(&looks, speed).unwrap().unwrap();
+    let cost = zero.describe_descriptors(&looks, speed).unwrap().cost.unwrap();
+    for (c, m) in cost.iter().zip(&mean) {
+        assert!((*c as f64 - m.max(0.0)).abs() < 1e-6, "cost {c} vs mean {m}");
+    }
+    assert!(salon.mean_roughness(&[1.0, 2.0], speed).is_err(), "not a whole descriptor");
+    assert!(Salon::new(self::config(), 3).unwrap().mean_roughness(&SMOOTH, 1.0).unwrap().is_none());
+}

@@ -15,6 +15,74 @@ use std::path::Path;
 pub struct DriveReport {
     /// The Markdown summary (also written to `summary.md`).
     pub text: String,
+    /// Per class with known cells (lethal classes aside): what was learned beside the truth.
+    pub classes: Vec<ClassScore>,
+    /// Spearman's ρ between the mean learned cost and the true roughness of the classes driven
+    /// on (at least `min_driven_s`).
+    pub rho: Option<f64>,
+    /// Each look-alike pair driven on: (smoother, rougher by the truth, learned cost ratio).
+    pub pairs: Vec<(String, String, f64)>,
+    /// Per lethal class, its cells within reach of the path.
+    pub lethal: Vec<LethalScore>,
+    /// Known cells of non-lethal classes, and how many of them the map holds lethal.
+    pub false_lethal: (usize, usize),
+}
+
+/// A lethal class's objects (trees, rocks, …) within reach of the driven path and inside the final
+/// map, and what the map
+/// made of them. An object is seen when a map cell within its footprint (its circumscribed
+/// circle and one cell more: the lidar meets a trunk on its surface, and the cells inside it are
+/// never observed) is known, and lethal in the map when one of them is lethal (cost, OOD or tall
+/// obstacle).
+#[derive(Debug, Clone, PartialEq)]
+pub struct LethalScore {
+    pub name: String,
+    pub objects: usize,
+    pub seen: usize,
+    pub lethal: usize,
+}
+
+/// One class of the map at the end of the drive.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ClassScore {
+    pub name: String,
+    /// Seconds the vehicle spent on it.
+    pub driven_s: f64,
+    /// Known cells of the class, neither OOD nor tall obstacles.
+    pub cells: usize,
+    /// The mean of the costmap (CVaR at α_C, scaled) over those cells.
+    pub cost: f64,
+    /// The mean of the cost GP's mean roughness over those cells (None before a model).
+    pub gp_mean: Option<f64>,
+    /// The class's true roughness at the costmap's speed (the judge's).
+    pub truth: f64,
+}
+
+impl DriveReport {
+    /// One JSON object per class, then one for the drive (ρ, pairs, lethal hit rates).
+    pub fn json_lines(&self) -> String {
+        let mut out = String::new();
+        for c in &self.classes {
+            let line = serde_json::json!({
+                "class": c.name, "driven_s": c.driven_s, "cells": c.cells, "cost": c.cost,
+                "gp_mean": c.gp_mean, "truth": c.truth,
+            });
+            let _ = writeln!(out, "{line}");
+        }
+        let pairs: Vec<_> =
+            self.pairs.iter().map(|(a, b, r)| serde_json::json!({ "smooth": a, "rough": b, "ratio": r })).collect();
+        let lethal: Vec<_> = self
+            .lethal
+            .iter()
+            .map(|l| serde_json::json!({ "class": l.name, "objects": l.objects, "seen": l.seen, "lethal": l.lethal }))
+            .collect();
+        let drive = serde_json::json!({
+            "drive": true, "rho": self.rho, "pairs": pairs, "lethal": lethal,
+            "false_lethal": { "cells": self.false_lethal.0, "lethal": self.false_lethal.1 },
+        });
+        let _ = writeln!(out, "{drive}");
+        out
+    }
 }
 
 /// One open-loop learning drive.
@@ -33,6 +101,10 @@ pub struct Drive<'a> {
     pub maps_every: f64,
     pub out: Option<&'a Path>,
     pub backbone: &'a BackboneSpec,
+    /// A class counts as driven on after this many seconds under the vehicle.
+    pub min_driven_s: f64,
+    /// Lethal cells within this distance (m) of the driven path are checked against the map.
+    pub lethal_reach_m: f64,
 }
 
 /// Drives the figure-8 open loop while learning; compares the learned costs with the truth.
@@ -62,7 +134,10 @@ pub fn drive(d: &Drive) -> Result<DriveReport> {
         clicks: &clicks,
     };
     let r_max = salon.config().maps.r_max;
-    let sim = open_loop_drive(&drive, &vision, &mut salon, &mut |t, update, _| {
+    // Where the vehicle was at each update (world frame), for the classes driven on and the reach.
+    let mut path: Vec<[f64; 2]> = vec![];
+    let sim = open_loop_drive(&drive, &vision, &mut salon, &mut |t, update, sim| {
+        path.push([sim.state.x, sim.state.y]);
         if let Some(dir) = out {
             if t + 1e-9 >= next_picture {
                 let m = &update.maps;
@@ -80,57 +155,217 @@ pub fn drive(d: &Drive) -> Result<DriveReport> {
     })?;
     let update = last.context("the drive was too short for a single map update")?;
     let maps = &update.maps;
-    // Compare with the ground truth: mean learned cost per true class over known cells that are
-    // neither OOD nor tall obstacles (both lethal whatever the GP says)
-    // (the maps are in the odometry's frame; each cell's class is where it truly is).
+    let period_s = duration / path.len().max(1) as f64;
+    let scores = score(&sim, &salon, maps, &path, period_s, d, &robot)?;
+    Ok(report(world_name, seed, duration, &update, &scores))
+}
+
+/// What [`score`] finds.
+struct Scores {
+    classes: Vec<ClassScore>,
+    rho: Option<f64>,
+    pairs: Vec<(String, String, f64)>,
+    lethal: Vec<LethalScore>,
+    false_lethal: (usize, usize),
+    ood: (usize, usize),
+    obstacles: (usize, usize),
+    min_driven_s: f64,
+}
+
+/// The learned maps against the simulator's truth. The maps are in the odometry's frame; each
+/// cell's class is where it truly is.
+fn score(
+    sim: &salon_sim::sim::Simulator,
+    salon: &Salon,
+    maps: &salon_core::Maps,
+    path: &[[f64; 2]],
+    period_s: f64,
+    d: &Drive,
+    robot: &salon_pipeline::profile::Profile,
+) -> Result<Scores> {
     let classes = &sim.world.config.classes;
     let world_from_odometry = sim.world_from_odometry();
-    let mut sum = vec![0.0; classes.len()];
-    let mut count = vec![0usize; classes.len()];
-    let (mut ood_lethal, mut ood_flagged) = (0, 0);
-    let (mut obstacles, mut obstacles_lethal) = (0, 0);
+    let lethal_cost = crate::config::LoopConfig::default().lethal_cost as f32;
+    let truth = crate::truth::SimTruth::new(&sim.world, &sim.vehicle, &robot.salon.roughness);
+    let speed = maps.cost_speed_mps.max(0.1);
+    let mut driven = vec![0.0; classes.len()];
+    path.iter().for_each(|p| driven[sim.world.class_at(p[0], p[1])] += period_s);
+    // The GP's mean on every known cell, by map index.
+    let (known_cells, descriptors) = salon.bev().known_cells();
+    let means = salon.mean_roughness(&descriptors, speed)?;
+    let mut gp_mean = vec![f64::NAN; maps.cell_count()];
+    if let Some(means) = &means {
+        known_cells.iter().zip(means).for_each(|(&c, &m)| gp_mean[maps.index(c)] = m);
+    }
+    let (mut sum, mut mean_sum, mut count) =
+        (vec![0.0; classes.len()], vec![0.0; classes.len()], vec![0; classes.len()]);
+    let (mut ood, mut obstacles) = ((0, 0), (0, 0));
+    let [nx, ny] = maps.size;
+    let lethal_map: Vec<bool> = (0..maps.cell_count())
+        .map(|idx| maps.known()[idx] && (maps.masked_lethal(idx) || maps.cost()[idx] >= lethal_cost))
+        .collect();
+    // The cells of each lethal object's footprint, grown by one: where the lidar meets its surface.
+    let mut near_object = vec![false; maps.cell_count()];
+    let mut lethal: Vec<LethalScore> =
+        classes.iter().map(|c| LethalScore { name: c.name.clone(), objects: 0, seen: 0, lethal: 0 }).collect();
+    let odometry_from_world = world_from_odometry.inverse();
+    let reach2 = d.lethal_reach_m * d.lethal_reach_m;
+    for object in &sim.world.objects {
+        let o = object.centre_m;
+        let within_reach = path.iter().any(|q| (q[0] - o[0]).powi(2) + (q[1] - o[1]).powi(2) <= reach2);
+        if !classes[object.class].lethal || !within_reach {
+            continue;
+        }
+        let centre = odometry_from_world.apply([o[0], o[1], 0.0]);
+        // Only what the final map covers (it scrolls with the robot).
+        if maps.cell_of([centre[0], centre[1]]).is_none() {
+            continue;
+        }
+        let radius = 0.5 * object.size_m[0].hypot(object.size_m[1]) + maps.resolution_m;
+        let (mut seen, mut hit) = (false, false);
+        let first = |v: f64, origin: f64| ((v - radius - origin) / maps.resolution_m).floor().max(0.0) as usize;
+        let (i0, j0) = (first(centre[0], maps.origin_m[0]), first(centre[1], maps.origin_m[1]));
+        let span = (2.0 * radius / maps.resolution_m).ceil() as usize + 1;
+        for j in j0..(j0 + span).min(ny) {
+            for i in i0..(i0 + span).min(nx) {
+                let [cx, cy] = maps.cell_centre_m([i, j]);
+                if (cx - centre[0]).hypot(cy - centre[1]) <= radius {
+                    let idx = maps.index([i, j]);
+                    near_object[idx] = true;
+                    seen |= maps.known()[idx];
+                    hit |= lethal_map[idx];
+                }
+            }
+        }
+        let l = &mut lethal[object.class];
+        l.objects += 1;
+        l.seen += seen as usize;
+        l.lethal += hit as usize;
+    }
+    let mut false_lethal = (0, 0);
     for j in 0..maps.size[1] {
         for i in 0..maps.size[0] {
-            let idx = j * maps.size[0] + i;
-            if !maps.known()[idx] {
-                continue;
-            }
+            let idx = maps.index([i, j]);
             let [cx, cy] = maps.cell_centre_m([i, j]);
             let p = world_from_odometry.apply([cx, cy, 0.0]);
             let c = sim.world.class_at(p[0], p[1]);
+            let known = maps.known()[idx];
+            if known && !classes[c].lethal && !near_object[idx] {
+                false_lethal.0 += 1;
+                false_lethal.1 += lethal_map[idx] as usize;
+            }
+            if !known {
+                continue;
+            }
             if maps.ood()[idx] {
-                ood_flagged += 1;
-                ood_lethal += classes[c].lethal as usize;
-                continue;
+                ood = (ood.0 + 1, ood.1 + classes[c].lethal as usize);
+            } else if maps.obstacle()[idx] {
+                obstacles = (obstacles.0 + 1, obstacles.1 + classes[c].lethal as usize);
+            } else {
+                sum[c] += maps.cost()[idx] as f64;
+                mean_sum[c] += gp_mean[idx];
+                count[c] += 1;
             }
-            if maps.obstacle()[idx] {
-                obstacles += 1;
-                obstacles_lethal += classes[c].lethal as usize;
-                continue;
-            }
-            sum[c] += maps.cost()[idx] as f64;
-            count[c] += 1;
         }
     }
+    let scores: Vec<ClassScore> = (0..classes.len())
+        .filter(|&c| !classes[c].lethal && count[c] > 0)
+        .map(|c| ClassScore {
+            name: classes[c].name.clone(),
+            driven_s: driven[c],
+            cells: count[c],
+            cost: sum[c] / count[c] as f64,
+            gp_mean: means.as_ref().map(|_| mean_sum[c] / count[c] as f64),
+            truth: truth.class_roughness(c, speed),
+        })
+        .collect();
+    // The ranking and the pairs are over the classes driven on: what the robot could learn.
+    let driven_on: Vec<&ClassScore> = scores.iter().filter(|s| s.driven_s >= d.min_driven_s).collect();
+    let costs: Vec<f64> = driven_on.iter().map(|s| s.cost).collect();
+    let truths: Vec<f64> = driven_on.iter().map(|s| s.truth).collect();
+    let rho = salon_nav::metrics::spearman_rho(&costs, &truths);
+    let by_name = |n: &str| driven_on.iter().copied().find(|s| s.name == n);
+    let pairs = sim
+        .world
+        .config
+        .look_alikes
+        .iter()
+        .filter_map(|[a, b]| {
+            let (a, b) = (by_name(a)?, by_name(b)?);
+            let (smooth, rough) = if a.truth <= b.truth { (a, b) } else { (b, a) };
+            Some((smooth.name.clone(), rough.name.clone(), rough.cost / smooth.cost.max(1e-9)))
+        })
+        .collect();
+    let lethal = lethal.into_iter().filter(|l| l.objects > 0).collect();
+    Ok(Scores { classes: scores, rho, pairs, lethal, false_lethal, ood, obstacles, min_driven_s: d.min_driven_s })
+}
+
+fn percent(part: usize, whole: usize) -> f64 {
+    100.0 * part as f64 / whole.max(1) as f64
+}
+
+/// The Markdown summary of a drive and its scores.
+fn report(world: &str, seed: u64, duration: f64, update: &salon_core::MapUpdate, s: &Scores) -> DriveReport {
+    let maps = &update.maps;
     let mut text = String::new();
-    let _ = writeln!(text, "# salon drive --world {world_name} --seed {seed} --duration {duration}\n");
+    let _ = writeln!(text, "# salon drive --world {world} --seed {seed} --duration {duration}\n");
     let _ = writeln!(
         text,
         "{} experience rows ({} labels), α_S = {:.3}, costmap at {:.1} m/s\n",
         update.buffer_rows, update.label_rows, maps.alpha_s, maps.cost_speed_mps
     );
-    let _ = writeln!(text, "| true class | known cells | mean learned cost | true 2–30 Hz band power at this speed |");
-    let _ = writeln!(text, "|---|---|---|---|");
-    for (c, class) in classes.iter().enumerate() {
-        if count[c] == 0 {
-            continue;
-        }
-        let truth =
-            salon_sim::sim::expected_band_power(&sim.world, &sim.vehicle, c, maps.cost_speed_mps.max(0.1), 2.0, 30.0);
-        let mean = sum[c] / count[c] as f64;
-        let _ = writeln!(text, "| {} | {} | {:.3} | {:.3} |", class.name, count[c], mean, truth);
+    let _ = writeln!(text, "Known cells neither OOD nor tall obstacles, by true class; the true roughness at the costmap's speed. Driven on: at least {:.0} s under the vehicle.\n", s.min_driven_s);
+    let _ = writeln!(
+        text,
+        "| class | driven (s) | known cells | mean learned cost (CVaR) | mean GP mean | true roughness |"
+    );
+    let _ = writeln!(text, "|---|---|---|---|---|---|");
+    for c in &s.classes {
+        let mean = c.gp_mean.map_or("–".to_string(), |m| format!("{m:.3}"));
+        let _ = writeln!(
+            text,
+            "| {} | {:.0} | {} | {:.3} | {mean} | {:.3} |",
+            c.name, c.driven_s, c.cells, c.cost, c.truth
+        );
     }
-    let _ = writeln!(text, "\nOOD cells: {ood_flagged}, of which {ood_lethal} truly lethal.");
-    let _ = writeln!(text, "Tall-obstacle cells: {obstacles}, of which {obstacles_lethal} truly lethal.");
-    Ok(DriveReport { text })
+    let rho = s.rho.map_or("–".to_string(), |r| format!("{r:.3}"));
+    let driven = s.classes.iter().filter(|c| c.driven_s >= s.min_driven_s).count();
+    let _ = writeln!(text, "\nRanking: Spearman ρ between the learned cost and the true roughness over the {driven} classes driven on: {rho}.");
+    for (smooth, rough, ratio) in &s.pairs {
+        let _ = writeln!(text, "Look-alikes: {rough} / {smooth} learned cost {ratio:.2}×.");
+    }
+    let _ = writeln!(
+        text,
+        "\nLethal objects within reach of the path and inside the final map: seen (a cell of their footprint known) and lethal in the map \
+         (a cell of it lethal by cost, OOD or the tall-obstacle mask):\n"
+    );
+    let _ = writeln!(text, "| class | objects | seen | lethal in the map |");
+    let _ = writeln!(text, "|---|---|---|---|");
+    for l in &s.lethal {
+        let _ = writeln!(
+            text,
+            "| {} | {} | {} | {} ({:.0} %) |",
+            l.name,
+            l.objects,
+            l.seen,
+            l.lethal,
+            percent(l.lethal, l.objects)
+        );
+    }
+    let (known, wrong) = s.false_lethal;
+    let _ = writeln!(
+        text,
+        "\nFalse lethal: {wrong} of {known} known cells of non-lethal classes away from every object ({:.2} %).",
+        percent(wrong, known)
+    );
+    let _ = writeln!(text, "OOD cells: {}, of which {} truly lethal.", s.ood.0, s.ood.1);
+    let _ = writeln!(text, "Tall-obstacle cells: {}, of which {} truly lethal.", s.obstacles.0, s.obstacles.1);
+    DriveReport {
+        text,
+        classes: s.classes.clone(),
+        rho: s.rho,
+        pairs: s.pairs.clone(),
+        lethal: s.lethal.clone(),
+        false_lethal: s.false_lethal,
+    }
 }

@@ -105,10 +105,10 @@ fn the_wheelchair_and_the_quadruped_learn_with_the_same_engine() {
     }
 }
 
-/// Mean learned cost of a class from the drive's summary table.
+/// Mean learned cost of a class from the drive's summary table (its fourth column).
 fn cost(summary: &str, class: &str) -> Option<f64> {
     let line = summary.lines().find(|l| l.starts_with(&format!("| {class} |")))?;
-    line.split('|').nth(3)?.trim().parse().ok()
+    line.split('|').nth(4)?.trim().parse().ok()
 }
 
 #[test]
@@ -124,8 +124,11 @@ fn driving_the_figure_eight_teaches_the_costmap_what_is_rough() {
         maps_every: 20.0,
         out: None,
         backbone: &backbone,
+        min_driven_s: 2.0,
+        lethal_reach_m: 20.0,
     };
-    let summary = salon_eval::open_loop::drive(&drive).unwrap().text;
+    let report = salon_eval::open_loop::drive(&drive).unwrap();
+    let summary = report.text.clone();
     let rows: usize = summary
         .lines()
         .find(|l| l.contains("experience rows"))
@@ -139,4 +142,14 @@ fn driving_the_figure_eight_teaches_the_costmap_what_is_rough() {
     // written as zero, deviation #29, the trail's mean is 0.065 where the GP's negative values made
     // it 0.047, and the ratio 3.0 where it was 4.1: hence 2.5.)
     assert!(gravel > trail + 0.1 && gravel > 2.5 * trail, "rough gravel {gravel} vs trail {trail}");
+    // The table and the report agree, and the truth ranks rough gravel above the trail.
+    let of = |name: &str| report.classes.iter().find(|c| c.name == name).unwrap();
+    assert_eq!((of("trail").cost * 1e3).round(), (trail * 1e3).round());
+    assert!(of("rough_gravel").truth > 10.0 * of("trail").truth);
+    assert!(of("trail").gp_mean.is_some() && of("trail").driven_s > 5.0, "{:?}", of("trail"));
+    // One JSON line per class and one for the drive.
+    let json = report.json_lines();
+    assert_eq!(json.lines().count(), report.classes.len() + 1);
+    let last: serde_json::Value = serde_json::from_str(json.lines().last().unwrap()).unwrap();
+    assert!(last["drive"].as_bool().unwrap() && last["false_lethal"]["cells"].as_u64().unwrap() > 0, "{last}");
 }

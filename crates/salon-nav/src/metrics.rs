@@ -628,9 +628,56 @@ pub fn kendall_tau(a: &[f64], b: &[f64]) -> Option<f64> {
     Some((concordant - discordant) / denominator.sqrt())
 }
 
+/// Spearman's ρ: Pearson's correlation of the two sides' ranks, ties sharing their average
+/// rank (as scipy's `spearmanr`); `None` when fewer than two items, or when either side is
+/// constant.
+pub fn spearman_rho(a: &[f64], b: &[f64]) -> Option<f64> {
+    if a.len() != b.len() || a.len() < 2 {
+        return None;
+    }
+    let ranks = |v: &[f64]| -> Vec<f64> {
+        let mut order: Vec<usize> = (0..v.len()).collect();
+        order.sort_by(|&i, &j| v[i].total_cmp(&v[j]));
+        let mut r = vec![0.0; v.len()];
+        let mut start = 0;
+        while start < order.len() {
+            let mut end = start + 1;
+            while end < order.len() && v[order[end]] == v[order[start]] {
+                end += 1;
+            }
+            // Ranks start .. end − 1 (1-based: start + 1 ..= end) share their mean.
+            let shared = (start + 1 + end) as f64 / 2.0;
+            order[start..end].iter().for_each(|&i| r[i] = shared);
+            start = end;
+        }
+        r
+    };
+    let (ra, rb) = (ranks(a), ranks(b));
+    let mean = (a.len() + 1) as f64 / 2.0;
+    let (mut ab, mut aa, mut bb) = (0.0, 0.0, 0.0);
+    for (x, y) in ra.iter().zip(&rb) {
+        ab += (x - mean) * (y - mean);
+        aa += (x - mean) * (x - mean);
+        bb += (y - mean) * (y - mean);
+    }
+    (aa > 0.0 && bb > 0.0).then(|| ab / (aa * bb).sqrt())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn spearman_rho_is_the_correlation_of_average_ranks() {
+        // Ranks with ties, by hand: a → [1, 4.5, 4.5, 6, 3, 2], b → [2, 5, 3.5, 6, 3.5, 1];
+        // Σ deviations' products 15.25, each side's Σ squares 17.
+        let rho = spearman_rho(&[0.1, 0.4, 0.4, 0.9, 0.3, 0.2], &[1.0, 3.0, 2.0, 8.0, 2.0, 0.5]).unwrap();
+        assert!((rho - 15.25 / 17.0).abs() < 1e-12, "{rho}");
+        assert_eq!(spearman_rho(&[1.0, 2.0, 3.0, 4.0], &[40.0, 30.0, 20.0, 10.0]), Some(-1.0));
+        assert_eq!(spearman_rho(&[1.0, 2.0, 3.0], &[0.1, 0.5, 0.9]), Some(1.0));
+        assert_eq!(spearman_rho(&[1.0, 1.0], &[0.0, 2.0]), None);
+        assert_eq!(spearman_rho(&[1.0], &[2.0]), None);
+    }
 
     #[test]
     fn kendall_tau_matches_hand_counts() {
