@@ -147,6 +147,7 @@ fn driving_the_figure_eight_teaches_the_costmap_what_is_rough() {
     assert_eq!((of("trail").cost * 1e3).round(), (trail * 1e3).round());
     assert!(of("rough_gravel").truth > 10.0 * of("trail").truth);
     assert!(of("trail").gp_mean.is_some() && of("trail").driven_s > 5.0, "{:?}", of("trail"));
+    assert!(of("trail").relief_m.is_some_and(|r| r >= 0.0), "{:?}", of("trail"));
     // One JSON line per class and one for the drive.
     let json = report.json_lines();
     assert_eq!(json.lines().count(), report.classes.len() + 1);
