@@ -42,7 +42,7 @@ def test_the_engine_learns_the_toy_world_from_numpy_arrays():
     assert maps.cost.shape == maps.speed_mps.shape == maps.known.shape == (60, 60)
     assert maps.cost.dtype == np.float32 and maps.known.dtype == bool
     # Every layer the engine makes arrives by name, the core ones first.
-    assert list(maps.layers) == ["cost", "speed", "ood", "obstacle", "known", "top_z", "bottom_z"]
+    assert list(maps.layers) == ["cost", "speed", "ood", "obstacle", "known", "top_z", "bottom_z", "scan_relief"]
     assert maps.layers["speed"] is maps.speed_mps and maps.layers["top_z"].dtype == np.float32
     cost = lambda x, y: float(maps.cost[maps.cell_of(x, y)])
     speed = lambda x, y: float(maps.speed_mps[maps.cell_of(x, y)])

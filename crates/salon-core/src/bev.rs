@@ -86,9 +86,13 @@ pub const LAST_SEEN_LAYER: &str = "last_seen_s";
 /// height span of what stands on it, for the tall-obstacle mask ([`crate::maps::MapsConfig::obstacle_step_m`]).
 pub const TOP_LAYER: &str = "top_z";
 pub const BOTTOM_LAYER: &str = "bottom_z";
+/// The height spread (m) of one scan's points in a cell, highest minus lowest, fused over scans
+/// as the descriptors are (NaN before a scan): a relief free of the odometry's drift between
+/// scans, which `top_z − bottom_z` (kept forever) is not.
+pub const SCAN_RELIEF_LAYER: &str = "scan_relief_m";
 
 /// The descriptor map: layers `d0..d{k−1}`, `known` (0 or 1), `elevation`, `last_seen_s`,
-/// `top_z`, `bottom_z`.
+/// `top_z`, `bottom_z`, `scan_relief_m`.
 #[derive(Debug, Clone)]
 pub struct BevMap {
     grid: GridMap,
@@ -118,6 +122,7 @@ impl BevMap {
         grid.add_layer(LAST_SEEN_LAYER, f32::NEG_INFINITY);
         grid.add_layer(TOP_LAYER, f32::NAN);
         grid.add_layer(BOTTOM_LAYER, f32::NAN);
+        grid.add_layer(SCAN_RELIEF_LAYER, f32::NAN);
         let cells = grid.cell_count();
         Ok(BevMap {
             grid,
@@ -219,6 +224,10 @@ impl BevMap {
             top[b] = top[b].max(self.scan_top[b]);
             let bottom = self.grid.raw_mut(known + 4);
             bottom[b] = bottom[b].min(self.scan_bottom[b]);
+            let spread = self.scan_top[b] - self.scan_bottom[b];
+            let relief = self.grid.raw_mut(known + 5);
+            relief[b] =
+                if was_known && relief[b].is_finite() { ema * spread + (1.0 - ema) * relief[b] } else { spread };
         }
         if self.config.max_age_s > 0.0 {
             self.forget_older_than(stamp_s - self.config.max_age_s);
@@ -237,6 +246,7 @@ impl BevMap {
                 self.grid.raw_mut(known + 1)[b] = f32::NAN;
                 self.grid.raw_mut(known + 3)[b] = f32::NAN;
                 self.grid.raw_mut(known + 4)[b] = f32::NAN;
+                self.grid.raw_mut(known + 5)[b] = f32::NAN;
             }
         }
     }
@@ -323,6 +333,24 @@ mod tests {
         aging.fuse(0.0, &[[0.5, 0.5, 3.0]], &[1.0, 1.0], 0.0).unwrap();
         aging.fuse(2.0, &[[2.5, 0.5, 0.0]], &[1.0, 1.0], 0.0).unwrap();
         assert!(aging.grid().get(top, c).is_nan() && aging.grid().get(bottom, c).is_nan());
+    }
+
+    #[test]
+    fn a_cell_s_scan_relief_is_each_scan_s_spread_fused_as_the_descriptors() {
+        let mut m = map();
+        let relief = m.grid().layer_index(SCAN_RELIEF_LAYER).unwrap();
+        let c = m.grid().cell_of([0.5, 0.5]).unwrap();
+        assert!(m.grid().get(relief, c).is_nan());
+        // A spread of 0.3 m, then one of 0.1 m a metre higher (drift): the EMA of the spreads,
+        // where the kept-forever heights span 1.3 m.
+        m.fuse(0.0, &[[0.5, 0.5, 0.0], [0.6, 0.6, 0.3]], &[1.0; 4], 0.0).unwrap();
+        assert!((m.grid().get(relief, c) - 0.3).abs() < 1e-6);
+        m.fuse(0.1, &[[0.5, 0.5, 1.2], [0.6, 0.6, 1.3]], &[1.0; 4], 0.0).unwrap();
+        let ema = FusionConfig::default().ema_new_weight as f32;
+        let want = ema * 0.1 + (1.0 - ema) * 0.3;
+        assert!((m.grid().get(relief, c) - want).abs() < 1e-6, "{} vs {want}", m.grid().get(relief, c));
+        let top = m.grid().layer_index(TOP_LAYER).unwrap();
+        assert!((m.grid().get(top, c) - 1.3).abs() < 1e-6);
     }
 
     #[test]

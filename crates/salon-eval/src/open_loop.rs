@@ -59,6 +59,8 @@ pub struct ClassScore {
     /// The mean relief of its cells the lidar reached: highest minus lowest point (m), what a
     /// geometric channel beside the descriptors would carry.
     pub relief_m: Option<f64>,
+    /// The mean of its cells' scan relief (one scan's height spread, fused over scans; m).
+    pub scan_relief_m: Option<f64>,
 }
 
 impl DriveReport {
@@ -68,7 +70,7 @@ impl DriveReport {
         for c in &self.classes {
             let line = serde_json::json!({
                 "class": c.name, "driven_s": c.driven_s, "cells": c.cells, "cost": c.cost,
-                "gp_mean": c.gp_mean, "truth": c.truth, "relief_m": c.relief_m,
+                "gp_mean": c.gp_mean, "truth": c.truth, "relief_m": c.relief_m, "scan_relief_m": c.scan_relief_m,
             });
             let _ = writeln!(out, "{line}");
         }
@@ -203,6 +205,8 @@ fn score(
     let (mut sum, mut mean_sum, mut count) =
         (vec![0.0; classes.len()], vec![0.0; classes.len()], vec![0; classes.len()]);
     let (mut relief_sum, mut relief_count) = (vec![0.0; classes.len()], vec![0; classes.len()]);
+    let (mut scan_relief_sum, mut scan_relief_count) = (vec![0.0; classes.len()], vec![0; classes.len()]);
+    let scan_relief = maps.scalar(salon_core::maps::layer::SCAN_RELIEF);
     let top = maps.scalar(salon_core::maps::layer::TOP_Z);
     let bottom = maps.scalar(salon_core::maps::layer::BOTTOM_Z);
     let (mut ood, mut obstacles) = ((0, 0), (0, 0));
@@ -271,6 +275,10 @@ fn score(
                 sum[c] += maps.cost()[idx] as f64;
                 mean_sum[c] += gp_mean[idx];
                 count[c] += 1;
+                if let Some(r) = scan_relief.map(|r| r[idx] as f64).filter(|r| r.is_finite()) {
+                    scan_relief_sum[c] += r;
+                    scan_relief_count[c] += 1;
+                }
                 if let (Some(t), Some(b)) = (top, bottom) {
                     let relief = (t[idx] - b[idx]) as f64;
                     if relief.is_finite() {
@@ -291,6 +299,7 @@ fn score(
             gp_mean: means.as_ref().map(|_| mean_sum[c] / count[c] as f64),
             truth: truth.class_roughness(c, speed),
             relief_m: (relief_count[c] > 0).then(|| relief_sum[c] / relief_count[c] as f64),
+            scan_relief_m: (scan_relief_count[c] > 0).then(|| scan_relief_sum[c] / scan_relief_count[c] as f64),
         })
         .collect();
     // The ranking and the pairs are over the classes driven on: what the robot could learn.
@@ -331,15 +340,16 @@ fn report(world: &str, seed: u64, duration: f64, update: &salon_core::MapUpdate,
     let _ = writeln!(text, "Known cells neither OOD nor tall obstacles, by true class; the true roughness at the costmap's speed. Driven on: at least {:.0} s under the vehicle.\n", s.min_driven_s);
     let _ = writeln!(
         text,
-        "| class | driven (s) | known cells | mean learned cost (CVaR) | mean GP mean | true roughness | mean relief (m) |"
+        "| class | driven (s) | known cells | mean learned cost (CVaR) | mean GP mean | true roughness | mean top − bottom (m) | mean scan relief (m) |"
     );
-    let _ = writeln!(text, "|---|---|---|---|---|---|---|");
+    let _ = writeln!(text, "|---|---|---|---|---|---|---|---|");
     for c in &s.classes {
         let mean = c.gp_mean.map_or("–".to_string(), |m| format!("{m:.3}"));
         let relief = c.relief_m.map_or("–".to_string(), |r| format!("{r:.3}"));
+        let scan_relief = c.scan_relief_m.map_or("–".to_string(), |r| format!("{r:.3}"));
         let _ = writeln!(
             text,
-            "| {} | {:.0} | {} | {:.3} | {mean} | {:.3} | {relief} |",
+            "| {} | {:.0} | {} | {:.3} | {mean} | {:.3} | {relief} | {scan_relief} |",
             c.name, c.driven_s, c.cells, c.cost, c.truth
         );
     }

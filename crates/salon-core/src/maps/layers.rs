@@ -19,8 +19,11 @@ pub mod layer {
     pub const TOP_Z: &str = "top_z";
     /// The lowest lidar point of the cell (m, world frame; NaN where none fell).
     pub const BOTTOM_Z: &str = "bottom_z";
+    /// The height spread of one scan's points in the cell, fused over scans (m; NaN where none
+    /// fell): relief without the drift `TOP_Z − BOTTOM_Z` gathers.
+    pub const SCAN_RELIEF: &str = "scan_relief";
     /// Every layer `predict_maps` makes, in order (a test holds the two together).
-    pub const ALL: [&str; 7] = [COST, SPEED, OOD, OBSTACLE, KNOWN, TOP_Z, BOTTOM_Z];
+    pub const ALL: [&str; 8] = [COST, SPEED, OOD, OBSTACLE, KNOWN, TOP_Z, BOTTOM_Z, SCAN_RELIEF];
 }
 
 /// A layer's values, one per cell in map order (row `j` of `size[0]` cells after row `j - 1`).

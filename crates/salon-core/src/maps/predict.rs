@@ -142,5 +142,7 @@ pub fn predict_maps_at(
     // The lidar's heights, for whoever looks at the maps (and for the geometric channels to come).
     out.add_layer(layer::TOP_Z, LayerValues::Scalar(top))?;
     out.add_layer(layer::BOTTOM_Z, LayerValues::Scalar(bottom))?;
+    let relief_raw = grid.raw(height_layer(crate::bev::SCAN_RELIEF_LAYER)?);
+    out.add_layer(layer::SCAN_RELIEF, LayerValues::Scalar(storage.iter().map(|&b| relief_raw[b]).collect()))?;
     Ok(out)
 }
