@@ -205,7 +205,7 @@ pub struct ReplaySettings {
     /// PNG snapshots of the costmap and speedmap every this many seconds (0: none).
     pub snapshot_every_s: f64,
     /// The map layers drawn at each snapshot, by name (`snapshots/<layer>_NNNN.png`): any of
-    /// cost, speed, ood, obstacle, known, top_z, bottom_z. Default: cost and speed.
+    /// cost, speed, ood, obstacle, known, top_z, bottom_z, scan_relief. Default: cost and speed.
     pub snapshot_layers: Vec<String>,
     /// Messages are merged in log-time order within this window; later arrivals are dropped.
     pub reorder_window_s: f64,
