@@ -1,5 +1,6 @@
 """The GridMap layers of two maps.mcap files: every layer of the first must be in the second,
 equal on every message; prints the layers the second adds. Exit status 1 when not."""
+import struct
 import sys
 
 from mcap.reader import make_reader
@@ -12,7 +13,8 @@ def grids(path):
         reader = make_reader(f, decoder_factories=[DecoderFactory()])
         for schema, _, _, ros in reader.iter_decoded_messages():
             if schema.name.endswith("GridMap"):
-                out.append({name: list(d.data) for name, d in zip(ros.layers, ros.data)})
+                # As bytes, so that two NaNs (cells never seen) compare equal.
+                out.append({name: struct.pack(f"<{len(d.data)}f", *d.data) for name, d in zip(ros.layers, ros.data)})
     return out
 
 

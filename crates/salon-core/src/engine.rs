@@ -434,12 +434,9 @@ impl Salon {
         Ok(true)
     }
 
-    /// What the model makes of descriptors that are not map cells (`k` entries each: the
-    /// pixels of a camera frame, say) at `speed_mps`: the cost a known cell with that descriptor
-    /// gets (CVaR at α_C, scaled; `None` while there is no model) and whether it is out of
-    /// distribution. The OOD rule is the cells' own, without the map's opening, which needs a
-    /// cell's neighbours; an OOD descriptor is lethal on the map whatever its cost.
-    pub fn describe_descriptors(&self, descriptors: &[f32], speed_mps: f64) -> Result<DescriptorCosts> {
+    /// Descriptors off the map (`k` entries each, finite) and a finite speed, checked before the
+    /// model sees them; returns `k`.
+    fn check_descriptors(&self, descriptors: &[f32], speed_mps: f64) -> Result<usize> {
         check_finite("speed", [speed_mps])?;
         let k = self.bev.descriptor_len();
         if !descriptors.len().is_multiple_of(k) {
@@ -450,6 +447,16 @@ impl Salon {
             });
         }
         check_finite("descriptors", descriptors.iter().map(|&x| x as f64))?;
+        Ok(k)
+    }
+
+    /// What the model makes of descriptors that are not map cells (`k` entries each: the
+    /// pixels of a camera frame, say) at `speed_mps`: the cost a known cell with that descriptor
+    /// gets (CVaR at α_C, scaled; `None` while there is no model) and whether it is out of
+    /// distribution. The OOD rule is the cells' own, without the map's opening, which needs a
+    /// cell's neighbours; an OOD descriptor is lethal on the map whatever its cost.
+    pub fn describe_descriptors(&self, descriptors: &[f32], speed_mps: f64) -> Result<DescriptorCosts> {
+        let k = self.check_descriptors(descriptors, speed_mps)?;
         let m = &self.config.maps;
         let cost = match &self.model {
             Some(model) => {
@@ -480,15 +487,7 @@ impl Salon {
     /// CVaR, no scaling, no mask; what the GP believes a cell's roughness is, for checking its
     /// calibration against a truth. `None` while there is no model.
     pub fn mean_roughness(&self, descriptors: &[f32], speed_mps: f64) -> Result<Option<Vec<f64>>> {
-        check_finite("speed", [speed_mps])?;
-        let k = self.bev.descriptor_len();
-        if !descriptors.len().is_multiple_of(k) {
-            return Err(CoreError::Dimension {
-                what: "descriptors (k entries each)".into(),
-                expected: k * descriptors.len().div_ceil(k),
-                got: descriptors.len(),
-            });
-        }
+        self.check_descriptors(descriptors, speed_mps)?;
         let Some(model) = &self.model else { return Ok(None) };
         // α = 0: the CVaR factor is 0, so the prediction is the GP's mean.
         Ok(Some(model.costs(descriptors, &[speed_mps], 0.0, self.config.maps.cvar_form, None)?.remove(0)))

@@ -162,7 +162,7 @@ pub fn drive(d: &Drive) -> Result<DriveReport> {
     let maps = &update.maps;
     let period_s = duration / path.len().max(1) as f64;
     let scores = score(&sim, &salon, maps, &path, period_s, d, &robot)?;
-    Ok(report(world_name, seed, duration, &update, &scores))
+    Ok(report(world_name, seed, duration, &update, scores))
 }
 
 /// What [`score`] finds.
@@ -328,7 +328,7 @@ fn percent(part: usize, whole: usize) -> f64 {
 }
 
 /// The Markdown summary of a drive and its scores.
-fn report(world: &str, seed: u64, duration: f64, update: &salon_core::MapUpdate, s: &Scores) -> DriveReport {
+fn report(world: &str, seed: u64, duration: f64, update: &salon_core::MapUpdate, s: Scores) -> DriveReport {
     let maps = &update.maps;
     let mut text = String::new();
     let _ = writeln!(text, "# salon drive --world {world} --seed {seed} --duration {duration}\n");
@@ -385,12 +385,5 @@ fn report(world: &str, seed: u64, duration: f64, update: &salon_core::MapUpdate,
     );
     let _ = writeln!(text, "OOD cells: {}, of which {} truly lethal.", s.ood.0, s.ood.1);
     let _ = writeln!(text, "Tall-obstacle cells: {}, of which {} truly lethal.", s.obstacles.0, s.obstacles.1);
-    DriveReport {
-        text,
-        classes: s.classes.clone(),
-        rho: s.rho,
-        pairs: s.pairs.clone(),
-        lethal: s.lethal.clone(),
-        false_lethal: s.false_lethal,
-    }
+    DriveReport { text, classes: s.classes, rho: s.rho, pairs: s.pairs, lethal: s.lethal, false_lethal: s.false_lethal }
 }

@@ -28,6 +28,7 @@ use salon_io::schemas::TypedWriter;
 use salon_io::{Recording, Value};
 use salon_vision::backbone::Backbone;
 use salon_vision::camera::ProjectionConfig;
+use std::borrow::Cow;
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -317,7 +318,7 @@ impl Replayer<'_> {
             resolution_m: maps.resolution_m,
             origin_m: maps.origin_m,
             z_m: z,
-            layers: values.iter().map(|(name, v)| (*name, v.as_slice())).collect(),
+            layers: values.iter().map(|(name, v)| (*name, v.as_ref())).collect(),
         };
         let grid = msg::grid_map_value(&layers)?;
         self.output.write(GRID, now, &grid)?;
@@ -368,8 +369,8 @@ impl Replayer<'_> {
 
 /// Every layer of the maps as a GridMap layer, by its name, masks as 0 / 1: what `maps.mcap`
 /// holds, so a new layer is written with no change here.
-pub fn gridmap_layers(maps: &Maps) -> Vec<(&str, Vec<f32>)> {
-    maps.layers().iter().map(|l| (l.name.as_str(), l.values.to_f32())).collect()
+pub fn gridmap_layers(maps: &Maps) -> Vec<(&str, Cow<'_, [f32]>)> {
+    maps.layers().iter().map(|l| (l.name.as_str(), l.values.as_f32())).collect()
 }
 
 /// Where a replay is: the newest log time read, and the recording's span when its index

@@ -29,7 +29,7 @@ fn a_new_layer_reaches_the_grid_map_message_by_name() {
     let names: Vec<&str> = layers.iter().map(|(n, _)| *n).collect();
     assert_eq!(names, [layer::COST, layer::SPEED, layer::OOD, layer::OBSTACLE, layer::KNOWN, "relief_m"]);
     // Masks as 0 / 1; the new layer's values as they were.
-    assert_eq!(layers[3].1, [0.0, 0.0, 0.0, 0.0, 1.0, 0.0]);
+    assert_eq!(layers[3].1[..], [0.0, 0.0, 0.0, 0.0, 1.0, 0.0]);
     assert_eq!(layers[5].1[5], 5.0 * 0.01f32);
     let grid = salon_io::messages::GridLayers {
         stamp_ns: 1,
@@ -38,7 +38,7 @@ fn a_new_layer_reaches_the_grid_map_message_by_name() {
         resolution_m: maps.resolution_m,
         origin_m: maps.origin_m,
         z_m: 0.0,
-        layers: layers.iter().map(|(n, v)| (*n, v.as_slice())).collect(),
+        layers: layers.iter().map(|(n, v)| (*n, v.as_ref())).collect(),
     };
     let message = salon_io::messages::grid_map_value(&grid).unwrap();
     let Some(Value::List(written)) = message.field("layers") else { panic!("no layers in {message:?}") };

@@ -16,9 +16,9 @@ pub mod layer {
     /// Observed at least once.
     pub const KNOWN: &str = "known";
     /// The highest lidar point of the cell (m, world frame; NaN where none fell).
-    pub const TOP_Z: &str = "top_z";
+    pub const TOP_Z: &str = crate::bev::TOP_LAYER;
     /// The lowest lidar point of the cell (m, world frame; NaN where none fell).
-    pub const BOTTOM_Z: &str = "bottom_z";
+    pub const BOTTOM_Z: &str = crate::bev::BOTTOM_LAYER;
     /// The height spread of one scan's points in the cell, fused over scans (m; NaN where none
     /// fell): relief without the drift `TOP_Z − BOTTOM_Z` gathers.
     pub const SCAN_RELIEF: &str = "scan_relief";
@@ -43,10 +43,11 @@ impl LayerValues {
     pub fn is_empty(&self) -> bool {
         self.len() == 0
     }
-    /// The values as numbers; a mask reads 1 where set and 0 elsewhere.
-    pub fn to_f32(&self) -> Vec<f32> {
+    /// The values as numbers, borrowed for a scalar layer; a mask reads 1 where set and 0
+    /// elsewhere.
+    pub fn as_f32(&self) -> std::borrow::Cow<'_, [f32]> {
         match self {
-            LayerValues::Scalar(v) => v.clone(),
+            LayerValues::Scalar(v) => std::borrow::Cow::Borrowed(v),
             LayerValues::Mask(m) => m.iter().map(|&b| b as u8 as f32).collect(),
         }
     }

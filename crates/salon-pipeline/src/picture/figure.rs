@@ -68,7 +68,7 @@ pub fn layer_figure(
     robot: Option<&RobotMark>,
 ) -> Option<Canvas> {
     let ramp = Ramp::for_layer(maps, name, max_speed_mps)?;
-    let values = maps.layer(name)?.values.to_f32();
+    let values = maps.layer(name)?.values.as_f32();
     Some(map_figure(maps, &values, &ramp, title, robot))
 }
 
