@@ -59,9 +59,23 @@ pub struct MapUpdate {
     pub label_rows: usize,
     /// The roughness values computed during this update.
     pub roughness: Vec<RoughnessSample>,
-    /// The experience offered to the buffer during this update, admitted or not:
-    /// (mean descriptor under the tyres, speed, roughness).
-    pub offered: Vec<(Vec<f32>, f64, f64)>,
+    /// The experience offered to the buffer during this update, admitted or not.
+    pub offered: Vec<OfferedExperience>,
+}
+
+/// One roughness window offered to the experience buffer.
+#[derive(Debug, Clone, PartialEq)]
+pub struct OfferedExperience {
+    /// The window's first and last stamps.
+    pub start_ns: i64,
+    pub end_ns: i64,
+    /// The mean descriptor under the tyres across the window.
+    pub descriptor: Vec<f32>,
+    /// The mean speed across the window.
+    pub speed_mps: f64,
+    pub roughness: f64,
+    /// Whether the buffer took it (added or replacing a row).
+    pub admitted: bool,
 }
 
 /// What [`Salon::describe_descriptors`] makes of descriptors that are not map cells.
@@ -370,11 +384,19 @@ impl Salon {
                 Ok((descriptor, speed)) => {
                     stats.windows_offered += 1;
                     let admission = self.buffer.offer(&descriptor, speed, w.roughness)?;
-                    offered.push((descriptor, speed, w.roughness));
-                    if matches!(admission, Admission::Added | Admission::Replaced(_)) {
+                    let admitted = matches!(admission, Admission::Added | Admission::Replaced(_));
+                    if admitted {
                         stats.windows_admitted += 1;
                         self.buffer_changed = true;
                     }
+                    offered.push(OfferedExperience {
+                        start_ns: w.start_ns,
+                        end_ns: w.end_ns,
+                        descriptor,
+                        speed_mps: speed,
+                        roughness: w.roughness,
+                        admitted,
+                    });
                 }
                 Err(false) => stats.windows_without_pose += 1,
                 Err(true) => stats.windows_over_unknown_cells += 1,

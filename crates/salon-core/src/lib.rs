@@ -32,7 +32,7 @@ pub mod vecmath;
 
 pub use bytes::crc32;
 pub use config::SalonConfig;
-pub use engine::{DescriptorCosts, ImuSample, Label, MapUpdate, Salon};
+pub use engine::{DescriptorCosts, ImuSample, Label, MapUpdate, OfferedExperience, Salon};
 pub use error::{CoreError, Result};
 pub use maps::{CoreLayers, LayerValues, MapLayer, Maps};
 pub use pose::Odometry;

@@ -40,7 +40,7 @@ pub fn bench_buffer(seconds: f64, capacity: usize, backbone: &BackboneSpec) -> R
         let robot = for_world(s.world, None)?;
         let vision = prior_describer(s.world, 1000, &robot, backbone)?;
         let mut salon = Salon::new(engine_config(&robot, vision.residual_max), vision.k())?;
-        let mut offered: Vec<(Vec<f32>, f64, f64)> = vec![];
+        let mut offered: Vec<salon_core::OfferedExperience> = vec![];
         let speed = |t: f64| (s.speed)(t, seconds);
         let drive = OpenLoopDrive {
             world: s.world,
@@ -59,15 +59,15 @@ pub fn bench_buffer(seconds: f64, capacity: usize, backbone: &BackboneSpec) -> R
         let k = vision.k();
         let rows: Vec<f64> = offered
             .iter()
-            .flat_map(|(d, v, r)| d.iter().map(|&x| x as f64).chain([*v, *r]).collect::<Vec<_>>())
+            .flat_map(|o| o.descriptor.iter().map(|&x| x as f64).chain([o.speed_mps, o.roughness]).collect::<Vec<_>>())
             .collect();
         anyhow::ensure!(!offered.is_empty(), "scenario `{}` offered no experience", s.name);
         let stats = ZScore::of_columns(&rows, k + 2, 1e-6);
         let mut distance = vec![];
         for eviction in [EvictionPolicy::Fifo, EvictionPolicy::Balanced] {
             let mut buffer = ExperienceBuffer::new(BufferConfig { capacity, eviction, ..BufferConfig::default() }, k)?;
-            for (d, v, r) in &offered {
-                buffer.offer(d, *v, *r)?;
+            for o in &offered {
+                buffer.offer(&o.descriptor, o.speed_mps, o.roughness)?;
             }
             distance.push(buffer.average_pairwise_distance(&stats)?);
         }

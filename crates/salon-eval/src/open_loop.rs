@@ -141,8 +141,12 @@ pub fn drive(d: &Drive) -> Result<DriveReport> {
     let r_max = salon.config().maps.r_max;
     // Where the vehicle was at each update (world frame), for the classes driven on and the reach.
     let mut path: Vec<[f64; 2]> = vec![];
+    let mut path_times_s: Vec<f64> = vec![];
+    let mut offered: Vec<salon_core::OfferedExperience> = vec![];
     let sim = open_loop_drive(&drive, &vision, &mut salon, &mut |t, update, sim| {
         path.push([sim.state.x, sim.state.y]);
+        path_times_s.push(t);
+        offered.extend(update.offered.iter().cloned());
         if let Some(dir) = out {
             if t + 1e-9 >= next_picture {
                 let m = &update.maps;
@@ -162,7 +166,52 @@ pub fn drive(d: &Drive) -> Result<DriveReport> {
     let maps = &update.maps;
     let period_s = duration / path.len().max(1) as f64;
     let scores = score(&sim, &salon, maps, &path, period_s, d, &robot)?;
+    if let Some(dir) = out {
+        let csv = experience_csv(&sim, &robot, &offered, &path, &path_times_s);
+        std::fs::write(dir.join("experience.csv"), csv).context("writing experience.csv")?;
+    }
     Ok(report(world_name, seed, duration, &update, scores))
+}
+
+/// Every window offered to the buffer beside what the simulator knows of it: where the robot was
+/// in the window's middle (the update nearest in time), the class there, and that class's true
+/// roughness at the window's speed; and the descriptor's nearest cluster (the smallest of its k
+/// distances). The file that says whether the labels or the descriptors are wrong.
+fn experience_csv(
+    sim: &salon_sim::sim::Simulator,
+    robot: &salon_pipeline::profile::Profile,
+    offered: &[salon_core::OfferedExperience],
+    path: &[[f64; 2]],
+    path_times_s: &[f64],
+) -> String {
+    let truth = crate::truth::SimTruth::new(&sim.world, &sim.vehicle, &robot.salon.roughness);
+    let classes = &sim.world.config.classes;
+    let mut text = String::from(
+        "end_s,speed_mps,roughness,admitted,class,true_roughness,nearest_cluster,nearest_distance,descriptor\n",
+    );
+    for o in offered {
+        let middle_s = (o.start_ns + o.end_ns) as f64 * 0.5e-9;
+        let nearest_sample = path_times_s.partition_point(|&t| t < middle_s).min(path.len().saturating_sub(1));
+        let Some(p) = path.get(nearest_sample) else { continue };
+        let class = sim.world.class_at(p[0], p[1]);
+        let (cluster, distance) =
+            o.descriptor
+                .iter()
+                .enumerate()
+                .fold((0, f32::INFINITY), |best, (i, &d)| if d < best.1 { (i, d) } else { best });
+        let _ = writeln!(
+            text,
+            "{:.2},{:.3},{:.4},{},{},{:.4},{cluster},{distance:.4},{}",
+            o.end_ns as f64 * 1e-9,
+            o.speed_mps,
+            o.roughness,
+            o.admitted,
+            classes[class].name,
+            truth.class_roughness(class, o.speed_mps),
+            o.descriptor.iter().map(|v| format!("{v:.4}")).collect::<Vec<_>>().join(" ")
+        );
+    }
+    text
 }
 
 /// What [`score`] finds.

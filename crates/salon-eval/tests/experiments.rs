@@ -111,9 +111,33 @@ fn cost(summary: &str, class: &str) -> Option<f64> {
     line.split('|').nth(4)?.trim().parse().ok()
 }
 
+/// `experience.csv`: one row per window offered, its class where the robot was; the roughness the
+/// IMU gave on the rough gravel far above the trail's, as the simulator's truth has it.
+fn experience_file_matches_the_truth(path: &std::path::Path) {
+    let text = std::fs::read_to_string(path).unwrap();
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let column = |name: &str| header.iter().position(|h| *h == name).unwrap_or_else(|| panic!("no `{name}`"));
+    let (class, measured, truth, descriptor) =
+        (column("class"), column("roughness"), column("true_roughness"), column("descriptor"));
+    let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
+    assert!(rows.len() > 200, "{} windows offered in 40 s", rows.len());
+    let mean = |name: &str, col: usize| {
+        let v: Vec<f64> = rows.iter().filter(|r| r[class] == name).map(|r| r[col].parse::<f64>().unwrap()).collect();
+        assert!(v.len() >= 5, "{} windows on {name}", v.len());
+        v.iter().sum::<f64>() / v.len() as f64
+    };
+    assert!(mean("rough_gravel", truth) > 10.0 * mean("trail", truth));
+    assert!(mean("rough_gravel", measured) > 10.0 * mean("trail", measured));
+    // The descriptor is the k distances to the codebook's centres.
+    assert!(rows.iter().all(|r| r[descriptor].split(' ').count() == 8), "{:?}", rows[0]);
+}
+
 #[test]
 fn driving_the_figure_eight_teaches_the_costmap_what_is_rough() {
     let backbone = BackboneSpec::default();
+    let out = std::env::temp_dir().join(format!("salon-drive-experience-{}", std::process::id()));
+    std::fs::create_dir_all(&out).unwrap();
     let drive = salon_eval::open_loop::Drive {
         world: "offroad",
         robot: None,
@@ -122,13 +146,15 @@ fn driving_the_figure_eight_teaches_the_costmap_what_is_rough() {
         speed: None,
         k: None,
         maps_every: 20.0,
-        out: None,
+        out: Some(&out),
         backbone: &backbone,
         min_driven_s: 2.0,
         lethal_reach_m: 20.0,
     };
     let report = salon_eval::open_loop::drive(&drive).unwrap();
     let summary = report.text.clone();
+    experience_file_matches_the_truth(&out.join("experience.csv"));
+    std::fs::remove_dir_all(&out).unwrap();
     let rows: usize = summary
         .lines()
         .find(|l| l.contains("experience rows"))
