@@ -190,6 +190,17 @@ pub fn sim_profile(name: &str) -> Result<Profile> {
         robot: Shape { footprint_m: vehicle.footprint_m },
         vision: VisionSettings {
             kmeans: salon_core::codebook::KMeansConfig { k: 8, seed: 1000, ..Default::default() },
+            // Where its camera looks at flat ground, for the builtin's windows in metres (off
+            // unless `scales_m` is set).
+            builtin: salon_vision::builtin::BuiltinConfig {
+                ground: salon_vision::builtin::GroundView {
+                    camera_height_m: vehicle.base_height_m + sensors.camera.position_m[2],
+                    pitch_down_deg: sensors.camera.pitch_down_deg,
+                    hfov_deg: sensors.camera.hfov_deg,
+                    ..Default::default()
+                },
+                ..Default::default()
+            },
             ..Default::default()
         },
         replay: Default::default(),
