@@ -142,10 +142,13 @@ pub fn drive(d: &Drive) -> Result<DriveReport> {
     // Where the vehicle was at each update (world frame), for the classes driven on and the reach.
     let mut path: Vec<[f64; 2]> = vec![];
     let mut path_times_s: Vec<f64> = vec![];
+    // The odometry's drift at each update: where each cell truly was when it was last seen.
+    let mut world_from_odometry = vec![];
     let mut offered: Vec<salon_core::OfferedExperience> = vec![];
     let sim = open_loop_drive(&drive, &vision, &mut salon, &mut |t, update, sim| {
         path.push([sim.state.x, sim.state.y]);
         path_times_s.push(t);
+        world_from_odometry.push(sim.world_from_odometry());
         offered.extend(update.offered.iter().cloned());
         if let Some(dir) = out {
             if t + 1e-9 >= next_picture {
@@ -165,7 +168,8 @@ pub fn drive(d: &Drive) -> Result<DriveReport> {
     let update = last.context("the drive was too short for a single map update")?;
     let maps = &update.maps;
     let period_s = duration / path.len().max(1) as f64;
-    let scores = score(&sim, &salon, maps, &path, period_s, d, &robot)?;
+    let track = Track { positions: &path, times_s: &path_times_s, world_from_odometry: &world_from_odometry };
+    let scores = score(&sim, &salon, maps, &track, period_s, d, &robot)?;
     if let Some(dir) = out {
         let csv = experience_csv(&sim, &robot, &offered, &path, &path_times_s);
         std::fs::write(dir.join("experience.csv"), csv).context("writing experience.csv")?;
@@ -214,6 +218,25 @@ fn experience_csv(
     text
 }
 
+/// Where the robot was at each map update (world frame), when, and the odometry's drift then.
+struct Track<'a> {
+    positions: &'a [[f64; 2]],
+    times_s: &'a [f64],
+    world_from_odometry: &'a [salon_core::transform::Rigid],
+}
+
+impl Track<'_> {
+    /// The update nearest in time to `t_s`.
+    fn nearest(&self, t_s: f64) -> usize {
+        let after = self.times_s.partition_point(|&t| t < t_s).min(self.times_s.len() - 1);
+        if after > 0 && (t_s - self.times_s[after - 1]) < (self.times_s[after] - t_s) {
+            after - 1
+        } else {
+            after
+        }
+    }
+}
+
 /// What [`score`] finds.
 struct Scores {
     classes: Vec<ClassScore>,
@@ -226,31 +249,45 @@ struct Scores {
     min_driven_s: f64,
 }
 
-/// The learned maps against the simulator's truth. The maps are in the odometry's frame; each
-/// cell's class is where it truly is.
+/// The learned maps against the simulator's truth. The maps are in the odometry's frame, which
+/// drifts from the world's; each cell's class is looked up where the cell truly was when it was
+/// last seen (the drift at the update nearest that time), and each object where the map put it
+/// when the robot passed it nearest.
 fn score(
     sim: &salon_sim::sim::Simulator,
     salon: &Salon,
     maps: &salon_core::Maps,
-    path: &[[f64; 2]],
+    track: &Track,
     period_s: f64,
     d: &Drive,
     robot: &salon_pipeline::profile::Profile,
 ) -> Result<Scores> {
     let classes = &sim.world.config.classes;
-    let world_from_odometry = sim.world_from_odometry();
+    let path = track.positions;
     let lethal_cost = crate::config::LoopConfig::default().lethal_cost as f32;
     let truth = crate::truth::SimTruth::new(&sim.world, &sim.vehicle, &robot.salon.roughness);
     let speed = maps.cost_speed_mps.max(0.1);
     let mut driven = vec![0.0; classes.len()];
     path.iter().for_each(|p| driven[sim.world.class_at(p[0], p[1])] += period_s);
-    // The GP's mean on every known cell, by map index.
+    // The GP's mean on every known cell and when it was last seen, by map index (the BEV may
+    // have scrolled since the last maps, so by position).
+    let bev = salon.bev().grid();
     let (known_cells, descriptors) = salon.bev().known_cells();
     let means = salon.mean_roughness(&descriptors, speed)?;
+    let last_seen_layer = bev.layer_index(salon_core::bev::LAST_SEEN_LAYER).context("the BEV's last-seen layer")?;
     let mut gp_mean = vec![f64::NAN; maps.cell_count()];
-    if let Some(means) = &means {
-        known_cells.iter().zip(means).for_each(|(&c, &m)| gp_mean[maps.index(c)] = m);
+    let mut last_seen_s = vec![f64::NAN; maps.cell_count()];
+    for (n, &c) in known_cells.iter().enumerate() {
+        if let Some(cell) = maps.cell_of(bev.cell_centre(c)) {
+            gp_mean[maps.index(cell)] = means.as_ref().map_or(f64::NAN, |m| m[n]);
+            last_seen_s[maps.index(cell)] = bev.get(last_seen_layer, c) as f64;
+        }
     }
+    let end = track.world_from_odometry.len() - 1;
+    let world_from_odometry_of = |idx: usize| {
+        let t = last_seen_s[idx];
+        &track.world_from_odometry[if t.is_finite() { track.nearest(t) } else { end }]
+    };
     let (mut sum, mut mean_sum, mut count) =
         (vec![0.0; classes.len()], vec![0.0; classes.len()], vec![0; classes.len()]);
     let (mut relief_sum, mut relief_count) = (vec![0.0; classes.len()], vec![0; classes.len()]);
@@ -267,15 +304,15 @@ fn score(
     let mut near_object = vec![false; maps.cell_count()];
     let mut lethal: Vec<LethalScore> =
         classes.iter().map(|c| LethalScore { name: c.name.clone(), objects: 0, seen: 0, lethal: 0 }).collect();
-    let odometry_from_world = world_from_odometry.inverse();
     let reach2 = d.lethal_reach_m * d.lethal_reach_m;
     for object in &sim.world.objects {
         let o = object.centre_m;
-        let within_reach = path.iter().any(|q| (q[0] - o[0]).powi(2) + (q[1] - o[1]).powi(2) <= reach2);
-        if !classes[object.class].lethal || !within_reach {
+        let distance2 = |q: &[f64; 2]| (q[0] - o[0]).powi(2) + (q[1] - o[1]).powi(2);
+        let nearest = (0..path.len()).min_by(|&a, &b| distance2(&path[a]).total_cmp(&distance2(&path[b]))).unwrap_or(0);
+        if !classes[object.class].lethal || path.get(nearest).is_none_or(|q| distance2(q) > reach2) {
             continue;
         }
-        let centre = odometry_from_world.apply([o[0], o[1], 0.0]);
+        let centre = track.world_from_odometry[nearest].inverse().apply([o[0], o[1], 0.0]);
         // Only what the final map covers (it scrolls with the robot).
         if maps.cell_of([centre[0], centre[1]]).is_none() {
             continue;
@@ -306,7 +343,7 @@ fn score(
         for i in 0..maps.size[0] {
             let idx = maps.index([i, j]);
             let [cx, cy] = maps.cell_centre_m([i, j]);
-            let p = world_from_odometry.apply([cx, cy, 0.0]);
+            let p = world_from_odometry_of(idx).apply([cx, cy, 0.0]);
             let c = sim.world.class_at(p[0], p[1]);
             let known = maps.known()[idx];
             if known && !classes[c].lethal && !near_object[idx] {
@@ -435,4 +472,18 @@ fn report(world: &str, seed: u64, duration: f64, update: &salon_core::MapUpdate,
     let _ = writeln!(text, "OOD cells: {}, of which {} truly lethal.", s.ood.0, s.ood.1);
     let _ = writeln!(text, "Tall-obstacle cells: {}, of which {} truly lethal.", s.obstacles.0, s.obstacles.1);
     DriveReport { text, classes: s.classes, rho: s.rho, pairs: s.pairs, lethal: s.lethal, false_lethal: s.false_lethal }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::Track;
+
+    #[test]
+    fn a_time_finds_the_update_nearest_it() {
+        let times_s = [0.5, 1.0, 1.5, 2.0];
+        let track = Track { positions: &[[0.0; 2]; 4], times_s: &times_s, world_from_odometry: &[] };
+        let nearest: Vec<usize> =
+            [-3.0, 0.5, 0.7, 0.8, 1.24, 1.26, 2.0, 9.0].iter().map(|&t| track.nearest(t)).collect();
+        assert_eq!(nearest, [0, 0, 0, 1, 1, 2, 3, 3]);
+    }
 }
