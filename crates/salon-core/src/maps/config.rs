@@ -42,6 +42,18 @@ pub struct MapsConfig {
     /// Half-width of the square of cells whose lowest point is the ground for that test
     /// (1: the 3 × 3 around the cell).
     pub obstacle_neighbourhood_cells: usize,
+    /// A known cell is lethal when its highest point stands this far (m) above the lowest point
+    /// of the cells around it (as for `obstacle_step_m`) and most of the ground on a ring around
+    /// it does not: a rock, a log or a pallet on open ground, lower than the tall-obstacle step
+    /// and than the ground cover a robot drives through, which covers whole patches
+    /// (docs/deviations.md). 0 (the default) turns it off.
+    pub small_obstacle_step_m: f64,
+    /// The ring around a cell (inner and outer radius, m) whose known cells must be open ground
+    /// (none of their points that far above the cells around them) for a small obstacle: wider
+    /// than the objects, narrower than a patch of ground cover.
+    pub small_obstacle_ring_m: [f64; 2],
+    /// The share of the ring's known cells that must be open ground (and at least 8 of them known).
+    pub small_obstacle_open_share: f64,
     /// Costs below zero are written as zero: a roughness cannot be negative, and a negative cost
     /// (the GP's mean overshooting between a label row and the data) rewards the planner for
     /// driving there. false keeps the GP's value, as the reference does.
@@ -66,6 +78,9 @@ impl Default for MapsConfig {
             normalisation_epsilon: 1e-6,
             obstacle_step_m: 2.0,
             obstacle_neighbourhood_cells: 1,
+            small_obstacle_step_m: 0.0,
+            small_obstacle_ring_m: [1.4, 2.4],
+            small_obstacle_open_share: 0.9,
             clamp_negative_cost: true,
         }
     }
@@ -94,10 +109,18 @@ impl MapsConfig {
             ("maps.unknown_speed_mps", self.unknown_speed_mps),
             ("maps.warmup_speed_mps", self.warmup_speed_mps),
             ("maps.obstacle_step_m", self.obstacle_step_m),
+            ("maps.small_obstacle_step_m", self.small_obstacle_step_m),
         ] {
             if !(v.is_finite() && v >= 0.0) {
                 return Err(CoreError::config(f, format!("must be a finite number ≥ 0, got {v}")));
             }
+        }
+        let [inner, outer] = self.small_obstacle_ring_m;
+        if !(inner >= 0.0 && outer > inner && outer <= 20.0) {
+            return Err(CoreError::config("maps.small_obstacle_ring_m", "needs 0 ≤ inner < outer ≤ 20 m"));
+        }
+        if !(self.small_obstacle_open_share > 0.0 && self.small_obstacle_open_share <= 1.0) {
+            return Err(CoreError::config("maps.small_obstacle_open_share", "must lie in (0, 1]"));
         }
         if self.min_rows_for_cost == 0 {
             return Err(CoreError::config("maps.min_rows_for_cost", "must be at least 1"));

@@ -1,4 +1,5 @@
-//! The masks that make cells lethal whatever their cost: out of distribution, and tall obstacles.
+//! The masks that make cells lethal whatever their cost: out of distribution, tall obstacles, and
+//! small obstacles on open ground.
 
 use super::config::OodConfig;
 use super::morphology::morphology;
@@ -58,6 +59,55 @@ pub fn obstacle_mask(
                 }
             }
             *lethal = (top[idx] - ground) as f64 > step_m;
+        }
+    });
+    mask
+}
+
+/// Small obstacles on open ground: a cell raised more than `step_m` ([`obstacle_mask`]'s test) whose
+/// ring of known cells `ring_m` (inner, outer radius in metres, cells of `resolution_m`) is at
+/// least `open_share` open ground (not raised), with at least 8 of the ring's cells known. A rock
+/// passes; a patch of tall ground cover, raised as much but wider than the ring, does not, nor
+/// does its edge (half its ring is the patch).
+#[allow(clippy::too_many_arguments)]
+pub fn small_obstacle_mask(
+    top: &[f32],
+    bottom: &[f32],
+    known: &[bool],
+    size: [usize; 2],
+    resolution_m: f64,
+    step_m: f64,
+    neighbourhood: usize,
+    ring_m: [f64; 2],
+    open_share: f64,
+) -> Vec<bool> {
+    let cells = known.len();
+    if step_m <= 0.0 {
+        return vec![false; cells];
+    }
+    let raised = obstacle_mask(top, bottom, known, size, step_m, neighbourhood);
+    let [nx, ny] = size;
+    let reach = (ring_m[1] / resolution_m).ceil() as usize;
+    let (inner2, outer2) = ((ring_m[0] / resolution_m).powi(2), (ring_m[1] / resolution_m).powi(2));
+    let mut mask = vec![false; cells];
+    mask.par_chunks_mut(nx).enumerate().for_each(|(j, row)| {
+        for (i, lethal) in row.iter_mut().enumerate() {
+            if !raised[j * nx + i] {
+                continue;
+            }
+            let (mut ring, mut open) = (0usize, 0usize);
+            for v in j.saturating_sub(reach)..(j + reach + 1).min(ny) {
+                for u in i.saturating_sub(reach)..(i + reach + 1).min(nx) {
+                    let d2 = (u as f64 - i as f64).powi(2) + (v as f64 - j as f64).powi(2);
+                    let idx = v * nx + u;
+                    if d2 < inner2 || d2 > outer2 || !known[idx] {
+                        continue;
+                    }
+                    ring += 1;
+                    open += !raised[idx] as usize;
+                }
+            }
+            *lethal = ring >= 8 && open as f64 >= open_share * ring as f64;
         }
     });
     mask

@@ -25,7 +25,7 @@ mod tests;
 pub use config::{MapsConfig, OodConfig};
 pub use descriptors_file::{descriptors_from_bytes, descriptors_to_bytes};
 pub use layers::{layer, CoreLayers, LayerValues, MapLayer, Maps};
-pub use masks::{obstacle_mask, ood_mask};
+pub use masks::{obstacle_mask, ood_mask, small_obstacle_mask};
 pub use model::TraversabilityModel;
 pub use morphology::{maxpool_known, morphology};
 pub use predict::{predict_maps, predict_maps_at};

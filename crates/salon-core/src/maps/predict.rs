@@ -2,7 +2,7 @@
 
 use super::config::{MapsConfig, OodConfig};
 use super::layers::{layer, CoreLayers, LayerValues, Maps};
-use super::masks::{obstacle_mask, ood_mask};
+use super::masks::{obstacle_mask, ood_mask, small_obstacle_mask};
 use super::model::TraversabilityModel;
 use super::morphology::maxpool_known;
 use crate::bev::BevMap;
@@ -111,11 +111,25 @@ pub fn predict_maps_at(
         }
     }
     let ood_cells = ood_mask(&descriptors, k, &known, size, ood);
-    let obstacle = if maps.obstacle_step_m > 0.0 {
+    let mut obstacle = if maps.obstacle_step_m > 0.0 {
         obstacle_mask(&top, &bottom, &known, size, maps.obstacle_step_m, maps.obstacle_neighbourhood_cells)
     } else {
         vec![false; cells]
     };
+    if maps.small_obstacle_step_m > 0.0 {
+        let small = small_obstacle_mask(
+            &top,
+            &bottom,
+            &known,
+            size,
+            grid.resolution_m(),
+            maps.small_obstacle_step_m,
+            maps.obstacle_neighbourhood_cells,
+            maps.small_obstacle_ring_m,
+            maps.small_obstacle_open_share,
+        );
+        obstacle.iter_mut().zip(small).for_each(|(o, s)| *o |= s);
+    }
     let lethal = |idx: usize| ood_cells[idx] || obstacle[idx];
     costs.par_iter_mut().for_each(|map| {
         map.par_chunks_mut(nx).enumerate().for_each(|(j, row)| {

@@ -108,6 +108,59 @@ fn a_post_is_an_obstacle_and_a_bank_of_grass_is_not() {
 }
 
 #[test]
+fn a_rock_on_open_ground_is_a_small_obstacle_and_a_patch_of_tall_grass_is_not() {
+    // 60 × 30 cells of 0.2 m on flat ground: a 1 m rock 1.2 m across at (1.5 m, 3 m), and a
+    // 1.2 m patch of tall grass 4 m wide at x 6..10 m; a 0.2 m tussock at (4 m, 1 m).
+    let (nx, ny, res) = (60usize, 30usize, 0.2);
+    let centre = |i: usize, j: usize| [(i as f64 + 0.5) * res, (j as f64 + 0.5) * res];
+    let mut top = vec![0.05f32; nx * ny];
+    let bottom = vec![0.0f32; nx * ny];
+    let known = vec![true; nx * ny];
+    for j in 0..ny {
+        for i in 0..nx {
+            let [x, y] = centre(i, j);
+            if (x - 1.5).hypot(y - 3.0) <= 0.6 {
+                top[j * nx + i] = 1.0;
+            }
+            if (6.0..10.0).contains(&x) {
+                top[j * nx + i] = 1.2;
+            }
+            if (x - 4.0).hypot(y - 1.0) <= 0.3 {
+                top[j * nx + i] = 0.2;
+            }
+        }
+    }
+    let d = MapsConfig::default();
+    let small = |top: &[f32], known: &[bool], step_m: f64| {
+        small_obstacle_mask(
+            top,
+            &bottom,
+            known,
+            [nx, ny],
+            res,
+            step_m,
+            1,
+            d.small_obstacle_ring_m,
+            d.small_obstacle_open_share,
+        )
+    };
+    let mask = small(&top, &known, 0.3);
+    let lethal: Vec<[f64; 2]> = (0..nx * ny).filter(|&idx| mask[idx]).map(|idx| centre(idx % nx, idx / nx)).collect();
+    // The rock's cells and only they: none of the patch (its ring is patch), nor its edges (half
+    // their ring is patch), nor the tussock (below the step).
+    assert!(!lethal.is_empty());
+    assert!(lethal.iter().all(|p| (p[0] - 1.5).hypot(p[1] - 3.0) <= 0.6 + 1e-9), "{lethal:?}");
+    let rock_cells = (0..nx * ny).filter(|&idx| top[idx] == 1.0).count();
+    assert_eq!(lethal.len(), rock_cells, "every cell of the rock");
+    // The tall-obstacle step (2 m) sees neither; a step of 0 turns the small mask off.
+    assert!(obstacle_mask(&top, &bottom, &known, [nx, ny], 2.0, 1).iter().all(|&x| !x));
+    assert!(small(&top, &known, 0.0).iter().all(|&x| !x));
+    // Seen alone, with its ring unknown, the rock is not judged.
+    let only_rock: Vec<bool> = (0..nx * ny).map(|idx| top[idx] == 1.0).collect();
+    assert!(small(&top, &only_rock, 0.3).iter().all(|&x| !x));
+}
+
+#[test]
 fn the_maps_make_a_tall_obstacle_lethal_unless_turned_off() {
     use crate::bev::{FusionConfig, MapConfig};
     let map = MapConfig { resolution_m: 1.0, length_m: 5.0 };
