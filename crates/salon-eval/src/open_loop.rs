@@ -171,22 +171,21 @@ pub fn drive(d: &Drive) -> Result<DriveReport> {
     let track = Track { positions: &path, times_s: &path_times_s, world_from_odometry: &world_from_odometry };
     let scores = score(&sim, &salon, maps, &track, period_s, d, &robot)?;
     if let Some(dir) = out {
-        let csv = experience_csv(&sim, &robot, &offered, &path, &path_times_s);
+        let csv = experience_csv(&sim, &robot, &offered, &track);
         std::fs::write(dir.join("experience.csv"), csv).context("writing experience.csv")?;
     }
     Ok(report(world_name, seed, duration, &update, scores))
 }
 
 /// Every window offered to the buffer beside what the simulator knows of it: where the robot was
-/// in the window's middle (the update nearest in time), the class there, and that class's true
+/// in the window's middle (the first update at or after it), the class there, and that class's true
 /// roughness at the window's speed; and the descriptor's nearest cluster (the smallest of its k
 /// distances). The file that says whether the labels or the descriptors are wrong.
 fn experience_csv(
     sim: &salon_sim::sim::Simulator,
     robot: &salon_pipeline::profile::Profile,
     offered: &[salon_core::OfferedExperience],
-    path: &[[f64; 2]],
-    path_times_s: &[f64],
+    track: &Track,
 ) -> String {
     let truth = crate::truth::SimTruth::new(&sim.world, &sim.vehicle, &robot.salon.roughness);
     let classes = &sim.world.config.classes;
@@ -195,14 +194,10 @@ fn experience_csv(
     );
     for o in offered {
         let middle_s = (o.start_ns + o.end_ns) as f64 * 0.5e-9;
-        let nearest_sample = path_times_s.partition_point(|&t| t < middle_s).min(path.len().saturating_sub(1));
-        let Some(p) = path.get(nearest_sample) else { continue };
+        let Some(p) = track.positions.get(track.at_or_after(middle_s)) else { continue };
         let class = sim.world.class_at(p[0], p[1]);
-        let (cluster, distance) =
-            o.descriptor
-                .iter()
-                .enumerate()
-                .fold((0, f32::INFINITY), |best, (i, &d)| if d < best.1 { (i, d) } else { best });
+        let cluster = salon_core::codebook::argmin(&o.descriptor);
+        let distance = o.descriptor[cluster];
         let _ = writeln!(
             text,
             "{:.2},{:.3},{:.4},{},{},{:.4},{cluster},{distance:.4},{}",
@@ -226,9 +221,14 @@ struct Track<'a> {
 }
 
 impl Track<'_> {
+    /// The first update at or after `t_s` (the last if none is).
+    fn at_or_after(&self, t_s: f64) -> usize {
+        self.times_s.partition_point(|&t| t < t_s).min(self.times_s.len().saturating_sub(1))
+    }
+
     /// The update nearest in time to `t_s`.
     fn nearest(&self, t_s: f64) -> usize {
-        let after = self.times_s.partition_point(|&t| t < t_s).min(self.times_s.len() - 1);
+        let after = self.at_or_after(t_s);
         if after > 0 && (t_s - self.times_s[after - 1]) < (self.times_s[after] - t_s) {
             after - 1
         } else {

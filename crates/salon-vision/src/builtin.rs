@@ -71,7 +71,7 @@ impl GroundView {
     /// The depth along the optical axis (m) of the flat ground seen by input row `y` of an image
     /// `width × height` (the principal point at its centre).
     pub fn depth_of_row(&self, y: usize, width: usize, height: usize) -> f64 {
-        let f = (width as f64 / 2.0) / (self.hfov_deg.to_radians() / 2.0).tan();
+        let f = self.focal_px(width);
         let below_axis = ((y as f64 - (height as f64 / 2.0 - 0.5)) / f).atan();
         let below_horizon = self.pitch_down_deg.to_radians() + below_axis;
         if below_horizon <= 0.0 {
@@ -124,6 +124,29 @@ impl BuiltinBackbone {
         }
         Ok(BuiltinBackbone { config })
     }
+    fn scale_count(&self) -> usize {
+        if self.config.scales_m.is_empty() {
+            self.config.scales_px.len()
+        } else {
+            self.config.scales_m.len()
+        }
+    }
+
+    /// The window radii (input pixels) of every image row, scale by scale.
+    fn radii_by_row(&self, width: usize, height: usize) -> Vec<Vec<usize>> {
+        let c = &self.config;
+        if c.scales_m.is_empty() {
+            return vec![c.scales_px.clone(); height];
+        }
+        let f = c.ground.focal_px(width);
+        let largest = width.max(height) / 2;
+        (0..height)
+            .map(|y| {
+                let depth = c.ground.depth_of_row(y, width, height);
+                c.scales_m.iter().map(|&r| ((f * r / depth).round() as usize).clamp(1, largest.max(1))).collect()
+            })
+            .collect()
+    }
 }
 
 /// sRGB (0–255) to CIE Lab (D65), scaled so that each channel is roughly in [−1, 1].
@@ -164,32 +187,6 @@ fn box_mean(s: &[f64], w: usize, h: usize, x: usize, y: usize, r: usize) -> f64 
     let (x1, y1) = ((x + r + 1).min(w), (y + r + 1).min(h));
     let sum = s[y1 * (w + 1) + x1] - s[y0 * (w + 1) + x1] - s[y1 * (w + 1) + x0] + s[y0 * (w + 1) + x0];
     sum / ((x1 - x0) * (y1 - y0)) as f64
-}
-
-impl BuiltinBackbone {
-    fn scale_count(&self) -> usize {
-        if self.config.scales_m.is_empty() {
-            self.config.scales_px.len()
-        } else {
-            self.config.scales_m.len()
-        }
-    }
-
-    /// The window radii (input pixels) of every image row, scale by scale.
-    fn radii_by_row(&self, width: usize, height: usize) -> Vec<Vec<usize>> {
-        let c = &self.config;
-        if c.scales_m.is_empty() {
-            return vec![c.scales_px.clone(); height];
-        }
-        let f = c.ground.focal_px(width);
-        let largest = width.max(height) / 2;
-        (0..height)
-            .map(|y| {
-                let depth = c.ground.depth_of_row(y, width, height);
-                c.scales_m.iter().map(|&r| ((f * r / depth).round() as usize).clamp(1, largest.max(1))).collect()
-            })
-            .collect()
-    }
 }
 
 impl Backbone for BuiltinBackbone {

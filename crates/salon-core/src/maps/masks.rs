@@ -1,7 +1,7 @@
 //! The masks that make cells lethal whatever their cost: out of distribution, tall obstacles, and
 //! small obstacles on open ground.
 
-use super::config::OodConfig;
+use super::config::{MapsConfig, OodConfig};
 use super::morphology::morphology;
 use rayon::prelude::*;
 
@@ -64,28 +64,27 @@ pub fn obstacle_mask(
     mask
 }
 
-/// Small obstacles on open ground: a cell raised more than `step_m` ([`obstacle_mask`]'s test) whose
-/// ring of known cells `ring_m` (inner, outer radius in metres, cells of `resolution_m`) is at
-/// least `open_share` open ground (not raised), with at least 8 of the ring's cells known. A rock
-/// passes; a patch of tall ground cover, raised as much but wider than the ring, does not, nor
-/// does its edge (half its ring is the patch).
-#[allow(clippy::too_many_arguments)]
+/// Small obstacles on open ground (`maps.small_obstacle_*`): a cell raised more than
+/// `small_obstacle_step_m` ([`obstacle_mask`]'s test, over `obstacle_neighbourhood_cells`) whose
+/// ring of known cells `small_obstacle_ring_m` (inner, outer radius in metres, cells of
+/// `resolution_m`) is at least `small_obstacle_open_share` open ground (not raised), with at
+/// least 8 of the ring's cells known. A rock passes; a patch of tall ground cover, raised as much
+/// but wider than the ring, does not, nor does its edge (half its ring is the patch).
 pub fn small_obstacle_mask(
     top: &[f32],
     bottom: &[f32],
     known: &[bool],
     size: [usize; 2],
     resolution_m: f64,
-    step_m: f64,
-    neighbourhood: usize,
-    ring_m: [f64; 2],
-    open_share: f64,
+    config: &MapsConfig,
 ) -> Vec<bool> {
+    let (step_m, ring_m, open_share) =
+        (config.small_obstacle_step_m, config.small_obstacle_ring_m, config.small_obstacle_open_share);
     let cells = known.len();
     if step_m <= 0.0 {
         return vec![false; cells];
     }
-    let raised = obstacle_mask(top, bottom, known, size, step_m, neighbourhood);
+    let raised = obstacle_mask(top, bottom, known, size, step_m, config.obstacle_neighbourhood_cells);
     let [nx, ny] = size;
     let reach = (ring_m[1] / resolution_m).ceil() as usize;
     let (inner2, outer2) = ((ring_m[0] / resolution_m).powi(2), (ring_m[1] / resolution_m).powi(2));

@@ -117,17 +117,7 @@ pub fn predict_maps_at(
         vec![false; cells]
     };
     if maps.small_obstacle_step_m > 0.0 {
-        let small = small_obstacle_mask(
-            &top,
-            &bottom,
-            &known,
-            size,
-            grid.resolution_m(),
-            maps.small_obstacle_step_m,
-            maps.obstacle_neighbourhood_cells,
-            maps.small_obstacle_ring_m,
-            maps.small_obstacle_open_share,
-        );
+        let small = small_obstacle_mask(&top, &bottom, &known, size, grid.resolution_m(), maps);
         obstacle.iter_mut().zip(small).for_each(|(o, s)| *o |= s);
     }
     let lethal = |idx: usize| ood_cells[idx] || obstacle[idx];

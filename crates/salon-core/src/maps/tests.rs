@@ -130,19 +130,9 @@ fn a_rock_on_open_ground_is_a_small_obstacle_and_a_patch_of_tall_grass_is_not() 
             }
         }
     }
-    let d = MapsConfig::default();
     let small = |top: &[f32], known: &[bool], step_m: f64| {
-        small_obstacle_mask(
-            top,
-            &bottom,
-            known,
-            [nx, ny],
-            res,
-            step_m,
-            1,
-            d.small_obstacle_ring_m,
-            d.small_obstacle_open_share,
-        )
+        let config = MapsConfig { small_obstacle_step_m: step_m, ..MapsConfig::default() };
+        small_obstacle_mask(top, &bottom, known, [nx, ny], res, &config)
     };
     let mask = small(&top, &known, 0.3);
     let lethal: Vec<[f64; 2]> = (0..nx * ny).filter(|&idx| mask[idx]).map(|idx| centre(idx % nx, idx / nx)).collect();
