@@ -91,7 +91,7 @@ pub fn run(args: DemoArgs) -> Result<()> {
     if let Some(r) = args.r_max {
         robot.salon.maps.r_max = r;
     }
-    eprintln!("salon demo: fitting the prior codebook on another world (seed {}) …", config.prior_seed);
+    tracing::info!("salon demo: fitting the prior codebook on another world (seed {}) …", config.prior_seed);
     let vision = prior_describer(&args.world, config.prior_seed, &robot, &args.backbone.spec_in(&robot.vision)?)?;
     let v_max = sim_of(&robot)?.vehicle.max_speed_mps;
     let laps = args.laps;
@@ -109,7 +109,7 @@ pub fn run(args: DemoArgs) -> Result<()> {
         at_end: Some(&mut risk_pictures),
         clock: None,
     };
-    eprintln!("salon demo: {} laps of the figure-8 in `{}`, learning from scratch", args.laps, args.world);
+    tracing::info!("salon demo: {} laps of the figure-8 in `{}`, learning from scratch", args.laps, args.world);
     let result = closed_loop::run(&config, &robot, Method::Salon, Some(&vision), &Default::default(), &mut observer)?;
     drop(observer);
     let interventions: usize = result.laps.iter().map(|l| l.interventions).sum();

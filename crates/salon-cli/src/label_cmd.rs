@@ -178,7 +178,7 @@ fn run_serve(args: LabelArgs) -> Result<()> {
     label_server::write_site(&s.site, &session)?;
     let address = listener.local_addr()?;
     if !address.ip().is_loopback() {
-        eprintln!("note: serving on {address}: anyone who reaches it can add labels to {}", args.out.display());
+        tracing::warn!("serving on {address}: anyone who reaches it can add labels to {}", args.out.display());
     }
     println!(
         "salon label: {} frames at http://{address}/ (labels → {}; Ctrl-C to stop)",

@@ -90,8 +90,27 @@ fn quiet_on_closed_pipe() {
     }));
 }
 
+/// What the libraries log (`tracing` events) goes to standard error, filtered by `RUST_LOG`
+/// (`RUST_LOG=warn` for warnings only, `RUST_LOG=salon_io=debug` for one crate's detail); without
+/// it, INFO and above: the progress lines and the warnings a user must see.
+fn install_logging() {
+    use std::io::IsTerminal;
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new(DEFAULT_LOG_FILTER));
+    tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .with_ansi(std::io::stderr().is_terminal())
+        .with_target(false)
+        .init();
+}
+
+/// The log filter when `RUST_LOG` is unset or invalid.
+const DEFAULT_LOG_FILTER: &str = "info";
+
 fn main() -> ExitCode {
     quiet_on_closed_pipe();
+    install_logging();
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Demo(args) => demo_cmd::run(args),

@@ -63,9 +63,10 @@ pub fn run(args: NodeArgs) -> Result<()> {
         reliable: args.reliable,
         startup_wait_s: args.startup_wait,
     };
-    eprintln!(
+    tracing::info!(
         "salon node: `{}` on DDS domain {}; maps on /salon/maps, /salon/costmap, /salon/camera_costmap",
-        profile.name, args.domain
+        profile.name,
+        args.domain
     );
     let report = salon_pipeline::ros2::run_node(&profile, &settings, &args.out)?;
     println!("{}", report.text);
@@ -95,7 +96,7 @@ pub struct PublishSettings {
 #[cfg(feature = "ros2")]
 pub fn publish(bag: &std::path::Path, settings: PublishSettings) -> Result<()> {
     let PublishSettings { domain_id, rate, discovery_s, exclude, passes } = settings;
-    eprintln!("salon replay --publish: {} onto DDS domain {domain_id} at {rate}× …", bag.display());
+    tracing::info!("salon replay --publish: {} onto DDS domain {domain_id} at {rate}× …", bag.display());
     let play = salon_pipeline::ros2::PlaySettings { domain_id, rate, discovery_s, exclude, passes };
     let r = salon_pipeline::ros2::play(bag, &play)?;
     let total: usize = r.published.values().sum();

@@ -86,8 +86,8 @@ fn settle_rates(config: &mut RoughnessConfig, recording: &imu_csv::ImuCsv, rates
         let rate = rates.imu_rate.or_else(|| measured(s));
         if let Some(r) = rate {
             if (r - config.imu_rate_hz).abs() > 0.02 * config.imu_rate_hz {
-                eprintln!(
-                    "note: using an IMU rate of {r:.2} Hz (roughness.imu_rate_hz is {}); set --imu-rate to override",
+                tracing::warn!(
+                    "using an IMU rate of {r:.2} Hz (roughness.imu_rate_hz is {}); set --imu-rate to override",
                     config.imu_rate_hz
                 );
             }
@@ -121,7 +121,7 @@ fn run_compute(args: ComputeArgs) -> Result<()> {
         }
         None => std::io::stdout().write_all(text.as_bytes())?,
     }
-    eprintln!(
+    tracing::info!(
         "{} windows from {} rows of {}; {} skipped for gaps",
         series.len(),
         recording.rows,

@@ -90,7 +90,7 @@ pub fn run_codebook(args: CodebookArgs) -> Result<()> {
                     hits += m.iter().filter(|&&b| b).count();
                     Some(m)
                 } else {
-                    eprintln!("note: no {}; sampling all of {}", cloud.display(), path.display());
+                    tracing::info!("no {}; sampling all of {}", cloud.display(), path.display());
                     None
                 };
                 masked.push((image, mask));

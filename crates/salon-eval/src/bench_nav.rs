@@ -80,7 +80,7 @@ pub fn run(args: NavBenchArgs) -> Result<String> {
             |m, e| m.encode(e),
             |d| OfflineModel::decode(d, &buffer_config),
         )?;
-        eprintln!(
+        tracing::info!(
             "offline: {} rows from {:.0} s of driving on {worlds} other worlds ({}, {:.0} s)",
             model.buffer.data_count(),
             model.driving_s,
@@ -103,7 +103,7 @@ pub fn run(args: NavBenchArgs) -> Result<String> {
             |r, e| r.encode(e),
             |d| Rivals::decode(d, &robot.salon.roughness),
         )?;
-        eprintln!(
+        tracing::info!(
             "semantic and geometry: trained on {:.0} s of driving on the same {worlds} worlds ({} segmenter pixels, {} geometry cells; {}, {:.0} s)",
             rivals.driving_s,
             rivals.semantic.pixels,
@@ -123,7 +123,7 @@ pub fn run(args: NavBenchArgs) -> Result<String> {
         let recall = crate::rivals::segmenter_recall(&rivals.semantic, vision, args.world, held_out_seed, 20)?;
         let report = rivals.report(&base, &r_maxes, top_speed, &recall)?;
         salon_io::atomic::write(args.out.join("rivals.md"), &report).context("cannot write rivals.md")?;
-        eprint!("{report}");
+        tracing::info!("{}", report.trim_end());
         trained.rivals = Some(rivals);
     }
     closed_loop::check_inputs(&args.methods, vision.as_ref(), &trained)?;

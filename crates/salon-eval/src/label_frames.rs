@@ -33,7 +33,7 @@ pub fn simulated(
     }
     let mut config = LoopConfig::default().for_run(world, seed, 1000);
     config.max_total_s = seconds;
-    eprintln!("salon label: fitting the codebook on a prior world (seed {}) …", config.prior_seed);
+    tracing::info!("salon label: fitting the codebook on a prior world (seed {}) …", config.prior_seed);
     let describer = prior_describer(world, config.prior_seed, &robot, backbone)?;
     let count = ((seconds / keep.every_s).floor() as usize).clamp(1, keep.max_frames);
     let times: Vec<f64> = (0..count).map(|i| (i + 1) as f64 * keep.every_s).collect();
@@ -45,7 +45,7 @@ pub fn simulated(
         Ok(())
     };
     let mut observer = Observer { snapshot_times_s: times, at_end: Some(&mut keep_engine), ..Default::default() };
-    eprintln!("salon label: SALON drives `{world}` for {seconds:.0} s, learning, before the frames are served …");
+    tracing::info!("salon label: SALON drives `{world}` for {seconds:.0} s, learning, before the frames are served …");
     let result =
         closed_loop::run(&config, &robot, Method::Salon, Some(&describer), &Default::default(), &mut observer)?;
     drop(observer);
@@ -77,9 +77,9 @@ pub fn recording(
     replay_out: &Path,
     keep: KeepFrames,
 ) -> Result<(Describer, Salon, Vec<Frame>)> {
-    eprintln!("salon label: replaying {} …", bag.display());
+    tracing::info!("salon label: replaying {} …", bag.display());
     let (report, end) = replay_keeping(bag, profile, replay_out, &mut |_, _| {}, Some(keep))?;
-    eprintln!("salon label: {} map updates, {} rows of experience", report.map_updates, report.buffer_rows);
+    tracing::info!("salon label: {} map updates, {} rows of experience", report.map_updates, report.buffer_rows);
     let describer = end.describer.context("the profile names no camera and points, so there is nothing to label")?;
     if end.frames.is_empty() {
         bail!("{}: no camera frame reached a map update", bag.display());

@@ -157,7 +157,7 @@ impl TrainingCache {
             match read_entry(&bytes, key, &decode) {
                 Ok(Some(model)) => return Ok((model, CacheOutcome::Reused)),
                 Ok(None) => {}
-                Err(e) => eprintln!("training cache: {} is damaged ({e:#}); training again", path.display()),
+                Err(e) => tracing::warn!("training cache: {} is damaged ({e:#}); training again", path.display()),
             }
         }
         let model = train()?;

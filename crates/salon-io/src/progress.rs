@@ -3,16 +3,24 @@
 //! file (standard error not a terminal): a plain line with a UTC timestamp every
 //! [`LOG_EVERY_S`] seconds, and never a carriage return.
 
-use std::io::IsTerminal;
-use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+//! What a long job tells the person waiting for it, on standard error. On a terminal: an
+//! [`indicatif`] bar redrawn in place, the share done and the time left at the rate so far. In a
+//! log file (standard error not a terminal, where indicatif draws nothing): a plain line every
+//! [`LOG_EVERY_S`] seconds, as a `tracing` event at INFO, which the binary's subscriber stamps
+//! with the time.
 
-/// Seconds between redraws on a terminal: often enough to look alive, rarely enough to cost
-/// nothing.
-pub const TERMINAL_EVERY_S: f64 = 0.25;
+use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
+use std::io::IsTerminal;
+use std::time::{Duration, Instant};
+
 /// Seconds between lines in a log: a ten-minute job writes 60 of them.
 pub const LOG_EVERY_S: f64 = 10.0;
-/// Characters in the bar.
+/// Redraws a second on a terminal: often enough to look alive, rarely enough to cost nothing.
+const TERMINAL_REDRAWS_HZ: u8 = 4;
+/// Characters in a log line's bar (the terminal's is as wide: `{bar:24}` in [`BAR_TEMPLATE`]).
 const BAR_WIDTH: usize = 24;
+/// The bar's positions are `done` in thousandths of a unit (indicatif counts in whole numbers).
+const STEPS_PER_UNIT: f64 = 1000.0;
 
 /// One long job's progress: `done` of `total` in `unit`s (seconds driven, laps, runs).
 pub struct Progress {
@@ -20,65 +28,110 @@ pub struct Progress {
     total: f64,
     unit: &'static str,
     start: Instant,
-    last_shown: Option<Instant>,
+    last_logged: Option<Instant>,
+    /// Standard error is a terminal: draw a bar.
     terminal: bool,
-    drawn: bool,
+    /// The bar, from the first update on (so that what is logged before it is not drawn over).
+    bar: Option<ProgressBar>,
 }
 
 impl Progress {
-    /// A job of `total` `unit`s (a total that is not positive and finite is unknown: no bar, no
-    /// time left). Draws on a terminal or logs, as standard error is.
+    /// A job of `total` `unit`s (a total that is not positive and finite is unknown: a spinner,
+    /// no time left). Draws on a terminal or logs, as standard error is.
     pub fn new(label: impl Into<String>, total: f64, unit: &'static str) -> Self {
-        Progress {
-            label: label.into(),
-            total,
-            unit,
-            start: Instant::now(),
-            last_shown: None,
-            terminal: std::io::stderr().is_terminal(),
-            drawn: false,
-        }
+        let terminal = std::io::stderr().is_terminal();
+        Progress { label: label.into(), total, unit, start: Instant::now(), last_logged: None, terminal, bar: None }
     }
 
-    /// `done` units so far, with a `note` after them (interventions, rows); shown when the last
-    /// showing is old enough.
+    /// `done` units so far, with a `note` after them (interventions, rows); in a log, a line when
+    /// the last one is old enough.
     pub fn update(&mut self, done: f64, note: &str) {
-        let every = if self.terminal { TERMINAL_EVERY_S } else { LOG_EVERY_S };
-        if self.last_shown.is_some_and(|t| t.elapsed() < Duration::from_secs_f64(every)) {
+        if let Some(bar) = self.terminal_bar() {
+            draw(&bar, done, self.amounts(done, note));
             return;
         }
-        self.last_shown = Some(Instant::now());
-        self.show(done, note);
+        if self.last_logged.is_some_and(|t| t.elapsed() < Duration::from_secs_f64(LOG_EVERY_S)) {
+            return;
+        }
+        self.last_logged = Some(Instant::now());
+        self.log(done, note);
     }
 
-    /// A line of its own (a run's result) above the bar: on a terminal the bar's line is
-    /// cleared first and the bar drawn again at the next update; in a log, a timestamped line.
+    /// A line of its own (a run's result): on a terminal above the bar, which is drawn again
+    /// below it.
     pub fn say(&mut self, text: &str) {
-        if self.terminal {
-            eprintln!("\r{text}\x1b[K");
-            self.last_shown = None;
-        } else {
-            eprintln!("{} {text}", utc_timestamp(SystemTime::now()));
+        match &self.bar {
+            Some(bar) => bar.suspend(|| tracing::info!("{text}")),
+            None => tracing::info!("{text}"),
         }
     }
 
-    /// The job is over: the last line, always shown, ending the terminal's line.
+    /// The job is over: the last line, always shown; on a terminal the bar stays, full.
     pub fn finish(&mut self, done: f64, note: &str) {
-        self.show(done, note);
-        if self.terminal && self.drawn {
-            eprintln!();
+        match self.terminal_bar() {
+            Some(bar) => {
+                draw(&bar, done, self.amounts(done, note));
+                bar.finish();
+            }
+            None => self.log(done, note),
         }
     }
 
-    fn show(&mut self, done: f64, note: &str) {
-        let line = progress_line(&self.label, done, self.total, self.unit, self.start.elapsed().as_secs_f64(), note);
-        if self.terminal {
-            // Back to the line's start, the line, and clear what a longer line left.
-            eprint!("\r{line}\x1b[K");
-            self.drawn = true;
-        } else {
-            eprintln!("{} {line}", utc_timestamp(SystemTime::now()));
+    /// The bar, drawn from now on, on a terminal.
+    fn terminal_bar(&mut self) -> Option<ProgressBar> {
+        if self.terminal && self.bar.is_none() {
+            self.bar = Some(terminal_bar(&self.label, self.total, self.start.elapsed()));
         }
+        self.bar.clone()
+    }
+
+    fn log(&self, done: f64, note: &str) {
+        let line = progress_line(&self.label, done, self.total, self.unit, self.start.elapsed().as_secs_f64(), note);
+        tracing::info!("{line}");
+    }
+
+    /// `126 of 300 s · note` (or `126 s · note` without a known total): the bar's message.
+    fn amounts(&self, done: f64, note: &str) -> String {
+        let note = if note.is_empty() { String::new() } else { format!(" · {note}") };
+        if known(self.total) {
+            format!("{} of {} {}{note}", amount(done), amount(self.total), self.unit)
+        } else {
+            format!("{} {}{note}", amount(done), self.unit)
+        }
+    }
+}
+
+fn known(total: f64) -> bool {
+    total.is_finite() && total > 0.0
+}
+
+fn steps(done: f64) -> u64 {
+    (done.max(0.0) * STEPS_PER_UNIT).round() as u64
+}
+
+/// indicatif's line with a known total and without one.
+const BAR_TEMPLATE: &str = "{prefix} [{bar:24}] {percent:>3} % · {msg} · {elapsed} so far, {eta} left";
+const SPINNER_TEMPLATE: &str = "{prefix}: {spinner} {msg} · {elapsed} so far";
+
+/// A bar of `total` units, or a spinner when the total is unknown, drawn on standard error.
+fn terminal_bar(label: &str, total: f64, elapsed: Duration) -> ProgressBar {
+    // Hidden until its first position and message are in, so that it never shows empty.
+    let (length, template) = if known(total) { (Some(steps(total)), BAR_TEMPLATE) } else { (None, SPINNER_TEMPLATE) };
+    let bar = ProgressBar::with_draw_target(length, ProgressDrawTarget::hidden());
+    // The templates are constants, checked by a test; the fallback is never used.
+    let style =
+        ProgressStyle::with_template(template).unwrap_or_else(|_| ProgressStyle::default_bar()).progress_chars("#.");
+    bar.set_style(style);
+    bar.set_prefix(label.to_string());
+    bar.with_elapsed(elapsed)
+}
+
+/// Moves the bar to `done` with `message`, and starts drawing it if it was not yet drawn.
+fn draw(bar: &ProgressBar, done: f64, message: String) {
+    bar.set_message(message);
+    bar.set_position(steps(done));
+    if bar.is_hidden() {
+        bar.set_draw_target(ProgressDrawTarget::stderr_with_hz(TERMINAL_REDRAWS_HZ));
     }
 }
 
@@ -86,7 +139,7 @@ impl Progress {
 /// total, `label: 126 s · 1m20s so far · note`.
 pub fn progress_line(label: &str, done: f64, total: f64, unit: &str, elapsed_s: f64, note: &str) -> String {
     let note = if note.is_empty() { String::new() } else { format!(" · {note}") };
-    if !(total.is_finite() && total > 0.0) {
+    if !known(total) {
         return format!("{label}: {} {unit} · {} so far{note}", amount(done), duration(elapsed_s));
     }
     let share = (done / total).clamp(0.0, 1.0);
@@ -125,38 +178,9 @@ pub fn duration(seconds: f64) -> String {
     }
 }
 
-/// `2026-12-17T19:40:05Z` (UTC, whole seconds), from the days since 1970 by the civil-calendar
-/// conversion (proleptic Gregorian), so that no date crate is needed.
-pub fn utc_timestamp(time: SystemTime) -> String {
-    let secs = time.duration_since(UNIX_EPOCH).map_or(0, |d| d.as_secs());
-    let (days, rem) = ((secs / 86_400) as i64, secs % 86_400);
-    // Days since 0000-03-01, in eras of 400 years (146,097 days).
-    let z = days + 719_468;
-    let era = z.div_euclid(146_097);
-    let doe = z.rem_euclid(146_097);
-    let yoe = (doe - doe / 1_460 + doe / 36_524 - doe / 146_096) / 365;
-    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
-    let mp = (5 * doy + 2) / 153;
-    let day = doy - (153 * mp + 2) / 5 + 1;
-    let month = if mp < 10 { mp + 3 } else { mp - 9 };
-    let year = yoe + era * 400 + i64::from(month <= 2);
-    format!("{year:04}-{month:02}-{day:02}T{:02}:{:02}:{:02}Z", rem / 3600, (rem % 3600) / 60, rem % 60)
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn timestamps_match_known_dates() {
-        // Values from `date -u -d @N +%FT%TZ`.
-        let at = |s: u64| utc_timestamp(UNIX_EPOCH + Duration::from_secs(s));
-        assert_eq!(at(0), "1970-01-01T00:00:00Z");
-        assert_eq!(at(951_782_400), "2000-02-29T00:00:00Z");
-        assert_eq!(at(1_709_251_199), "2024-02-29T23:59:59Z");
-        assert_eq!(at(1_797_536_405), "2026-12-17T19:40:05Z");
-        assert_eq!(at(4_107_542_400), "2100-03-01T00:00:00Z");
-    }
 
     #[test]
     fn the_line_says_share_and_time_left() {
@@ -171,5 +195,16 @@ mod tests {
         assert!(progress_line("x", 0.0, 10.0, "runs", 1.0, "").contains("? left"));
         // More than the total (a run past its estimate) is full, not past it.
         assert!(progress_line("x", 12.0, 10.0, "runs", 1.0, "").contains("[########################] 100 %"));
+    }
+
+    #[test]
+    fn the_terminal_templates_parse() {
+        for template in [BAR_TEMPLATE, SPINNER_TEMPLATE] {
+            assert!(ProgressStyle::with_template(template).is_ok(), "{template}");
+        }
+        for total in [10.0, f64::NAN] {
+            let bar = terminal_bar("x", total, Duration::ZERO);
+            assert_eq!(bar.length(), known(total).then_some(10_000));
+        }
     }
 }

@@ -395,9 +395,10 @@ pub fn run_node(profile: &Profile, settings: &NodeSettings, out: &Path) -> Resul
     if needs_static {
         match first_message(&mut readers, &t.tf_static, settings.startup_wait_s)? {
             Some(m) => early.push_back(m),
-            None => eprintln!(
+            None => tracing::warn!(
                 "salon node: nothing on {} within {} s; going on, the mounts looked up in TF as it comes",
-                t.tf_static, settings.startup_wait_s
+                t.tf_static,
+                settings.startup_wait_s
             ),
         }
     }
@@ -411,7 +412,7 @@ pub fn run_node(profile: &Profile, settings: &NodeSettings, out: &Path) -> Resul
         })?;
         let intrinsics =
             salon_io::messages::camera_info(&m.channel.decode(&m.data)?).with_context(|| t.camera_info.clone())?;
-        eprintln!("salon node: the camera's intrinsics from {}: {intrinsics:?}", t.camera_info);
+        tracing::info!("salon node: the camera's intrinsics from {}: {intrinsics:?}", t.camera_info);
         profile.calibration.camera = Some(intrinsics);
         early.push_back(m);
     }
@@ -437,7 +438,7 @@ pub fn run_node(profile: &Profile, settings: &NodeSettings, out: &Path) -> Resul
             next_report += settings.report_every_s;
             if let Ok(r) = rates.lock() {
                 let since = mark.get_or_insert_with(|| Mark { at: started, ..Mark::of(&Rates::default()) });
-                eprintln!("salon node: {}", window_line(&r, since));
+                tracing::info!("salon node: {}", window_line(&r, since));
                 *since = Mark::of(&r);
             }
         }
