@@ -242,7 +242,10 @@ fn small_mcap(messages: &[salon_io::RawMessage], compression: salon_io::Compress
     let mut ids = BTreeMap::new();
     for m in messages {
         let c = &m.channel;
-        let id = *ids.entry(c.topic.clone()).or_insert_with(|| w.add_channel(&c.topic, &c.type_name, &c.schema));
+        let id = match ids.get(&c.topic) {
+            Some(&id) => id,
+            None => *ids.entry(c.topic.clone()).or_insert(w.add_channel(&c.topic, &c.type_name, &c.schema)?),
+        };
         w.write(id, m.log_time_ns as u64, &m.data)?;
     }
     Ok(w.finish()?)

@@ -36,37 +36,19 @@ impl<'a> Cursor<'a> {
         self.pos += n;
         Ok(s)
     }
-    pub fn rest(&mut self) -> &'a [u8] {
-        let s = &self.buf[self.pos..];
-        self.pos = self.buf.len();
-        s
-    }
     /// The next `N` bytes as an array.
     pub fn array<const N: usize>(&mut self) -> Result<[u8; N]> {
         let mut a = [0u8; N];
         a.copy_from_slice(self.take(N)?);
         Ok(a)
     }
-    pub fn u8(&mut self) -> Result<u8> {
-        Ok(self.take(1)?[0])
-    }
-    pub fn u16(&mut self) -> Result<u16> {
-        Ok(u16::from_le_bytes(self.array()?))
-    }
     pub fn u32(&mut self) -> Result<u32> {
         Ok(u32::from_le_bytes(self.array()?))
-    }
-    pub fn u64(&mut self) -> Result<u64> {
-        Ok(u64::from_le_bytes(self.array()?))
     }
     /// A u32-length-prefixed byte string.
     pub fn bytes32(&mut self) -> Result<&'a [u8]> {
         let n = self.u32()? as usize;
         self.take(n)
-    }
-    pub fn string(&mut self) -> Result<String> {
-        let b = self.bytes32()?;
-        String::from_utf8(b.to_vec()).map_err(|_| self.error("a string is not UTF-8"))
     }
 }
 
@@ -117,10 +99,8 @@ pub(crate) fn decompress(
             out.extend_from_slice(data);
             Ok(())
         }
-        Compression::Zstd => match ruzstd::decoding::StreamingDecoder::new(data) {
-            Ok(mut d) => read_all(&mut d, &mut out, limit),
-            Err(e) => Err(format!("zstd: {e}")),
-        },
+        // Only MCAP chunks are zstd, and the `mcap` crate reads those.
+        Compression::Zstd => Err("zstd is not a ROS 1 bag compression".to_string()),
         Compression::Lz4 => read_all(&mut lz4_flex::frame::FrameDecoder::new(data), &mut out, limit),
         Compression::Bz2 => read_all(&mut bzip2::read::BzDecoder::new(data), &mut out, limit),
     };

@@ -25,36 +25,32 @@ pub enum Format {
 impl Recording {
     /// Opens a `.mcap` file, a ROS 1 `.bag`, or a rosbag2 directory (its one `.mcap`).
     pub fn open(path: &Path) -> Result<Recording> {
-        let shown = path.display().to_string();
-        let file_error = |source| IoError::File { path: shown.clone(), source };
         let path = if path.is_dir() { single_mcap_in(path)? } else { path.to_path_buf() };
-        let file = std::fs::File::open(&path).map_err(file_error)?;
         let shown = path.display().to_string();
-        if let Some(indexed) = Recording::indexed(Box::new(BufReader::with_capacity(1 << 20, file)), &shown) {
-            return Ok(indexed);
-        }
-        let file = std::fs::File::open(&path).map_err(file_error)?;
-        Recording::from_reader(Box::new(BufReader::with_capacity(1 << 20, file)), &shown)
+        let file = std::fs::File::open(&path).map_err(|source| IoError::File { path: shown.clone(), source })?;
+        Recording::seekable(Box::new(BufReader::with_capacity(1 << 20, file)), &shown)
     }
 
     /// Reads a recording held in memory: an MCAP file with a summary in log-time order, any
     /// other as [`Recording::from_reader`] does.
     pub fn from_bytes(bytes: Vec<u8>, what: &str) -> Result<Recording> {
-        if let Some(indexed) = Recording::indexed(Box::new(std::io::Cursor::new(bytes.clone())), what) {
-            return Ok(indexed);
+        if bytes.starts_with(&crate::mcap::MAGIC) {
+            let source = crate::mcap::McapSource::from_bytes(bytes, what);
+            return Ok(Recording { source: Box::new(source), format: Format::Mcap });
         }
-        Recording::from_reader(Box::new(std::io::Cursor::new(bytes)), what)
+        Recording::seekable(Box::new(std::io::Cursor::new(bytes)), what)
     }
 
-    /// An MCAP file read by its summary's chunk indexes, when it has them.
-    fn indexed(mut reader: Box<dyn crate::mcap::ReadSeek>, what: &str) -> Option<Recording> {
+    /// A recording that can be sought in: an MCAP file is read by its summary when it has one.
+    fn seekable(mut reader: Box<dyn crate::mcap::ReadSeek>, what: &str) -> Result<Recording> {
         let mut magic = [0u8; 8];
-        reader.read_exact(&mut magic).ok()?;
-        if magic != crate::mcap::MAGIC {
-            return None;
+        let n = crate::bytes::read_up_to(&mut reader, &mut magic)
+            .map_err(|source| IoError::File { path: what.to_string(), source })?;
+        if n == 8 && magic == crate::mcap::MAGIC {
+            let source = crate::mcap::McapSource::from_file(reader, what)?;
+            return Ok(Recording { source: Box::new(source), format: Format::Mcap });
         }
-        let source = crate::mcap::McapSource::indexed(reader, what)?;
-        Some(Recording { source: Box::new(source), format: Format::Mcap })
+        Recording::from_magic(reader, magic, n, what)
     }
 
     /// Reads a recording from any byte stream (`what` names it in errors).
@@ -63,11 +59,14 @@ impl Recording {
         let n = crate::bytes::read_up_to(&mut reader, &mut magic)
             .map_err(|source| IoError::File { path: what.to_string(), source })?;
         if n == 8 && magic == crate::mcap::MAGIC {
-            return Ok(Recording {
-                source: Box::new(crate::mcap::McapSource::new(reader, what)),
-                format: Format::Mcap,
-            });
+            let source = crate::mcap::McapSource::linear(reader, what, magic.len() as u64);
+            return Ok(Recording { source: Box::new(source), format: Format::Mcap });
         }
+        Recording::from_magic(reader, magic, n, what)
+    }
+
+    /// Anything but MCAP, after its first `n` bytes `magic`.
+    fn from_magic(reader: Box<dyn Read>, magic: [u8; 8], n: usize, what: &str) -> Result<Recording> {
         if n == 8 && magic == crate::bag::MAGIC[..8] {
             let source = crate::bag::BagSource::new(reader, what)?;
             return Ok(Recording { source: Box::new(source), format: Format::RosBag });
@@ -107,38 +106,13 @@ fn single_mcap_in(dir: &Path) -> Result<std::path::PathBuf> {
 /// summary's statistics, a bag's chunk infos), without reading the messages. None
 /// when the file has no index (cut off, or written without a summary).
 pub fn time_span(path: &Path) -> Option<(i64, i64)> {
-    use std::io::{Seek, SeekFrom};
     let path = if path.is_dir() { single_mcap_in(path).ok()? } else { path.to_path_buf() };
     let mut f = std::fs::File::open(&path).ok()?;
     let mut magic = [0u8; 13];
     f.read_exact(&mut magic).ok()?;
-    let read_at = |f: &mut std::fs::File, at: u64, n: usize| -> Option<Vec<u8>> {
-        f.seek(SeekFrom::Start(at)).ok()?;
-        let mut b = vec![0u8; n];
-        f.read_exact(&mut b).ok()?;
-        Some(b)
-    };
-    let u64_at = |b: &[u8], at: usize| -> Option<u64> { Some(u64::from_le_bytes(b.get(at..at + 8)?.try_into().ok()?)) };
     if magic[..8] == crate::mcap::MAGIC {
-        let len = f.metadata().ok()?.len();
-        let footer = read_at(&mut f, len.checked_sub(8 + 29)?, 29)?;
-        let summary_start = u64_at(&footer, 9)?;
-        if footer[0] != 0x02 || summary_start == 0 {
-            return None;
-        }
-        let summary = read_at(&mut f, summary_start, usize::try_from(len.checked_sub(8 + 29 + summary_start)?).ok()?)?;
-        let mut at = 0;
-        while at + 9 <= summary.len() {
-            let n = u64_at(&summary, at + 1)? as usize;
-            if summary[at] == 0x0B {
-                let body = summary.get(at + 9..at + 9 + n)?;
-                // message_count u64, schema_count u16, channel/attachment/metadata/chunk counts u32 × 4.
-                let (start, end) = (u64_at(body, 26)?, u64_at(body, 34)?);
-                return Some((start as i64, end as i64));
-            }
-            at += 9 + n;
-        }
-        return None;
+        let stats = crate::mcap::summary_of(Box::new(f))?.stats?;
+        return Some((stats.message_start_time as i64, stats.message_end_time as i64));
     }
     if &magic == crate::bag::MAGIC {
         // The bag header's `index_pos`, then chunk-info records with start_time and end_time.

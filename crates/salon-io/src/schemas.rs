@@ -159,7 +159,7 @@ impl<W: std::io::Write> TypedWriter<W> {
         let mut channels = Vec::with_capacity(topics.len());
         for (topic, root) in topics {
             let t = MessageType::new(root)?;
-            channels.push((writer.add_channel(topic, &t.name, &t.schema), t));
+            channels.push((writer.add_channel(topic, &t.name, &t.schema)?, t));
         }
         Ok(TypedWriter { writer, channels })
     }

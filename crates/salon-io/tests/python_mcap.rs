@@ -43,7 +43,7 @@ fn the_official_python_reader_decodes_every_type_we_write() {
         .unwrap();
         let mut add = |topic: &str, root: &'static str| {
             let t = MessageType::new(root).unwrap();
-            (w.add_channel(topic, &t.name, &t.schema), t)
+            (w.add_channel(topic, &t.name, &t.schema).unwrap(), t)
         };
         let grid = add("/maps", "grid_map_msgs/GridMap");
         let occ = add("/costmap", "nav_msgs/OccupancyGrid");

@@ -7,16 +7,25 @@ use salon_io::messages::*;
 use salon_io::schemas::MessageType;
 use salon_io::{Compression, Recording, Value};
 
+/// Every message, read as a stream (linearly, in file order) and as a file in memory (by the
+/// summary, in log-time order): the same messages either way, as the file's are in order.
 fn read(bytes: Vec<u8>) -> Vec<salon_io::RawMessage> {
-    Recording::from_reader(Box::new(std::io::Cursor::new(bytes)), "test").unwrap().map(|m| m.unwrap()).collect()
+    let stream: Vec<_> = Recording::from_reader(Box::new(std::io::Cursor::new(bytes.clone())), "test")
+        .unwrap()
+        .map(|m| m.unwrap())
+        .collect();
+    let indexed: Vec<_> = Recording::from_bytes(bytes, "test").unwrap().map(|m| m.unwrap()).collect();
+    let key = |m: &salon_io::RawMessage| (m.channel.topic.clone(), m.log_time_ns, m.data.clone());
+    assert_eq!(stream.iter().map(key).collect::<Vec<_>>(), indexed.iter().map(key).collect::<Vec<_>>());
+    stream
 }
 
 fn sample_file(options: WriteOptions) -> (Vec<u8>, Vec<ImuSampleRow>) {
     let imu_type = MessageType::new("sensor_msgs/Imu").unwrap();
     let float_type = MessageType::new("std_msgs/Float32").unwrap();
     let mut w = McapWriter::new(vec![], options).unwrap();
-    let imu_ch = w.add_channel("/imu", &imu_type.name, &imu_type.schema);
-    let f_ch = w.add_channel("/f", &float_type.name, &float_type.schema);
+    let imu_ch = w.add_channel("/imu", &imu_type.name, &imu_type.schema).unwrap();
+    let f_ch = w.add_channel("/f", &float_type.name, &float_type.schema).unwrap();
     let mut rows = vec![];
     for i in 0..500i64 {
         let s = salon_core::ImuSample {
@@ -58,6 +67,45 @@ fn every_compression_with_and_without_summary_reads_back() {
             assert_eq!(floats[7], 35.0 * 0.25);
         }
     }
+}
+
+/// A chunk whose compressed data is destroyed is left out: every message of the other chunks
+/// comes back, in order, then one error that names the damage.
+#[test]
+fn a_damaged_chunk_is_left_out_and_the_rest_read() {
+    let float_type = MessageType::new("std_msgs/Float32").unwrap();
+    let mut w =
+        McapWriter::new(vec![], WriteOptions { compression: Compression::Zstd, chunk_bytes: 1000, summary: true })
+            .unwrap();
+    let channel = w.add_channel("/f", &float_type.name, &float_type.schema).unwrap();
+    for i in 0..300u64 {
+        let v = Value::record([("data", Value::Float(i as f64))]);
+        w.write(channel, 1_000 + i * 1_000, &float_type.encode(&v).unwrap()).unwrap();
+    }
+    let mut bytes = w.finish().unwrap();
+    let summary = mcap::Summary::read(&bytes).unwrap().unwrap();
+    assert!(summary.chunk_indexes.len() > 5, "{} chunks", summary.chunk_indexes.len());
+    let damaged = &summary.chunk_indexes[3];
+    let start = damaged.compressed_data_offset().unwrap() as usize;
+    bytes[start..start + damaged.compressed_size as usize].fill(0xFF);
+    // The messages the damaged chunk held, by its time range (one message per microsecond).
+    let lost = |t: i64| (damaged.message_start_time as i64..=damaged.message_end_time as i64).contains(&t);
+    let expected: Vec<i64> = (0..300).map(|i| 1_000 + i * 1_000).filter(|&t| !lost(t)).collect();
+    assert!(expected.len() < 300);
+    let mut got = vec![];
+    let mut errors = vec![];
+    for m in Recording::from_bytes(bytes, "damaged").unwrap() {
+        match m {
+            Ok(m) => {
+                assert!(errors.is_empty(), "a message after the error");
+                got.push(m.log_time_ns);
+            }
+            Err(e) => errors.push(e.to_string()),
+        }
+    }
+    assert_eq!(got, expected);
+    assert_eq!(errors.len(), 1, "{errors:?}");
+    assert!(errors[0].contains("1 damaged chunk(s) left out"), "{}", errors[0]);
 }
 
 fn u64_at(b: &[u8], at: usize) -> u64 {

@@ -79,7 +79,8 @@ fn faulty(dir: &Path, fault: &Fault<'_>) -> PathBuf {
     let t0 = recording()[0].log_time_ns;
     for m in recording() {
         let c = &m.channel;
-        let id = *ids.entry(c.topic.clone()).or_insert_with(|| w.add_channel(&c.topic, &c.type_name, &c.schema));
+        let id =
+            *ids.entry(c.topic.clone()).or_insert_with(|| w.add_channel(&c.topic, &c.type_name, &c.schema).unwrap());
         let out = fault(m, m.log_time_ns - t0).unwrap_or_else(|| vec![(m.log_time_ns, m.data.clone())]);
         for (log_time, bytes) in out {
             w.write(id, log_time.max(0) as u64, &bytes).unwrap();
@@ -382,7 +383,8 @@ fn faults_in_the_real_husky_recording() {
     let (imu, odometry) = (profile.topics.imu.clone(), profile.topics.odometry.clone());
     for m in &messages {
         let c = &m.channel;
-        let id = *ids.entry(c.topic.clone()).or_insert_with(|| w.add_channel(&c.topic, &c.type_name, &c.schema));
+        let id =
+            *ids.entry(c.topic.clone()).or_insert_with(|| w.add_channel(&c.topic, &c.type_name, &c.schema).unwrap());
         let t = m.log_time_ns - t0;
         let (topic, data) = (&c.topic, &m.data);
         let bytes = if *topic == imu && within(t, 2.0, 3.0) {

@@ -267,7 +267,9 @@ fn shuffled_with_duplicates(source: &Path, out: &Path) -> usize {
     let mut channels = std::collections::BTreeMap::new();
     for m in &messages {
         let c = &m.channel;
-        channels.entry(c.topic.clone()).or_insert_with(|| writer.add_channel(&c.topic, &c.type_name, &c.schema));
+        channels
+            .entry(c.topic.clone())
+            .or_insert_with(|| writer.add_channel(&c.topic, &c.type_name, &c.schema).unwrap());
     }
     let mut written = 0;
     let mut start = 0;

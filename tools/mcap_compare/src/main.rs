@@ -104,7 +104,7 @@ fn main() {
             t_theirs.push(t.elapsed().as_secs_f64() * 1e3);
         }
         let mb = ours.payload_bytes as f64 / 1e6;
-        for (reader, read, times) in [("salon-io", &ours, t_ours), ("mcap 0.25", &theirs, t_theirs)] {
+        for (reader, read, times) in [("salon-io", &ours, t_ours), ("mcap 0.26", &theirs, t_theirs)] {
             let ms = median(times);
             println!("| {name} | {reader} | {} | {mb:.1} | {ms:.1} | {:.0} |", read.messages(), mb / (ms / 1e3));
         }
@@ -127,7 +127,7 @@ fn main() {
             );
         }
     }
-    println!("\n| file | copy | salon-io: messages (why it stopped) | mcap 0.25: messages (why it stopped) |");
+    println!("\n| file | copy | salon-io: messages (why it stopped) | mcap 0.26: messages (why it stopped) |");
     println!("|---|---|---|---|");
     print!("{faults}");
 }
