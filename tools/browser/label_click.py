@@ -2,9 +2,9 @@
 """The click-labeler in a real browser: headless Chromium clicks a tree on the served page.
 
 `salon label --serve` drives the simulator for a few seconds and serves its frames. This
-script drives Debian's Chromium through ChromeDriver (the W3C WebDriver protocol, spoken with
-the standard library only), picks a frame whose simulator ground truth shows a tree, clicks
-the middle of the tree on the page as a person would, and checks:
+script drives Debian's Chromium through its ChromeDriver with selenium (pip install selenium;
+pointed at the system's driver, so nothing is downloaded), picks a frame whose simulator ground
+truth shows a tree, clicks the middle of the tree on the page as a person would, and checks:
 
 * the labels file holds one label `tree`, cost 1.0, made at exactly the clicked pixel;
 * the page reports it, and the engine's cost at the clicked pixel is now near lethal;
@@ -14,20 +14,18 @@ It saves a screenshot of the page (`--screenshot`, for docs/pictures/labeler.png
 
     python3 tools/browser/label_click.py --salon target/release/salon --screenshot shot.png
 
-Needs `chromium` and `chromedriver` (Debian: apt-get install chromium chromium-driver). Without
-them it says so and exits 77 (skipped), except in CI (`CI=true`), where that is a failure.
+Needs `chromium` and `chromedriver` (Debian: apt-get install chromium chromium-driver) and
+selenium. Without them it says so and exits 77 (skipped), except in CI (`CI=true`), where that is
+a failure.
 """
 
 import argparse
-import base64
 import json
 import os
 import shutil
-import socket
 import subprocess
 import sys
 import tempfile
-import time
 import tomllib
 import urllib.error
 import urllib.request
@@ -50,15 +48,8 @@ def fail(message):
     sys.exit(1)
 
 
-def free_port():
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def http(method, url, body=None, timeout=60):
-    data = None if body is None else json.dumps(body).encode()
-    request = urllib.request.Request(url, data=data, method=method, headers={"Content-Type": "application/json"})
+def http(method, url, timeout=60):
+    request = urllib.request.Request(url, method=method)
     try:
         with urllib.request.urlopen(request, timeout=timeout) as r:
             return json.loads(r.read() or b"null")
@@ -66,54 +57,49 @@ def http(method, url, body=None, timeout=60):
         raise RuntimeError(f"{method} {url}: {e.code} {e.read()[:400]!r}") from None
 
 
-class WebDriver:
-    """The few WebDriver commands this test needs."""
+class Browser:
+    """Headless Chromium under selenium, with the few calls this test needs."""
 
-    def __init__(self, port, profile_dir):
-        self.base = f"http://127.0.0.1:{port}"
-        args = CHROME_ARGS + [f"--user-data-dir={profile_dir}"]
-        caps = {"capabilities": {"alwaysMatch": {
-            "browserName": "chrome",
-            "goog:chromeOptions": {"binary": shutil.which("chromium"), "args": args},
-        }}}
-        self.session = http("POST", f"{self.base}/session", caps)["value"]["sessionId"]
+    def __init__(self, profile_dir):
+        from selenium import webdriver
+        from selenium.webdriver.chrome.service import Service
 
-    def call(self, method, path, body=None):
-        return http(method, f"{self.base}/session/{self.session}{path}", body)["value"]
+        options = webdriver.ChromeOptions()
+        options.binary_location = shutil.which("chromium")
+        for arg in CHROME_ARGS + [f"--user-data-dir={profile_dir}"]:
+            options.add_argument(arg)
+        # The system's driver, named, so that selenium's manager looks nothing up online.
+        self.driver = webdriver.Chrome(service=Service(executable_path=shutil.which("chromedriver")), options=options)
 
     def go(self, url):
-        self.call("POST", "/url", {"url": url})
+        self.driver.get(url)
 
-    def script(self, source, *args):
-        return self.call("POST", "/execute/sync", {"script": source, "args": list(args)})
+    def script(self, source):
+        return self.driver.execute_script(source)
 
     def until(self, source, what, timeout_s=30):
-        deadline = time.time() + timeout_s
-        while time.time() < deadline:
-            value = self.script(source)
-            if value:
-                return value
-            time.sleep(0.1)
-        fail(f"timed out waiting for {what}")
+        from selenium.common.exceptions import TimeoutException
+        from selenium.webdriver.support.ui import WebDriverWait
+
+        try:
+            return WebDriverWait(self.driver, timeout_s, poll_frequency=0.1).until(lambda d: d.execute_script(source))
+        except TimeoutException:
+            fail(f"timed out waiting for {what}")
 
     def click_at(self, x, y):
         """A real mouse click at viewport coordinates (x, y)."""
-        self.call("POST", "/actions", {"actions": [{
-            "type": "pointer", "id": "mouse", "parameters": {"pointerType": "mouse"},
-            "actions": [
-                {"type": "pointerMove", "duration": 0, "origin": "viewport", "x": x, "y": y},
-                {"type": "pointerDown", "button": 0},
-                {"type": "pointerUp", "button": 0},
-            ],
-        }]})
+        from selenium.webdriver.common.actions.action_builder import ActionBuilder
+
+        actions = ActionBuilder(self.driver)
+        actions.pointer_action.move_to_location(x, y).click()
+        actions.perform()
 
     def screenshot(self, path):
-        with open(path, "wb") as f:
-            f.write(base64.b64decode(self.call("GET", "/screenshot")))
+        self.driver.save_screenshot(path)
 
     def quit(self):
         try:
-            http("DELETE", f"{self.base}/session/{self.session}", timeout=10)
+            self.driver.quit()
         except Exception:  # the browser may be gone already
             pass
 
@@ -136,8 +122,13 @@ def main():
     parser.add_argument("--salon", default="target/release/salon")
     parser.add_argument("--screenshot", help="where the page's screenshot goes (PNG)")
     args = parser.parse_args()
-    if not (shutil.which("chromium") and shutil.which("chromedriver")):
-        message = "chromium and chromedriver are not installed (apt-get install chromium chromium-driver)"
+    try:
+        import selenium  # noqa: F401
+    except ImportError:
+        selenium = None
+    if not (shutil.which("chromium") and shutil.which("chromedriver") and selenium):
+        message = ("chromium, chromedriver and selenium are needed "
+                   "(apt-get install chromium chromium-driver; pip install selenium)")
         if os.environ.get("CI") == "true":
             fail(message)
         print(f"label_click: skipped: {message}")
@@ -145,18 +136,9 @@ def main():
 
     work = tempfile.mkdtemp(prefix="salon-label-click-")
     server, address = start_server(args.salon, work)
-    driver_port = free_port()
-    chromedriver = subprocess.Popen(["chromedriver", f"--port={driver_port}"],
-                                    stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     browser = None
     try:
-        for _ in range(100):
-            try:
-                if http("GET", f"http://127.0.0.1:{driver_port}/status", timeout=2)["value"]["ready"]:
-                    break
-            except (OSError, RuntimeError):
-                time.sleep(0.1)
-        browser = WebDriver(driver_port, os.path.join(work, "chromium-profile"))
+        browser = Browser(os.path.join(work, "chromium-profile"))
 
         state = http("GET", f"{address}/api/state")
         tree_frames = [(i, f) for i, f in enumerate(state["frames"]) if "tree" in f["truth"]]
@@ -210,7 +192,6 @@ def main():
     finally:
         if browser:
             browser.quit()
-        chromedriver.kill()
         server.kill()
         shutil.rmtree(work, ignore_errors=True)
 
