@@ -3,6 +3,7 @@
 use crate::backbone_args::BackboneArgs;
 use anyhow::Result;
 use clap::{Args, Subcommand};
+use salon_eval::appearance_bench::AppearanceArgs;
 use salon_eval::methods::Method;
 use salon_eval::training_cache::TrainingCache;
 use salon_eval::{bench_nav, learning_bench, parts_bench};
@@ -237,14 +238,7 @@ pub fn run(args: BenchArgs) -> Result<()> {
             print!("{text}");
         }
         BenchWhat::Appearance { world, train_seed, test_seed, frames, bins, json } => {
-            let args = salon_eval::appearance_bench::AppearanceArgs {
-                world,
-                train_seed,
-                test_seed,
-                frames,
-                bins,
-                ..Default::default()
-            };
+            let args = AppearanceArgs { world, train_seed, test_seed, frames, bins, ..Default::default() };
             print!("{}", salon_eval::appearance_bench::run(&args)?.report(&args, json));
         }
         BenchWhat::Mppi { iterations } => salon_eval::mppi_bench::bench_mppi(iterations)?,

@@ -66,11 +66,16 @@ pub struct DemoArgs {
     /// The clicked label's name.
     #[arg(long, default_value = "tree")]
     click_name: String,
+    /// Also write every map update to a rerun recording (FILE.rrd: camera with the costmap,
+    /// costmap, speedmap, lidar points, robot and planned path; open it with `rerun FILE.rrd`).
+    /// Cargo feature `rerun`.
+    #[arg(long, value_name = "FILE.rrd")]
+    rerun: Option<PathBuf>,
     #[command(flatten)]
     backbone: BackboneArgs,
 }
 
-fn parse_pixel(text: &str) -> std::result::Result<[usize; 2], String> {
+pub fn parse_pixel(text: &str) -> std::result::Result<[usize; 2], String> {
     let parts: Vec<&str> = text.split(',').collect();
     let number = |s: &str| s.trim().parse::<usize>().map_err(|_| format!("`{text}` is not X,Y in pixels"));
     match parts.as_slice() {
@@ -100,6 +105,7 @@ pub fn run(args: DemoArgs) -> Result<()> {
         let interventions: usize = stats.iter().map(|l| l.interventions).sum();
         bar.update(laps_driven, &format!("{t:.0} s driven · {interventions} interventions in the laps done"));
     };
+    let mut viewer = salon_pipeline::view::rerun_recording(args.rerun.as_deref(), "salon demo")?;
     let (out, save_state) = (args.out.clone(), args.save_state);
     let mut risk_pictures =
         |engine: &Salon, maps: &Maps| demo::end_of_run_pictures(engine, maps, &out, v_max, save_state);
@@ -108,6 +114,7 @@ pub fn run(args: DemoArgs) -> Result<()> {
         progress: Some(&mut progress),
         at_end: Some(&mut risk_pictures),
         clock: None,
+        viewer: viewer.as_mut().map(|v| v.as_mut() as &mut dyn salon_pipeline::view::MapViewer),
     };
     tracing::info!("salon demo: {} laps of the figure-8 in `{}`, learning from scratch", args.laps, args.world);
     let result = closed_loop::run(&config, &robot, Method::Salon, Some(&vision), &Default::default(), &mut observer)?;

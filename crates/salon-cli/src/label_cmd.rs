@@ -13,7 +13,7 @@ use salon_pipeline::labeler::{LabelSession, LabelerSettings};
 use salon_pipeline::profile::Profile;
 use salon_pipeline::replay::KeepFrames;
 use salon_pipeline::robots::for_world;
-use salon_vision::labels::{click_descriptor, LabelEntry, LabelFile};
+use salon_vision::labels::{click_descriptor, LabelEntry};
 use std::io::Write as _;
 use std::net::TcpListener;
 use std::path::{Path, PathBuf};
@@ -27,8 +27,8 @@ pub struct LabelArgs {
     #[arg(long, required_unless_present = "serve")]
     image: Option<PathBuf>,
     /// The clicked pixel, `X,Y` (column, row).
-    #[arg(long, required_unless_present = "serve")]
-    pixel: Option<String>,
+    #[arg(long, required_unless_present = "serve", value_parser = crate::demo_cmd::parse_pixel)]
+    pixel: Option<[usize; 2]>,
     /// The cost the clicked terrain stands for (1.0: lethal, like a tree).
     #[arg(long, default_value_t = 1.0)]
     cost: f64,
@@ -97,15 +97,9 @@ pub fn run(args: LabelArgs) -> Result<()> {
     if args.serve {
         return run_serve(args);
     }
-    let (Some(image_path), Some(pixel_text), Some(codebook_path)) = (&args.image, &args.pixel, &args.codebook) else {
+    let (Some(image_path), Some(pixel), Some(codebook_path)) = (&args.image, args.pixel, &args.codebook) else {
         bail!("one click needs --image, --pixel and --codebook (or label in the browser with --serve)");
     };
-    let parts: Vec<&str> = pixel_text.split(',').collect();
-    let [x, y] = parts[..] else { bail!("--pixel must be X,Y (got {pixel_text:?})") };
-    let pixel = [
-        x.trim().parse().with_context(|| format!("--pixel: bad X {x:?}"))?,
-        y.trim().parse().with_context(|| format!("--pixel: bad Y {y:?}"))?,
-    ];
     if !args.cost.is_finite() {
         bail!("--cost must be a finite number");
     }
@@ -113,12 +107,7 @@ pub fn run(args: LabelArgs) -> Result<()> {
     let codebook = read_codebook(codebook_path)?;
     let image = read_png(image_path)?;
     let descriptor = click_descriptor(&image, backbone.as_ref(), &codebook, pixel, args.radius)?;
-    let mut file = if args.out.exists() {
-        let text = std::fs::read_to_string(&args.out).with_context(|| format!("cannot read {}", args.out.display()))?;
-        LabelFile::from_toml(&text, &args.out.display().to_string())?
-    } else {
-        LabelFile::default()
-    };
+    let mut file = salon_pipeline::labeler::load_labels(&args.out)?;
     file.labels.push(LabelEntry {
         name: args.name.clone(),
         cost: args.cost,

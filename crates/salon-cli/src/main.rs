@@ -90,23 +90,18 @@ fn quiet_on_closed_pipe() {
     }));
 }
 
-/// What the libraries log (`tracing` events) goes to standard error, filtered by `RUST_LOG`
-/// (`RUST_LOG=warn` for warnings only, `RUST_LOG=salon_io=debug` for one crate's detail); without
-/// it, INFO and above: the progress lines and the warnings a user must see.
+/// The libraries' `tracing` events to standard error, filtered by `RUST_LOG` (default `info`:
+/// progress lines, notes and warnings; `RUST_LOG=warn` for warnings only).
 fn install_logging() {
-    use std::io::IsTerminal;
-    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
-        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new(DEFAULT_LOG_FILTER));
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into());
+    let ansi = std::io::IsTerminal::is_terminal(&std::io::stderr());
     tracing_subscriber::fmt()
         .with_env_filter(filter)
         .with_writer(std::io::stderr)
-        .with_ansi(std::io::stderr().is_terminal())
+        .with_ansi(ansi)
         .with_target(false)
         .init();
 }
-
-/// The log filter when `RUST_LOG` is unset or invalid.
-const DEFAULT_LOG_FILTER: &str = "info";
 
 fn main() -> ExitCode {
     quiet_on_closed_pipe();

@@ -5,7 +5,7 @@ use anyhow::Result;
 use clap::Args;
 use salon_io::progress::Progress;
 use salon_pipeline::profile::Profile;
-use salon_pipeline::replay::replay;
+use salon_pipeline::replay::replay_viewed;
 use std::path::PathBuf;
 
 #[derive(Args)]
@@ -47,6 +47,10 @@ pub struct ReplayArgs {
     /// messages' header stamps repeat, so the node restarts its clock at each pass).
     #[arg(long = "loop", default_value_t = 1)]
     passes: usize,
+    /// Also write every map update to a rerun recording (FILE.rrd: camera with the costmap,
+    /// costmap, speedmap, points, robot; open it with `rerun FILE.rrd`). Cargo feature `rerun`.
+    #[arg(long, value_name = "FILE.rrd")]
+    rerun: Option<PathBuf>,
 }
 
 pub fn run(args: ReplayArgs) -> Result<()> {
@@ -74,7 +78,8 @@ pub fn run(args: ReplayArgs) -> Result<()> {
     let mut bar: Option<Progress> = None;
     let mut first_ns: Option<i64> = None;
     let mut done_s = 0.0;
-    let report = replay(&args.bag, &profile, out, &mut |now, span| {
+    let mut viewer = salon_pipeline::view::rerun_recording(args.rerun.as_deref(), "salon replay")?;
+    let mut progress = |now: i64, span: Option<(i64, i64)>| {
         if args.quiet {
             return;
         }
@@ -83,7 +88,9 @@ pub fn run(args: ReplayArgs) -> Result<()> {
         done_s = (now - start) as f64 * 1e-9;
         let total_s = span.map_or(f64::NAN, |(a, b)| (b - a) as f64 * 1e-9);
         bar.get_or_insert_with(|| Progress::new("replay", total_s, "s of recording")).update(done_s, "");
-    })?;
+    };
+    let viewer = viewer.as_mut().map(|v| v.as_mut() as &mut dyn salon_pipeline::view::MapViewer);
+    let report = replay_viewed(&args.bag, &profile, out, &mut progress, viewer)?;
     if let Some(bar) = bar.as_mut() {
         bar.finish(done_s, &format!("{} map updates", report.map_updates));
     }

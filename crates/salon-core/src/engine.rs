@@ -430,6 +430,15 @@ impl Salon {
         if self.config.engine.learn {
             self.adapt_alpha(&maps, pose.as_ref());
         }
+        tracing::debug!(
+            update = self.updates,
+            windows_offered = stats.windows_offered,
+            windows_admitted = stats.windows_admitted,
+            refitted = stats.refitted,
+            buffer_rows = self.buffer.data_count(),
+            alpha_s = self.alpha.alpha,
+            "map update"
+        );
         Ok(MapUpdate {
             maps,
             stats,

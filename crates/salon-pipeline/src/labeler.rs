@@ -85,13 +85,7 @@ impl LabelSession {
                 describer.k()
             );
         }
-        let labels = if labels_path.exists() {
-            let text = std::fs::read_to_string(labels_path)
-                .with_context(|| format!("cannot read {}", labels_path.display()))?;
-            LabelFile::from_toml(&text, &labels_path.display().to_string())?
-        } else {
-            LabelFile::default()
-        };
+        let labels = load_labels(labels_path)?;
         for label in labels.engine_labels(&describer.backbone.id(), describer.k())? {
             engine.add_label(&label)?;
         }
@@ -252,4 +246,13 @@ fn pixel_major(planes: &[f32], channels: usize) -> Vec<f32> {
         }
     }
     out
+}
+
+/// The labels file at `path`, or none yet when there is no file.
+pub fn load_labels(path: &Path) -> Result<LabelFile> {
+    if !path.exists() {
+        return Ok(LabelFile::default());
+    }
+    let text = std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
+    Ok(LabelFile::from_toml(&text, &path.display().to_string())?)
 }

@@ -27,3 +27,4 @@ pub mod ros2;
 pub mod scenario;
 pub mod sim_recording;
 pub mod sim_source;
+pub mod view;

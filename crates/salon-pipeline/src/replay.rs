@@ -15,6 +15,7 @@ use crate::engine_feed::{EngineFeed, Fed, Reading, Source};
 use crate::picture::figure::{cell_colour, layer_figure, Ramp, RobotMark};
 use crate::profile::Profile;
 use crate::recording::{decode_image, Outcome, RecordingSource};
+use crate::view::{MapViewer, ViewFrame};
 use anyhow::{bail, Context, Result};
 use salon_core::codebook::Codebook;
 use salon_core::config::RoughnessSource;
@@ -165,7 +166,7 @@ fn overlay(image: &RgbImage, points: &[([f64; 2], [f64; 2])], maps: &Maps) -> Rg
     out
 }
 
-struct Replayer<'a> {
+struct Replayer<'a, 'v> {
     profile: &'a Profile,
     /// The engine, fed through the one driver (which keeps the latest image and its features).
     driver: EngineFeed<'a>,
@@ -183,6 +184,10 @@ struct Replayer<'a> {
     keep_frames: Option<KeepFrames>,
     kept: Vec<(f64, RgbImage)>,
     next_kept_ns: Option<i64>,
+    /// A live viewer shown every map update (`salon replay --rerun`), and the latest scan's
+    /// points for it (kept only when there is one).
+    viewer: Option<&'v mut dyn MapViewer>,
+    view_points: Vec<[f64; 3]>,
 }
 
 /// Which camera frames [`replay_keeping`] keeps: one every `every_s` of recording time, at most
@@ -202,7 +207,7 @@ pub struct ReplayEnd {
     pub frames: Vec<(f64, RgbImage)>,
 }
 
-impl Replayer<'_> {
+impl Replayer<'_, '_> {
     fn drop_message(&mut self, reason: String) {
         *self.report.dropped.entry(reason).or_default() += 1;
     }
@@ -251,6 +256,9 @@ impl Replayer<'_> {
                 .zip(&scan.points_world)
                 .map(|(uv, p)| ([(uv[0] + 0.5) * sx - 0.5, (uv[1] + 0.5) * sy - 0.5], [p[0], p[1]]))
                 .collect();
+        }
+        if self.viewer.is_some() {
+            self.view_points.clone_from(&scan.points_world);
         }
         if let Some(stamp) = scan_stamp {
             self.advance_clock(stamp);
@@ -325,10 +333,25 @@ impl Replayer<'_> {
         let occupancy =
             msg::occupancy_value(&layers, maps.cost(), maps.known(), self.profile.replay.occupancy_full_cost);
         self.output.write(OCCUPANCY, now, &occupancy)?;
-        if let (Some(frame), Some((_, image))) = (source.image_frame(), self.driver.latest_image()) {
-            let drawn = overlay(image, &self.overlay_points, maps);
-            let v = msg::image_value(now, frame, &drawn);
+        let drawn = self.driver.latest_image().map(|(_, image)| overlay(image, &self.overlay_points, maps));
+        if let (Some(frame), Some(drawn)) = (source.image_frame(), &drawn) {
+            let v = msg::image_value(now, frame, drawn);
             self.output.write(OVERLAY, now, &v)?;
+        }
+        if let Some(viewer) = self.viewer.as_mut() {
+            let robot = self.driver.engine.latest_pose().map(|p: &Odometry| RobotMark {
+                pose: [p.position_m[0], p.position_m[1], salon_core::pose::yaw_of(&p.orientation)],
+                footprint_m: self.profile.robot.footprint_m,
+                path: vec![],
+            });
+            viewer.show(&ViewFrame {
+                time_s: (now - source.first_log_ns.unwrap_or(now)) as f64 * 1e-9,
+                maps,
+                camera_with_costmap: drawn.as_ref(),
+                points_m: &self.view_points,
+                robot: robot.as_ref(),
+                max_speed_mps: self.driver.engine.config().maps.max_velocity_mps,
+            })?;
         }
         if let (Some(keep), Some((_, image))) = (self.keep_frames, self.driver.latest_image()) {
             if self.kept.len() < keep.max_frames && now >= *self.next_kept_ns.get_or_insert(now) {
@@ -383,6 +406,18 @@ pub fn replay(bag: &Path, profile: &Profile, out: &Path, progress: ProgressHook)
     Ok(replay_keeping(bag, profile, out, progress, None)?.0)
 }
 
+/// [`replay`], every map update also shown to `viewer` (`salon replay --rerun`), which is
+/// finished after the last.
+pub fn replay_viewed(
+    bag: &Path,
+    profile: &Profile,
+    out: &Path,
+    progress: ProgressHook,
+    viewer: Option<&mut dyn MapViewer>,
+) -> Result<ReplayReport> {
+    Ok(run(Input::Recording(bag), profile, out, progress, None, None, viewer)?.0)
+}
+
 /// [`replay`], also handing back the engine, the describer and the camera frames `keep` asks
 /// for.
 pub fn replay_keeping(
@@ -392,7 +427,7 @@ pub fn replay_keeping(
     progress: ProgressHook,
     keep: Option<KeepFrames>,
 ) -> Result<(ReplayReport, ReplayEnd)> {
-    run(Input::Recording(bag), profile, out, progress, keep, None)
+    run(Input::Recording(bag), profile, out, progress, keep, None, None)
 }
 
 /// The pipeline on a live stream of messages (`salon node`): what [`replay`] does to a
@@ -407,7 +442,7 @@ pub fn live(
     publisher: Box<dyn MapPublisher>,
     progress: ProgressHook,
 ) -> Result<ReplayReport> {
-    Ok(run(Input::Live { name, messages }, profile, out, progress, None, Some(publisher))?.0)
+    Ok(run(Input::Live { name, messages }, profile, out, progress, None, Some(publisher), None)?.0)
 }
 
 /// What the pipeline reads: a recording file, or a live stream.
@@ -423,6 +458,7 @@ fn run(
     progress: ProgressHook,
     keep: Option<KeepFrames>,
     publisher: Option<Box<dyn MapPublisher>>,
+    viewer: Option<&mut dyn MapViewer>,
 ) -> Result<(ReplayReport, ReplayEnd)> {
     if let Some(k) = keep {
         if !(k.every_s.is_finite() && k.every_s > 0.0) {
@@ -487,6 +523,8 @@ fn run(
         keep_frames: keep,
         kept: vec![],
         next_kept_ns: None,
+        viewer,
+        view_points: vec![],
     };
     let (span, mut source) = match input {
         Input::Recording(bag) => (
@@ -504,6 +542,9 @@ fn run(
         }
         r.maybe_update(&source)?;
         progress(source.newest_ns, span);
+    }
+    if let Some(viewer) = r.viewer.as_mut() {
+        viewer.finish()?;
     }
     let Replayer { output, mut report, used, driver, kept, .. } = r;
     let engine = driver.engine;

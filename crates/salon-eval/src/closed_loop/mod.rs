@@ -85,13 +85,15 @@ pub type AtEndHook<'a> = &'a mut dyn FnMut(&Salon, &Maps) -> Result<()>;
 /// holds the loop to real time with it).
 pub type ClockHook<'a> = &'a mut dyn FnMut(f64);
 
-/// Hooks for `salon demo` and the soak: maps to keep, a progress report, the clock.
+/// Hooks for `salon demo` and the soak: maps to keep, a progress report, the clock, a live
+/// viewer shown every map update (`salon demo --rerun`) and finished after the last lap.
 #[derive(Default)]
 pub struct Observer<'a> {
     pub snapshot_times_s: Vec<f64>,
     pub progress: Option<ProgressHook<'a>>,
     pub at_end: Option<AtEndHook<'a>>,
     pub clock: Option<ClockHook<'a>>,
+    pub viewer: Option<&'a mut dyn salon_pipeline::view::MapViewer>,
 }
 
 /// Runs one method for `config.laps` laps of the figure-8 with `robot` (a profile with
@@ -148,6 +150,16 @@ pub fn run(
             continue;
         }
         drive.plan(config, &scene.sim, &judge, &mut planner)?;
+        if let (Some(viewer), Some(view)) = (observer.viewer.as_mut(), drive.view.take_if(|v| v.robot.is_some())) {
+            viewer.show(&salon_pipeline::view::ViewFrame {
+                time_s: view.time_s,
+                maps: &view.maps,
+                camera_with_costmap: Some(&view.camera_with_costmap),
+                points_m: &view.points_m,
+                robot: view.robot.as_ref(),
+                max_speed_mps: top_speed_mps,
+            })?;
+        }
         match observer.progress.as_mut() {
             Some(report) if drive.step.is_multiple_of(drive.control_every * 50) => {
                 let (done, driven) = (judge.laps().len() as f64, judge.progress_m() / judge.course().length_m());
@@ -156,6 +168,9 @@ pub fn run(
             _ => {}
         }
     };
+    if let Some(viewer) = observer.viewer.as_mut() {
+        viewer.finish()?;
+    }
     // The learned methods' engine: its last maps to the observer, its experience counted.
     let engine = maker.engine();
     if let (Some(engine), Some(hook), Some(maps)) = (engine, observer.at_end.as_mut(), drive.last_maps.as_ref()) {

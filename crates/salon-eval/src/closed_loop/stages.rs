@@ -110,6 +110,21 @@ pub(super) struct Drive {
     /// and sideways speed from its own lag model run on the commands it sent.
     measured_speed: f64,
     believed: Command,
+    /// Whether each map update is made into a view for the observer's viewer, and the one made
+    /// at the last update, waiting for the planner's path.
+    viewing: bool,
+    pub view: Option<View>,
+}
+
+/// One map update for a viewer: what [`salon_pipeline::view::ViewFrame`] shows, owned until the
+/// planner has planned on the maps.
+pub struct View {
+    pub time_s: f64,
+    pub maps: Maps,
+    pub camera_with_costmap: salon_core::image::RgbImage,
+    /// The range scan in the odometry's frame (the maps').
+    pub points_m: Vec<[f64; 3]>,
+    pub robot: Option<RobotMark>,
 }
 
 impl Drive {
@@ -139,6 +154,8 @@ impl Drive {
             last_maps: None,
             measured_speed: 0.0,
             believed: Command::default(),
+            viewing: observer.viewer.is_some(),
+            view: None,
         })
     }
 
@@ -196,6 +213,18 @@ impl Drive {
                     camera,
                     camera_classes,
                     camera_with_costmap,
+                    robot: None,
+                });
+            }
+            if self.viewing {
+                let camera = sim.render_camera();
+                let (points, robot_from_sensor) = sim.range_scan();
+                let odometry_from_sensor = sim.odometry_pose().compose(&robot_from_sensor);
+                self.view = Some(View {
+                    time_s: t,
+                    camera_with_costmap: costmap_on_camera(sim, &camera, &maps),
+                    points_m: points.iter().map(|p| odometry_from_sensor.apply(p.map(f64::from))).collect(),
+                    maps: maps.clone(),
                     robot: None,
                 });
             }
@@ -287,9 +316,16 @@ impl Drive {
         };
         let map = self.nav_map.as_ref().context("no map yet")?;
         let plan = planner.mppi.plan(&state, map, [target[0], target[1]]);
+        let mark = || RobotMark {
+            pose: [x, y, yaw],
+            footprint_m: sim.vehicle.footprint_m,
+            path: planned_path(&planner.mppi, state, &plan.control),
+        };
         if let Some(snapshot) = self.snapshots.last_mut().filter(|s| s.robot.is_none()) {
-            let path = planned_path(&planner.mppi, state, &plan.control);
-            snapshot.robot = Some(RobotMark { pose: [x, y, yaw], footprint_m: sim.vehicle.footprint_m, path });
+            snapshot.robot = Some(mark());
+        }
+        if let Some(view) = self.view.as_mut().filter(|v| v.robot.is_none()) {
+            view.robot = Some(mark());
         }
         let [speed_mps, steer, lateral_mps] = plan.control.map(|c| c as f64);
         self.command = Command { speed_mps, steer, lateral_mps };
