@@ -83,12 +83,14 @@ fn the_demo_logs_every_map_update_with_its_planned_path() {
     ]);
     let Some(entities) = summary(&rrd) else { return };
     let (map, camera) = sizes("atv");
-    // Maps once a simulated second (the loop's map_period_s), the first after a second's driving.
-    let updates = entities["/maps/cost"].rows;
-    assert!((10..=12).contains(&updates), "{updates} map updates in 12 s");
-    check_every_update(&entities, updates, map, camera);
+    // A map at the first step (1/100 s: the IMU's rate), then one every simulated second (the
+    // loop's default map_period_s) up to the 12 s driven.
+    let times = &entities["/maps/cost"].times_s;
+    assert!(times.len() == 13 && (times[0] - 0.01).abs() < 1e-6, "{times:?}");
+    assert!(times[1..].iter().enumerate().all(|(k, t)| (t - (k + 1) as f64).abs() < 1e-6), "{times:?}");
+    check_every_update(&entities, 13, map, camera);
     let path = &entities["/world/planned_path"];
-    assert_eq!(path.rows, updates);
+    assert_eq!(path.rows, 13);
     assert!(path.lengths.iter().all(|&strips| strips == 1));
 }
 

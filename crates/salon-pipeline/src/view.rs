@@ -43,7 +43,10 @@ pub trait MapViewer {
 
 /// The rerun recording `path` asks for, if it is given: an error that says how to get the
 /// feature when this build lacks it.
-pub fn rerun_recording(path: Option<&std::path::Path>, application: &str) -> Result<Option<Box<dyn MapViewer>>> {
+pub fn rerun_recording(
+    path: Option<&std::path::Path>,
+    application: &'static str,
+) -> Result<Option<Box<dyn MapViewer>>> {
     let Some(path) = path else { return Ok(None) };
     #[cfg(feature = "rerun")]
     {
@@ -72,7 +75,7 @@ mod rerun_viewer {
     }
 
     impl RerunViewer {
-        pub fn create(path: &Path, application: &str) -> Result<RerunViewer> {
+        pub fn create(path: &Path, application: &'static str) -> Result<RerunViewer> {
             let stream = rerun::RecordingStreamBuilder::new(application)
                 .save(path)
                 .with_context(|| format!("cannot write the rerun recording {}", path.display()))?;
