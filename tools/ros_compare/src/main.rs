@@ -67,12 +67,25 @@ fn with_rosbag(path: &Path) -> (usize, Option<String>) {
     (n, None)
 }
 
+/// At most 90 characters of `text`, with no table separators.
+fn short(text: &str) -> String {
+    text.trim_start_matches([' ', ':', ')']).chars().take(90).collect::<String>().replace('|', "/")
+}
+
 /// A reader's result, or the panic it raised.
 fn guarded(read: impl FnOnce() -> (usize, Option<String>)) -> String {
     match catch_unwind(AssertUnwindSafe(read)) {
         Ok((n, None)) => format!("{n} (whole)"),
-        Ok((n, Some(e))) => format!("{n} ({})", e.chars().take(60).collect::<String>().replace('|', "/")),
-        Err(_) => "CRASH (panicked)".to_string(),
+        // The file's name says nothing here: keep what follows it.
+        Ok((n, Some(e))) => format!("{n} ({})", short(e.rsplit(".cut").next().unwrap_or(&e))),
+        Err(panic) => {
+            let why = panic
+                .downcast_ref::<String>()
+                .cloned()
+                .or_else(|| panic.downcast_ref::<&str>().map(|s| s.to_string()))
+                .unwrap_or_default();
+            format!("CRASH (panicked: {})", short(&why))
+        }
     }
 }
 
@@ -105,7 +118,8 @@ fn with_cdr_encoding(payload: &[u8]) -> Result<[f64; 6], String> {
     if payload.len() < 4 || payload[..2] != [0, 1] {
         return Err("not little-endian CDR".into());
     }
-    let (imu, _) = cdr_encoding::from_bytes::<Imu, byteorder::LittleEndian>(&payload[4..]).map_err(|e| e.to_string())?;
+    let (imu, _) =
+        cdr_encoding::from_bytes::<Imu, byteorder::LittleEndian>(&payload[4..]).map_err(|e| e.to_string())?;
     let (a, g) = (imu.linear_acceleration, imu.angular_velocity);
     Ok([a[0], a[1], a[2], g[0], g[1], g[2]])
 }
@@ -157,7 +171,11 @@ fn main() {
         for (what, share) in [("cut at 50 %", 0.5), ("cut at 90 %", 0.9)] {
             let cut = scratch.join(format!("{name}.cut"));
             std::fs::write(&cut, &bytes[..(bytes.len() as f64 * share) as usize]).unwrap();
-            cuts += &format!("| {name} | {what} | {} | {} |\n", guarded(|| with_salon(&cut)), guarded(|| with_rosbag(&cut)));
+            cuts += &format!(
+                "| {name} | {what} | {} | {} |\n",
+                guarded(|| with_salon(&cut)),
+                guarded(|| with_rosbag(&cut))
+            );
         }
     }
     println!("\n| bag | copy | salon-io: messages (why it stopped) | rosbag crate |");
