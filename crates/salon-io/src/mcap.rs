@@ -28,9 +28,19 @@ pub const MAGIC: [u8; 8] = *b"\x89MCAP0\r\n";
 /// Larger records (and chunks) are taken for corruption rather than allocated (8 GiB).
 pub const MAX_RECORD_BYTES: u64 = 1 << 33;
 
-/// [`MAX_RECORD_BYTES`] as the crate's readers take it.
-fn record_limit() -> usize {
-    usize::try_from(MAX_RECORD_BYTES).unwrap_or(usize::MAX)
+/// Where the file's size is known, a record (or a chunk's records, decompressed) longer than
+/// this many times the whole file is taken for corruption too: the crate's readers zero-fill a
+/// record's or chunk's buffer at the length it claims, so without this a flipped length byte in
+/// a 30 KB file costs gigabytes and seconds. 256 is LZ4's greatest expansion; zstd can expand
+/// further, so a file that is one chunk of zeros 256 times its own size is refused (named in the
+/// error: `record too large`).
+pub const MAX_EXPANSION: u64 = 256;
+
+/// The crate's record length limit for a file of `size` bytes (None: a stream of unknown size).
+fn record_limit(size: Option<u64>) -> usize {
+    let limit =
+        size.map_or(MAX_RECORD_BYTES, |size| size.saturating_mul(MAX_EXPANSION).clamp(1 << 16, MAX_RECORD_BYTES));
+    usize::try_from(limit).unwrap_or(usize::MAX)
 }
 
 /// A file, or bytes in memory, read by seeking.
@@ -68,6 +78,8 @@ struct Indexed {
     yielded: u64,
     /// The data offset of the chunk read last: where an error is.
     at: u64,
+    /// The file's size (bytes), which bounds what a record may claim.
+    size: u64,
     /// Messages the reader gives again before new ones (after a restart without a damaged chunk).
     skip: u64,
     /// The chunks that could not be read (their data offset), and why; reported after the
@@ -76,8 +88,8 @@ struct Indexed {
 }
 
 impl Indexed {
-    fn new(reader: IndexedReader, summary: mcap::Summary, chunks: Chunks) -> Indexed {
-        Indexed { reader, summary, chunks, yielded: 0, at: 0, skip: 0, damaged: vec![] }
+    fn new(reader: IndexedReader, summary: mcap::Summary, chunks: Chunks, size: u64) -> Indexed {
+        Indexed { reader, summary, chunks, yielded: 0, at: 0, size, skip: 0, damaged: vec![] }
     }
 
     /// Reads on without the chunk at `offset` (damaged): a new reader over the other chunks,
@@ -86,7 +98,7 @@ impl Indexed {
     fn skip_chunk(&mut self, offset: u64, error: mcap::McapError) -> std::result::Result<(), mcap::McapError> {
         self.damaged.push((offset, error));
         self.summary.chunk_indexes.retain(|k| k.compressed_data_offset().ok() != Some(offset));
-        self.reader = IndexedReader::new_with_options(&self.summary, reader_options())?;
+        self.reader = IndexedReader::new_with_options(&self.summary, reader_options(self.size))?;
         self.skip = self.yielded;
         Ok(())
     }
@@ -96,31 +108,34 @@ impl McapSource {
     /// Reads a file (magic included) by its summary when it has chunk indexes, else linearly.
     pub fn from_file(mut file: Box<dyn ReadSeek>, what: &str) -> Result<McapSource> {
         let file_error = |source| IoError::File { path: what.to_string(), source };
-        if let Some((reader, summary)) = read_summary(&mut file).and_then(indexed_reader) {
-            let indexed = Indexed::new(reader, summary, Chunks::File(file, vec![]));
+        let size = file.seek(SeekFrom::End(0)).map_err(file_error)?;
+        if let Some((reader, summary)) = read_summary(&mut file, size).and_then(|s| indexed_reader(s, size)) {
+            let indexed = Indexed::new(reader, summary, Chunks::File(file, vec![]), size);
             return Ok(McapSource::with_mode(Mode::Indexed(Box::new(indexed)), what));
         }
         file.seek(SeekFrom::Start(0)).map_err(file_error)?;
-        Ok(McapSource::linear(file, what, 0))
+        Ok(McapSource::linear(file, what, 0, Some(size)))
     }
 
     /// Reads a file held in memory (magic included), as [`McapSource::from_file`] does.
     pub fn from_bytes(bytes: Vec<u8>, what: &str) -> McapSource {
-        match mcap::Summary::read(&bytes).ok().flatten().and_then(indexed_reader) {
+        let size = bytes.len() as u64;
+        match mcap::Summary::read(&bytes).ok().flatten().and_then(|s| indexed_reader(s, size)) {
             Some((reader, summary)) => {
-                let indexed = Indexed::new(reader, summary, Chunks::Memory(bytes));
+                let indexed = Indexed::new(reader, summary, Chunks::Memory(bytes), size);
                 McapSource::with_mode(Mode::Indexed(Box::new(indexed)), what)
             }
-            None => McapSource::linear(Box::new(std::io::Cursor::new(bytes)), what, 0),
+            None => McapSource::linear(Box::new(std::io::Cursor::new(bytes)), what, 0, Some(size)),
         }
     }
 
     /// Reads a stream linearly; `already_read` bytes (the magic) were taken from its start.
-    pub fn linear(reader: Box<dyn Read>, what: &str, already_read: u64) -> McapSource {
+    /// `size` is the whole file's, magic included, where it is known.
+    pub fn linear(reader: Box<dyn Read>, what: &str, already_read: u64, size: Option<u64>) -> McapSource {
         let counted = Arc::new(AtomicU64::new(already_read));
         let options = mcap::sans_io::LinearReaderOptions::default()
             .with_skip_start_magic(already_read >= MAGIC.len() as u64)
-            .with_record_length_limit(record_limit());
+            .with_record_length_limit(record_limit(size));
         let source = CountingReader { inner: reader, count: Arc::clone(&counted) };
         let reader = mcap::io::MessageReader::new_with_options(source, options);
         McapSource::with_mode(Mode::Linear(Box::new(reader), counted), what)
@@ -210,17 +225,17 @@ impl McapSource {
     }
 }
 
-fn reader_options() -> IndexedReaderOptions {
-    IndexedReaderOptions::new().with_order(ReadOrder::LogTime).with_record_length_limit(record_limit())
+fn reader_options(size: u64) -> IndexedReaderOptions {
+    IndexedReaderOptions::new().with_order(ReadOrder::LogTime).with_record_length_limit(record_limit(Some(size)))
 }
 
 /// The crate's reader in log-time order over `summary`'s chunk indexes; None when it has none
 /// (or the reader refuses them), and the file is read linearly.
-fn indexed_reader(summary: mcap::Summary) -> Option<(IndexedReader, mcap::Summary)> {
+fn indexed_reader(summary: mcap::Summary, size: u64) -> Option<(IndexedReader, mcap::Summary)> {
     if summary.chunk_indexes.is_empty() {
         return None;
     }
-    let reader = IndexedReader::new_with_options(&summary, reader_options()).ok()?;
+    let reader = IndexedReader::new_with_options(&summary, reader_options(size)).ok()?;
     Some((reader, summary))
 }
 
@@ -266,14 +281,16 @@ fn our_channel(known: &mut HashMap<u16, Arc<Channel>>, channel: &mcap::Channel<'
 
 /// The summary of an MCAP file, when it has one (a cut file has none).
 pub(crate) fn summary_of(mut file: Box<dyn ReadSeek>) -> Option<mcap::Summary> {
-    read_summary(&mut file)
+    let size = file.seek(SeekFrom::End(0)).ok()?;
+    read_summary(&mut file, size)
 }
 
-/// The file's summary, when it has one that the crate can read.
-fn read_summary(file: &mut Box<dyn ReadSeek>) -> Option<mcap::Summary> {
+/// The summary of a file of `size` bytes, when it has one that the crate can read.
+fn read_summary(file: &mut Box<dyn ReadSeek>, size: u64) -> Option<mcap::Summary> {
     use mcap::sans_io::summary_reader::{SummaryReadEvent, SummaryReader, SummaryReaderOptions};
-    let size = file.seek(SeekFrom::End(0)).ok()?;
-    let options = SummaryReaderOptions::default().with_file_size(size).with_record_length_limit(record_limit());
+    // The summary's records are the file's own, never longer than it.
+    let limit = usize::try_from(size.min(MAX_RECORD_BYTES)).unwrap_or(usize::MAX);
+    let options = SummaryReaderOptions::default().with_file_size(size).with_record_length_limit(limit);
     let mut reader = SummaryReader::new_with_options(options);
     while let Some(event) = reader.next_event() {
         match event.ok()? {

@@ -59,7 +59,7 @@ impl Recording {
         let n = crate::bytes::read_up_to(&mut reader, &mut magic)
             .map_err(|source| IoError::File { path: what.to_string(), source })?;
         if n == 8 && magic == crate::mcap::MAGIC {
-            let source = crate::mcap::McapSource::linear(reader, what, magic.len() as u64);
+            let source = crate::mcap::McapSource::linear(reader, what, magic.len() as u64, None);
             return Ok(Recording { source: Box::new(source), format: Format::Mcap });
         }
         Recording::from_magic(reader, magic, n, what)

@@ -108,6 +108,27 @@ fn a_damaged_chunk_is_left_out_and_the_rest_read() {
     assert!(errors[0].contains("1 damaged chunk(s) left out"), "{}", errors[0]);
 }
 
+/// A record that claims more than the file could ever expand to is refused at once, in a file
+/// read linearly (no summary): the crate's reader would otherwise zero-fill a buffer of the
+/// claimed size before finding the file too short, so one flipped length byte cost gigabytes.
+#[test]
+fn a_record_claiming_gigabytes_is_refused_not_allocated() {
+    let (mut bytes, _) =
+        sample_file(WriteOptions { compression: Compression::None, chunk_bytes: 4096, summary: false });
+    // The magic (8 bytes), the header record (opcode, u64 length, body), then the first record.
+    let first = 8 + 9 + u64_at(&bytes, 9) as usize;
+    bytes[first + 1..first + 9].copy_from_slice(&(3u64 << 30).to_le_bytes());
+    // In memory and as a file: both know the file's size, which bounds a record (256 times it).
+    let file = std::env::temp_dir().join(format!("salon-claims-3gib-{}.mcap", std::process::id()));
+    std::fs::write(&file, &bytes).unwrap();
+    for read in [Recording::from_bytes(bytes, "in memory"), Recording::open(&file)] {
+        let errors: Vec<String> = read.unwrap().filter_map(|m| m.err()).map(|e| e.to_string()).collect();
+        assert_eq!(errors.len(), 1, "{errors:?}");
+        assert!(errors[0].contains("length exceeds limit"), "{}", errors[0]);
+    }
+    std::fs::remove_file(&file).unwrap();
+}
+
 fn u64_at(b: &[u8], at: usize) -> u64 {
     u64::from_le_bytes(b[at..at + 8].try_into().unwrap())
 }
