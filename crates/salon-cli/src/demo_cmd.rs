@@ -117,7 +117,8 @@ pub fn run(args: DemoArgs) -> Result<()> {
         viewer: viewer.as_mut().map(|v| v.as_mut() as &mut dyn salon_pipeline::view::MapViewer),
     };
     tracing::info!("salon demo: {} laps of the figure-8 in `{}`, learning from scratch", args.laps, args.world);
-    let result = closed_loop::run(&config, &robot, Method::Salon, Some(&vision), &Default::default(), &mut observer)?;
+    let (scene, untrained) = (closed_loop::Scene::new(&config, &robot)?, Default::default());
+    let result = closed_loop::run(scene, &config, &robot, Method::Salon, Some(&vision), &untrained, &mut observer)?;
     drop(observer);
     let interventions: usize = result.laps.iter().map(|l| l.interventions).sum();
     bar.finish(result.laps.len() as f64, &format!("{:.0} s driven · {interventions} interventions", result.sim_s));

@@ -142,7 +142,15 @@ pub fn run(args: NavBenchArgs) -> Result<String> {
         if let Some(r) = row.r_max {
             robot.salon.maps.r_max = r;
         }
-        let r = closed_loop::run(&config, &robot, row.method, vision.as_ref(), &trained, &mut Observer::default())?;
+        let r = closed_loop::run(
+            closed_loop::Scene::new(&config, &robot)?,
+            &config,
+            &robot,
+            row.method,
+            vision.as_ref(),
+            &trained,
+            &mut Observer::default(),
+        )?;
         Ok((r, t.elapsed().as_secs_f64()))
     };
     let pool = rayon::ThreadPoolBuilder::new()

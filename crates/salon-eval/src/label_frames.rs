@@ -46,8 +46,15 @@ pub fn simulated(
     };
     let mut observer = Observer { snapshot_times_s: times, at_end: Some(&mut keep_engine), ..Default::default() };
     tracing::info!("salon label: SALON drives `{world}` for {seconds:.0} s, learning, before the frames are served …");
-    let result =
-        closed_loop::run(&config, &robot, Method::Salon, Some(&describer), &Default::default(), &mut observer)?;
+    let result = closed_loop::run(
+        closed_loop::Scene::new(&config, &robot)?,
+        &config,
+        &robot,
+        Method::Salon,
+        Some(&describer),
+        &Default::default(),
+        &mut observer,
+    )?;
     drop(observer);
     let engine = learned.context("the drive ended before its first map")?;
     let classes = salon_pipeline::scenario::world_config(world)?.classes;

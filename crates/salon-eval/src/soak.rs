@@ -283,7 +283,15 @@ pub fn closed_loop(
             progress(t);
         };
         let mut observer = Observer { clock: Some(&mut clock), ..Default::default() };
-        closed_loop::run(&config, &robot, Method::Salon, Some(&describer), &Default::default(), &mut observer)
+        closed_loop::run(
+            closed_loop::Scene::new(&config, &robot)?,
+            &config,
+            &robot,
+            Method::Salon,
+            Some(&describer),
+            &Default::default(),
+            &mut observer,
+        )
     })?;
     let result = watched.result;
     Ok(SoakReport {

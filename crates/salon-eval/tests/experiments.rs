@@ -1,11 +1,25 @@
 //! The experiments in-process: the closed loop's baselines against the truth, Table II's
 //! buffers, how fast the ranking becomes right, the other robots, and the open-loop drive.
 
-use salon_eval::closed_loop::{self, LoopConfig, Observer, Trained};
+use salon_eval::closed_loop::{self, LoopConfig, Observer, RunResult, Scene, Trained};
 use salon_eval::methods::Method;
+use salon_pipeline::describe::Describer;
+use salon_pipeline::profile::Profile;
 use salon_pipeline::robots::for_world;
 use salon_pipeline::sim_source::prior_describer;
 use salon_vision::spec::BackboneSpec;
+
+/// One run of `method` in the scene that `config` and `robot` make.
+fn run_once(
+    config: &LoopConfig,
+    robot: &Profile,
+    method: Method,
+    describer: Option<&Describer>,
+    trained: &Trained,
+) -> anyhow::Result<RunResult> {
+    let scene = Scene::new(config, robot)?;
+    closed_loop::run(scene, config, robot, method, describer, trained, &mut Observer::default())
+}
 
 #[test]
 fn the_oracle_drives_smoother_than_the_geometric_baseline() {
@@ -16,8 +30,7 @@ fn the_oracle_drives_smoother_than_the_geometric_baseline() {
     let rivals = salon_eval::rivals::train_rivals(&config, &atv, &describer, 1, 60.0).unwrap();
     let trained = Trained { offline: None, rivals: Some(rivals) };
     let lap = |method: Method| {
-        let run =
-            closed_loop::run(&config, &atv, method, Some(&describer), &trained, &mut Observer::default()).unwrap();
+        let run = run_once(&config, &atv, method, Some(&describer), &trained).unwrap();
         assert!(run.finished, "{} did not finish its lap", method.name());
         run.laps[0]
     };
@@ -40,13 +53,13 @@ fn the_learned_methods_need_their_inputs() {
     let e = closed_loop::check_inputs(&[Method::Oracle, Method::Salon], None, &none).unwrap_err().to_string();
     assert!(e.contains("salon"), "{e}");
     let atv = for_world("offroad", None).unwrap();
-    assert!(closed_loop::run(&config, &atv, Method::Salon, None, &none, &mut Observer::default()).is_err());
+    assert!(run_once(&config, &atv, Method::Salon, None, &none).is_err());
     // The rivals refuse to run untrained.
-    let e = closed_loop::run(&config, &atv, Method::Geometry, None, &none, &mut Observer::default()).err().unwrap();
+    let e = run_once(&config, &atv, Method::Geometry, None, &none).err().unwrap();
     assert!(e.to_string().contains("training"), "{e}");
     // A robot without a planner model cannot be driven.
     let no_planner = salon_pipeline::profile::Profile { planner: None, ..atv.clone() };
-    let Err(e) = closed_loop::run(&config, &no_planner, Method::Oracle, None, &none, &mut Observer::default()) else {
+    let Err(e) = run_once(&config, &no_planner, Method::Oracle, None, &none) else {
         panic!("a robot without [planner] was driven")
     };
     assert!(e.to_string().contains("[planner]"), "{e}");
@@ -92,15 +105,7 @@ fn the_wheelchair_and_the_quadruped_learn_with_the_same_engine() {
         config.max_total_s = 20.0;
         let robot = for_world(world, None).unwrap();
         let describer = prior_describer(world, config.prior_seed, &robot, &BackboneSpec::default()).unwrap();
-        let run = closed_loop::run(
-            &config,
-            &robot,
-            Method::Salon,
-            Some(&describer),
-            &Trained::default(),
-            &mut Observer::default(),
-        )
-        .unwrap();
+        let run = run_once(&config, &robot, Method::Salon, Some(&describer), &Trained::default()).unwrap();
         assert!(run.buffer_rows > 5, "{world}: only {} experience rows after 20 s", run.buffer_rows);
     }
 }

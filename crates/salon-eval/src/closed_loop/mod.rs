@@ -14,6 +14,7 @@ use salon_nav::metrics::LapStats;
 use salon_pipeline::describe::Describer;
 use salon_pipeline::picture::figure::RobotMark;
 use salon_pipeline::profile::Profile;
+pub use stages::Scene;
 use stages::{Drive, Remap};
 
 /// Everything recorded of one run.
@@ -96,9 +97,11 @@ pub struct Observer<'a> {
     pub viewer: Option<&'a mut dyn salon_pipeline::view::MapViewer>,
 }
 
-/// Runs one method for `config.laps` laps of the figure-8 with `robot` (a profile with
-/// `[sim]` and `[planner]` sections): the stages of [`stages`], strung together.
+/// Runs one method for `config.laps` laps of the figure-8 in `scene` (made by [`Scene::new`]
+/// from the same `config` and `robot`, a profile with `[sim]` and `[planner]` sections): the
+/// stages of [`stages`], strung together.
 pub fn run(
+    mut scene: Scene,
     config: &LoopConfig,
     robot: &Profile,
     method: Method,
@@ -106,7 +109,6 @@ pub fn run(
     trained: &Trained,
     observer: &mut Observer,
 ) -> Result<RunResult> {
-    let mut scene = stages::scene(config, robot)?;
     let top_speed_mps = scene.sim.vehicle.max_speed_mps;
     let context = MethodContext {
         config,
@@ -146,27 +148,11 @@ pub fn run(
         if let Some(clock) = observer.clock.as_mut() {
             clock(t);
         }
-        if drive.judge(config, &mut scene.sim, &scene.truth, &mut judge, &mut planner.mppi) {
+        if drive.judge(&mut scene.sim, &scene.truth, &mut judge, &mut planner.mppi) {
             continue;
         }
-        drive.plan(config, &scene.sim, &judge, &mut planner)?;
-        if let (Some(viewer), Some(view)) = (observer.viewer.as_mut(), drive.view.take_if(|v| v.robot.is_some())) {
-            viewer.show(&salon_pipeline::view::ViewFrame {
-                time_s: view.time_s,
-                maps: &view.maps,
-                camera_with_costmap: Some(&view.camera_with_costmap),
-                points_m: &view.points_m,
-                robot: view.robot.as_ref(),
-                max_speed_mps: top_speed_mps,
-            })?;
-        }
-        match observer.progress.as_mut() {
-            Some(report) if drive.step.is_multiple_of(drive.control_every * 50) => {
-                let (done, driven) = (judge.laps().len() as f64, judge.progress_m() / judge.course().length_m());
-                report(t, driven.clamp(done, done + 0.99), judge.laps());
-            }
-            _ => {}
-        }
+        drive.plan(&scene.sim, &mut planner)?;
+        drive.observe(observer, &judge, t, top_speed_mps)?;
     };
     if let Some(viewer) = observer.viewer.as_mut() {
         viewer.finish()?;

@@ -20,21 +20,25 @@ use salon_sim::sim::{SensorEvent, Simulator};
 use salon_sim::vehicle::{Command, VehicleState};
 
 /// The world a run drives in (the simulator, where it starts, the course it laps, the
-/// vehicle's true model) and its truth.
-pub(super) struct Scene {
-    pub sim: Simulator,
-    pub truth: SimTruth,
-    pub start: VehicleState,
-    pub plant: MotionModel,
-    pub course_points: Vec<[f64; 2]>,
+/// vehicle's true model) and its truth. The caller makes it ([`Scene::new`]) and hands it to
+/// [`super::run`], which drives in it: the loop does not know how worlds are made.
+pub struct Scene {
+    pub(super) sim: Simulator,
+    pub(super) truth: SimTruth,
+    pub(super) start: VehicleState,
+    pub(super) plant: MotionModel,
+    pub(super) course_points: Vec<[f64; 2]>,
 }
 
-/// Stage 1: the world of `config.world` at the run's seed, the robot's vehicle and sensors in it.
-pub(super) fn scene(config: &LoopConfig, robot: &Profile) -> Result<Scene> {
-    let salon_pipeline::scenario::LapScene { sim, start, course_points, plant } =
-        salon_pipeline::scenario::lap_scene(&config.world, robot, config.seed, config.perfect_sensing)?;
-    let truth = SimTruth::new(&sim.world, &sim.vehicle, &robot.salon.roughness);
-    Ok(Scene { sim, truth, start, plant, course_points })
+impl Scene {
+    /// Stage 1: the world of `config.world` at the run's seed, the robot's vehicle and sensors in
+    /// it (perfect sensors if `config.perfect_sensing`).
+    pub fn new(config: &LoopConfig, robot: &Profile) -> Result<Scene> {
+        let salon_pipeline::scenario::LapScene { sim, start, course_points, plant } =
+            salon_pipeline::scenario::lap_scene(&config.world, robot, config.seed, config.perfect_sensing)?;
+        let truth = SimTruth::new(&sim.world, &sim.vehicle, &robot.salon.roughness);
+        Ok(Scene { sim, truth, start, plant, course_points })
+    }
 }
 
 /// The planner and what it knows of the vehicle.
@@ -86,8 +90,19 @@ pub(super) fn judge(config: &LoopConfig, robot: &Profile, scene: &Scene) -> Resu
         .with_budget(robot.salon.maps.r_max))
 }
 
+/// The loop's own settings the judging and planning stages read at every control step, copied
+/// from [`LoopConfig`] when the drive starts.
+struct DriveSettings {
+    control_period_s: f64,
+    waypoint_spacing_m: f64,
+    waypoint_reached_m: f64,
+    stuck_progress_m: f64,
+    stuck_s: f64,
+}
+
 /// What the loop carries from one step to the next.
 pub(super) struct Drive {
+    settings: DriveSettings,
     roughness_model: RoughnessModel,
     imu_history: SampleHistory,
     hop_ns: i64,
@@ -110,6 +125,8 @@ pub(super) struct Drive {
     /// and sideways speed from its own lag model run on the commands it sent.
     measured_speed: f64,
     believed: Command,
+    /// The next waypoint on the course (world frame), as the judge gave it at this control step.
+    waypoint: [f64; 2],
     /// Whether each map update is made into a view for the observer's viewer, and the one made
     /// at the last update, waiting for the planner's path.
     viewing: bool,
@@ -134,7 +151,15 @@ impl Drive {
         let hop_ns = (roughness_model.config().hop_s * 1e9).round() as i64;
         let next_roughness_ns = (roughness_model.config().window_s * 1e9).round() as i64;
         let rate_hz = sim.sensors.imu_rate_hz;
+        let settings = DriveSettings {
+            control_period_s: config.control_period_s,
+            waypoint_spacing_m: config.waypoint_spacing_m,
+            waypoint_reached_m: config.waypoint_reached_m,
+            stuck_progress_m: config.stuck_progress_m,
+            stuck_s: config.stuck_s,
+        };
         Ok(Drive {
+            settings,
             roughness_model,
             imu_history,
             hop_ns,
@@ -154,6 +179,7 @@ impl Drive {
             last_maps: None,
             measured_speed: 0.0,
             believed: Command::default(),
+            waypoint: [0.0; 2],
             viewing: observer.viewer.is_some(),
             view: None,
         })
@@ -234,15 +260,9 @@ impl Drive {
     }
 
     /// Stage 6, every control step: the judge's verdict on the vehicle now, a take-over when it
-    /// is about to hit something lethal or has made no headway. Whether the driver took over.
-    pub fn judge(
-        &mut self,
-        config: &LoopConfig,
-        sim: &mut Simulator,
-        truth: &SimTruth,
-        judge: &mut Judge,
-        mppi: &mut Mppi,
-    ) -> bool {
+    /// is about to hit something lethal or has made no headway, and otherwise the next waypoint
+    /// the course gives the planner. Whether the driver took over.
+    pub fn judge(&mut self, sim: &mut Simulator, truth: &SimTruth, judge: &mut Judge, mppi: &mut Mppi) -> bool {
         let t = sim.stamp_ns() as f64 * 1e-9;
         let s = &sim.state;
         self.path.push([s.x, s.y, s.vx.hypot(s.vy)]);
@@ -263,16 +283,19 @@ impl Drive {
         }
         // A vehicle that makes no headway also needs the safety driver.
         let (since, progress_then) = *self.progress_mark.get_or_insert((t, judge.progress_m()));
-        if judge.progress_m() - progress_then >= config.stuck_progress_m {
+        if judge.progress_m() - progress_then >= self.settings.stuck_progress_m {
             self.progress_mark = Some((t, judge.progress_m()));
-        } else if t - since > config.stuck_s && verdict == Verdict::Continue {
+        } else if t - since > self.settings.stuck_s && verdict == Verdict::Continue {
             verdict = judge.take_over(&truth.on(&sim.world));
             stuck = true;
         }
         if verdict != Verdict::Continue {
             self.progress_mark = None;
         }
-        let Verdict::Intervene { position, yaw } = verdict else { return false };
+        let Verdict::Intervene { position, yaw } = verdict else {
+            self.waypoint = judge.next_waypoint(self.settings.waypoint_spacing_m, self.settings.waypoint_reached_m);
+            return false;
+        };
         let hit = if stuck { None } else { judge.last_hit() };
         let hit = hit.map(|point| {
             // The map is in the odometry frame, the hit in the world's.
@@ -290,15 +313,15 @@ impl Drive {
     }
 
     /// Stage 7, every control step the driver let pass: MPPI plans in the odometry's frame, where
-    /// the maps are, from where the odometry puts the robot, towards the next waypoint given
-    /// relative to the robot (as GPS waypoints are).
-    pub fn plan(&mut self, config: &LoopConfig, sim: &Simulator, judge: &Judge, planner: &mut Planner) -> Result<()> {
-        let follow =
-            |state: f64, target: f64, tau: f64| state + (target - state) * (config.control_period_s / tau).min(1.0);
+    /// the maps are, from where the odometry puts the robot, towards the judge's next waypoint
+    /// given relative to the robot (as GPS waypoints are).
+    pub fn plan(&mut self, sim: &Simulator, planner: &mut Planner) -> Result<()> {
+        let follow = |state: f64, target: f64, tau: f64| {
+            state + (target - state) * (self.settings.control_period_s / tau).min(1.0)
+        };
         self.believed.steer = follow(self.believed.steer, self.command.steer, planner.lags.1);
         self.believed.lateral_mps = follow(self.believed.lateral_mps, self.command.lateral_mps, planner.lags.0);
-        let target = judge.next_waypoint(config.waypoint_spacing_m, config.waypoint_reached_m);
-        let target = sim.world_from_odometry().inverse().apply([target[0], target[1], 0.0]);
+        let target = sim.world_from_odometry().inverse().apply([self.waypoint[0], self.waypoint[1], 0.0]);
         let s = &sim.state;
         let (speed, steer, lateral) = if planner.knows_true_state {
             (s.speed_actuator, s.steer_actuator, s.lateral_actuator)
@@ -329,6 +352,29 @@ impl Drive {
         }
         let [speed_mps, steer, lateral_mps] = plan.control.map(|c| c as f64);
         self.command = Command { speed_mps, steer, lateral_mps };
+        Ok(())
+    }
+
+    /// Stage 8, after planning: the observer's viewer shown the last map update with the path
+    /// planned on it, and its progress hook told the laps driven every 50 control steps.
+    pub fn observe(&mut self, observer: &mut Observer, judge: &Judge, t: f64, max_speed_mps: f64) -> Result<()> {
+        if let (Some(viewer), Some(view)) = (observer.viewer.as_mut(), self.view.take_if(|v| v.robot.is_some())) {
+            viewer.show(&salon_pipeline::view::ViewFrame {
+                time_s: view.time_s,
+                maps: &view.maps,
+                camera_with_costmap: Some(&view.camera_with_costmap),
+                points_m: &view.points_m,
+                robot: view.robot.as_ref(),
+                max_speed_mps,
+            })?;
+        }
+        match observer.progress.as_mut() {
+            Some(report) if self.step.is_multiple_of(self.control_every * 50) => {
+                let (done, driven) = (judge.laps().len() as f64, judge.progress_m() / judge.course().length_m());
+                report(t, driven.clamp(done, done + 0.99), judge.laps());
+            }
+            _ => {}
+        }
         Ok(())
     }
 }
