@@ -14,7 +14,6 @@ use clap::Args;
 use salon_core::{Maps, Salon};
 use salon_eval::closed_loop::{self, LoopConfig, Observer};
 use salon_eval::demo;
-use salon_eval::methods::Method;
 use salon_io::progress::Progress;
 use salon_pipeline::robots::{for_world, sim_of};
 use salon_pipeline::sim_source::prior_describer;
@@ -117,8 +116,7 @@ pub fn run(args: DemoArgs) -> Result<()> {
         viewer: viewer.as_mut().map(|v| v.as_mut() as &mut dyn salon_pipeline::view::MapViewer),
     };
     tracing::info!("salon demo: {} laps of the figure-8 in `{}`, learning from scratch", args.laps, args.world);
-    let (scene, untrained) = (closed_loop::Scene::new(&config, &robot)?, Default::default());
-    let result = closed_loop::run(scene, &config, &robot, Method::Salon, Some(&vision), &untrained, &mut observer)?;
+    let result = closed_loop::run_salon(&config, &robot, &vision, &mut observer)?;
     drop(observer);
     let interventions: usize = result.laps.iter().map(|l| l.interventions).sum();
     bar.finish(result.laps.len() as f64, &format!("{:.0} s driven · {interventions} interventions", result.sim_s));

@@ -2,7 +2,6 @@
 //! driven by SALON from an empty buffer, or a recording's, replayed with its profile.
 
 use crate::closed_loop::{self, LoopConfig, Observer};
-use crate::methods::Method;
 use anyhow::{bail, Context, Result};
 use salon_core::{Maps, Salon};
 use salon_pipeline::describe::Describer;
@@ -46,15 +45,7 @@ pub fn simulated(
     };
     let mut observer = Observer { snapshot_times_s: times, at_end: Some(&mut keep_engine), ..Default::default() };
     tracing::info!("salon label: SALON drives `{world}` for {seconds:.0} s, learning, before the frames are served …");
-    let result = closed_loop::run(
-        closed_loop::Scene::new(&config, &robot)?,
-        &config,
-        &robot,
-        Method::Salon,
-        Some(&describer),
-        &Default::default(),
-        &mut observer,
-    )?;
+    let result = closed_loop::run_salon(&config, &robot, &describer, &mut observer)?;
     drop(observer);
     let engine = learned.context("the drive ended before its first map")?;
     let classes = salon_pipeline::scenario::world_config(world)?.classes;

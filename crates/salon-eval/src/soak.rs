@@ -12,7 +12,6 @@
 //! machine goes, which measures the throughput instead (it moves with the terrain in view).
 
 use crate::closed_loop::{self, LoopConfig, Observer};
-use crate::methods::Method;
 use anyhow::{Context, Result};
 use std::fmt::Write as _;
 use std::path::Path;
@@ -283,15 +282,7 @@ pub fn closed_loop(
             progress(t);
         };
         let mut observer = Observer { clock: Some(&mut clock), ..Default::default() };
-        closed_loop::run(
-            closed_loop::Scene::new(&config, &robot)?,
-            &config,
-            &robot,
-            Method::Salon,
-            Some(&describer),
-            &Default::default(),
-            &mut observer,
-        )
+        closed_loop::run_salon(&config, &robot, &describer, &mut observer)
     })?;
     let result = watched.result;
     Ok(SoakReport {

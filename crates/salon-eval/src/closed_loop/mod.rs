@@ -97,6 +97,18 @@ pub struct Observer<'a> {
     pub viewer: Option<&'a mut dyn salon_pipeline::view::MapViewer>,
 }
 
+/// SALON learning from scratch (nothing trained beforehand) with `describer`'s vision, in the
+/// scene `config` and `robot` make: the demo's, the labeler's and the soak's run.
+pub fn run_salon(
+    config: &LoopConfig,
+    robot: &Profile,
+    describer: &Describer,
+    observer: &mut Observer,
+) -> Result<RunResult> {
+    let scene = Scene::new(config, robot)?;
+    run(scene, config, robot, Method::Salon, Some(describer), &Trained::default(), observer)
+}
+
 /// Runs one method for `config.laps` laps of the figure-8 in `scene` (made by [`Scene::new`]
 /// from the same `config` and `robot`, a profile with `[sim]` and `[planner]` sections): the
 /// stages of [`stages`], strung together.
