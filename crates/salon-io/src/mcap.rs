@@ -85,18 +85,50 @@ struct Indexed {
     /// The chunks that could not be read (their data offset), and why; reported after the
     /// last message.
     damaged: Vec<(u64, mcap::McapError)>,
+    /// What the streaming decoder got back from the damaged chunks, in log-time order, waiting
+    /// to be merged into the indexed reader's messages; and how many that was in all.
+    recovered: std::collections::VecDeque<(mcap::records::MessageHeader, Vec<u8>)>,
+    recovered_count: usize,
 }
 
 impl Indexed {
     fn new(reader: IndexedReader, summary: mcap::Summary, chunks: Chunks, size: u64) -> Indexed {
-        Indexed { reader, summary, chunks, yielded: 0, at: 0, size, skip: 0, damaged: vec![] }
+        let recovered = Default::default();
+        Indexed {
+            reader,
+            summary,
+            chunks,
+            yielded: 0,
+            at: 0,
+            size,
+            skip: 0,
+            damaged: vec![],
+            recovered,
+            recovered_count: 0,
+        }
     }
 
-    /// Reads on without the chunk at `offset` (damaged): a new reader over the other chunks,
-    /// which gives the messages already handed out again first (the same order, as the damaged
-    /// chunk gave none), so those are skipped.
+    /// Reads on without the chunk at `offset` (damaged): its messages are recovered as far as
+    /// the streaming decoder gets (as the crate's streaming reader would read them: it checks no
+    /// checksum, so one flipped byte in a payload loses nothing), and a new reader goes over the
+    /// other chunks; it gives the messages already handed out again first (the same order, as the
+    /// damaged chunk gave none), so those are skipped.
     fn skip_chunk(&mut self, offset: u64, error: mcap::McapError) -> std::result::Result<(), mcap::McapError> {
         self.damaged.push((offset, error));
+        let record = self.summary.chunk_indexes.iter().find(|k| k.compressed_data_offset().ok() == Some(offset));
+        if let Some(index) =
+            record.map(|k| (k.chunk_start_offset, usize::try_from(k.chunk_length).unwrap_or(usize::MAX)))
+        {
+            if let Ok(record) = self.chunks.read(index.0, index.1) {
+                let mut messages = stream_chunk(record, self.size);
+                // A damaged chunk may give a message a channel the file never had: left out.
+                messages.retain(|(header, _)| self.summary.channels.contains_key(&header.channel_id));
+                self.recovered_count += messages.len();
+                messages.extend(self.recovered.drain(..));
+                messages.sort_by_key(|(header, _)| header.log_time);
+                self.recovered = messages.into();
+            }
+        }
         self.summary.chunk_indexes.retain(|k| k.compressed_data_offset().ok() != Some(offset));
         self.reader = IndexedReader::new_with_options(&self.summary, reader_options(self.size))?;
         self.skip = self.yielded;
@@ -181,30 +213,32 @@ impl McapSource {
         let Mode::Indexed(state) = &mut self.mode else { return Ok(false) };
         loop {
             let error = match state.reader.next_event() {
-                None => match state.damaged.first() {
-                    None => return Ok(false),
-                    Some((offset, first)) => {
-                        let (offset, count) = (*offset, state.damaged.len());
-                        let reason =
-                            format!("{count} damaged chunk(s) left out, every other message read; the first: {first}");
-                        return Err(IoError::Corrupt { what: format!("{} (MCAP)", self.what), offset, reason });
-                    }
-                },
+                None => {
+                    // The damaged chunks' last messages, then (after them: the queue keeps the
+                    // order) the one error that names the damage.
+                    let recovered = state.recovered.drain(..).collect::<Vec<_>>();
+                    let pushed = self.push_messages(recovered)?;
+                    let Mode::Indexed(state) = &self.mode else { return Ok(pushed) };
+                    let Some((offset, first)) = state.damaged.first() else { return Ok(pushed) };
+                    let (count, recovered) = (state.damaged.len(), state.recovered_count);
+                    let reason = format!(
+                        "{count} damaged chunk(s): {recovered} of their messages recovered as far as the streaming \
+                         decoder got, every other message read; the first: {first}"
+                    );
+                    return Err(IoError::Corrupt { what: format!("{} (MCAP)", self.what), offset: *offset, reason });
+                }
                 Some(Ok(IndexedReadEvent::Message { header, data })) => {
                     if state.skip > 0 {
                         state.skip -= 1;
                         continue;
                     }
-                    let Some(channel) = state.summary.channels.get(&header.channel_id) else {
-                        let (at, error) =
-                            (state.at, mcap::McapError::UnknownChannel(header.sequence, header.channel_id));
-                        return Err(self.corrupt(at, &error));
-                    };
-                    let channel = our_channel(&mut self.channels, channel);
-                    let message = RawMessage { channel, log_time_ns: header.log_time as i64, data: data.to_vec() };
                     state.yielded += 1;
-                    self.queue.pending.push_back(Ok(message));
-                    return Ok(true);
+                    let (header, data) = (header.clone(), data.to_vec());
+                    // The damaged chunks' messages that come before this one go first.
+                    let before = state.recovered.iter().take_while(|(h, _)| h.log_time < header.log_time).count();
+                    let mut messages: Vec<_> = state.recovered.drain(..before).collect();
+                    messages.push((header, data));
+                    return self.push_messages(messages);
                 }
                 Some(Ok(IndexedReadEvent::ReadChunkRequest { offset, length })) => {
                     state.at = offset;
@@ -223,6 +257,53 @@ impl McapSource {
             return Err(self.corrupt(at, &error));
         }
     }
+}
+
+impl McapSource {
+    /// Queues `messages` (the indexed reader's and recovered ones, in order), each with its
+    /// channel from the summary. Whether any was queued.
+    fn push_messages(&mut self, messages: Vec<(mcap::records::MessageHeader, Vec<u8>)>) -> Result<bool> {
+        let Mode::Indexed(state) = &mut self.mode else { return Ok(false) };
+        let pushed = !messages.is_empty();
+        for (header, data) in messages {
+            let Some(channel) = state.summary.channels.get(&header.channel_id) else {
+                let (at, error) = (state.at, mcap::McapError::UnknownChannel(header.sequence, header.channel_id));
+                return Err(self.corrupt(at, &error));
+            };
+            let channel = our_channel(&mut self.channels, channel);
+            self.queue.pending.push_back(Ok(RawMessage { channel, log_time_ns: header.log_time as i64, data }));
+        }
+        Ok(pushed)
+    }
+}
+
+/// The messages of one chunk `record` (its opcode and length included), as far as the crate's
+/// streaming decoder gets through it: for a chunk the indexed reader refused.
+fn stream_chunk(record: &[u8], size: u64) -> Vec<(mcap::records::MessageHeader, Vec<u8>)> {
+    use mcap::sans_io::linear_reader::{LinearReadEvent, LinearReader, LinearReaderOptions};
+    let options = LinearReaderOptions::default()
+        .with_skip_start_magic(true)
+        .with_skip_end_magic(true)
+        .with_record_length_limit(record_limit(Some(size)));
+    let mut reader = LinearReader::new_with_options(options);
+    let (mut rest, mut messages) = (record, vec![]);
+    while let Some(event) = reader.next_event() {
+        match event {
+            Ok(LinearReadEvent::ReadRequest(wanted)) => {
+                let n = wanted.min(rest.len());
+                reader.insert(n).copy_from_slice(&rest[..n]);
+                reader.notify_read(n);
+                rest = &rest[n..];
+            }
+            Ok(LinearReadEvent::Record { opcode, data }) => {
+                if let Ok(mcap::records::Record::Message { header, data }) = mcap::parse_record(opcode, data) {
+                    messages.push((header, data.into_owned()));
+                }
+            }
+            Err(_) => break,
+        }
+    }
+    messages
 }
 
 fn reader_options(size: u64) -> IndexedReaderOptions {

@@ -105,7 +105,54 @@ fn a_damaged_chunk_is_left_out_and_the_rest_read() {
     }
     assert_eq!(got, expected);
     assert_eq!(errors.len(), 1, "{errors:?}");
-    assert!(errors[0].contains("1 damaged chunk(s) left out"), "{}", errors[0]);
+    // Its compressed data is all 0xFF: the streaming decoder gets nothing back from it either.
+    assert!(errors[0].contains("1 damaged chunk(s): 0 of their messages recovered"), "{}", errors[0]);
+}
+
+/// A chunk the indexed reader refuses (one of its records claims more than the chunk holds) is
+/// read on by the streaming decoder as far as it gets: the messages before the broken record come
+/// back, in their place in log-time order, then one error that counts them.
+#[test]
+fn a_damaged_chunk_gives_back_its_messages_before_the_damage() {
+    let float_type = MessageType::new("std_msgs/Float32").unwrap();
+    let options = WriteOptions { compression: Compression::None, chunk_bytes: 1000, summary: true };
+    let mut w = McapWriter::new(vec![], options).unwrap();
+    let channel = w.add_channel("/f", &float_type.name, &float_type.schema).unwrap();
+    let payload = |i: u64| float_type.encode(&Value::record([("data", Value::Float(i as f64))])).unwrap();
+    for i in 0..300u64 {
+        w.write(channel, 1_000 + i * 1_000, &payload(i)).unwrap();
+    }
+    let mut bytes = w.finish().unwrap();
+    let summary = mcap::Summary::read(&bytes).unwrap().unwrap();
+    let damaged = &summary.chunk_indexes[3];
+    // Walk the chunk's records (opcode, u64 length, body) to its fifth message; break its length.
+    let mut at = damaged.compressed_data_offset().unwrap() as usize;
+    let mut messages_before = 0;
+    loop {
+        let (opcode, length) = (bytes[at], u64_at(&bytes, at + 1) as usize);
+        if opcode == 0x05 {
+            if messages_before == 4 {
+                break;
+            }
+            messages_before += 1;
+        }
+        at += 9 + length;
+    }
+    bytes[at + 1..at + 9].copy_from_slice(&(1u64 << 40).to_le_bytes());
+    let first_lost = damaged.message_start_time as i64 + 4 * 1_000;
+    let lost = |t: i64| (first_lost..=damaged.message_end_time as i64).contains(&t);
+    let expected: Vec<(i64, Vec<u8>)> =
+        (0..300u64).map(|i| ((1_000 + i * 1_000) as i64, payload(i))).filter(|(t, _)| !lost(*t)).collect();
+    let (mut got, mut errors) = (vec![], vec![]);
+    for m in Recording::from_bytes(bytes, "damaged").unwrap() {
+        match m {
+            Ok(m) => got.push((m.log_time_ns, m.data)),
+            Err(e) => errors.push(e.to_string()),
+        }
+    }
+    assert_eq!(got, expected);
+    assert_eq!(errors.len(), 1, "{errors:?}");
+    assert!(errors[0].contains("1 damaged chunk(s): 4 of their messages recovered"), "{}", errors[0]);
 }
 
 /// A record that claims more than the file could ever expand to is refused at once, in a file
