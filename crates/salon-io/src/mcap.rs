@@ -233,7 +233,7 @@ impl McapSource {
                         continue;
                     }
                     state.yielded += 1;
-                    let (header, data) = (header.clone(), data.to_vec());
+                    let data = data.to_vec();
                     // The damaged chunks' messages that come before this one go first.
                     let before = state.recovered.iter().take_while(|(h, _)| h.log_time < header.log_time).count();
                     let mut messages: Vec<_> = state.recovered.drain(..before).collect();
