@@ -69,7 +69,23 @@ fn every_compression_with_and_without_summary_reads_back() {
     }
 }
 
-/// A chunk whose compressed data is destroyed is left out: every message of the other chunks
+/// Every message (log time, payload) of a damaged file read from memory, and the errors, which
+/// must all come after the last message.
+fn read_damaged(bytes: Vec<u8>) -> (Vec<(i64, Vec<u8>)>, Vec<String>) {
+    let (mut got, mut errors) = (vec![], vec![]);
+    for m in Recording::from_bytes(bytes, "damaged").unwrap() {
+        match m {
+            Ok(m) => {
+                assert!(errors.is_empty(), "a message after the error");
+                got.push((m.log_time_ns, m.data));
+            }
+            Err(e) => errors.push(e.to_string()),
+        }
+    }
+    (got, errors)
+}
+
+/// A chunk whose compressed data is destroyed gives nothing back: every message of the other chunks
 /// comes back, in order, then one error that names the damage.
 #[test]
 fn a_damaged_chunk_is_left_out_and_the_rest_read() {
@@ -92,18 +108,8 @@ fn a_damaged_chunk_is_left_out_and_the_rest_read() {
     let lost = |t: i64| (damaged.message_start_time as i64..=damaged.message_end_time as i64).contains(&t);
     let expected: Vec<i64> = (0..300).map(|i| 1_000 + i * 1_000).filter(|&t| !lost(t)).collect();
     assert!(expected.len() < 300);
-    let mut got = vec![];
-    let mut errors = vec![];
-    for m in Recording::from_bytes(bytes, "damaged").unwrap() {
-        match m {
-            Ok(m) => {
-                assert!(errors.is_empty(), "a message after the error");
-                got.push(m.log_time_ns);
-            }
-            Err(e) => errors.push(e.to_string()),
-        }
-    }
-    assert_eq!(got, expected);
+    let (got, errors) = read_damaged(bytes);
+    assert_eq!(got.iter().map(|m| m.0).collect::<Vec<_>>(), expected);
     assert_eq!(errors.len(), 1, "{errors:?}");
     // Its compressed data is all 0xFF: the streaming decoder gets nothing back from it either.
     assert!(errors[0].contains("1 damaged chunk(s): 0 of their messages recovered"), "{}", errors[0]);
@@ -143,13 +149,7 @@ fn a_damaged_chunk_gives_back_its_messages_before_the_damage() {
     let lost = |t: i64| (first_lost..=damaged.message_end_time as i64).contains(&t);
     let expected: Vec<(i64, Vec<u8>)> =
         (0..300u64).map(|i| ((1_000 + i * 1_000) as i64, payload(i))).filter(|(t, _)| !lost(*t)).collect();
-    let (mut got, mut errors) = (vec![], vec![]);
-    for m in Recording::from_bytes(bytes, "damaged").unwrap() {
-        match m {
-            Ok(m) => got.push((m.log_time_ns, m.data)),
-            Err(e) => errors.push(e.to_string()),
-        }
-    }
+    let (got, errors) = read_damaged(bytes);
     assert_eq!(got, expected);
     assert_eq!(errors.len(), 1, "{errors:?}");
     assert!(errors[0].contains("1 damaged chunk(s): 4 of their messages recovered"), "{}", errors[0]);
