@@ -33,7 +33,7 @@ pub const MAX_RECORD_BYTES: u64 = 1 << 33;
 /// record's or chunk's buffer at the length it claims, so without this a flipped length byte in
 /// a 30 KB file costs gigabytes and seconds. 256 is LZ4's greatest expansion; zstd can expand
 /// further, so a file that is one chunk of zeros 256 times its own size is refused (named in the
-/// error: `record too large`).
+/// error: `length exceeds limit`).
 pub const MAX_EXPANSION: u64 = 256;
 
 /// The crate's record length limit for a file of `size` bytes (None: a stream of unknown size).
@@ -93,7 +93,6 @@ struct Indexed {
 
 impl Indexed {
     fn new(reader: IndexedReader, summary: mcap::Summary, chunks: Chunks, size: u64) -> Indexed {
-        let recovered = Default::default();
         Indexed {
             reader,
             summary,
@@ -103,7 +102,7 @@ impl Indexed {
             size,
             skip: 0,
             damaged: vec![],
-            recovered,
+            recovered: Default::default(),
             recovered_count: 0,
         }
     }
@@ -115,11 +114,9 @@ impl Indexed {
     /// damaged chunk gave none), so those are skipped.
     fn skip_chunk(&mut self, offset: u64, error: mcap::McapError) -> std::result::Result<(), mcap::McapError> {
         self.damaged.push((offset, error));
-        let record = self.summary.chunk_indexes.iter().find(|k| k.compressed_data_offset().ok() == Some(offset));
-        if let Some(index) =
-            record.map(|k| (k.chunk_start_offset, usize::try_from(k.chunk_length).unwrap_or(usize::MAX)))
-        {
-            if let Ok(record) = self.chunks.read(index.0, index.1) {
+        let index = self.summary.chunk_indexes.iter().find(|k| k.compressed_data_offset().ok() == Some(offset));
+        if let Some((start, length)) = index.map(|k| (k.chunk_start_offset, usize::try_from(k.chunk_length))) {
+            if let Ok(record) = self.chunks.read(start, length.unwrap_or(usize::MAX)) {
                 let mut messages = stream_chunk(record, self.size);
                 // A damaged chunk may give a message a channel the file never had: left out.
                 messages.retain(|(header, _)| self.summary.channels.contains_key(&header.channel_id));
