@@ -6,7 +6,7 @@ use clap::{Args, Subcommand};
 use salon_eval::appearance_bench::AppearanceArgs;
 use salon_eval::methods::Method;
 use salon_eval::training_cache::TrainingCache;
-use salon_eval::{bench_nav, learning_bench, parts_bench};
+use salon_eval::{bench_nav, learning_bench, parts_bench, soak};
 
 #[derive(Args)]
 pub struct BenchArgs {
@@ -26,8 +26,8 @@ enum BenchWhat {
         duration: f64,
     },
     /// One forward pass of random-weight DINOv2 (ViT-S/14 and ViT-B/14, with and without 4
-    /// registers, at 224 × 224 and 686 × 364), float32 on the CPU (feature `dinov2`). Compare
-    /// with `python3 tools/bench/dinov2_torch.py`, run in the same session.
+    /// registers, at 224 × 224 and 686 × 364) on the CPU (feature `dinov2`), against PyTorch:
+    /// `tools/bench/dinov2_side_by_side.py`.
     #[cfg(feature = "dinov2")]
     Dinov2 {
         /// Timed passes per setting (after one untimed warm-up pass).
@@ -45,7 +45,10 @@ enum BenchWhat {
         /// Registers to time: `0`, `4` or `0,4`.
         #[arg(long, default_value = "0,4", value_delimiter = ',')]
         registers: Vec<usize>,
-        /// One JSON object per line (model, registers, input, precision, ms_median, ms_min, ...).
+        /// Number formats to time, `f32`, `int8` (needs VNNI) or `f32,int8`.
+        #[arg(long, default_value = "f32", value_delimiter = ',')]
+        precision: Vec<salon_vision::dinov2_config::Precision>,
+        /// One JSON object per line (model, registers, input, precision, cpu_features, ms_median, ...).
         #[arg(long)]
         json: bool,
     },
@@ -226,16 +229,9 @@ pub fn run(args: BenchArgs) -> Result<()> {
             salon_eval::engine_bench::run(repeats, exact_repeats, json, &rows)?
         }
         BenchWhat::Soak { mode, world, seed, duration, speed, every, warmup, out } => {
-            anyhow::ensure!(speed.is_finite() && speed >= 0.0, "--speed must be 0 or more, not {speed}");
-            std::fs::create_dir_all(&out)?;
-            let report = match mode.as_str() {
-                "closed-loop" => salon_eval::soak::closed_loop(&world, seed, duration, speed, every, warmup)?,
-                "replay" => salon_eval::soak::replay(&world, seed, duration, &out, speed, every, warmup)?,
-                other => anyhow::bail!("--mode must be closed-loop or replay, not `{other}`"),
-            };
-            let text = report.text();
-            salon_io::atomic::write(out.join(format!("soak-{mode}.md")), &text)?;
-            print!("{text}");
+            let settings =
+                soak::SoakSettings { world, seed, duration_s: duration, speed, every_s: every, warmup_s: warmup };
+            print!("{}", soak::run(&mode, &settings, &out)?);
         }
         BenchWhat::Appearance { world, train_seed, test_seed, frames, bins, json } => {
             let args = AppearanceArgs { world, train_seed, test_seed, frames, bins, ..Default::default() };
@@ -286,8 +282,9 @@ pub fn run(args: BenchArgs) -> Result<()> {
             print!("{text}");
         }
         #[cfg(feature = "dinov2")]
-        BenchWhat::Dinov2 { repeats, only, candle, inputs, registers, json } => {
-            let text = salon_vision::dinov2_bench::bench(repeats, only.as_deref(), candle, &inputs, &registers, json);
+        BenchWhat::Dinov2 { repeats, only, candle, inputs, registers, precision, json } => {
+            let (only, precisions) = (only.as_deref(), &precision);
+            let text = salon_vision::dinov2_bench::bench(repeats, only, candle, &inputs, &registers, precisions, json);
             print!("{}", text.map_err(|e| anyhow::anyhow!("{e}"))?)
         }
     }

@@ -67,3 +67,53 @@ fn the_demo_sees_with_dinov2_and_its_latency_halves_the_frames() {
     let late = frames_described(&run("0.25"));
     assert!((late as i64 * 2 - at_once as i64).abs() <= 2, "{late} frames with 0.25 s latency against {at_once}");
 }
+
+/// `salon` with `SALON_SIMD` set (`baseline` hides VNNI as it hides AVX2).
+fn salon_with_simd(simd: &str, args: &[&str]) -> std::process::Output {
+    std::process::Command::new(env!("CARGO_BIN_EXE_salon"))
+        .args(args)
+        .env("SALON_SIMD", simd)
+        .current_dir(common::repo())
+        .output()
+        .expect("salon runs")
+}
+
+#[test]
+fn int8_comes_from_the_profile_or_the_flag_and_is_refused_without_vnni() {
+    let dir = temp("dinov2-int8");
+    let profile = ok(&["profile", "--sim", "atv"])
+        .replace("input_width = 686", "input_width = 322")
+        .replace("input_height = 364", "input_height = 238\nnum_heads = 2")
+        .replace("precision = \"f32\"", "precision = \"int8\"");
+    assert!(profile.contains("precision = \"int8\""), "{profile}");
+    let robot = dir.join("atv_int8.toml");
+    std::fs::write(&robot, profile).unwrap();
+    let weights = common::repo().join("tests/fixtures/dinov2/full_size/model.safetensors");
+    let demo = |simd: &str, extra: &[&str]| {
+        let out = dir.join(format!("out_{simd}_{}", extra.len()));
+        let mut args = vec!["demo", "--robot", robot.to_str().unwrap(), "--backbone", "dinov2"];
+        args.extend(["--weights", weights.to_str().unwrap(), "--laps", "1", "--max-seconds", "2"]);
+        args.extend(["--animation-seconds", "0", "--out", out.to_str().unwrap()]);
+        args.extend(extra);
+        salon_with_simd(simd, &args)
+    };
+    // Without VNNI (hidden here by SALON_SIMD=baseline): refused, naming the setting.
+    let refused = demo("baseline", &[]);
+    let stderr = String::from_utf8_lossy(&refused.stderr);
+    assert!(!refused.status.success() && stderr.contains("dinov2.precision"), "{stderr}");
+    assert!(stderr.contains("VNNI"), "{stderr}");
+    // `--precision f32` overrides the profile, so the same run goes through.
+    let float = demo("baseline", &["--precision", "f32"]);
+    assert!(float.status.success(), "{}", String::from_utf8_lossy(&float.stderr));
+    // Where the CPU has VNNI, the profile's int8 runs, and the bench says what it used.
+    if salon_vision::int8::int8_isa().is_none() {
+        eprintln!("skipped the int8 runs: this CPU has neither AVX-512 VNNI nor AVX-VNNI (run-time detection)");
+        return;
+    }
+    let int8 = demo("avx512", &[]);
+    assert!(int8.status.success(), "{}", String::from_utf8_lossy(&int8.stderr));
+    let args = ["bench", "dinov2", "--json", "--repeats", "1", "--only", "ViT-S/14", "--inputs", "28x28"];
+    let bench = ok(&[&args[..], &["--registers", "0", "--precision", "int8"]].concat());
+    let line = bench.lines().find(|l| l.starts_with('{')).unwrap();
+    assert!(line.contains("\"precision\": \"int8\"") && line.contains("vnni products"), "{line}");
+}

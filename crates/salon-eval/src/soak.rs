@@ -259,6 +259,33 @@ impl SoakReport {
     }
 }
 
+/// What `salon bench soak` runs: the world and seed, simulated seconds, the pace (0: as fast
+/// as it goes), and the sampling period and warm-up in wall seconds.
+#[derive(Debug, Clone)]
+pub struct SoakSettings {
+    pub world: String,
+    pub seed: u64,
+    pub duration_s: f64,
+    pub speed: f64,
+    pub every_s: f64,
+    pub warmup_s: f64,
+}
+
+/// `salon bench soak --mode MODE`: `closed-loop` or `replay` (its recording under `out`), the
+/// report written to `out/soak-MODE.md` and returned.
+pub fn run(mode: &str, s: &SoakSettings, out: &Path) -> Result<String> {
+    anyhow::ensure!(s.speed.is_finite() && s.speed >= 0.0, "--speed must be 0 or more, not {}", s.speed);
+    std::fs::create_dir_all(out)?;
+    let report = match mode {
+        "closed-loop" => closed_loop(&s.world, s.seed, s.duration_s, s.speed, s.every_s, s.warmup_s)?,
+        "replay" => replay(&s.world, s.seed, s.duration_s, out, s.speed, s.every_s, s.warmup_s)?,
+        other => anyhow::bail!("--mode must be closed-loop or replay, not `{other}`"),
+    };
+    let text = report.text();
+    salon_io::atomic::write(out.join(format!("soak-{mode}.md")), &text)?;
+    Ok(text)
+}
+
 /// The closed loop on `world`, SALON driving, for `duration_s` simulated seconds.
 /// Held to `speed` simulated seconds per wall second (0: as fast as it goes).
 pub fn closed_loop(

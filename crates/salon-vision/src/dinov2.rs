@@ -14,7 +14,8 @@
 
 use crate::backbone::{Backbone, FeatureImage};
 use crate::error::{invalid, Result, VisionError};
-use crate::vit::{patch_rows, Dense, Scratch, VitBlock, VitSettings};
+use crate::int8::{int8_isa, Int8Dense};
+use crate::vit::{patch_rows, Dense, Layer, Scratch, VitBlock, VitSettings};
 pub use candle_core;
 use candle_core::{DType, Device, Tensor, D};
 use salon_core::image::RgbImage;
@@ -38,7 +39,7 @@ impl<T> Ctx<T> for candle_core::Result<T> {
     }
 }
 
-pub use crate::dinov2_config::{DeviceChoice, Dinov2Config, Facet};
+pub use crate::dinov2_config::{DeviceChoice, Dinov2Config, Facet, Precision};
 
 struct Linear {
     /// Transposed weight (in, out), so `x · w` needs no transpose per call.
@@ -110,7 +111,7 @@ impl CpuModel {
         let kept = self.scratch.lock().unwrap_or_else(|poisoned| poisoned.into_inner()).take();
         match kept {
             Some(s) if s.tokens() == tokens => s,
-            _ => Scratch::new(tokens, dim, self.blocks[0].fc1.out),
+            _ => Scratch::new(tokens, dim, self.blocks[0].fc1.out()),
         }
     }
     fn keep_scratch(&self, scratch: Scratch) {
@@ -360,6 +361,22 @@ impl Dinov2 {
             }
         }
         let norm = weights.norm("layernorm", "norm", dim)?;
+        let int8 = match config.precision {
+            Precision::F32 => None,
+            Precision::Int8 => Some(int8_isa().ok_or_else(|| {
+                invalid(
+                    "dinov2.precision",
+                    "int8 needs AVX-512 VNNI or AVX-VNNI and this CPU has neither (or SALON_SIMD turned them off); use f32",
+                )
+            })?),
+        };
+        let layer = |l: &Linear| -> Result<Layer> {
+            let dense = l.dense()?;
+            Ok(match int8.and_then(|isa| Int8Dense::new(&dense, isa)) {
+                Some(q) => Layer::Int8(q),
+                None => Layer::Float(dense),
+            })
+        };
         let cpu = if device.is_cpu() {
             Some(CpuModel {
                 settings: VitSettings {
@@ -379,12 +396,12 @@ impl Dinov2 {
                     .map(|b| {
                         Ok(VitBlock {
                             norm1: b.norm1.arrays()?,
-                            qkv: b.qkv.dense()?,
-                            proj: b.proj.dense()?,
+                            qkv: layer(&b.qkv)?,
+                            proj: layer(&b.proj)?,
                             ls1: flat(&b.ls1)?,
                             norm2: b.norm2.arrays()?,
-                            fc1: b.fc1.dense()?,
-                            fc2: b.fc2.dense()?,
+                            fc1: layer(&b.fc1)?,
+                            fc2: layer(&b.fc2)?,
                             ls2: flat(&b.ls2)?,
                         })
                     })

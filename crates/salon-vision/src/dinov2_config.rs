@@ -22,6 +22,38 @@ pub enum DeviceChoice {
     Cuda,
 }
 
+/// The number format of the CPU forward pass's linear layers (q-k-v, projection, MLP).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Precision {
+    /// Float32 throughout (the paper's, and the default).
+    F32,
+    /// Int8 weights (per output channel) and activations (per token), 32-bit integer sums on
+    /// the CPU's VNNI instructions (AVX-512 VNNI or AVX-VNNI); attention, softmax, GELU and
+    /// LayerNorm stay float32. Refused on a CPU without VNNI, and on CUDA.
+    Int8,
+}
+
+impl Precision {
+    pub fn name(self) -> &'static str {
+        match self {
+            Precision::F32 => "f32",
+            Precision::Int8 => "int8",
+        }
+    }
+}
+
+impl std::str::FromStr for Precision {
+    type Err = String;
+    fn from_str(text: &str) -> std::result::Result<Precision, String> {
+        match text {
+            "f32" => Ok(Precision::F32),
+            "int8" => Ok(Precision::Int8),
+            other => Err(format!("unknown precision `{other}`: f32 or int8")),
+        }
+    }
+}
+
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 /// DINOv2's settings: a profile's `[vision.dinov2]`.
@@ -48,6 +80,8 @@ pub struct Dinov2Config {
     /// CPU attention: query rows per task. Their scores (rows × tokens floats) should fit
     /// the L2 cache: 64 rows × 1 279 tokens is 327 KB.
     pub attention_query_block: usize,
+    /// The linear layers' number format on the CPU: `f32` (default) or `int8` (needs VNNI).
+    pub precision: Precision,
 }
 
 impl Default for Dinov2Config {
@@ -65,6 +99,7 @@ impl Default for Dinov2Config {
             layer_norm_eps: 1e-6,
             device: DeviceChoice::Cpu,
             attention_query_block: 64,
+            precision: Precision::F32,
         }
     }
 }
@@ -81,6 +116,9 @@ impl Dinov2Config {
         }
         if !(self.layer_norm_eps > 0.0 && self.layer_norm_eps.is_finite()) {
             return Err(invalid("dinov2.layer_norm_eps", "must be a positive number"));
+        }
+        if self.precision == Precision::Int8 && self.device == DeviceChoice::Cuda {
+            return Err(invalid("dinov2.precision", "int8 runs on the CPU only; use f32 with device = \"cuda\""));
         }
         Ok(())
     }

@@ -5,7 +5,7 @@
 //! into feature images, and helpers for codebooks and one-click labels.
 //! DINOv2 is behind the cargo feature `dinov2`.
 
-#![deny(unsafe_code)] // one exception: `vit`'s calls into the `gemm` crate
+#![deny(unsafe_code)] // two exceptions: `vit`'s calls into the `gemm` crate, `int8`'s VNNI intrinsics
 
 pub mod backbone;
 pub mod builtin;
@@ -17,6 +17,8 @@ pub mod dinov2_bench;
 pub mod dinov2_config;
 pub mod error;
 pub mod features;
+#[cfg(feature = "dinov2")]
+pub mod int8;
 pub mod labels;
 pub mod spec;
 #[cfg(feature = "dinov2")]

@@ -10,8 +10,9 @@
 //! - attention runs in blocks of query rows, one (head, block) per task, so a block's scores
 //!   stay in the core's L2 cache (`attention_query_block`);
 //! - softmax, GELU, LayerNorm and the layer-scaled residual are single passes over rows,
-//!   vectorised for AVX2 + FMA where the machine has it, the residual fused with the next
-//!   LayerNorm.
+//!   vectorised for AVX-512 or AVX2 + FMA where the machine has them (picked at run time, the
+//!   same bits every way), the residual fused with the next LayerNorm;
+//! - with `precision = "int8"` the linear layers are [`crate::int8`]'s.
 //!
 //! Determinism: each output value is computed by the same operations in the same order whatever
 //! the thread count (the products split rows and columns, never the sum; the row passes sum in
@@ -19,6 +20,7 @@
 
 #![allow(unsafe_code)] // the `gemm` crate's raw-pointer interface, behind the bounds checks of `product`
 
+use crate::int8::Int8Dense;
 use rayon::prelude::*;
 use salon_core::simd::{exp_neg_half, isa, Isa};
 
@@ -30,16 +32,39 @@ pub struct Dense {
     pub out: usize,
 }
 
+/// A block's linear layer, in float32 or with int8 weights and activations.
+pub enum Layer {
+    Float(Dense),
+    Int8(Int8Dense),
+}
+
+impl Layer {
+    pub fn out(&self) -> usize {
+        match self {
+            Layer::Float(d) => d.out,
+            Layer::Int8(q) => q.out,
+        }
+    }
+    /// `y = x · w + b` for `rows` rows (`threads` for the float product; the int8 one splits
+    /// rows over the pool).
+    pub fn apply(&self, x: &[f32], rows: usize, y: &mut [f32], threads: usize) {
+        match self {
+            Layer::Float(d) => d.apply(x, rows, y, threads),
+            Layer::Int8(q) => q.apply(x, rows, y),
+        }
+    }
+}
+
 /// One transformer block's parameters (pre-norm, layer scale, GELU MLP).
 pub struct VitBlock {
     pub norm1: (Vec<f32>, Vec<f32>),
     /// q, k and v side by side: `(dim, 3 · dim)`.
-    pub qkv: Dense,
-    pub proj: Dense,
+    pub qkv: Layer,
+    pub proj: Layer,
     pub ls1: Vec<f32>,
     pub norm2: (Vec<f32>, Vec<f32>),
-    pub fc1: Dense,
-    pub fc2: Dense,
+    pub fc1: Layer,
+    pub fc2: Layer,
     pub ls2: Vec<f32>,
 }
 
@@ -135,20 +160,28 @@ impl Dense {
     }
 }
 
-/// Declares `fn $name` running `$body` compiled for AVX2 + FMA where the machine has it, and
-/// for the baseline target otherwise (the same operations in the same order either way).
+/// Declares `fn $name` running `$body` compiled for AVX-512 or AVX2 + FMA where the machine
+/// has them, and for the baseline target otherwise (the same operations in the same order
+/// every way, so the same bits).
 macro_rules! vectorised {
     ($name:ident => $body:ident ($($arg:ident : $ty:ty),*)) => {
         fn $name($($arg: $ty),*) {
+            #[cfg(target_arch = "x86_64")]
+            #[target_feature(enable = "avx512f")]
+            unsafe fn widest($($arg: $ty),*) {
+                $body($($arg),*)
+            }
             #[cfg(target_arch = "x86_64")]
             #[target_feature(enable = "avx2,fma")]
             unsafe fn wide($($arg: $ty),*) {
                 $body($($arg),*)
             }
+            // SAFETY: `isa()` found the instructions on this machine.
             #[cfg(target_arch = "x86_64")]
-            if isa() != Isa::Baseline {
-                // SAFETY: `isa()` found AVX2 and FMA on this machine.
-                return unsafe { wide($($arg),*) };
+            match isa() {
+                Isa::Avx512 => return unsafe { widest($($arg),*) },
+                Isa::Avx2 => return unsafe { wide($($arg),*) },
+                Isa::Baseline => {}
             }
             $body($($arg),*)
         }
@@ -303,11 +336,83 @@ unsafe fn softmax_row_avx2(row: &mut [f32], scale: f32) {
     }
 }
 
+/// The softmax with AVX-512 intrinsics, 16 exponentials at a time: the same bits as
+/// [`softmax_row_body`] (each 16 are added to the eight running sums as two halves in order, as
+/// the eight-lane loops add them).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn softmax_row_avx512(row: &mut [f32], scale: f32) {
+    use std::arch::x86_64::*;
+    const ROUND: f32 = 12_582_912.0;
+    let wide = row.len() / 16 * 16;
+    let n = row.len() / LANES * LANES;
+    let p = row.as_mut_ptr();
+    // SAFETY (every load and store below): offsets stay below `n` ≤ `row.len()`.
+    let mut vmax = _mm512_set1_ps(f32::NEG_INFINITY);
+    for i in (0..wide).step_by(16) {
+        vmax = _mm512_max_ps(vmax, _mm512_loadu_ps(p.add(i)));
+    }
+    let mut max = _mm512_reduce_max_ps(vmax);
+    for &v in &row[wide..] {
+        max = max.max(v);
+    }
+    let k = 2.0 * scale;
+    let (vk, vm) = (_mm512_set1_ps(k), _mm512_set1_ps(max));
+    let (c, floor, round) =
+        (_mm512_set1_ps(-0.5 * std::f32::consts::LOG2_E), _mm512_set1_ps(-126.0), _mm512_set1_ps(ROUND));
+    let ln2 = _mm512_set1_ps(std::f32::consts::LN_2);
+    let coef = [1.0 / 720.0, 1.0 / 120.0, 1.0 / 24.0, 1.0 / 6.0, 0.5, 1.0, 1.0f32].map(|v| _mm512_set1_ps(v));
+    let bias = _mm512_set1_epi32(127 - ROUND.to_bits() as i32);
+    let exp = |v: __m512| {
+        let s = _mm512_mul_ps(vk, _mm512_sub_ps(vm, v));
+        let t = _mm512_max_ps(_mm512_mul_ps(c, s), floor);
+        let big = _mm512_add_ps(t, round);
+        let r = _mm512_sub_ps(big, round);
+        let f = _mm512_mul_ps(_mm512_sub_ps(t, r), ln2);
+        let mut poly = coef[0];
+        for &a in &coef[1..] {
+            poly = _mm512_add_ps(a, _mm512_mul_ps(f, poly));
+        }
+        let two_r = _mm512_castsi512_ps(_mm512_slli_epi32(_mm512_add_epi32(_mm512_castps_si512(big), bias), 23));
+        _mm512_mul_ps(poly, two_r)
+    };
+    let mut sum = _mm256_setzero_ps();
+    for i in (0..wide).step_by(16) {
+        let e = exp(_mm512_loadu_ps(p.add(i)));
+        _mm512_storeu_ps(p.add(i), e);
+        sum = _mm256_add_ps(sum, _mm512_castps512_ps256(e));
+        sum = _mm256_add_ps(sum, _mm512_extractf32x8_ps::<1>(e));
+    }
+    if n > wide {
+        // One chunk of eight: in the low half of a vector, the high half masked off.
+        let e = exp(_mm512_maskz_loadu_ps(0x00ff, p.add(wide)));
+        _mm512_mask_storeu_ps(p.add(wide), 0x00ff, e);
+        sum = _mm256_add_ps(sum, _mm512_castps512_ps256(e));
+    }
+    let mut acc = [0.0f32; LANES];
+    _mm256_storeu_ps(acc.as_mut_ptr(), sum);
+    let mut total = ((acc[0] + acc[4]) + (acc[1] + acc[5])) + ((acc[2] + acc[6]) + (acc[3] + acc[7]));
+    for v in &mut row[n..] {
+        *v = exp_neg_half(k * (max - *v));
+        total += *v;
+    }
+    let inv = 1.0 / total;
+    let vinv = _mm512_set1_ps(inv);
+    for i in (0..wide).step_by(16) {
+        _mm512_storeu_ps(p.add(i), _mm512_mul_ps(_mm512_loadu_ps(p.add(i)), vinv));
+    }
+    for v in &mut row[wide..] {
+        *v *= inv;
+    }
+}
+
 fn softmax_row(row: &mut [f32], scale: f32) {
     #[cfg(target_arch = "x86_64")]
-    if isa() != Isa::Baseline {
-        // SAFETY: `isa()` found AVX2 and FMA on this machine.
-        return unsafe { softmax_row_avx2(row, scale) };
+    match isa() {
+        // SAFETY: `isa()` found AVX-512 F (AVX2 and FMA) on this machine.
+        Isa::Avx512 => return unsafe { softmax_row_avx512(row, scale) },
+        Isa::Avx2 => return unsafe { softmax_row_avx2(row, scale) },
+        Isa::Baseline => {}
     }
     softmax_row_body(row, scale)
 }
@@ -438,7 +543,7 @@ impl VitSettings {
         block.proj.apply(&scratch.attended, tokens, &mut scratch.delta, threads);
         residual(x, &scratch.delta, &block.ls1, &mut scratch.normed, dim, Some((&block.norm2.0, &block.norm2.1, eps)));
         block.fc1.apply(&scratch.normed, tokens, &mut scratch.hidden, threads);
-        let hidden = block.fc1.out;
+        let hidden = block.fc1.out();
         scratch.hidden[..tokens * hidden].par_chunks_mut(hidden * ROWS_PER_TASK).for_each(gelu);
         block.fc2.apply(&scratch.hidden, tokens, &mut scratch.delta, threads);
         residual(x, &scratch.delta, &block.ls2, &mut scratch.normed, dim, None);
@@ -522,12 +627,36 @@ mod tests {
         for (g, w) in row.iter().zip(&want) {
             assert!((*g as f64 - w).abs() < 1e-6, "{g} against {w}");
         }
-        // The vectorised version (on a machine with AVX2) gives the definition's bits.
+        // The vectorised version gives the definition's bits.
         softmax_row_body(&mut scalar, 0.5);
         assert_eq!(
             row.iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
             scalar.iter().map(|v| v.to_bits()).collect::<Vec<_>>()
         );
+        // So does each intrinsic version the machine has, at lengths with every kind of tail
+        // (a chunk of 8 after the 16s, single values after that).
+        let bits = |r: &[f32]| r.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+        #[cfg(target_arch = "x86_64")]
+        for len in [5, 8, 19, 27, 64, 257, 1279] {
+            let row: Vec<f32> = (0..len).map(|i| (i as f32 * 0.37).sin() * 3.0).collect();
+            let mut want = row.clone();
+            softmax_row_body(&mut want, 0.125);
+            for (name, found) in [("AVX-512", isa() == Isa::Avx512), ("AVX2", isa() != Isa::Baseline)] {
+                if !found {
+                    eprintln!("skipped the {name} softmax: not on this CPU (run-time detection)");
+                    continue;
+                }
+                let mut got = row.clone();
+                // SAFETY: `isa()` found the instructions.
+                unsafe {
+                    match name {
+                        "AVX-512" => softmax_row_avx512(&mut got, 0.125),
+                        _ => softmax_row_avx2(&mut got, 0.125),
+                    }
+                }
+                assert_eq!(bits(&got), bits(&want), "{name} softmax of {len} values");
+            }
+        }
         let x: Vec<f32> = (0..21).map(|i| i as f32 * 0.5 - 3.0).collect();
         let (w, b) = (vec![2.0f32; 21], vec![1.0f32; 21]);
         let mut y = vec![0.0f32; 21];
