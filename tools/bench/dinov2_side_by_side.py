@@ -30,7 +30,7 @@ def main():
     ap.add_argument("--salon", default="./target/release/salon")
     ap.add_argument("--python", default=sys.executable)
     ap.add_argument("--jsonl", default=None, help="also write every measurement here")
-    ap.add_argument("--precision", default="f32", help="salon's precisions, comma-separated (int8 needs VNNI)")
+    ap.add_argument("--precision", default="f32", help="salon's precisions, comma-separated (int8 needs AVX2, VNNI for full speed)")
     args = ap.parse_args()
     rows = []
     for r in range(args.rounds):

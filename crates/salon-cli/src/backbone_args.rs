@@ -16,7 +16,7 @@ pub struct BackboneArgs {
     /// cargo feature `hub`.
     #[arg(long)]
     pub weights: Option<PathBuf>,
-    /// DINOv2's linear layers in `f32` or `int8` (needs VNNI); overrides `[vision.dinov2] precision`.
+    /// DINOv2's linear layers in `f32` or `int8` (AVX2; VNNI for full speed); overrides `[vision.dinov2] precision`.
     #[arg(long)]
     pub precision: Option<Precision>,
 }

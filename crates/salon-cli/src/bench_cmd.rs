@@ -45,7 +45,7 @@ enum BenchWhat {
         /// Registers to time: `0`, `4` or `0,4`.
         #[arg(long, default_value = "0,4", value_delimiter = ',')]
         registers: Vec<usize>,
-        /// Number formats to time, `f32`, `int8` (needs VNNI) or `f32,int8`.
+        /// Number formats to time, `f32`, `int8` (needs AVX2, VNNI for full speed) or `f32,int8`.
         #[arg(long, default_value = "f32", value_delimiter = ',')]
         precision: Vec<salon_vision::dinov2_config::Precision>,
         /// One JSON object per line (model, registers, input, precision, cpu_features, ms_median, ...).

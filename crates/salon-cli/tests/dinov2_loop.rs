@@ -68,7 +68,7 @@ fn the_demo_sees_with_dinov2_and_its_latency_halves_the_frames() {
     assert!((late as i64 * 2 - at_once as i64).abs() <= 2, "{late} frames with 0.25 s latency against {at_once}");
 }
 
-/// `salon` with `SALON_SIMD` set (`baseline` hides VNNI as it hides AVX2).
+/// `salon` with `SALON_SIMD` set (`baseline` hides AVX2 and VNNI from int8 as from the float loops).
 fn salon_with_simd(simd: &str, args: &[&str]) -> std::process::Output {
     std::process::Command::new(env!("CARGO_BIN_EXE_salon"))
         .args(args)
@@ -97,7 +97,7 @@ fn int8_comes_from_the_profile_or_the_flag_and_is_refused_without_vnni() {
         args.extend(extra);
         salon_with_simd(simd, &args)
     };
-    // Without VNNI (hidden here by SALON_SIMD=baseline): refused, naming the setting.
+    // Without AVX2 (hidden here by SALON_SIMD=baseline): refused, naming the setting.
     let refused = demo("baseline", &[]);
     let stderr = String::from_utf8_lossy(&refused.stderr);
     assert!(!refused.status.success() && stderr.contains("dinov2.precision"), "{stderr}");
@@ -105,15 +105,15 @@ fn int8_comes_from_the_profile_or_the_flag_and_is_refused_without_vnni() {
     // `--precision f32` overrides the profile, so the same run goes through.
     let float = demo("baseline", &["--precision", "f32"]);
     assert!(float.status.success(), "{}", String::from_utf8_lossy(&float.stderr));
-    // Where the CPU has VNNI, the profile's int8 runs, and the bench says what it used.
-    if salon_vision::int8::int8_isa().is_none() {
-        eprintln!("skipped the int8 runs: this CPU has neither AVX-512 VNNI nor AVX-VNNI (run-time detection)");
+    // Where the CPU has AVX2, the profile's int8 runs, and the bench says what it used.
+    let Some(isa) = salon_vision::int8::int8_isa() else {
+        eprintln!("skipped the int8 runs: this CPU has no AVX2 (run-time detection)");
         return;
-    }
+    };
     let int8 = demo("avx512", &[]);
     assert!(int8.status.success(), "{}", String::from_utf8_lossy(&int8.stderr));
     let args = ["bench", "dinov2", "--json", "--repeats", "1", "--only", "ViT-S/14", "--inputs", "28x28"];
     let bench = ok(&[&args[..], &["--registers", "0", "--precision", "int8"]].concat());
     let line = bench.lines().find(|l| l.starts_with('{')).unwrap();
-    assert!(line.contains("\"precision\": \"int8\"") && line.contains("vnni products"), "{line}");
+    assert!(line.contains("\"precision\": \"int8\"") && line.contains(&format!("{} products", isa.name())), "{line}");
 }

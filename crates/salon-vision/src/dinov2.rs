@@ -366,7 +366,7 @@ impl Dinov2 {
             Precision::Int8 => Some(int8_isa().ok_or_else(|| {
                 invalid(
                     "dinov2.precision",
-                    "int8 needs AVX-512 VNNI or AVX-VNNI and this CPU has neither (or SALON_SIMD turned them off); use f32",
+                    "int8 needs AVX2 (AVX-512 VNNI or AVX-VNNI for full speed) and this CPU has none of them (or SALON_SIMD turned them off); use f32",
                 )
             })?),
         };

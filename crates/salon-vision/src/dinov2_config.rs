@@ -29,8 +29,9 @@ pub enum Precision {
     /// Float32 throughout (the paper's, and the default).
     F32,
     /// Int8 weights (per output channel) and activations (per token), 32-bit integer sums on
-    /// the CPU's VNNI instructions (AVX-512 VNNI or AVX-VNNI); attention, softmax, GELU and
-    /// LayerNorm stay float32. Refused on a CPU without VNNI, and on CUDA.
+    /// the CPU's VNNI instructions (AVX-512 VNNI or AVX-VNNI), else AVX2's (activations in 7
+    /// bits); attention, softmax, GELU and LayerNorm stay float32. Refused on a CPU without
+    /// AVX2, and on CUDA.
     Int8,
 }
 
@@ -80,7 +81,7 @@ pub struct Dinov2Config {
     /// CPU attention: query rows per task. Their scores (rows × tokens floats) should fit
     /// the L2 cache: 64 rows × 1 279 tokens is 327 KB.
     pub attention_query_block: usize,
-    /// The linear layers' number format on the CPU: `f32` (default) or `int8` (needs VNNI).
+    /// The linear layers' number format on the CPU: `f32` (default) or `int8` (needs AVX2; VNNI for full speed).
     pub precision: Precision,
 }
 

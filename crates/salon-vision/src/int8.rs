@@ -9,6 +9,9 @@
 //!   on 16 lanes, or AVX-VNNI on 8) multiplies four byte pairs and adds them to a lane. A sum of
 //!   3,072 terms is below 3,072 · 255 · 127 < 2³¹, so it never overflows.
 //! - Each output is then `(Σ q_x q_w − z_x Σ q_w) · (s_x s_w) + b` in float32.
+//! - On a CPU with AVX2 but no VNNI a third kernel runs: `vpmaddubsw` + `vpmaddwd`, with the
+//!   activations in 7 bits (0..=127), since its 16-bit pair sums would saturate on full bytes.
+//!   Measured 1.6× our float32 there (docs/benchmarks.md); the result differs from VNNI's.
 //!
 //! Attention, softmax, GELU and LayerNorm stay float32 (`crate::vit`).
 //!
@@ -23,14 +26,14 @@ use rayon::prelude::*;
 use salon_core::simd::{isa, Isa};
 use std::sync::OnceLock;
 
-/// Output columns per packed block: three 16-lane vectors (AVX-512) or six 8-lane ones (AVX-VNNI).
+/// Output columns per packed block: three 16-lane vectors (AVX-512) or six 8-lane ones (AVX-VNNI, AVX2).
 const BLOCK_COLUMNS: usize = 48;
 /// Input values per VNNI lane step: each 32-bit lane sums four byte products.
 const GROUP: usize = 4;
 /// Rows per task (their bytes stay in the core's L2 cache while every column block passes).
 const ROWS_PER_TASK: usize = 32;
 /// Rows of one register tile: 8 on AVX-512 (24 accumulators of 32 registers), 4 on AVX-VNNI
-/// (12 of 16). Task rows are padded to a multiple of 8.
+/// and AVX2 (8 of 16). Task rows are padded to a multiple of 8.
 const TILE_ROWS: usize = 8;
 /// Adding 1.5 · 2²³ to a float in [0, 2²²) rounds it to the nearest integer (ties to even),
 /// which its low mantissa bits then hold.
@@ -43,6 +46,9 @@ pub enum Int8Isa {
     Avx512Vnni,
     /// AVX-VNNI (the VEX form, on CPUs with or without AVX-512): 8 lanes.
     AvxVnni,
+    /// AVX2 without VNNI: `vpmaddubsw` then `vpmaddwd`, 8 lanes. Its 16-bit pair sums would
+    /// saturate on full bytes, so activations keep 7 bits (0..=127).
+    Avx2,
 }
 
 impl Int8Isa {
@@ -50,19 +56,35 @@ impl Int8Isa {
         match self {
             Int8Isa::Avx512Vnni => "avx512_vnni",
             Int8Isa::AvxVnni => "avx_vnni",
+            Int8Isa::Avx2 => "avx2",
+        }
+    }
+    /// The largest activation byte: 255 with VNNI, 127 without (see [`Int8Isa::Avx2`]).
+    fn top(self) -> i32 {
+        match self {
+            Int8Isa::Avx2 => 127,
+            _ => 255,
         }
     }
 }
 
-/// The VNNI instructions this machine offers for int8 products, none if neither. `SALON_SIMD`
-/// narrows the choice as it does for the float loops: `avx2` keeps AVX-VNNI only, `baseline`
-/// neither.
+/// The instructions this machine offers for int8 products: AVX-512 VNNI, else AVX-VNNI, else
+/// AVX2 alone; none without AVX2. `SALON_SIMD` narrows the choice as it does for the float
+/// loops (`avx2`: no AVX-512 VNNI; `baseline`: none), and `SALON_INT8=avx_vnni` or `avx2` picks
+/// that kernel where the CPU has it (to measure the kernels on one machine).
 pub fn int8_isa() -> Option<Int8Isa> {
     static FOUND: OnceLock<Option<Int8Isa>> = OnceLock::new();
-    *FOUND.get_or_init(|| match isa() {
-        Isa::Avx512 if has(Int8Isa::Avx512Vnni) => Some(Int8Isa::Avx512Vnni),
-        Isa::Avx512 | Isa::Avx2 if has(Int8Isa::AvxVnni) => Some(Int8Isa::AvxVnni),
-        _ => None,
+    *FOUND.get_or_init(|| {
+        let asked = std::env::var("SALON_INT8").ok();
+        match (isa(), asked.as_deref()) {
+            (Isa::Baseline, _) => None,
+            (_, Some("avx2")) if has(Int8Isa::Avx2) => Some(Int8Isa::Avx2),
+            (_, Some("avx_vnni")) if has(Int8Isa::AvxVnni) => Some(Int8Isa::AvxVnni),
+            (Isa::Avx512, _) if has(Int8Isa::Avx512Vnni) => Some(Int8Isa::Avx512Vnni),
+            _ if has(Int8Isa::AvxVnni) => Some(Int8Isa::AvxVnni),
+            _ if has(Int8Isa::Avx2) => Some(Int8Isa::Avx2),
+            _ => None,
+        }
     })
 }
 
@@ -77,6 +99,7 @@ pub fn has(isa: Int8Isa) -> bool {
                     && std::is_x86_feature_detected!("avx512vnni")
             }
             Int8Isa::AvxVnni => std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("avxvnni"),
+            Int8Isa::Avx2 => std::is_x86_feature_detected!("avx2"),
         }
     }
     #[cfg(not(target_arch = "x86_64"))]
@@ -121,7 +144,7 @@ fn round_column(column: &[f32]) -> (f32, Vec<i8>) {
 /// Unsigned 8-bit rounding of one row into `out` (its first `x.len()` bytes): the scale and the
 /// zero point. Plain loops the compiler vectorises (fixed lanes for the range).
 #[inline(always)]
-fn round_row_body(x: &[f32], out: &mut [u8]) -> (f32, i32) {
+fn round_row_body(x: &[f32], out: &mut [u8], top: i32) -> (f32, i32) {
     const LANES: usize = 16;
     let (mut lo, mut hi) = ([0.0f32; LANES], [0.0f32; LANES]);
     let chunks = x.chunks_exact(LANES);
@@ -134,8 +157,8 @@ fn round_row_body(x: &[f32], out: &mut [u8]) -> (f32, i32) {
     }
     let lo = rest.iter().fold(lo.iter().fold(0.0f32, |m, &v| m.min(v)), |m, &v| m.min(v));
     let hi = rest.iter().fold(hi.iter().fold(0.0f32, |m, &v| m.max(v)), |m, &v| m.max(v));
-    let (scale, inv, zero) = scale_and_zero(lo, hi);
-    round_tail(x, out, inv, zero);
+    let (scale, inv, zero) = scale_and_zero(lo, hi, top);
+    round_tail(x, out, inv, zero, top);
     (scale, zero)
 }
 
@@ -144,10 +167,10 @@ fn round_row_body(x: &[f32], out: &mut [u8]) -> (f32, i32) {
 /// vector `max` makes it.)
 #[inline(always)]
 #[allow(clippy::manual_clamp)]
-fn scale_and_zero(lo: f32, hi: f32) -> (f32, f32, i32) {
-    let scale = if hi > lo { (hi - lo) / 255.0 } else { 1.0 };
+fn scale_and_zero(lo: f32, hi: f32, top: i32) -> (f32, f32, i32) {
+    let scale = if hi > lo { (hi - lo) / top as f32 } else { 1.0 };
     let inv = 1.0 / scale;
-    let zero = ((-lo * inv).max(0.0).min(255.0) + ROUNDING).to_bits() & 0xff;
+    let zero = ((-lo * inv).max(0.0).min(top as f32) + ROUNDING).to_bits() & 0xff;
     (scale, inv, zero as i32)
 }
 
@@ -155,7 +178,7 @@ fn scale_and_zero(lo: f32, hi: f32) -> (f32, f32, i32) {
 /// nearest, ties to even, as the body's addition of [`ROUNDING`] does).
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f,avx512bw")]
-unsafe fn round_row_avx512(x: &[f32], out: &mut [u8]) -> (f32, i32) {
+unsafe fn round_row_avx512(x: &[f32], out: &mut [u8], top: i32) -> (f32, i32) {
     use std::arch::x86_64::*;
     let n = x.len() / 16 * 16;
     let p = x.as_ptr();
@@ -168,59 +191,56 @@ unsafe fn round_row_avx512(x: &[f32], out: &mut [u8]) -> (f32, i32) {
     }
     let lo = x[n..].iter().fold(_mm512_reduce_min_ps(lo), |m, &v| m.min(v));
     let hi = x[n..].iter().fold(_mm512_reduce_max_ps(hi), |m, &v| m.max(v));
-    let (scale, inv, zero) = scale_and_zero(lo, hi);
-    let (vinv, vzero, top) = (_mm512_set1_ps(inv), _mm512_set1_ps(zero as f32), _mm512_set1_ps(255.0));
+    let (scale, inv, zero) = scale_and_zero(lo, hi, top);
+    let (vinv, vzero, vtop) = (_mm512_set1_ps(inv), _mm512_set1_ps(zero as f32), _mm512_set1_ps(top as f32));
     for i in (0..n).step_by(16) {
         let t = _mm512_add_ps(_mm512_mul_ps(_mm512_loadu_ps(p.add(i)), vinv), vzero);
-        let t = _mm512_min_ps(_mm512_max_ps(t, _mm512_setzero_ps()), top);
+        let t = _mm512_min_ps(_mm512_max_ps(t, _mm512_setzero_ps()), vtop);
         _mm_storeu_si128(out.as_mut_ptr().add(i) as *mut __m128i, _mm512_cvtepi32_epi8(_mm512_cvtps_epi32(t)));
     }
-    round_tail(&x[n..], &mut out[n..x.len()], inv, zero);
+    round_tail(&x[n..], &mut out[n..x.len()], inv, zero, top);
     (scale, zero)
 }
 
 /// The bytes of the values past the last whole vector.
 #[inline(always)]
 #[allow(clippy::manual_clamp)]
-fn round_tail(x: &[f32], out: &mut [u8], inv: f32, zero: i32) {
-    let zf = zero as f32;
+fn round_tail(x: &[f32], out: &mut [u8], inv: f32, zero: i32, top: i32) {
+    let (zf, tf) = (zero as f32, top as f32);
     for (o, &v) in out.iter_mut().zip(x) {
-        let t = (v * inv + zf).max(0.0).min(255.0);
+        let t = (v * inv + zf).max(0.0).min(tf);
         *o = ((t + ROUNDING).to_bits() & 0xff) as u8;
     }
 }
 
-fn round_row(x: &[f32], out: &mut [u8]) -> (f32, i32) {
+fn round_row(x: &[f32], out: &mut [u8], top: i32) -> (f32, i32) {
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2,fma")]
-    fn avx2(x: &[f32], out: &mut [u8]) -> (f32, i32) {
-        round_row_body(x, out)
+    fn avx2(x: &[f32], out: &mut [u8], top: i32) -> (f32, i32) {
+        round_row_body(x, out, top)
     }
     // Safe: each variant runs only where its instructions were found (the bytes are the same
-    // on every path).
+    // on every path). `SALON_SIMD` narrows the choice, as for the float loops.
     #[cfg(target_arch = "x86_64")]
-    {
-        if has(Int8Isa::Avx512Vnni) {
-            return unsafe { round_row_avx512(x, out) };
-        }
-        if has(Int8Isa::AvxVnni) {
-            return unsafe { avx2(x, out) };
-        }
+    match isa() {
+        Isa::Avx512 if has(Int8Isa::Avx512Vnni) => return unsafe { round_row_avx512(x, out, top) },
+        Isa::Avx512 | Isa::Avx2 => return unsafe { avx2(x, out, top) },
+        _ => {}
     }
-    round_row_body(x, out)
+    round_row_body(x, out, top)
 }
 
 impl ByteRows {
     /// Rounds `rows` rows of `x` (each `inp` long), padding to a multiple of [`TILE_ROWS`] rows
     /// of zeros.
-    fn fill(&mut self, x: &[f32], rows: usize, inp: usize, stride: usize) {
+    fn fill(&mut self, x: &[f32], rows: usize, inp: usize, stride: usize, top: i32) {
         let padded = rows.div_ceil(TILE_ROWS) * TILE_ROWS;
         self.bytes.clear();
         self.bytes.resize(padded * stride, 0);
         self.scale.clear();
         self.zero.clear();
         for (xr, br) in x.chunks_exact(inp).take(rows).zip(self.bytes.chunks_exact_mut(stride)) {
-            let (s, z) = round_row(xr, br);
+            let (s, z) = round_row(xr, br, top);
             self.scale.push(s);
             self.zero.push(z);
         }
@@ -279,7 +299,7 @@ impl Int8Dense {
             .zip(x[..rows * self.inp].par_chunks(ROWS_PER_TASK * self.inp))
             .for_each_init(ByteRows::default, |bytes, (yc, xc)| {
                 let task_rows = yc.len() / self.out;
-                bytes.fill(xc, task_rows, self.inp, stride);
+                bytes.fill(xc, task_rows, self.inp, stride, self.isa.top());
                 // SAFETY: `bytes` holds a multiple of TILE_ROWS rows of `stride` bytes covering
                 // `task_rows`, `packed` every block's groups, and `yc` exactly `task_rows` rows;
                 // each kernel runs only where `int8_isa` found its instructions.
@@ -288,6 +308,7 @@ impl Int8Dense {
                     match self.isa {
                         Int8Isa::Avx512Vnni => rows_avx512(self, bytes, task_rows, yc),
                         Int8Isa::AvxVnni => rows_avx_vnni(self, bytes, task_rows, yc),
+                        Int8Isa::Avx2 => rows_avx2(self, bytes, task_rows, yc),
                     }
                 }
             });
@@ -345,31 +366,55 @@ unsafe fn rows_avx512(layer: &Int8Dense, bytes: &ByteRows, rows: usize, y: &mut 
     }
 }
 
-/// Every column block of `rows` rounded rows, 4 rows × 24 columns at a time, into `y`.
+/// [`rows_eight_lanes`] on AVX-VNNI.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,avxvnni")]
 unsafe fn rows_avx_vnni(layer: &Int8Dense, bytes: &ByteRows, rows: usize, y: &mut [f32]) {
+    rows_eight_lanes::<true>(layer, bytes, rows, y)
+}
+
+/// [`rows_eight_lanes`] on AVX2 alone (7-bit activations).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn rows_avx2(layer: &Int8Dense, bytes: &ByteRows, rows: usize, y: &mut [f32]) {
+    rows_eight_lanes::<false>(layer, bytes, rows, y)
+}
+
+/// Every column block of `rows` rounded rows, 4 rows × 16 columns at a time, into `y`, with
+/// AVX-VNNI's dot product (`VNNI`) or AVX2's two-step one (exact for 7-bit activations: a pair
+/// sums to at most 2 · 127 · 127 < 2¹⁵).
+#[cfg(target_arch = "x86_64")]
+#[inline(always)]
+unsafe fn rows_eight_lanes<const VNNI: bool>(layer: &Int8Dense, bytes: &ByteRows, rows: usize, y: &mut [f32]) {
     use std::arch::x86_64::*;
+    let ones = _mm256_set1_epi16(1);
     const ROWS: usize = 4;
+    // Two vectors of columns: 8 accumulators, leaving registers for the operands and AVX2's
+    // intermediate products. Three (12 accumulators) spilled: 1.4–1.5× slower with AVX-VNNI,
+    // 1.3–1.6× with AVX2 alone, measured.
+    const COLS: usize = 2;
     let stride = layer.groups * GROUP;
     let block_bytes = layer.groups * BLOCK_COLUMNS * GROUP;
     for block in 0..layer.out.div_ceil(BLOCK_COLUMNS) {
-        for half in 0..2 {
-            let b = layer.packed.as_ptr().add(block * block_bytes + half * 24 * GROUP);
+        for part in 0..BLOCK_COLUMNS / (8 * COLS) {
+            let b = layer.packed.as_ptr().add(block * block_bytes + part * 8 * COLS * GROUP);
             for r0 in (0..rows).step_by(ROWS) {
                 let a = bytes.bytes.as_ptr().add(r0 * stride);
-                let mut acc = [[_mm256_setzero_si256(); 3]; ROWS];
+                let mut acc = [[_mm256_setzero_si256(); COLS]; ROWS];
                 for g in 0..layer.groups {
                     let bg = b.add(g * BLOCK_COLUMNS * GROUP);
-                    let w = [
-                        _mm256_loadu_si256(bg as *const _),
-                        _mm256_loadu_si256(bg.add(32) as *const _),
-                        _mm256_loadu_si256(bg.add(64) as *const _),
-                    ];
+                    let mut w = [_mm256_setzero_si256(); COLS];
+                    for (v, wv) in w.iter_mut().enumerate() {
+                        *wv = _mm256_loadu_si256(bg.add(32 * v) as *const _);
+                    }
                     for (r, acc_r) in acc.iter_mut().enumerate() {
                         let x = _mm256_set1_epi32((a.add(r * stride + g * GROUP) as *const i32).read_unaligned());
                         for (v, acc_rv) in acc_r.iter_mut().enumerate() {
-                            *acc_rv = _mm256_dpbusd_avx_epi32(*acc_rv, x, w[v]);
+                            *acc_rv = if VNNI {
+                                _mm256_dpbusd_avx_epi32(*acc_rv, x, w[v])
+                            } else {
+                                _mm256_add_epi32(*acc_rv, _mm256_madd_epi16(_mm256_maddubs_epi16(x, w[v]), ones))
+                            };
                         }
                     }
                 }
@@ -377,7 +422,7 @@ unsafe fn rows_avx_vnni(layer: &Int8Dense, bytes: &ByteRows, rows: usize, y: &mu
                     let (sx, zx) = (_mm256_set1_ps(bytes.scale[r0 + r]), _mm256_set1_epi32(bytes.zero[r0 + r]));
                     let out_row = y.as_mut_ptr().add((r0 + r) * layer.out);
                     for (v, &sum) in acc_r.iter().enumerate() {
-                        let col = block * BLOCK_COLUMNS + half * 24 + v * 8;
+                        let col = block * BLOCK_COLUMNS + part * 8 * COLS + v * 8;
                         if col >= layer.out {
                             break;
                         }
@@ -413,7 +458,7 @@ mod tests {
     fn definition(layer: &Int8Dense, x: &[f32], rows: usize) -> Vec<f32> {
         let stride = layer.groups * GROUP;
         let mut bytes = ByteRows::default();
-        bytes.fill(x, rows, layer.inp, stride);
+        bytes.fill(x, rows, layer.inp, stride, layer.isa.top());
         let mut y = vec![0.0f32; rows * layer.out];
         for r in 0..rows {
             for n in 0..layer.out {
@@ -448,7 +493,7 @@ mod tests {
     fn bytes_round_to_the_nearest_level_with_zero_exact() {
         let x = [-1.0f32, -0.5, 0.0, 0.25, 3.0, 1e-3];
         let mut out = [0u8; 6];
-        let (s, z) = round_row_body(&x, &mut out);
+        let (s, z) = round_row_body(&x, &mut out, 255);
         assert!((s - 4.0 / 255.0).abs() < 1e-7);
         assert_eq!(z, 64); // round(1 / (4/255)) = round(63.75)
         for (&v, &q) in x.iter().zip(&out) {
@@ -457,7 +502,7 @@ mod tests {
             assert!(((q as f32 - z as f32) * s - v).abs() <= s / 2.0 + 1e-6, "{v} → {q}");
         }
         // A row of zeros: scale 1, zero point 0, all bytes 0.
-        let (s, z) = round_row_body(&[0.0; 5], &mut out[..5]);
+        let (s, z) = round_row_body(&[0.0; 5], &mut out[..5], 255);
         assert_eq!((s, z, &out[..5]), (1.0, 0, &[0u8; 5][..]));
     }
 
@@ -465,16 +510,20 @@ mod tests {
     fn the_dispatched_rounding_gives_the_definitions_bytes() {
         for len in [1, 15, 16, 17, 100, 384, 3072] {
             let x: Vec<f32> = (0..len).map(|i| ((i * 7919 % 1009) as f32 / 1009.0 - 0.3) * 4.0 + 0.5).collect();
-            let (mut got, mut want) = (vec![0u8; len], vec![0u8; len]);
-            assert_eq!(round_row(&x, &mut got), round_row_body(&x, &mut want), "scale and zero, {len} values");
-            assert_eq!(got, want, "{len} values");
+            for top in [255, 127] {
+                let (mut got, mut want) = (vec![0u8; len], vec![0u8; len]);
+                let (g, w) = (round_row(&x, &mut got, top), round_row_body(&x, &mut want, top));
+                assert_eq!(g, w, "scale and zero, {len} values up to {top}");
+                assert_eq!(got, want, "{len} values up to {top}");
+                assert!(got.iter().all(|&b| b as i32 <= top));
+            }
         }
     }
 
     #[test]
     fn each_vnni_kernel_gives_the_definition_bit_for_bit() {
         let mut ran = vec![];
-        for isa in [Int8Isa::Avx512Vnni, Int8Isa::AvxVnni] {
+        for isa in [Int8Isa::Avx512Vnni, Int8Isa::AvxVnni, Int8Isa::Avx2] {
             if !has(isa) {
                 eprintln!("skipped: this CPU has no {} (run-time detection)", isa.name());
                 continue;

@@ -19,9 +19,7 @@ fn int8_here() -> bool {
             true
         }
         None => {
-            eprintln!(
-                "skipped: this CPU has neither AVX-512 VNNI nor AVX-VNNI (run-time detection), so int8 is refused"
-            );
+            eprintln!("skipped: this CPU has no AVX2 (run-time detection), so int8 is refused");
             false
         }
     }
