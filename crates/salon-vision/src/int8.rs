@@ -1,4 +1,5 @@
-//! The ViT's linear layers in int8 (`precision = "int8"`), on the CPU's VNNI dot products.
+//! The ViT's linear layers in int8 (`precision = "int8"`), on the CPU's VNNI dot products, or
+//! AVX2's where it has no VNNI.
 //!
 //! - Weights are rounded once, at load, to signed 8 bits per output column (symmetric: the
 //!   column's largest magnitude maps to 127).
@@ -17,7 +18,8 @@
 //!
 //! Determinism: the integer sums are exact and the float epilogue is the same four operations
 //! on every path, so the result is the same bit for bit whatever the thread count and whichever
-//! of the two instruction sets runs it (the tests check both against the scalar definition).
+//! of the two VNNI instruction sets runs it; the AVX2 kernel's 7-bit activations give other
+//! results, as repeatable (the tests check all three kernels against the scalar definition).
 
 #![allow(unsafe_code)] // the VNNI intrinsics and raw row pointers, behind the shape checks of `apply`
 
@@ -39,7 +41,7 @@ const TILE_ROWS: usize = 8;
 /// which its low mantissa bits then hold.
 const ROUNDING: f32 = 12_582_912.0;
 
-/// The VNNI instruction set an int8 product runs on.
+/// The instructions an int8 product runs on.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Int8Isa {
     /// AVX-512 VNNI (with AVX-512 F and BW): 16 lanes.
@@ -302,7 +304,7 @@ impl Int8Dense {
                 bytes.fill(xc, task_rows, self.inp, stride, self.isa.top());
                 // SAFETY: `bytes` holds a multiple of TILE_ROWS rows of `stride` bytes covering
                 // `task_rows`, `packed` every block's groups, and `yc` exactly `task_rows` rows;
-                // each kernel runs only where `int8_isa` found its instructions.
+                // `new` made this layer only where the CPU has `self.isa`'s instructions.
                 #[cfg(target_arch = "x86_64")]
                 unsafe {
                     match self.isa {
