@@ -372,7 +372,7 @@ impl Dinov2 {
         };
         let layer = |l: &Linear| -> Result<Layer> {
             let dense = l.dense()?;
-            Ok(match int8.and_then(|isa| Int8Dense::new(&dense, isa)) {
+            Ok(match int8.and_then(|isa| Int8Dense::new(&dense.w, &dense.b, dense.inp, dense.out, isa)) {
                 Some(q) => Layer::Int8(q),
                 None => Layer::Float(dense),
             })

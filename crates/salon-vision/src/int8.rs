@@ -23,7 +23,6 @@
 
 #![allow(unsafe_code)] // the VNNI intrinsics and raw row pointers, behind the shape checks of `apply`
 
-use crate::vit::Dense;
 use rayon::prelude::*;
 use salon_core::simd::{isa, Isa};
 use std::sync::OnceLock;
@@ -252,13 +251,14 @@ impl ByteRows {
 }
 
 impl Int8Dense {
-    /// The layer `dense` with its weights rounded, for the product on `isa`; none where this
-    /// CPU lacks its instructions.
-    pub fn new(dense: &Dense, isa: Int8Isa) -> Option<Int8Dense> {
+    /// The layer `y = x · w + b` (`w` stored `(inp, out)` row-major, as `crate::vit::Dense`
+    /// holds it) with its weights rounded, for the product on `isa`; none where this CPU lacks
+    /// its instructions.
+    pub fn new(w: &[f32], b: &[f32], inp: usize, out: usize, isa: Int8Isa) -> Option<Int8Dense> {
+        assert!(w.len() == inp * out && b.len() == out, "int8 layer: weights do not fit {inp} × {out}");
         if !has(isa) {
             return None;
         }
-        let (inp, out) = (dense.inp, dense.out);
         let groups = inp.div_ceil(GROUP);
         let blocks = out.div_ceil(BLOCK_COLUMNS);
         let padded_out = blocks * BLOCK_COLUMNS;
@@ -268,12 +268,12 @@ impl Int8Dense {
         let mut column = vec![0.0f32; inp];
         for n in 0..out {
             for (k, c) in column.iter_mut().enumerate() {
-                *c = dense.w[k * out + n];
+                *c = w[k * out + n];
             }
             let (s, q) = round_column(&column);
             scale[n] = s;
             column_sum[n] = q.iter().map(|&v| v as i32).sum();
-            bias[n] = dense.b[n];
+            bias[n] = b[n];
             let (block, within) = (n / BLOCK_COLUMNS, n % BLOCK_COLUMNS);
             for (k, &v) in q.iter().enumerate() {
                 packed[((block * groups + k / GROUP) * BLOCK_COLUMNS + within) * GROUP + k % GROUP] = v;
@@ -473,7 +473,8 @@ mod tests {
         y
     }
 
-    fn layer(inp: usize, out: usize, seed: u64) -> Dense {
+    /// Random weights `(inp, out)` and biases.
+    fn layer(inp: usize, out: usize, seed: u64) -> (Vec<f32>, Vec<f32>) {
         let mut state = seed;
         let mut next = move || {
             state = state.wrapping_mul(6_364_136_223_846_793_005).wrapping_add(1_442_695_040_888_963_407);
@@ -481,7 +482,7 @@ mod tests {
         };
         let w = (0..inp * out).map(|_| next()).collect();
         let b = (0..out).map(|_| next()).collect();
-        Dense { w, b, inp, out }
+        (w, b)
     }
 
     fn inputs(rows: usize, inp: usize) -> Vec<f32> {
@@ -533,8 +534,8 @@ mod tests {
             // Shapes with tails everywhere: rows not a multiple of 8 or 32, columns not of 48
             // or 16, inputs not of 4.
             for (rows, inp, out) in [(37, 19, 23), (70, 64, 96), (5, 384, 50), (33, 130, 145)] {
-                let dense = layer(inp, out, (rows * inp + out) as u64);
-                let q = Int8Dense::new(&dense, isa).expect("detected above");
+                let (w, b) = layer(inp, out, (rows * inp + out) as u64);
+                let q = Int8Dense::new(&w, &b, inp, out, isa).expect("detected above");
                 let x = inputs(rows, inp);
                 let want = definition(&q, &x, rows);
                 let mut y = vec![f32::NAN; rows * out];
@@ -546,8 +547,12 @@ mod tests {
                     isa.name()
                 );
                 // And close to the float product (a few per cent of the output's spread).
-                let mut exact = vec![0.0f32; rows * out];
-                dense.apply(&x, rows, &mut exact, 1);
+                let exact: Vec<f32> = (0..rows * out)
+                    .map(|i| {
+                        let (r, n) = (i / out, i % out);
+                        b[n] + (0..inp).map(|k| x[r * inp + k] * w[k * out + n]).sum::<f32>()
+                    })
+                    .collect();
                 let spread = exact.iter().fold(0.0f32, |m, v| m.max(v.abs()));
                 let worst = y.iter().zip(&exact).fold(0.0f32, |m, (a, b)| m.max((a - b).abs()));
                 assert!(worst < 0.03 * spread, "{}: off by {worst} of {spread}", isa.name());
