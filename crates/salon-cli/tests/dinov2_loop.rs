@@ -79,7 +79,7 @@ fn salon_with_simd(simd: &str, args: &[&str]) -> std::process::Output {
 }
 
 #[test]
-fn int8_comes_from_the_profile_or_the_flag_and_is_refused_without_vnni() {
+fn int8_comes_from_the_profile_or_the_flag_and_is_refused_without_avx2() {
     let dir = temp("dinov2-int8");
     let profile = ok(&["profile", "--sim", "atv"])
         .replace("input_width = 686", "input_width = 322")
