@@ -20,11 +20,23 @@ pub fn cpu_features(precision: Precision) -> String {
     let rows = salon_core::simd::isa().name();
     let products = match precision {
         Precision::Int8 => int8_isa().map_or("none", |i| i.name()),
-        Precision::F32 if cfg!(target_arch = "x86_64") && std::is_x86_feature_detected!("avx512f") => "avx512f",
-        Precision::F32 if cfg!(target_arch = "x86_64") && std::is_x86_feature_detected!("fma") => "avx2_fma",
-        Precision::F32 => "baseline",
+        Precision::F32 => gemm_kernels(),
     };
     format!("{products} products, {rows} row passes")
+}
+
+/// The kernels `gemm` picks on this CPU (its own detection, which `SALON_SIMD` does not change).
+fn gemm_kernels() -> &'static str {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::is_x86_feature_detected!("avx512f") {
+            return "avx512f";
+        }
+        if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
+            return "avx2_fma";
+        }
+    }
+    "baseline"
 }
 
 pub fn bench(

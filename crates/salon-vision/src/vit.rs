@@ -277,6 +277,13 @@ fn softmax_row_body(row: &mut [f32], scale: f32) {
     }
 }
 
+/// Adding and subtracting 1.5 · 2²³ rounds a float to an integer (the intrinsic softmaxes' `2^r`).
+#[cfg(target_arch = "x86_64")]
+const EXP_ROUND: f32 = 12_582_912.0;
+/// The degree-6 Taylor coefficients of `exp(f)`, highest first, as `exp_neg_half` evaluates them.
+#[cfg(target_arch = "x86_64")]
+const EXP_COEFFICIENTS: [f32; 7] = [1.0 / 720.0, 1.0 / 120.0, 1.0 / 24.0, 1.0 / 6.0, 0.5, 1.0, 1.0];
+
 /// The softmax with AVX2 intrinsics: the same operations as [`softmax_row_body`] lane for lane
 /// (so the same bits), with the exponentials summed as they are made (the compiler would not
 /// vectorise that loop: three times slower).
@@ -284,7 +291,6 @@ fn softmax_row_body(row: &mut [f32], scale: f32) {
 #[target_feature(enable = "avx2,fma")]
 unsafe fn softmax_row_avx2(row: &mut [f32], scale: f32) {
     use std::arch::x86_64::*;
-    const ROUND: f32 = 12_582_912.0;
     let n = row.len() / LANES * LANES;
     let p = row.as_mut_ptr();
     // SAFETY (every load and store below): offsets stay below `n` ≤ `row.len()`.
@@ -298,10 +304,10 @@ unsafe fn softmax_row_avx2(row: &mut [f32], scale: f32) {
     let k = 2.0 * scale;
     let (vk, vm) = (_mm256_set1_ps(k), _mm256_set1_ps(max));
     let (c, floor, round) =
-        (_mm256_set1_ps(-0.5 * std::f32::consts::LOG2_E), _mm256_set1_ps(-126.0), _mm256_set1_ps(ROUND));
+        (_mm256_set1_ps(-0.5 * std::f32::consts::LOG2_E), _mm256_set1_ps(-126.0), _mm256_set1_ps(EXP_ROUND));
     let ln2 = _mm256_set1_ps(std::f32::consts::LN_2);
-    let coef = [1.0 / 720.0, 1.0 / 120.0, 1.0 / 24.0, 1.0 / 6.0, 0.5, 1.0, 1.0f32].map(|v| _mm256_set1_ps(v));
-    let bias = _mm256_set1_epi32(127 - ROUND.to_bits() as i32);
+    let coef = EXP_COEFFICIENTS.map(|v| _mm256_set1_ps(v));
+    let bias = _mm256_set1_epi32(127 - EXP_ROUND.to_bits() as i32);
     let mut sum = _mm256_setzero_ps();
     for i in (0..n).step_by(LANES) {
         let v = _mm256_loadu_ps(p.add(i));
@@ -343,7 +349,6 @@ unsafe fn softmax_row_avx2(row: &mut [f32], scale: f32) {
 #[target_feature(enable = "avx512f")]
 unsafe fn softmax_row_avx512(row: &mut [f32], scale: f32) {
     use std::arch::x86_64::*;
-    const ROUND: f32 = 12_582_912.0;
     let wide = row.len() / 16 * 16;
     let n = row.len() / LANES * LANES;
     let p = row.as_mut_ptr();
@@ -359,10 +364,10 @@ unsafe fn softmax_row_avx512(row: &mut [f32], scale: f32) {
     let k = 2.0 * scale;
     let (vk, vm) = (_mm512_set1_ps(k), _mm512_set1_ps(max));
     let (c, floor, round) =
-        (_mm512_set1_ps(-0.5 * std::f32::consts::LOG2_E), _mm512_set1_ps(-126.0), _mm512_set1_ps(ROUND));
+        (_mm512_set1_ps(-0.5 * std::f32::consts::LOG2_E), _mm512_set1_ps(-126.0), _mm512_set1_ps(EXP_ROUND));
     let ln2 = _mm512_set1_ps(std::f32::consts::LN_2);
-    let coef = [1.0 / 720.0, 1.0 / 120.0, 1.0 / 24.0, 1.0 / 6.0, 0.5, 1.0, 1.0f32].map(|v| _mm512_set1_ps(v));
-    let bias = _mm512_set1_epi32(127 - ROUND.to_bits() as i32);
+    let coef = EXP_COEFFICIENTS.map(|v| _mm512_set1_ps(v));
+    let bias = _mm512_set1_epi32(127 - EXP_ROUND.to_bits() as i32);
     let exp = |v: __m512| {
         let s = _mm512_mul_ps(vk, _mm512_sub_ps(vm, v));
         let t = _mm512_max_ps(_mm512_mul_ps(c, s), floor);

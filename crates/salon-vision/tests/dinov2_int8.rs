@@ -10,7 +10,10 @@ use salon_vision::dinov2::{Dinov2, Dinov2Config};
 use salon_vision::dinov2_config::Precision;
 use salon_vision::int8::int8_isa;
 use salon_vision::labels::fit_codebook;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
+
+mod common;
+use common::real;
 
 fn int8_here() -> bool {
     match int8_isa() {
@@ -107,17 +110,6 @@ fn int8_patches_keep_their_direction_on_random_vit_s_and_vit_b() {
             eprintln!("{name} at {w} × {h}: worst per-patch cosine {worst:.6}");
             assert!(worst >= 0.999, "{name} at {w} × {h}: worst per-patch cosine {worst}");
         }
-    }
-}
-
-fn real(path: &str) -> Option<PathBuf> {
-    let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/real").join(path);
-    if p.exists() {
-        Some(p)
-    } else {
-        assert!(std::env::var("CI").as_deref() != Ok("true"), "CI: {} is missing", p.display());
-        eprintln!("NOTICE: {} is absent; skipping", p.display());
-        None
     }
 }
 

@@ -15,19 +15,8 @@ fn apply_rows(m: &[[f64; 4]; 4], p: [f64; 3]) -> [f64; 3] {
     std::array::from_fn(|r| m[r][0] * p[0] + m[r][1] * p[1] + m[r][2] * p[2] + m[r][3])
 }
 use salon_vision::labels::{check_codebook, click_descriptor, fit_codebook};
-use std::path::{Path, PathBuf};
-
-fn real(path: &str) -> Option<PathBuf> {
-    let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/real").join(path);
-    if p.exists() {
-        Some(p)
-    } else {
-        // A user's checkout may lack the data; CI (`CI=true`) must have it.
-        assert!(std::env::var("CI").as_deref() != Ok("true"), "CI: {} is missing", p.display());
-        eprintln!("NOTICE: {} is absent; skipping", p.display());
-        None
-    }
-}
+mod common;
+use common::real;
 
 fn matrix(text: &str, name: &str) -> [[f64; 4]; 4] {
     let line = text.lines().find(|l| l.starts_with(&format!("{name}:"))).unwrap_or_else(|| panic!("no {name}"));
