@@ -22,7 +22,8 @@ import numpy as np
 
 from . import _salon
 
-__all__ = ["Engine", "Maps", "Codebook", "roughness", "simulate", "replay", "default_config_toml"]
+__all__ = ["Engine", "Maps", "Codebook", "roughness", "simulate", "replay", "sample_features", "bench_nav",
+           "default_config_toml"]
 
 
 def _f64(array, what, columns=None):
@@ -244,6 +245,29 @@ def replay(bag, profile, out):
     """`salon replay`: a recording through the pipeline with a robot profile; writes
     `out/maps.mcap`, `out/snapshots/` and `out/summary.md`, and returns the report as a dict."""
     return _salon.replay(str(bag), str(profile), str(out))
+
+
+def sample_features(bag, profile, pixels_per_frame=200, seed=0, every_s=1.0, max_frames=1000):
+    """Feature pixels of a recording's camera frames through the profile's backbone: a frame at
+    least `every_s` after the one before (at most `max_frames`), `pixels_per_frame` seeded pixels of
+    each. Returns (features as an (n, dim) float32 array, frames used, the backbone's id), what
+    `Codebook.fit(features, k, metadata=backbone)` takes."""
+    raw, dim, frames, backbone = _salon.sample_features(str(bag), str(profile), float(every_s), int(max_frames),
+                                                        int(pixels_per_frame), int(seed))
+    return np.frombuffer(raw, dtype="<f4").reshape(-1, dim), frames, backbone
+
+
+def bench_nav(out, seeds, world="offroad", robot=None, laps=5, methods="all", r_max=(), offline_worlds=10,
+              offline_seconds=1000.0, nav_config=None, cache_dir=None):
+    """`salon bench nav` on one thread (the paper's Table III on the simulator): writes `out/laps.csv`,
+    `interventions.csv`, `table.md`, `rivals.md` and the path pictures; returns table.md's text. With
+    no seeds it only trains the rivals into the training cache (`cache_dir`, default salon's own)."""
+    text, _files = _salon.bench_nav(str(out), world=world, robot=robot, seeds=[int(s) for s in seeds], laps=int(laps),
+                                    methods=methods, r_max=[float(r) for r in r_max],
+                                    offline_worlds=int(offline_worlds), offline_seconds=float(offline_seconds),
+                                    nav_config=None if nav_config is None else str(nav_config),
+                                    cache_dir=None if cache_dir is None else str(cache_dir))
+    return text
 
 
 def default_config_toml():

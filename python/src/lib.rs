@@ -336,7 +336,97 @@ fn replay<'py>(py: Python<'py>, bag: PathBuf, profile: PathBuf, out: PathBuf) ->
     d.set_item("recording_s", report.recording_s)?;
     d.set_item("wall_s", report.wall_s)?;
     d.set_item("dropped", report.dropped.into_iter().collect::<Vec<_>>())?;
+    d.set_item("faults", report.faults.into_iter().collect::<Vec<_>>())?;
+    d.set_item("frames_skipped", report.frames_skipped)?;
+    d.set_item("stopped", report.stopped)?;
+    d.set_item("roughness", f64_bytes(py, &report.roughness))?;
     Ok(d)
+}
+
+/// Feature pixels of a recording's camera frames, through the profile's backbone: a frame at
+/// least `every_s` after the one before, at most `max_frames`, `pixels_per_frame` seeded pixels
+/// of each. Returns (float32 bytes, dim, frames, backbone id).
+#[pyfunction]
+fn sample_features<'py>(
+    py: Python<'py>,
+    bag: PathBuf,
+    profile: PathBuf,
+    every_s: f64,
+    max_frames: usize,
+    pixels_per_frame: usize,
+    seed: u64,
+) -> PyResult<(Bound<'py, PyBytes>, usize, usize, String)> {
+    use salon_pipeline::feature_sample::{sample_features, SampleSettings};
+    let profile = salon_pipeline::profile::Profile::load(&profile).map_err(value_error)?;
+    let settings = SampleSettings { every_s, max_frames, pixels_per_frame, seed };
+    let sample = py.detach(|| sample_features(&bag, &profile, &settings)).map_err(chain_error)?;
+    Ok((f32_bytes(py, &sample.features), sample.dim, sample.frames, sample.backbone))
+}
+
+/// `salon bench nav` on one thread: the (seed, method, R_max) runs of `seeds` one after
+/// another, into `out` (`laps.csv`, `interventions.csv`, `table.md`, `rivals.md`, path
+/// pictures). With no seeds it only trains the rivals (or reads them back from `cache_dir`, by
+/// default [`default_cache_dir`]).
+/// Returns `table.md`'s text and the training cache files the rivals came from.
+#[pyfunction]
+#[pyo3(signature = (out, world = "offroad", robot = None, seeds = vec![], laps = 5, methods = "all", r_max = vec![], offline_worlds = 10, offline_seconds = 1000.0, nav_config = None, cache_dir = None))]
+#[allow(clippy::too_many_arguments)]
+fn bench_nav(
+    py: Python<'_>,
+    out: PathBuf,
+    world: &str,
+    robot: Option<String>,
+    seeds: Vec<u64>,
+    laps: usize,
+    methods: &str,
+    r_max: Vec<f64>,
+    offline_worlds: usize,
+    offline_seconds: f64,
+    nav_config: Option<PathBuf>,
+    cache_dir: Option<PathBuf>,
+) -> PyResult<(String, Vec<PathBuf>)> {
+    use salon_eval::bench_nav::{run, NavBenchArgs};
+    let methods = salon_eval::methods::Method::parse_list(methods).map_err(value_error)?;
+    // As `salon bench nav --backbone builtin`: the robot profile's `[vision.builtin]` settings.
+    let vision = salon_pipeline::robots::for_world(world, robot.as_deref()).map_err(value_error)?.vision;
+    let backbone = salon_vision::spec::BackboneSpec::from_name("builtin", &vision.builtin, &vision.dinov2, None)
+        .map_err(value_error)?;
+    let bench = py
+        .detach(|| {
+            run(NavBenchArgs {
+                world,
+                robot: robot.as_deref(),
+                seeds,
+                laps,
+                methods,
+                offline_worlds,
+                offline_seconds,
+                r_max,
+                nav_config: nav_config.as_deref(),
+                backbone: &backbone,
+                out: &out,
+                cache_dir: cache_dir.or_else(salon_eval::training_cache::TrainingCache::default_dir),
+                jobs: 1,
+            })
+        })
+        .map_err(chain_error)?;
+    Ok((bench.text, bench.training_files))
+}
+
+/// The methods `bench_nav` knows, in the benchmark's order: (name, trained beforehand).
+#[pyfunction]
+fn nav_methods() -> Vec<(&'static str, bool)> {
+    salon_eval::methods::Method::ALL
+        .iter()
+        .map(|m| (m.name(), m.needs().offline_training || m.needs().rival_training))
+        .collect()
+}
+
+/// Where `salon bench nav` keeps trained rivals when not told: `$SALON_CACHE_DIR`, else
+/// `$XDG_CACHE_HOME/salon/training`, else `~/.cache/salon/training`.
+#[pyfunction]
+fn default_cache_dir() -> Option<PathBuf> {
+    salon_eval::training_cache::TrainingCache::default_dir()
 }
 
 /// The full default engine configuration as TOML (what `salon config` prints).
@@ -352,6 +442,10 @@ fn _salon(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(roughness, m)?)?;
     m.add_function(wrap_pyfunction!(simulate, m)?)?;
     m.add_function(wrap_pyfunction!(replay, m)?)?;
+    m.add_function(wrap_pyfunction!(sample_features, m)?)?;
+    m.add_function(wrap_pyfunction!(bench_nav, m)?)?;
+    m.add_function(wrap_pyfunction!(nav_methods, m)?)?;
+    m.add_function(wrap_pyfunction!(default_cache_dir, m)?)?;
     m.add_function(wrap_pyfunction!(default_config_toml, m)?)?;
     Ok(())
 }

@@ -264,7 +264,7 @@ pub fn run(args: BenchArgs) -> Result<()> {
             // With the robot profile's `[vision.builtin]` and `[vision.dinov2]` settings.
             let vision = salon_pipeline::robots::for_world(&world, robot.as_deref())?.vision;
             let backbone = backbone.spec_in(&vision)?;
-            let text = bench_nav::run(bench_nav::NavBenchArgs {
+            let bench = bench_nav::run(bench_nav::NavBenchArgs {
                 world: &world,
                 robot: robot.as_deref(),
                 seeds: bench_nav::parse_seeds(&seeds)?,
@@ -279,7 +279,7 @@ pub fn run(args: BenchArgs) -> Result<()> {
                 cache_dir: if no_cache { None } else { cache.or_else(TrainingCache::default_dir) },
                 jobs: jobs.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get())),
             })?;
-            print!("{text}");
+            print!("{}", bench.text);
         }
         #[cfg(feature = "dinov2")]
         BenchWhat::Dinov2 { repeats, only, candle, inputs, registers, precision, json } => {

@@ -51,7 +51,18 @@ pub fn parse_seeds(text: &str) -> Result<Vec<u64>> {
     text.split(',').map(|s| s.trim().parse::<u64>().with_context(|| format!("bad seed `{s}`"))).collect()
 }
 
-pub fn run(args: NavBenchArgs) -> Result<String> {
+/// What a benchmark leaves besides its files.
+pub struct NavBench {
+    /// `table.md`'s text.
+    pub text: String,
+    /// The training cache's files the trained rivals were read from or saved to (none without a
+    /// cache, or when no method is trained beforehand), sorted: what a fleet ships to its
+    /// workers so that the rivals are trained once (`python -m salon.fleet bench-nav`).
+    pub training_files: Vec<std::path::PathBuf>,
+}
+
+/// The benchmark; with no seeds it only trains (or reads back) the rivals and writes `rivals.md`.
+pub fn run(args: NavBenchArgs) -> Result<NavBench> {
     std::fs::create_dir_all(args.out).with_context(|| format!("cannot create {}", args.out.display()))?;
     // The rivals train on the same drives as `semantic`, whose segmenter uses the backbone.
     let needs_vision = args.methods.iter().any(|m| m.needs().describer || m.needs().rival_training);
@@ -62,6 +73,12 @@ pub fn run(args: NavBenchArgs) -> Result<String> {
     let vision =
         if needs_vision { Some(prior_describer(args.world, base.prior_seed, &robot, args.backbone)?) } else { None };
     let cache = TrainingCache::new(args.cache_dir.clone());
+    let training_files = std::sync::Mutex::new(vec![]);
+    let note_file = |kind: &str, key: &str| {
+        if let (Some(path), Ok(mut files)) = (cache.path_of(kind, key), training_files.lock()) {
+            files.push(path);
+        }
+    };
     let (worlds, seconds) = (args.offline_worlds, args.offline_seconds);
     // `offline`'s buffer and the rivals' training drive the same worlds independently: both at
     // once, each read back from the cache when its key matches.
@@ -80,6 +97,7 @@ pub fn run(args: NavBenchArgs) -> Result<String> {
             |m, e| m.encode(e),
             |d| OfflineModel::decode(d, &buffer_config),
         )?;
+        note_file("offline", &key);
         tracing::info!(
             "offline: {} rows from {:.0} s of driving on {worlds} other worlds ({}, {:.0} s)",
             model.buffer.data_count(),
@@ -103,6 +121,7 @@ pub fn run(args: NavBenchArgs) -> Result<String> {
             |r, e| r.encode(e),
             |d| Rivals::decode(d, &robot.salon.roughness),
         )?;
+        note_file("rivals", &key);
         tracing::info!(
             "semantic and geometry: trained on {:.0} s of driving on the same {worlds} worlds ({} segmenter pixels, {} geometry cells; {}, {:.0} s)",
             rivals.driving_s,
@@ -249,7 +268,9 @@ pub fn run(args: NavBenchArgs) -> Result<String> {
         text.push_str(&table(&results, &rows, args.laps, Some(seed)));
     }
     salon_io::atomic::write(args.out.join("table.md"), &text).context("cannot write table.md")?;
-    Ok(text)
+    let mut training_files = training_files.into_inner().unwrap_or_default();
+    training_files.sort();
+    Ok(NavBench { text, training_files })
 }
 
 /// What every method is held to, for the table's header: the speed floor, the safety driver's

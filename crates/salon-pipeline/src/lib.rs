@@ -14,6 +14,7 @@
 pub mod config_file;
 pub mod describe;
 pub mod engine_feed;
+pub mod feature_sample;
 pub mod imu_csv;
 pub mod label_server;
 pub mod labeler;

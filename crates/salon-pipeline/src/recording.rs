@@ -54,6 +54,34 @@ pub fn decode_image(m: &RawMessage, v: &Value) -> salon_io::Result<RgbImage> {
     }
 }
 
+/// The camera frames of `topic` in a recording, one at least `every_s` of log time after the
+/// one before, at most `max_frames` of them; frames that do not decode are passed over, and
+/// reading ends quietly where the file is damaged (what came before is kept).
+pub fn camera_frames(
+    bag: &std::path::Path,
+    topic: &str,
+    every_s: f64,
+    max_frames: usize,
+) -> anyhow::Result<Vec<RgbImage>> {
+    let mut images = vec![];
+    let mut next_ns = i64::MIN;
+    for m in Recording::open(bag)? {
+        let Ok(m) = m else { break };
+        if images.len() >= max_frames {
+            break;
+        }
+        if m.channel.topic != topic || m.log_time_ns < next_ns {
+            continue;
+        }
+        let Ok(value) = m.channel.decode(&m.data) else { continue };
+        if let Ok(image) = decode_image(&m, &value) {
+            images.push(image);
+            next_ns = m.log_time_ns + (every_s * 1e9) as i64;
+        }
+    }
+    Ok(images)
+}
+
 /// A header stamp, or the log time where the header carries none.
 fn stamp_or_log_time(v: &Value, m: &RawMessage) -> i64 {
     match msg::header_stamp_ns(v) {

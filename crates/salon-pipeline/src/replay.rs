@@ -14,7 +14,7 @@ use crate::describe::{ood_normaliser, Describer};
 use crate::engine_feed::{EngineFeed, Fed, Reading, Source};
 use crate::picture::figure::{cell_colour, layer_figure, Ramp, RobotMark};
 use crate::profile::Profile;
-use crate::recording::{decode_image, Outcome, RecordingSource};
+use crate::recording::{Outcome, RecordingSource};
 use crate::view::{MapViewer, ViewFrame};
 use anyhow::{bail, Context, Result};
 use salon_core::codebook::Codebook;
@@ -26,7 +26,7 @@ use salon_core::Salon;
 use salon_io::mcap::WriteOptions;
 use salon_io::messages::{self as msg, GridLayers};
 use salon_io::schemas::TypedWriter;
-use salon_io::{Recording, Value};
+use salon_io::Value;
 use salon_vision::backbone::Backbone;
 use salon_vision::camera::ProjectionConfig;
 use std::borrow::Cow;
@@ -55,6 +55,8 @@ pub struct ReplayReport {
     pub frames_skipped: usize,
     /// Roughness windows over the whole replay (summed `UpdateStats`).
     pub windows: salon_core::engine::UpdateStats,
+    /// Every roughness value the engine computed, in time order (for a fleet's statistics).
+    pub roughness: Vec<f64>,
     pub recording_s: f64,
     pub wall_s: f64,
     /// Where reading stopped early (a cut or corrupt file).
@@ -72,22 +74,7 @@ fn codebook(profile: &Profile, bag: &Path, backbone: &dyn Backbone) -> Result<Op
         salon_vision::labels::check_codebook(&codebook, backbone)?;
         return Ok(Some((codebook, None)));
     }
-    let mut images = vec![];
-    let mut next_ns = i64::MIN;
-    for m in Recording::open(bag)? {
-        let Ok(m) = m else { break };
-        if m.channel.topic != profile.topics.image || m.log_time_ns < next_ns {
-            continue;
-        }
-        let Ok(value) = m.channel.decode(&m.data) else { continue };
-        if let Ok(image) = decode_image(&m, &value) {
-            images.push(image);
-            next_ns = m.log_time_ns + (v.codebook_every_s * 1e9) as i64;
-            if images.len() >= v.codebook_images {
-                break;
-            }
-        }
-    }
+    let images = crate::recording::camera_frames(bag, &profile.topics.image, v.codebook_every_s, v.codebook_images)?;
     if images.is_empty() {
         return Ok(None);
     }
@@ -304,6 +291,7 @@ impl Replayer<'_, '_> {
                 w.windows_with_gaps += s.windows_with_gaps;
                 w.windows_without_pose += s.windows_without_pose;
                 w.windows_over_unknown_cells += s.windows_over_unknown_cells;
+                self.report.roughness.extend(update.roughness.iter().map(|r| r.roughness));
                 self.write_maps(now, &update.maps, source)?;
             }
             Err(e) => self.drop_message(format!("map update: {e}")),

@@ -50,6 +50,20 @@ pub fn fit_codebook_masked(
         return Err(invalid("images", "no image to fit a codebook on"));
     }
     let mut rng = SeededRng::new(kmeans.seed ^ 0x5A3F);
+    let points = sample_features(images, backbone, samples_per_image, &mut rng)?;
+    let c = backbone.channels();
+    Ok(Codebook::fit(&points, c, kmeans, &backbone.id())?)
+}
+
+/// `samples_per_image` feature pixels drawn from each image with `rng` (with replacement; only
+/// flagged pixels where an image comes with a mask), one after another, `backbone.channels()`
+/// values each: what a codebook is fitted on.
+pub fn sample_features(
+    images: &[(&RgbImage, Option<Vec<bool>>)],
+    backbone: &dyn Backbone,
+    samples_per_image: usize,
+    rng: &mut SeededRng,
+) -> Result<Vec<f32>> {
     let c = backbone.channels();
     let mut points = vec![];
     for (image, mask) in images {
@@ -69,7 +83,7 @@ pub fn fit_codebook_masked(
             points.extend_from_slice(&pixels[i * c..(i + 1) * c]);
         }
     }
-    Ok(Codebook::fit(&points, c, kmeans, &backbone.id())?)
+    Ok(points)
 }
 
 /// Feature pixels hit by at least one projected point (see [`crate::camera::project_points`]).
