@@ -84,6 +84,10 @@ class Engine:
         `salon config` prints; sections left out keep their defaults)."""
         self._engine = _salon.Engine(k, config_toml)
 
+    def __reduce__(self):
+        raise TypeError("a salon.Engine holds a live engine (buffer, models, maps) and does not travel between "
+                        "processes: send its inputs (a recording's path, arrays) and build the engine where it runs")
+
     @property
     def k(self):
         return self._engine.k
@@ -189,6 +193,18 @@ class Codebook:
     def save(self, path):
         with open(path, "wb") as f:
             f.write(self._codebook.to_bytes())
+
+    @staticmethod
+    def from_bytes(data):
+        """A codebook from the bytes of a codebook file (what `save` writes)."""
+        return Codebook(_salon.Codebook.from_bytes(bytes(data)))
+
+    def to_bytes(self):
+        return bytes(self._codebook.to_bytes())
+
+    def __reduce__(self):
+        # Pickled as its file's bytes, so it can travel to other processes (a Ray task, multiprocessing).
+        return (Codebook.from_bytes, (self.to_bytes(),))
 
     @property
     def k(self):

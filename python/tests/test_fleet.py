@@ -179,6 +179,20 @@ def test_bench_nav_tasks_give_the_serial_commands_laps(ray_cluster, tmp_path):
     assert len(list((tmp_path / "cache_fleet").iterdir())) == 1
 
 
+def test_a_codebook_pickles_as_its_file_and_an_engine_says_why_it_does_not(tmp_path):
+    import pickle
+
+    rng = np.random.default_rng(3)
+    features = np.concatenate([rng.normal(c, 0.1, size=(50, 4)) for c in (0.0, 5.0)]).astype(np.float32)
+    codebook = salon.Codebook.fit(features, 2, seed=1)
+    copy = pickle.loads(pickle.dumps(codebook))
+    codebook.save(tmp_path / "cb.bin")
+    assert copy.to_bytes() == (tmp_path / "cb.bin").read_bytes()
+    assert np.array_equal(copy.descriptors(features), codebook.descriptors(features))
+    with pytest.raises(TypeError, match="does not travel between processes"):
+        pickle.dumps(salon.Engine(k=2))
+
+
 def test_student_t_quantiles_match_the_printed_table():
     # Two-sided 95 % (p = 0.975) and 90 % (p = 0.95) critical values of Student's t.
     for dof, t975, t95 in [(1, 12.706, 6.314), (2, 4.303, 2.920), (4, 2.776, 2.132), (19, 2.093, 1.729),
