@@ -17,9 +17,10 @@ process boundary: each task calls the bindings itself, and the codebook is fitte
 
 A manifest is a CSV file with a header row: `path` (a recording: MCAP, ROS 1 bag or rosbag2
 folder; relative to the manifest's folder), and optionally `name` (the output folder's name;
-default: the path without its extension, `/` turned into `-`) and `label` (a terrain or class
-the whole recording is of, for roughness statistics per label). Lines starting with `#` are
-skipped.
+default: the path without its extension, `/` turned into `-`), `label` (a terrain or class the
+whole recording is of, for roughness statistics per label) and `profile` (the robot profile of
+this recording, relative to the manifest's folder; default `--profile`), so that one manifest
+holds several robots. Lines starting with `#` are skipped.
 """
 
 import argparse
@@ -65,6 +66,15 @@ class Entry:
     name: str
     path: str
     label: str
+    # The recording's own robot profile ('' for the command's --profile).
+    profile: str = ""
+
+    def profile_or(self, default):
+        """The profile to replay this recording with, as an absolute path."""
+        chosen = self.profile or default
+        if not chosen:
+            raise ValueError(f"{self.name}: the manifest gives no profile for it and no --profile was given")
+        return os.path.abspath(chosen)
 
 
 def default_name(written):
@@ -73,6 +83,9 @@ def default_name(written):
     stem = p.with_suffix("") if p.suffix in (".mcap", ".bag", ".db3") else p
     parts = [part for part in stem.parts if part not in ("/", ".", "..")]
     return "-".join(parts) or "recording"
+
+
+COLUMNS = ("path", "name", "label", "profile")
 
 
 def read_manifest(path):
@@ -85,10 +98,11 @@ def read_manifest(path):
     rows = list(csv.reader(lines))
     header = [h.strip() for h in rows[0]]
     if "path" not in header:
-        raise ValueError(f"{path}: the header row must name a `path` column (and may name `name`, `label`), not {header}")
-    unknown = [h for h in header if h not in ("path", "name", "label")]
+        raise ValueError(f"{path}: the header row must name a `path` column (and may name `name`, `label`, "
+                         f"`profile`), not {header}")
+    unknown = [h for h in header if h not in COLUMNS]
     if unknown:
-        raise ValueError(f"{path}: unknown column(s) {unknown}; a manifest has `path`, `name` and `label`")
+        raise ValueError(f"{path}: unknown column(s) {unknown}; a manifest has {', '.join(COLUMNS)}")
     entries, names = [], {}
     for number, row in enumerate(rows[1:], start=2):
         if len(row) != len(header):
@@ -102,8 +116,9 @@ def read_manifest(path):
         if name in names:
             raise ValueError(f"{path}: rows {names[name]} and {number} both write `{name}`; give one a `name`")
         names[name] = number
-        resolved = fields["path"] if os.path.isabs(fields["path"]) else str(path.parent / fields["path"])
-        entries.append(Entry(name=name, path=resolved, label=fields.get("label", "")))
+        beside = lambda p: p if not p or os.path.isabs(p) else str(path.parent / p)
+        entries.append(Entry(name=name, path=beside(fields["path"]), label=fields.get("label", ""),
+                             profile=beside(fields.get("profile", ""))))
     if not entries:
         raise ValueError(f"{path}: the manifest lists no recording")
     return entries
@@ -141,45 +156,60 @@ def _error_text(e):
     return f"{type(cause).__name__}: {cause}".strip()
 
 
-def run_tasks(function, jobs, attempts=DEFAULTS["attempts"]):
+def _say(label, index, total, text):
+    if label is not None:
+        print(f"salon.fleet: [{index}/{total}] {label}: {text}", file=sys.stderr, flush=True)
+
+
+def run_tasks(function, jobs, attempts=DEFAULTS["attempts"], labels=None):
     """`function(*job)` for every job on Ray, one CPU each; a job that raises is tried again up to
     `attempts` times in all. Returns, in the jobs' order, (result or None, error text or None,
-    attempts made)."""
+    attempts made). With `labels` (one per job), each job's end is a line on standard error."""
     ray = _ray()
     remote = ray.remote(num_cpus=1, max_retries=0)(function)
-    pending = {remote.remote(*job): (i, 1) for i, job in enumerate(jobs)}
+    pending = {remote.remote(*job): (i, 1, time.perf_counter()) for i, job in enumerate(jobs)}
     done = [None] * len(jobs)
+    finished = 0
     while pending:
         ready, _ = ray.wait(list(pending), num_returns=1)
         ref = ready[0]
-        i, attempt = pending.pop(ref)
+        i, attempt, started = pending.pop(ref)
+        label = None if labels is None else labels[i]
         try:
             done[i] = (ray.get(ref), None, attempt)
+            finished += 1
+            _say(label, finished, len(jobs), f"done ({time.perf_counter() - started:.1f} s since it was queued)")
         except Exception as e:  # a task's own error, or its worker's death
             if attempt < attempts:
-                pending[remote.remote(*jobs[i])] = (i, attempt + 1)
+                _say(label, finished, len(jobs), f"attempt {attempt} failed ({_error_text(e)[:200]}); trying again")
+                pending[remote.remote(*jobs[i])] = (i, attempt + 1, time.perf_counter())
             else:
                 done[i] = (None, _error_text(e), attempt)
+                finished += 1
+                _say(label, finished, len(jobs), f"failed after {attempt} attempts")
     return done
 
 
-def run_here(function, jobs, attempts=DEFAULTS["attempts"]):
+def run_here(function, jobs, attempts=DEFAULTS["attempts"], labels=None):
     """As `run_tasks`, one job after another in this process (no Ray)."""
     done = []
-    for job in jobs:
+    for i, job in enumerate(jobs):
+        label = None if labels is None else labels[i]
         for attempt in range(1, attempts + 1):
             try:
                 done.append((function(*job), None, attempt))
+                _say(label, i + 1, len(jobs), "done")
                 break
             except Exception as e:
                 if attempt == attempts:
                     done.append((None, _error_text(e), attempt))
+                    _say(label, i + 1, len(jobs), f"failed after {attempt} attempts")
     return done
 
 
 # ----------------------------------------------------------------------------- replay
 
-FLEET_COLUMNS = ["name", "path", "label", "status", "attempts", "duration_s", "messages_read", "messages_used",
+FLEET_COLUMNS = ["name", "path", "label", "profile", "status", "attempts", "duration_s", "messages_read", "messages_used",
                  "dropped", "drops_by_reason", "map_updates", "buffer_rows", "points_fused", "roughness_windows",
                  "roughness_mean", "roughness_p50", "roughness_p95", "roughness_max", "wall_s", "error"]
 
@@ -201,9 +231,9 @@ def _fmt(value, digits):
     return "" if value is None or (isinstance(value, float) and math.isnan(value)) else f"{value:.{digits}f}"
 
 
-def fleet_row(entry, report, error, attempts):
+def fleet_row(entry, profile, report, error, attempts):
     """A recording's line of fleet.csv (as a dict of strings) and its roughness values."""
-    row = {"name": entry.name, "path": entry.path, "label": entry.label, "attempts": str(attempts),
+    row = {"name": entry.name, "path": entry.path, "label": entry.label, "profile": profile, "attempts": str(attempts),
            "status": "ok" if error is None else "failed", "error": error or ""}
     values = []
     if report is not None:
@@ -248,6 +278,7 @@ def merge_rows(entries, out, wall_s=None, ray_start_s=None, workers=None):
         else:
             row = {c: "" for c in FLEET_COLUMNS}
             row.update({"name": e.name, "path": e.path, "label": e.label, "status": "not run"})
+            row["profile"] = e.profile
             rows.append(row)
     text = io.StringIO()
     writer = csv.DictWriter(text, fieldnames=FLEET_COLUMNS, lineterminator="\n")
@@ -294,24 +325,24 @@ def replay_fleet(manifest, profile, out, address=None, num_cpus=None, only=None,
                  attempts=DEFAULTS["attempts"]):
     """`python -m salon.fleet replay`. Returns the number of recordings that failed."""
     entries = read_manifest(manifest)
+    profiles = {e.name: e.profile_or(profile) for e in entries}
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    profile = os.path.abspath(profile)
     if merge_only:
         merge_rows(entries, out)
     else:
         chosen = entries if only is None else [_only(entries, only)]
         # Absolute paths: a worker need not start in this folder.
-        jobs = [(os.path.abspath(e.path), profile, str(out.resolve() / e.name)) for e in chosen]
+        jobs = [(os.path.abspath(e.path), profiles[e.name], str(out.resolve() / e.name)) for e in chosen]
         ray_start_s, workers = 0.0, 1
         if only is None:
             ray_start_s = start_ray(address, num_cpus)
             workers = int(_ray().cluster_resources().get("CPU", 1))
         t = time.perf_counter()
-        results = (run_here if only is not None else run_tasks)(replay_one, jobs, attempts)
+        results = (run_here if only is not None else run_tasks)(replay_one, jobs, attempts, [e.name for e in chosen])
         wall_s = time.perf_counter() - t
         for e, (report, error, tries) in zip(chosen, results):
-            row, values = fleet_row(e, report, error, tries)
+            row, values = fleet_row(e, profiles[e.name], report, error, tries)
             write_row(out, row, values)
             if error:
                 print(f"salon.fleet: {e.name} ({e.path}) failed after {tries} attempt(s): {error}", file=sys.stderr)
@@ -365,12 +396,11 @@ def codebook_fleet(manifest, profile, k, out, seed=0, cosine=False, every_s=DEFA
                    address=None, num_cpus=None, attempts=DEFAULTS["attempts"], here=False):
     """`python -m salon.fleet codebook`: returns (codebook, what happened in words)."""
     entries = read_manifest(manifest)
-    profile = os.path.abspath(profile)
-    jobs = [(os.path.abspath(e.path), profile, recording_seed(seed, i), every_s, max_frames, pixels_per_frame)
-            for i, e in enumerate(entries)]
+    jobs = [(os.path.abspath(e.path), e.profile_or(profile), recording_seed(seed, i), every_s, max_frames,
+             pixels_per_frame) for i, e in enumerate(entries)]
     if not here:
         start_ray(address, num_cpus)
-    results = (run_here if here else run_tasks)(sample_one, jobs, attempts)
+    results = (run_here if here else run_tasks)(sample_one, jobs, attempts, [e.name for e in entries])
     failed = [(e, error) for e, (_, error, _) in zip(entries, results) if error]
     for e, error in failed:
         print(f"salon.fleet: {e.name} ({e.path}) gave no sample: {error}", file=sys.stderr)
@@ -496,7 +526,7 @@ def bench_nav_fleet(out, seeds, methods="all", r_max=(), world="offroad", robot=
             names.append((seed, m, r, name))
             jobs.append((str(out / "runs" / name), settings, seed, m, r, files_ref, cache_dir))
     t1 = time.perf_counter()
-    results = run_tasks(drive_one, jobs, attempts)
+    results = run_tasks(drive_one, jobs, attempts, [n for _, _, _, n in names])
     runs_s = time.perf_counter() - t1
     laps_csv, interventions_csv, failed = None, None, []
     for (seed, m, r, name), (result, error, tries) in zip(names, results):
@@ -610,14 +640,14 @@ def main(argv=None):
     sub = parser.add_subparsers(dest="command", required=True)
     p = sub.add_parser("replay", help="every recording of a manifest through `salon replay`, one task each")
     p.add_argument("--manifest", required=True)
-    p.add_argument("--profile", required=True)
+    p.add_argument("--profile", help="the robot profile of the rows without their own `profile`")
     p.add_argument("--out", required=True)
     p.add_argument("--only", type=int, help="replay only this entry (0-based), here, without Ray (a Slurm array job)")
     p.add_argument("--merge", action="store_true", help="only merge what the entries left into fleet.csv and fleet.md")
     _add_ray_options(p)
     p = sub.add_parser("codebook", help="k-means over features sampled from every recording of a manifest")
     p.add_argument("--manifest", required=True)
-    p.add_argument("--profile", required=True, help="the robot profile: camera topic and backbone")
+    p.add_argument("--profile", help="the robot profile (camera topic, backbone) of the rows without their own")
     p.add_argument("--k", type=int, required=True)
     p.add_argument("--out", required=True)
     p.add_argument("--seed", type=int, default=0)

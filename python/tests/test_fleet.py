@@ -51,9 +51,10 @@ def recordings(tmp_path_factory):
     whole = (root / "sim1" / "recording.mcap").read_bytes()
     (root / "cut.mcap").write_bytes(whole[:4000])
     manifest = root / "manifest.csv"
-    manifest.write_text("# three simulated drives and a file cut short\npath,label\n"
-                        "sim1/recording.mcap,trail\nsim2/recording.mcap,meadow\nsim3/recording.mcap,trail\n"
-                        "cut.mcap,trail\n")
+    # One row names its own profile (a manifest of several robots); the others take --profile.
+    manifest.write_text("# three simulated drives and a file cut short\npath,label,profile\n"
+                        f"sim1/recording.mcap,trail,\nsim2/recording.mcap,meadow,{PROFILE}\n"
+                        "sim3/recording.mcap,trail,\ncut.mcap,trail,\n")
     return root, manifest
 
 
@@ -79,6 +80,7 @@ def test_replay_fans_out_and_writes_what_replay_by_hand_writes(ray_cluster, reco
     assert list(rows) == ["sim1-recording", "sim2-recording", "sim3-recording", "cut"]
     # The cut file failed twice, named with its error; the others are all there.
     assert rows["cut"]["status"] == "failed" and rows["cut"]["attempts"] == "2"
+    assert rows["sim2-recording"]["profile"] == rows["sim1-recording"]["profile"] == PROFILE
     assert "cut.mcap" in rows["cut"]["error"] and "cut" in (out / "fleet.md").read_text().split("Not replayed")[1]
     pooled = {"trail": [], "meadow": []}
     for seed in (1, 2, 3):
@@ -230,5 +232,11 @@ def test_a_bad_manifest_is_a_clear_error_naming_its_row(tmp_path):
         with pytest.raises(ValueError, match=said):
             fleet.read_manifest(manifest)
     assert fleet.main(["replay", "--manifest", str(manifest), "--profile", PROFILE, "--out", str(tmp_path / "o")]) == 1
+    # A row without a profile, and no --profile: refused by name before anything runs.
+    manifest.write_text("path,profile\na.mcap,atv.toml\nb.mcap,\n")
+    assert fleet.main(["replay", "--manifest", str(manifest), "--out", str(tmp_path / "o")]) == 1
+    assert not (tmp_path / "o" / "rows").exists()
+    with pytest.raises(ValueError, match="b: the manifest gives no profile"):
+        fleet.replay_fleet(manifest, None, tmp_path / "o")
     assert fleet.parse_seeds("3..5") == [3, 4, 5] and fleet.parse_seeds("1,7") == [1, 7]
     assert [fleet.rust_float(x) for x in (0.2, 1.0, 0.00001, 12.5)] == ["0.2", "1", "0.00001", "12.5"]
