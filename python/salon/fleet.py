@@ -596,10 +596,12 @@ def mean_interval(values, confidence=DEFAULTS["confidence"]):
     return mean, student_t_quantile(0.5 + confidence / 2, len(v) - 1) * sd / math.sqrt(len(v))
 
 
-def interval_table(laps_csv_text, confidence=DEFAULTS["confidence"]):
+def interval_table(laps_csv_text, confidence=DEFAULTS["confidence"], seeds=None):
     """Per (method, R_max) row: laps 2 to the last, each seed's mean per lap, then their mean over
-    the seeds and its interval, as Markdown."""
+    the seeds and its interval, as Markdown; only `seeds` where given."""
     rows = list(csv.DictReader(io.StringIO(laps_csv_text)))
+    if seeds is not None:
+        rows = [r for r in rows if int(r["seed"]) in set(seeds)]
     groups, per_seed = [], {}
     for r in rows:
         key = (r["method"], r["r_max"])
@@ -673,6 +675,7 @@ def main(argv=None):
     _add_ray_options(p)
     p = sub.add_parser("table", help="the table over seeds, with intervals, from laps.csv files")
     p.add_argument("laps_csv", nargs="+")
+    p.add_argument("--seeds", help="only these seeds (`1..5`, `1,2,7`)")
     p.add_argument("--confidence", type=float, default=DEFAULTS["confidence"])
     p.add_argument("--out", help="also write the table here")
     args = parser.parse_args(argv)
@@ -698,7 +701,7 @@ def main(argv=None):
             print(text, end="")
             return 2 if failed else 0
         merged = merge_laps([Path(f).read_text() for f in args.laps_csv])
-        text = interval_table(merged, args.confidence)
+        text = interval_table(merged, args.confidence, None if args.seeds is None else parse_seeds(args.seeds))
         if args.out:
             Path(args.out).write_text(text)
         print(text, end="")

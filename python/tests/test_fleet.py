@@ -218,6 +218,9 @@ def test_the_interval_table_is_the_mean_over_seeds_and_its_t_interval():
     assert cells[:3] == ["salon", "0.2", "3"]
     assert cells[5] == f"{per_seed.mean():.2f} ± {half:.2f}"  # avg speed
     assert cells[3] == "1.50 ± 0.00" and cells[7] == "5.0 ± 0.0"  # interventions (1, 2 per lap), over budget in %
+    # Seeds 2 and 3 only: 5 and 7 m/s, t(0.975, 1) = 12.706.
+    line = next(l for l in fleet.interval_table(header + "".join(rows), seeds=[2, 3]).splitlines() if l.startswith("| salon"))
+    assert f"| 6.00 ± {12.706 * np.std([5.0, 7.0], ddof=1) / np.sqrt(2):.2f} |" in line, line
 
 
 def test_a_bad_manifest_is_a_clear_error_naming_its_row(tmp_path):
