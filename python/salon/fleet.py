@@ -258,10 +258,32 @@ def fleet_row(entry, profile, report, error, attempts):
     return {c: row.get(c, "") for c in FLEET_COLUMNS}, values
 
 
+def _modified_ns(path):
+    try:
+        return os.stat(path).st_mtime_ns
+    except OSError:
+        return None
+
+
 def write_row(out, row, values):
     rows = Path(out) / "rows"
     rows.mkdir(parents=True, exist_ok=True)
-    (rows / f"{row['name']}.json").write_text(json.dumps({"row": row, "roughness": values}))
+    kept = {"row": row, "roughness": values, "recording_mtime_ns": _modified_ns(row["path"]),
+            "profile_mtime_ns": _modified_ns(row["profile"])}
+    (rows / f"{row['name']}.json").write_text(json.dumps(kept))
+
+
+def already_replayed(out, entry, profile):
+    """Whether `out` holds this recording's successful replay with this profile, neither file
+    changed since (what `--resume` skips)."""
+    f = Path(out) / "rows" / f"{entry.name}.json"
+    if not f.exists() or not (Path(out) / entry.name).is_dir():
+        return False
+    kept = json.loads(f.read_text())
+    row = kept["row"]
+    return (row["status"] == "ok" and row["path"] == entry.path and row["profile"] == profile
+            and kept.get("recording_mtime_ns") == _modified_ns(entry.path)
+            and kept.get("profile_mtime_ns") == _modified_ns(profile))
 
 
 def merge_rows(entries, out, wall_s=None, ray_start_s=None, workers=None):
@@ -322,7 +344,7 @@ def merge_rows(entries, out, wall_s=None, ray_start_s=None, workers=None):
 
 
 def replay_fleet(manifest, profile, out, address=None, num_cpus=None, only=None, merge_only=False,
-                 attempts=DEFAULTS["attempts"]):
+                 attempts=DEFAULTS["attempts"], resume=False):
     """`python -m salon.fleet replay`. Returns the number of recordings that failed."""
     entries = read_manifest(manifest)
     profiles = {e.name: e.profile_or(profile) for e in entries}
@@ -332,6 +354,11 @@ def replay_fleet(manifest, profile, out, address=None, num_cpus=None, only=None,
         merge_rows(entries, out)
     else:
         chosen = entries if only is None else [_only(entries, only)]
+        if resume:
+            left = [e for e in chosen if not already_replayed(out, e, profiles[e.name])]
+            print(f"salon.fleet: {len(chosen) - len(left)} recording(s) already replayed (--resume), "
+                  f"{len(left)} to go", file=sys.stderr)
+            chosen = left
         # Absolute paths: a worker need not start in this folder.
         jobs = [(os.path.abspath(e.path), profiles[e.name], str(out.resolve() / e.name)) for e in chosen]
         ray_start_s, workers = 0.0, 1
@@ -646,6 +673,8 @@ def main(argv=None):
     p.add_argument("--out", required=True)
     p.add_argument("--only", type=int, help="replay only this entry (0-based), here, without Ray (a Slurm array job)")
     p.add_argument("--merge", action="store_true", help="only merge what the entries left into fleet.csv and fleet.md")
+    p.add_argument("--resume", action="store_true",
+                   help="skip recordings this --out already holds replayed with the same profile, neither file changed")
     _add_ray_options(p)
     p = sub.add_parser("codebook", help="k-means over features sampled from every recording of a manifest")
     p.add_argument("--manifest", required=True)
@@ -682,7 +711,7 @@ def main(argv=None):
     try:
         if args.command == "replay":
             failed = replay_fleet(args.manifest, args.profile, args.out, args.address, args.num_cpus, args.only,
-                                  args.merge, args.attempts)
+                                  args.merge, args.attempts, args.resume)
             if args.only is None:
                 print((Path(args.out) / "fleet.md").read_text(), end="")
             return 2 if failed else 0

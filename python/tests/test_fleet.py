@@ -121,6 +121,16 @@ def test_one_entry_at_a_time_then_merged_gives_the_same_table(ray_cluster, recor
                        "--merge"]) == 2
     drop_wall = lambda rows: [{k: v for k, v in r.items() if k != "wall_s"} for r in rows]
     assert drop_wall(read_csv(slurm_out / "fleet.csv")) == drop_wall(read_csv(ray_out / "fleet.csv"))
+    # --resume runs only what did not succeed: the cut file (which fails again); the others are
+    # left as they were, their rows too.
+    written = lambda: {p.name: p.stat().st_mtime_ns for p in (ray_out / "rows").iterdir()}
+    before = written()
+    maps_written = (ray_out / "sim1-recording" / "maps.mcap").stat().st_mtime_ns
+    assert fleet.main(["replay", "--manifest", str(manifest), "--profile", PROFILE, "--out", str(ray_out),
+                       "--resume"]) == 2
+    after = written()
+    assert [n for n in sorted(before) if before[n] != after[n]] == ["cut.json"]
+    assert (ray_out / "sim1-recording" / "maps.mcap").stat().st_mtime_ns == maps_written
     assert (slurm_out / "sim2-recording" / "maps.mcap").read_bytes() == (ray_out / "sim2-recording" / "maps.mcap").read_bytes()
     with pytest.raises(SystemExit, match="entries 0 to 3"):
         fleet.main(["replay", "--manifest", str(manifest), "--profile", PROFILE, "--out", str(slurm_out),
