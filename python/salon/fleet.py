@@ -500,7 +500,7 @@ def train_rivals(out, settings, cache_dir):
 def drive_one(out, settings, seed, method, r_max, training_files, cache_dir):
     """One (seed, method, R_max) run into `out`, the trained rivals written into this machine's
     cache first; returns its rows of laps.csv and interventions.csv (headers apart)."""
-    cache = Path(cache_dir or _salon.default_cache_dir() or tempfile.mkdtemp(prefix="salon-training-"))
+    cache = Path(cache_dir)
     for name, data in training_files.items():
         f = cache / name
         if not (f.exists() and f.read_bytes() == data):
@@ -531,6 +531,8 @@ def bench_nav_fleet(out, seeds, methods="all", r_max=(), world="offroad", robot=
         settings["robot"] = os.path.abspath(settings["robot"])
     chosen = nav_methods(methods)
     r_maxes = list(r_max) or [None]
+    # Without a training cache the rivals would be trained again in every task: always keep one.
+    cache_dir = str(cache_dir or _salon.default_cache_dir() or tempfile.mkdtemp(prefix="salon-training-"))
     ray_start_s = start_ray(address, num_cpus)
     t0 = time.perf_counter()
     training = {"rivals_md": "", "files": {}}
