@@ -520,7 +520,7 @@ def drive_one(out, settings, seed, method, r_max, training_files, cache_dir):
 
 def bench_nav_fleet(out, seeds, methods="all", r_max=(), world="offroad", robot=None, laps=5, offline_worlds=10,
                     offline_seconds=1000.0, nav_config=None, cache_dir=None, address=None, num_cpus=None,
-                    attempts=DEFAULTS["attempts"], confidence=DEFAULTS["confidence"]):
+                    attempts=DEFAULTS["attempts"], confidence=DEFAULTS["confidence"], against="salon"):
     """`python -m salon.fleet bench-nav`: returns (table.md's text, runs that failed)."""
     out = Path(out).resolve()
     out.mkdir(parents=True, exist_ok=True)
@@ -576,7 +576,7 @@ def bench_nav_fleet(out, seeds, methods="all", r_max=(), world="offroad", robot=
               + (f" --r-max {','.join(rust_float(r) for r in r_maxes)}" if r_max else "") + "\n\n"
               f"{len(jobs)} runs on {int(_ray().cluster_resources().get('CPU', 1))} worker CPU(s): training "
               f"{train_s:.0f} s, runs {runs_s:.0f} s wall (Ray's start-up {ray_start_s:.1f} s, not counted).\n")
-    text = header + (interval_table(laps_csv, confidence) if laps_csv else "\nNo run finished.\n")
+    text = header + (interval_table(laps_csv, confidence, against=against) if laps_csv else "\nNo run finished.\n")
     if failed:
         text += "\n## Runs that failed\n\n" + "".join(f"- {f}\n" for f in failed)
     (out / "table.md").write_text(text)
@@ -625,34 +625,56 @@ def mean_interval(values, confidence=DEFAULTS["confidence"]):
     return mean, student_t_quantile(0.5 + confidence / 2, len(v) - 1) * sd / math.sqrt(len(v))
 
 
-def interval_table(laps_csv_text, confidence=DEFAULTS["confidence"], seeds=None):
+def seed_means(laps_csv_text, seeds=None):
+    """{(method, R_max): {seed: [each metric of TABLE_METRICS: its mean per lap over laps 2 to the
+    last]}}, the groups in the file's order; seeds with fewer than two laps are left out."""
+    groups = {}
+    for r in csv.DictReader(io.StringIO(laps_csv_text)):
+        if seeds is None or int(r["seed"]) in set(seeds):
+            groups.setdefault((r["method"], r["r_max"]), {}).setdefault(int(r["seed"]), []).append(r)
+    return {key: {seed: [scale * sum(float(l[column]) for l in laps[1:]) / (len(laps) - 1)
+                         for _, column, scale, _ in TABLE_METRICS]
+                  for seed, laps in by_seed.items() if len(laps) >= 2}
+            for key, by_seed in groups.items()}
+
+
+def _cell(values, digits, confidence):
+    mean, half = mean_interval(values, confidence)
+    return f"{mean:.{digits}f}" + ("" if half is None else f" ± {half:.{digits}f}")
+
+
+def interval_table(laps_csv_text, confidence=DEFAULTS["confidence"], seeds=None, against="salon"):
     """Per (method, R_max) row: laps 2 to the last, each seed's mean per lap, then their mean over
-    the seeds and its interval, as Markdown; only `seeds` where given."""
-    rows = list(csv.DictReader(io.StringIO(laps_csv_text)))
-    if seeds is not None:
-        rows = [r for r in rows if int(r["seed"]) in set(seeds)]
-    groups, per_seed = [], {}
-    for r in rows:
-        key = (r["method"], r["r_max"])
-        if key not in per_seed:
-            groups.append(key)
-            per_seed[key] = {}
-        per_seed[key].setdefault(int(r["seed"]), []).append(r)
+    the seeds and its interval, as Markdown; only `seeds` where given. Then, where `against` ran,
+    every other method's difference from it paired by seed (the same worlds), with its interval."""
+    means = seed_means(laps_csv_text, seeds)
     level = f"{100 * confidence:g} %"
     out = [f"\nLaps 2 to the last: the mean per lap over the seeds ± the half-width of its two-sided {level} "
            "Student's t interval over the seeds (each seed's own mean per lap is one sample).\n",
            "| method | R_max | seeds | " + " | ".join(m[0] for m in TABLE_METRICS) + " |",
            "|---|---|---|" + "---|" * len(TABLE_METRICS)]
-    for key in groups:
-        seeds = {s: laps for s, laps in per_seed[key].items() if len(laps) >= 2}
-        if not seeds:
+    for (method, r_max), by_seed in means.items():
+        if by_seed:
+            cells = [_cell([v[i] for v in by_seed.values()], m[3], confidence) for i, m in enumerate(TABLE_METRICS)]
+            out.append(f"| {method} | {r_max} | {len(by_seed)} | " + " | ".join(cells) + " |")
+    paired = []
+    for (method, r_max), by_seed in means.items():
+        reference = means.get((against, r_max), {})
+        common = sorted(set(by_seed) & set(reference))
+        if method == against or len(common) < 2:
             continue
         cells = []
-        for _, column, scale, digits in TABLE_METRICS:
-            means = [scale * sum(float(l[column]) for l in laps[1:]) / (len(laps) - 1) for laps in seeds.values()]
-            mean, half = mean_interval(means, confidence)
-            cells.append(f"{mean:.{digits}f}" + ("" if half is None else f" ± {half:.{digits}f}"))
-        out.append(f"| {key[0]} | {key[1]} | {len(seeds)} | " + " | ".join(cells) + " |")
+        for i, m in enumerate(TABLE_METRICS):
+            diffs = [by_seed[s][i] - reference[s][i] for s in common]
+            mean, half = mean_interval(diffs, confidence)
+            settled = "" if abs(mean) <= half else " \\*"
+            cells.append(f"{mean:+.{m[3]}f} ± {half:.{m[3]}f}{settled}")
+        paired.append(f"| {method} − {against} | {r_max} | {len(common)} | " + " | ".join(cells) + " |")
+    if paired:
+        out += [f"\nPaired by seed (each seed's world driven by both): the method's mean per lap minus "
+                f"`{against}`'s, mean over the seeds ± its {level} interval; \\* where the interval excludes 0.\n",
+                "| difference | R_max | seeds | " + " | ".join(m[0] for m in TABLE_METRICS) + " |",
+                "|---|---|---|" + "---|" * len(TABLE_METRICS)] + paired
     return "\n".join(out) + "\n"
 
 
@@ -702,11 +724,13 @@ def main(argv=None):
     p.add_argument("--nav-config")
     p.add_argument("--cache", help="the training cache on each machine (default: salon's own)")
     p.add_argument("--confidence", type=float, default=DEFAULTS["confidence"])
+    p.add_argument("--against", default="salon", help="the method the others are compared with, paired by seed")
     p.add_argument("--out", default="fleet-bench-nav")
     _add_ray_options(p)
     p = sub.add_parser("table", help="the table over seeds, with intervals, from laps.csv files")
     p.add_argument("laps_csv", nargs="+")
     p.add_argument("--seeds", help="only these seeds (`1..5`, `1,2,7`)")
+    p.add_argument("--against", default="salon", help="the method the others are compared with, paired by seed")
     p.add_argument("--confidence", type=float, default=DEFAULTS["confidence"])
     p.add_argument("--out", help="also write the table here")
     args = parser.parse_args(argv)
@@ -728,11 +752,12 @@ def main(argv=None):
             text, failed = bench_nav_fleet(args.out, parse_seeds(args.seeds), args.methods, r_max, args.world,
                                            args.robot, args.laps, args.offline_worlds, args.offline_seconds,
                                            args.nav_config, args.cache, args.address, args.num_cpus, args.attempts,
-                                           args.confidence)
+                                           args.confidence, args.against)
             print(text, end="")
             return 2 if failed else 0
         merged = merge_laps([Path(f).read_text() for f in args.laps_csv])
-        text = interval_table(merged, args.confidence, None if args.seeds is None else parse_seeds(args.seeds))
+        text = interval_table(merged, args.confidence, None if args.seeds is None else parse_seeds(args.seeds),
+                              args.against)
         if args.out:
             Path(args.out).write_text(text)
         print(text, end="")

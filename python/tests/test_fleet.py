@@ -228,6 +228,17 @@ def test_the_interval_table_is_the_mean_over_seeds_and_its_t_interval():
     assert cells[:3] == ["salon", "0.2", "3"]
     assert cells[5] == f"{per_seed.mean():.2f} ± {half:.2f}"  # avg speed
     assert cells[3] == "1.50 ± 0.00" and cells[7] == "5.0 ± 0.0"  # interventions (1, 2 per lap), over budget in %
+    # Paired by seed: a second method 1, 2 and 3 m/s faster on seeds 1, 2, 3 (laps 2 to 3).
+    faster = [f"{seed},oracle,0.2,{lap},0,0,{v + seed},0.1,0.05,100.0,1\n"
+              for seed, laps in speeds.items() for lap, v in enumerate(laps, start=1)]
+    paired = fleet.interval_table(header + "".join(rows + faster))
+    line = next(l for l in paired.splitlines() if l.startswith("| oracle − salon |"))
+    cells = [c.strip() for c in line.strip("|").split("|")]
+    half = 4.303 * np.std([1.0, 2.0, 3.0], ddof=1) / np.sqrt(3)
+    assert cells[:3] == ["oracle − salon", "0.2", "3"]
+    # 2 ± 2.48 m/s does not exclude 0; 1.5 fewer interventions on every seed does (± 0).
+    assert cells[5] == f"+2.00 ± {half:.2f}" and abs(2.0) < half, cells
+    assert cells[3] == "-1.50 ± 0.00 \\*", cells
     # Seeds 2 and 3 only: 5 and 7 m/s, t(0.975, 1) = 12.706.
     line = next(l for l in fleet.interval_table(header + "".join(rows), seeds=[2, 3]).splitlines() if l.startswith("| salon"))
     assert f"| 6.00 ± {12.706 * np.std([5.0, 7.0], ddof=1) / np.sqrt(2):.2f} |" in line, line
