@@ -28,7 +28,7 @@ pub struct ReplayArgs {
     #[arg(long)]
     weights: Option<PathBuf>,
     /// Play the recording onto DDS (ROS 2) at its recorded pace instead, for `salon node` or any
-    /// ROS 2 subscriber (cargo feature `ros2`; ROS 2 recordings only).
+    /// ROS 2 subscriber (cargo feature `ros2`; a ROS 1 bag is re-encoded as ROS 2 CDR).
     #[arg(long)]
     publish: bool,
     /// With --publish: the DDS domain (ROS_DOMAIN_ID).

@@ -111,3 +111,57 @@ fn the_live_node_makes_the_maps_replay_makes_of_the_same_recording() {
     }
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// A ROS 1 bag played onto DDS (its messages re-encoded as ROS 2 CDR) reaches a node as the
+/// ROS 2 recording of the same bag would: the real Husky bag, every IMU and odometry message.
+#[test]
+fn a_ros1_bag_is_played_as_ros2_and_the_node_takes_every_message() {
+    let data = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/real");
+    let bag = data.join("rosbag1/robot_localization/husky_outdoor_gps_test1.bag");
+    let why = if !big_receive_buffers() {
+        Some(format!("{RMEM} is under {RMEM_BYTES} (sysctl -w net.core.rmem_default={RMEM_BYTES})"))
+    } else if !bag.exists() {
+        Some(format!("{} is missing", bag.display()))
+    } else {
+        None
+    };
+    if let Some(why) = why {
+        assert!(std::env::var("CI").as_deref() != Ok("true"), "{why}");
+        eprintln!("NOTICE: skipped: {why}");
+        return;
+    }
+    let out = std::env::temp_dir().join(format!("salon-ros1-play-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&out);
+    let husky = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../profiles/husky.toml");
+    let domain = (200 + std::process::id() % 30).to_string();
+    let node = Command::new(env!("CARGO_BIN_EXE_salon"))
+        .args(["node", "--profile", path(&husky), "--domain", &domain, "--until-idle", "4"])
+        .args(["--report-every", "0", "--out", path(&out)])
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    // 395 s of recording at 20 times its pace.
+    let played = salon(&[
+        "replay",
+        "--publish",
+        "--bag",
+        path(&bag),
+        "--domain",
+        &domain,
+        "--discovery-wait",
+        "4",
+        "--rate",
+        "20",
+    ]);
+    let said = String::from_utf8_lossy(&played.stdout).to_string();
+    for line in ["/imu/data: 11865", "/husky_velocity_controller/odom: 3952", "/fix: 989"] {
+        assert!(said.contains(line), "{line} not in: {said}");
+    }
+    let node = node.wait_with_output().unwrap();
+    assert!(node.status.success(), "salon node: {}", String::from_utf8_lossy(&node.stderr));
+    let summary = std::fs::read_to_string(out.join("summary.md")).unwrap();
+    assert!(summary.contains("| `/imu/data` | sensor_msgs/Imu | 11865 | 11865 |"), "{summary}");
+    assert!(summary.contains("| `/husky_velocity_controller/odom` | nav_msgs/Odometry | 3952 |"), "{summary}");
+    let _ = std::fs::remove_dir_all(&out);
+}

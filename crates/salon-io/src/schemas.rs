@@ -74,6 +74,17 @@ const DEFINITIONS: &[(&str, &str)] = &[
         "std_msgs/Header header\ngrid_map_msgs/GridMapInfo info\nstring[] layers\nstring[] basic_layers\n\
          std_msgs/Float32MultiArray[] data\nuint16 outer_start_index\nuint16 inner_start_index\n",
     ),
+    (
+        "sensor_msgs/NavSatStatus",
+        "int8 STATUS_NO_FIX=-1\nint8 STATUS_FIX=0\nint8 STATUS_SBAS_FIX=1\nint8 STATUS_GBAS_FIX=2\nint8 status\n\
+         uint16 SERVICE_GPS=1\nuint16 SERVICE_GLONASS=2\nuint16 SERVICE_COMPASS=4\nuint16 SERVICE_GALILEO=8\nuint16 service\n",
+    ),
+    (
+        "sensor_msgs/NavSatFix",
+        "std_msgs/Header header\nsensor_msgs/NavSatStatus status\nfloat64 latitude\nfloat64 longitude\nfloat64 altitude\n\
+         float64[9] position_covariance\nuint8 COVARIANCE_TYPE_UNKNOWN=0\nuint8 COVARIANCE_TYPE_APPROXIMATED=1\n\
+         uint8 COVARIANCE_TYPE_DIAGONAL_KNOWN=2\nuint8 COVARIANCE_TYPE_KNOWN=3\nuint8 position_covariance_type\n",
+    ),
     // The TartanDrive ATV's Racepak shock sensors (inches of travel); ROS 1 calls the type
     // `racepak/rp_shock_sensors`, ROS 2 needs a CamelCase name.
     (
@@ -142,6 +153,39 @@ impl MessageType {
 
     pub fn root(&self) -> &'static str {
         self.root
+    }
+}
+
+/// ROS 1 names whose ROS 2 type is spelled otherwise (ROS 2 wants CamelCase type names).
+const ROS1_RENAMED: &[(&str, &str)] = &[("racepak/rp_shock_sensors", "racepak/RpShockSensors")];
+
+/// ROS 1 messages as ROS 2 CDR, for `salon replay --publish` of a ROS 1 bag: a message is decoded
+/// with the bag's own definition and encoded with salon's ROS 2 definition of the same type (the
+/// sensor, odometry, TF and map types above). ROS 1's `Header.seq` has no ROS 2 field and is
+/// left out; times and durations keep their values. A type without a ROS 2 definition here, or
+/// one whose fields are named otherwise in ROS 2 (ROS 1's `CameraInfo.K` is ROS 2's `k`), is an
+/// error naming it.
+#[derive(Default)]
+pub struct Ros1ToCdr {
+    types: std::collections::BTreeMap<String, std::result::Result<MessageType, String>>,
+}
+
+impl Ros1ToCdr {
+    /// The message's ROS 2 type (`package/msg/Type`) and its CDR bytes (with the 4-byte header).
+    pub fn convert(&mut self, m: &crate::RawMessage) -> Result<(String, Vec<u8>)> {
+        let ros1 = crate::msgdef::normalise(&m.channel.type_name);
+        let ros2 = ROS1_RENAMED.iter().find(|(a, _)| *a == ros1).map_or(ros1.as_str(), |(_, b)| b).to_string();
+        let message_type = self
+            .types
+            .entry(ros1.clone())
+            .or_insert_with(|| MessageType::new(&ros2).map_err(|e| e.to_string()))
+            .as_ref()
+            .map_err(|e| IoError::Invalid {
+                field: "message type".into(),
+                reason: format!("`{ros1}` has no ROS 2 definition in salon to publish it with ({e})"),
+            })?;
+        let value = m.channel.decode(&m.data)?;
+        Ok((message_type.name.clone(), message_type.encode(&value)?))
     }
 }
 

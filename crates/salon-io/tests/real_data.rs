@@ -90,6 +90,39 @@ fn husky_bag_and_mcap_decode_to_the_same_messages() {
     assert!((0.85..=1.05).contains(&median), "median vx {median}");
 }
 
+/// ROS 1 messages re-encoded as ROS 2 CDR (what `salon replay --publish` sends of a ROS 1 bag)
+/// are the bytes a third-party converter wrote into the MCAP copies, message for message.
+#[test]
+fn ros1_messages_as_cdr_are_the_converted_mcaps_bytes() {
+    if !have_real_data() {
+        return;
+    }
+    for (bag, mcap, types) in [(HUSKY_BAG, HUSKY_MCAP, 3), (MUSTANG_BAG, MUSTANG_MCAP, 2)] {
+        let ros1: Vec<RawMessage> = Recording::open(&real(bag)).unwrap().map(Result::unwrap).collect();
+        let ros2: Vec<RawMessage> = Recording::open(&real(mcap)).unwrap().map(Result::unwrap).collect();
+        let mut convert = salon_io::schemas::Ros1ToCdr::default();
+        let mut compared = BTreeMap::new();
+        for topic in ros1.iter().map(|m| m.channel.topic.clone()).collect::<std::collections::BTreeSet<_>>() {
+            let a: Vec<_> = ros1.iter().filter(|m| m.channel.topic == topic).collect();
+            let b: Vec<_> = ros2.iter().filter(|m| m.channel.topic == topic).collect();
+            assert_eq!(a.len(), b.len(), "{bag} {topic}");
+            for (ma, mb) in a.iter().zip(&b) {
+                let (type_name, cdr) = convert.convert(ma).unwrap_or_else(|e| panic!("{bag} {topic}: {e}"));
+                assert_eq!(salon_io::msgdef::normalise(&type_name), mb.channel.type_name, "{bag} {topic}");
+                assert!(cdr == mb.data, "{bag} {topic} at {}: our CDR differs from the converter's", ma.log_time_ns);
+                *compared.entry(type_name).or_insert(0) += 1;
+            }
+        }
+        assert_eq!(compared.len(), types, "{bag}: {compared:?}");
+        assert_eq!(compared.values().sum::<usize>(), ros1.len(), "{bag}");
+    }
+    // A type salon has no ROS 2 definition of is refused by name.
+    let custom = salon_io::Channel::new("/x", "my_msgs/Custom", "float64 a\n", Ok(salon_io::wire::Wire::Ros1));
+    let m = RawMessage { channel: std::sync::Arc::new(custom), log_time_ns: 0, data: 1.5f64.to_le_bytes().to_vec() };
+    let e = salon_io::schemas::Ros1ToCdr::default().convert(&m).unwrap_err().to_string();
+    assert!(e.contains("`my_msgs/Custom` has no ROS 2 definition"), "{e}");
+}
+
 #[test]
 fn mustang_and_jackal_decode_with_the_readme_counts() {
     if !have_real_data() {

@@ -5,8 +5,9 @@
 //!   replay's pipeline on the messages as they come ([`crate::replay::live`]) and publishes the
 //!   maps: `/salon/maps` (grid_map_msgs/GridMap), `/salon/costmap` (nav_msgs/OccupancyGrid),
 //!   `/salon/camera_costmap` (sensor_msgs/Image), the same messages `salon replay` writes.
-//! * [`play`] (`salon replay --publish`): plays a ROS 2 recording (MCAP, rosbag2) onto DDS at its
-//!   recorded pace, or faster.
+//! * [`play`] (`salon replay --publish`): plays a recording onto DDS at its recorded pace, or
+//!   faster: a ROS 2 recording's (MCAP, rosbag2) CDR as it is, a ROS 1 bag's messages re-encoded
+//!   as ROS 2 CDR (`salon_io::schemas::Ros1ToCdr`).
 //!
 //! ROS 2 conventions (rmw over DDS): topic `/a/b` is DDS topic `rt/a/b`; type `pkg/msg/T` is DDS
 //! type `pkg::msg::dds_::T_`; messages are CDR. Samples cross as their CDR bytes unchanged (the
@@ -390,7 +391,12 @@ pub fn run_node(profile: &Profile, settings: &NodeSettings, out: &Path) -> Resul
     // Every reader is up and holds what comes. What the pipeline cannot start without comes
     // first: the static transforms (mounts the profile does not give), the intrinsics.
     let mut early = std::collections::VecDeque::new();
-    let needs_static = !t.tf_static.is_empty()
+    // Only the camera's and the lidar's mounts are waited for, and only where the profile sees (a
+    // profile without camera and points, the Husky's, would otherwise wait for nothing while its
+    // readers' queues filled).
+    let sees = !t.image.is_empty() && !t.points.is_empty();
+    let needs_static = sees
+        && !t.tf_static.is_empty()
         && (profile.calibration.camera_extrinsic.is_none() || profile.calibration.points_extrinsic.is_none());
     if needs_static {
         match first_message(&mut readers, &t.tf_static, settings.startup_wait_s)? {
@@ -561,7 +567,8 @@ fn resident_mb() -> Option<f64> {
 #[derive(Debug, Default)]
 pub struct PlayReport {
     pub published: BTreeMap<String, usize>,
-    /// Messages not played, by reason (ROS 1 encoding, a big-endian payload).
+    /// Messages not played, by reason (a ROS 1 type salon cannot re-encode as ROS 2, a payload
+    /// that does not decode).
     pub skipped: BTreeMap<String, usize>,
     pub recording_s: f64,
     pub wall_s: f64,
@@ -600,13 +607,34 @@ pub fn play(bag: &Path, settings: &PlaySettings) -> Result<PlayReport> {
     let mut report = PlayReport::default();
     // Writers first, for every topic, so that readers find them before the first message.
     let mut first_pass = salon_io::Recording::open(bag)?;
+    // Each topic's ROS 2 type; a ROS 1 bag's messages are re-encoded as CDR (its type's name from
+    // the conversion of its first message; a topic that cannot be converted gets no writer).
     let mut topics: BTreeMap<String, String> = BTreeMap::new();
+    let mut ros1 = salon_io::schemas::Ros1ToCdr::default();
+    let mut unconvertible: BTreeMap<String, String> = BTreeMap::new();
     let (mut span_first, mut span_last) = (i64::MAX, i64::MIN);
     for m in first_pass.by_ref() {
         let Ok(m) = m else { break };
         (span_first, span_last) = (span_first.min(m.log_time_ns), span_last.max(m.log_time_ns));
-        if !exclude.contains(&m.channel.topic) {
-            topics.entry(m.channel.topic.clone()).or_insert_with(|| m.channel.type_name.clone());
+        let topic = &m.channel.topic;
+        if exclude.contains(topic) || topics.contains_key(topic) || unconvertible.contains_key(topic) {
+            continue;
+        }
+        match m.channel.wire() {
+            Some(Wire::Cdr) => {
+                topics.insert(topic.clone(), m.channel.type_name.clone());
+            }
+            Some(Wire::Ros1) => match ros1.convert(&m) {
+                Ok((type_name, _)) => {
+                    topics.insert(topic.clone(), type_name);
+                }
+                Err(e) => {
+                    unconvertible.insert(topic.clone(), format!("{topic}: not played ({e})"));
+                }
+            },
+            None => {
+                unconvertible.insert(topic.clone(), format!("{topic}: not played (cannot be decoded)"));
+            }
         }
     }
     for (topic, type_name) in &topics {
@@ -647,11 +675,8 @@ pub fn play(bag: &Path, settings: &PlaySettings) -> Result<PlayReport> {
         let offset_ns = pass as i64 * pass_ns;
         for m in salon_io::Recording::open(bag)? {
             let m = m.with_context(|| format!("reading {}", bag.display()))?;
-            if m.channel.wire() != Some(Wire::Cdr) {
-                *report
-                    .skipped
-                    .entry(format!("{}: not ROS 2 CDR (ROS 1 bags are not played)", m.channel.topic))
-                    .or_default() += 1;
+            if let Some(reason) = unconvertible.get(&m.channel.topic) {
+                *report.skipped.entry(reason.clone()).or_default() += 1;
                 continue;
             }
             let log_time_ns = m.log_time_ns + offset_ns;
@@ -664,7 +689,17 @@ pub fn play(bag: &Path, settings: &PlaySettings) -> Result<PlayReport> {
                 }
             }
             let Some(writer) = writers.get(&m.channel.topic) else { continue };
-            match writer.write(Cdr(m.data), Some(nanos_to_timestamp(log_time_ns))) {
+            let cdr = match m.channel.wire() {
+                Some(Wire::Ros1) => match ros1.convert(&m) {
+                    Ok((_, cdr)) => cdr,
+                    Err(e) => {
+                        *report.skipped.entry(format!("{}: {e}", m.channel.topic)).or_default() += 1;
+                        continue;
+                    }
+                },
+                _ => m.data,
+            };
+            match writer.write(Cdr(cdr), Some(nanos_to_timestamp(log_time_ns))) {
                 Ok(()) => *report.published.entry(m.channel.topic.clone()).or_default() += 1,
                 Err(e) => *report.skipped.entry(format!("{}: {e:?}", m.channel.topic)).or_default() += 1,
             }
