@@ -15,6 +15,10 @@ const RMEM: &str = "/proc/sys/net/core/rmem_default";
 /// Receive buffers this large hold several camera frames.
 const RMEM_BYTES: u64 = 4 << 20;
 
+/// The tests take turns: two nodes and two players at once on 2 cores lose best-effort samples
+/// (frames arrive too late for the reorder window), and the maps then differ.
+static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
 fn salon(args: &[&str]) -> std::process::Output {
     let out = Command::new(env!("CARGO_BIN_EXE_salon")).args(args).output().unwrap();
     assert!(out.status.success(), "salon {args:?}: {}", String::from_utf8_lossy(&out.stderr));
@@ -57,6 +61,7 @@ fn live_run(profile: &Path, bag: &Path, out: &Path) -> String {
 
 #[test]
 fn the_live_node_makes_the_maps_replay_makes_of_the_same_recording() {
+    let _turn = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     if !big_receive_buffers() {
         let why = format!(
             "{RMEM} is under {RMEM_BYTES}: camera frames would be lost (sysctl -w net.core.rmem_default={RMEM_BYTES})"
@@ -116,6 +121,7 @@ fn the_live_node_makes_the_maps_replay_makes_of_the_same_recording() {
 /// ROS 2 recording of the same bag would: the real Husky bag, every IMU and odometry message.
 #[test]
 fn a_ros1_bag_is_played_as_ros2_and_the_node_takes_every_message() {
+    let _turn = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     let data = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/real");
     let bag = data.join("rosbag1/robot_localization/husky_outdoor_gps_test1.bag");
     let why = if !big_receive_buffers() {

@@ -210,12 +210,19 @@ impl<W: std::io::Write> TypedWriter<W> {
 
     /// Writes `value` on topic number `topic` (its index in the list) at `stamp_ns` (negative: 0).
     pub fn write(&mut self, topic: usize, stamp_ns: i64, value: &Value) -> Result<()> {
+        self.write_returning(topic, stamp_ns, value).map(|_| ())
+    }
+
+    /// [`TypedWriter::write`], handing back the CDR bytes written, for whoever sends the same
+    /// message elsewhere (a live node publishes it): each message is encoded once.
+    pub fn write_returning(&mut self, topic: usize, stamp_ns: i64, value: &Value) -> Result<Vec<u8>> {
         let (channel, message_type) = self.channels.get(topic).ok_or_else(|| IoError::Invalid {
             field: "topic".into(),
             reason: format!("{topic} is not one of the {} topics", self.channels.len()),
         })?;
         let bytes = message_type.encode(value)?;
-        self.writer.write(*channel, stamp_ns.max(0) as u64, &bytes)
+        self.writer.write(*channel, stamp_ns.max(0) as u64, &bytes)?;
+        Ok(bytes)
     }
 
     pub fn finish(self) -> Result<W> {

@@ -100,7 +100,7 @@ pub trait MapPublisher {
 /// and the live publisher, when there is one.
 struct MapOutput {
     writer: TypedWriter<salon_io::atomic::AtomicFile>,
-    publisher: Option<(Box<dyn MapPublisher>, Vec<salon_io::schemas::MessageType>)>,
+    publisher: Option<Box<dyn MapPublisher>>,
 }
 
 const GRID: usize = 0;
@@ -111,24 +111,15 @@ impl MapOutput {
     fn create(path: &Path, publisher: Option<Box<dyn MapPublisher>>) -> Result<MapOutput> {
         let file = salon_io::atomic::AtomicFile::create(path)?;
         let writer = TypedWriter::new(file, WriteOptions::default(), &MAP_TOPICS)?;
-        let publisher = match publisher {
-            Some(p) => {
-                let types = MAP_TOPICS
-                    .iter()
-                    .map(|(_, t)| salon_io::schemas::MessageType::new(t))
-                    .collect::<salon_io::Result<Vec<_>>>()?;
-                Some((p, types))
-            }
-            None => None,
-        };
         Ok(MapOutput { writer, publisher })
     }
 
+    /// One map message into the file and, live, onto the graph: the same CDR bytes, encoded once.
     fn write(&mut self, output: usize, stamp_ns: i64, value: &Value) -> Result<()> {
-        self.writer.write(output, stamp_ns, value)?;
-        if let Some((publisher, types)) = &mut self.publisher {
+        let cdr = self.writer.write_returning(output, stamp_ns, value)?;
+        if let Some(publisher) = &mut self.publisher {
             let (topic, type_name) = MAP_TOPICS[output];
-            publisher.publish(topic, type_name, stamp_ns, &types[output].encode(value)?)?;
+            publisher.publish(topic, type_name, stamp_ns, &cdr)?;
         }
         Ok(())
     }
