@@ -724,6 +724,29 @@ mod tests {
         assert_eq!(ros_type("nav_msgs::msg::dds_::OccupancyGrid_").as_deref(), Some("nav_msgs/msg/OccupancyGrid"));
     }
 
+    /// RustDDS 0.11.8 answers these with `todo!()` or `unimplemented!()` (a panic): the node
+    /// and the player call none of them (matched subscribers come from `try_recv_status`). Check
+    /// the list again when RustDDS is upgraded (`grep -rn "todo!()\|unimplemented!()" src`).
+    #[test]
+    fn no_rustdds_call_that_panics_is_made() {
+        let panicking = [
+            "get_liveliness_lost_status",
+            "get_offered_incompatible_qos_status",
+            "get_publication_matched_status",
+            "get_matched_subscriptions",
+            "wait_for_historical_data",
+            "suspend_publications",
+            "resume_publications",
+            "wait_for_acknowledgments",
+            "get_inconsistent_topic_status",
+        ];
+        let source = include_str!("ros2.rs");
+        for name in panicking {
+            assert!(!source.contains(&format!(".{name}(")), "ros2.rs calls RustDDS's unimplemented `{name}`");
+        }
+        assert!(source.contains(".try_recv_status("), "the matched-status events come from try_recv_status");
+    }
+
     #[test]
     fn timestamps_keep_nanoseconds() {
         for ns in [0i64, 1, 2, 3, 499_999_999, 999_999_999, 1_000_000_000, 1_700_000_000_123_456_789] {
