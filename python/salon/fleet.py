@@ -544,7 +544,8 @@ def bench_nav_fleet(out, seeds, methods="all", r_max=(), world="offroad", robot=
         if error:
             raise RuntimeError(f"the rivals' training failed: {error}")
         training = result
-        (out / "rivals.md").write_text(training["rivals_md"])
+        if training["rivals_md"]:  # as the command: only when `semantic` or `geometry` was trained
+            (out / "rivals.md").write_text(training["rivals_md"])
     train_s = time.perf_counter() - t0
     rows = [(m, r) for m, _ in chosen for r in r_maxes]
     jobs, names = [], []
