@@ -25,6 +25,7 @@ holds several robots. Lines starting with `#` are skipped.
 
 import argparse
 import csv
+import functools
 import io
 import json
 import math
@@ -592,6 +593,7 @@ TABLE_METRICS = [("interventions per lap", "interventions", 1.0, 2), ("undesirab
                  ("over budget (%)", "over_budget_share", 100.0, 1), ("old-rule alarms per lap", "sweep_alarms", 1.0, 2)]
 
 
+@functools.lru_cache(maxsize=None)
 def student_t_quantile(p, dof):
     """The p-quantile (p > 0.5) of Student's t with `dof` degrees of freedom: the t whose CDF is p,
     by Simpson's rule on the density and bisection (scipy is not a dependency)."""
@@ -763,7 +765,7 @@ def main(argv=None):
             Path(args.out).write_text(text)
         print(text, end="")
         return 0
-    except (ValueError, OSError) as e:
+    except (ValueError, OSError, RuntimeError) as e:
         print(f"salon.fleet {args.command}: {e}", file=sys.stderr)
         return 1
 
