@@ -403,19 +403,19 @@ def recording_seed(seed, index):
     return (seed * 1_000_003 + index) % (1 << 63)
 
 
-def fit_codebook(samples, names, k, seed, cosine):
+def fit_codebook(samples, k, seed, cosine):
     """k-means over the samples merged in manifest order (`salon.Codebook`)."""
     from . import Codebook
 
-    kept = [(n, s) for n, s in zip(names, samples) if s is not None and s["features"]]
+    kept = [s for s in samples if s is not None and s["features"]]
     if not kept:
         raise ValueError("no recording gave a feature pixel: nothing to fit a codebook on")
-    dims = {s["dim"] for _, s in kept}
-    backbones = {s["backbone"] for _, s in kept}
+    dims = {s["dim"] for s in kept}
+    backbones = {s["backbone"] for s in kept}
     if len(dims) != 1 or len(backbones) != 1:
         raise ValueError(f"the recordings' features differ in backbone {sorted(backbones)} or size {sorted(dims)}")
     dim = dims.pop()
-    merged = np.concatenate([np.frombuffer(s["features"], dtype="<f4") for _, s in kept]).reshape(-1, dim)
+    merged = np.concatenate([np.frombuffer(s["features"], dtype="<f4") for s in kept]).reshape(-1, dim)
     return Codebook.fit(merged, k, seed=seed, cosine=cosine, metadata=backbones.pop()), merged.shape[0]
 
 
@@ -432,7 +432,7 @@ def codebook_fleet(manifest, profile, k, out, seed=0, cosine=False, every_s=DEFA
     failed = [(e, error) for e, (_, error, _) in zip(entries, results) if error]
     for e, error in failed:
         print(f"salon.fleet: {e.name} ({e.path}) gave no sample: {error}", file=sys.stderr)
-    codebook, pixels = fit_codebook([r for r, _, _ in results], [e.name for e in entries], k, seed, cosine)
+    codebook, pixels = fit_codebook([r for r, _, _ in results], k, seed, cosine)
     Path(out).parent.mkdir(parents=True, exist_ok=True)
     codebook.save(out)
     frames = sum(r["frames"] for r, _, _ in results if r)
