@@ -28,9 +28,6 @@ pub struct NodeArgs {
     /// Seconds between the rate and latency lines on stderr (0: none).
     #[arg(long, default_value_t = 10.0)]
     report_every: f64,
-    /// Samples each topic's reader holds while a map is being computed.
-    #[arg(long, default_value_t = 1000)]
-    reader_depth: i32,
     /// Read reliably (lost samples are sent again): only reliable publishers match, such as
     /// `salon replay --publish`. Default: best effort, ROS's sensor-data QoS, which every
     /// publisher matches.
@@ -52,14 +49,12 @@ pub fn run(args: NodeArgs) -> Result<()> {
         let (topic, type_name) = t.split_once('=').with_context(|| format!("--type {t:?}: expected TOPIC=TYPE"))?;
         types.insert(topic.to_string(), type_name.to_string());
     }
-    anyhow::ensure!(args.reader_depth > 0, "--reader-depth must be at least 1");
     let settings = salon_pipeline::ros2::NodeSettings {
         domain_id: args.domain,
         until_idle_s: args.until_idle,
         max_seconds: args.max_seconds,
         types,
         report_every_s: args.report_every,
-        reader_depth: args.reader_depth,
         reliable: args.reliable,
         startup_wait_s: args.startup_wait,
     };

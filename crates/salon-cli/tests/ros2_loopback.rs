@@ -1,19 +1,21 @@
 //! `salon node` and `salon replay --publish` in two processes on loopback, over DDS (cargo
 //! feature `ros2`; `cargo test --release -p salon-cli --features ros2 --test ros2_loopback`):
-//! the node's maps are those `salon replay` makes of the same recording, byte for byte.
+//! the node's maps are those `salon replay` makes of the same recording, byte for byte; and the
+//! same against eProsima Fast DDS (`tools/ros2/fastdds_peer.cpp`).
 //!
 //! Camera frames are larger than Linux's default socket receive buffer (212 KiB), and a
-//! best-effort reader loses a frame when a burst overflows it, as with any DDS. The test needs
-//! `sysctl -w net.core.rmem_default=4194304` (CI sets it); without it, it says so and skips,
-//! except in CI, where it fails.
+//! best-effort reader loses a frame when a burst overflows it, as with any DDS. The node asks
+//! for 16 MiB per socket (`node.receive_buffer_mb`); the kernel grants at most
+//! `net.core.rmem_max`. The tests need `sysctl -w net.core.rmem_max=16777216` (CI sets it);
+//! without it, they say so and skip, except in CI, where they fail.
 #![cfg(feature = "ros2")]
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 
-const RMEM: &str = "/proc/sys/net/core/rmem_default";
-/// Receive buffers this large hold several camera frames.
-const RMEM_BYTES: u64 = 4 << 20;
+const RMEM: &str = "/proc/sys/net/core/rmem_max";
+/// What the node asks for: receive buffers this large hold several 1280 × 720 frames.
+const RMEM_BYTES: u64 = 16 << 20;
 
 /// The tests take turns: two nodes and two players at once on 2 cores lose best-effort samples
 /// (frames arrive too late for the reorder window), and the maps then differ.
@@ -25,10 +27,12 @@ fn salon(args: &[&str]) -> std::process::Output {
     out
 }
 
-/// Whether sockets get receive buffers large enough for camera frames.
-fn big_receive_buffers() -> bool {
+/// Why sockets would not get receive buffers large enough for camera frames, if so.
+fn small_receive_buffers() -> Option<String> {
     let now: u64 = std::fs::read_to_string(RMEM).ok().and_then(|s| s.trim().parse().ok()).unwrap_or(0);
-    now >= RMEM_BYTES
+    (now < RMEM_BYTES).then(|| {
+        format!("{RMEM} is under {RMEM_BYTES}: camera frames would be lost (sysctl -w net.core.rmem_max={RMEM_BYTES})")
+    })
 }
 
 fn path(p: &Path) -> &str {
@@ -59,24 +63,18 @@ fn live_run(profile: &Path, bag: &Path, out: &Path) -> String {
     summary
 }
 
-#[test]
-fn the_live_node_makes_the_maps_replay_makes_of_the_same_recording() {
-    let _turn = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
-    if !big_receive_buffers() {
-        let why = format!(
-            "{RMEM} is under {RMEM_BYTES}: camera frames would be lost (sysctl -w net.core.rmem_default={RMEM_BYTES})"
-        );
-        if std::env::var("CI").as_deref() == Ok("true") {
-            panic!("{why}");
-        }
-        eprintln!("NOTICE: skipped: {why}");
-        return;
-    }
-    let dir = std::env::temp_dir().join(format!("salon-ros2-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    // A simulated recording, a codebook fitted on its frames, and the ATV's profile using it
-    // (a live node cannot fit one on a recording).
+/// A simulated recording, a codebook fitted on its frames, the ATV's profile using it (a live
+/// node cannot fit one on a recording), and the maps `salon replay` makes of it.
+struct Simulated {
+    bag: PathBuf,
+    profile: toml::Table,
+    profile_path: PathBuf,
+    replayed: Vec<u8>,
+}
+
+fn simulated(dir: &Path) -> Simulated {
+    let _ = std::fs::remove_dir_all(dir);
+    std::fs::create_dir_all(dir).unwrap();
     let rec = dir.join("rec");
     salon(&["sim", "--duration", "10", "--seed", "4", "--camera-every", "10", "--out", path(&rec)]);
     let codebook = dir.join("codebook.bin");
@@ -87,19 +85,28 @@ fn the_live_node_makes_the_maps_replay_makes_of_the_same_recording() {
     let profile_path = dir.join("atv.toml");
     std::fs::write(&profile_path, toml::to_string(&profile).unwrap()).unwrap();
     let bag = rec.join("recording.mcap");
+    let replay = dir.join("replay");
+    salon(&["replay", "--bag", path(&bag), "--profile", path(&profile_path), "--out", path(&replay), "--quiet"]);
+    let replayed = std::fs::read(replay.join("maps.mcap")).unwrap();
+    Simulated { bag, profile, profile_path, replayed }
+}
 
-    salon(&[
-        "replay",
-        "--bag",
-        path(&bag),
-        "--profile",
-        path(&profile_path),
-        "--out",
-        path(&dir.join("replay")),
-        "--quiet",
-    ]);
+/// Skips (a notice) or, in CI, fails, when `why` is some reason the test cannot run here.
+fn cannot_run(why: Option<String>) -> bool {
+    let Some(why) = why else { return false };
+    assert!(std::env::var("CI").as_deref() != Ok("true"), "{why}");
+    eprintln!("NOTICE: skipped: {why}");
+    true
+}
 
-    let replayed = std::fs::read(dir.join("replay/maps.mcap")).unwrap();
+#[test]
+fn the_live_node_makes_the_maps_replay_makes_of_the_same_recording() {
+    let _turn = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    if cannot_run(small_receive_buffers()) {
+        return;
+    }
+    let dir = std::env::temp_dir().join(format!("salon-ros2-{}", std::process::id()));
+    let Simulated { bag, profile, profile_path, replayed } = simulated(&dir);
 
     // The same with the profile's intrinsics, and without them: then the node waits for the
     // recording's sensor_msgs/CameraInfo and takes them from it.
@@ -124,16 +131,8 @@ fn a_ros1_bag_is_played_as_ros2_and_the_node_takes_every_message() {
     let _turn = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     let data = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/real");
     let bag = data.join("rosbag1/robot_localization/husky_outdoor_gps_test1.bag");
-    let why = if !big_receive_buffers() {
-        Some(format!("{RMEM} is under {RMEM_BYTES} (sysctl -w net.core.rmem_default={RMEM_BYTES})"))
-    } else if !bag.exists() {
-        Some(format!("{} is missing", bag.display()))
-    } else {
-        None
-    };
-    if let Some(why) = why {
-        assert!(std::env::var("CI").as_deref() != Ok("true"), "{why}");
-        eprintln!("NOTICE: skipped: {why}");
+    let missing = (!bag.exists()).then(|| format!("{} is missing", bag.display()));
+    if cannot_run(small_receive_buffers().or(missing)) {
         return;
     }
     let out = std::env::temp_dir().join(format!("salon-ros1-play-{}", std::process::id()));
@@ -170,4 +169,146 @@ fn a_ros1_bag_is_played_as_ros2_and_the_node_takes_every_message() {
     assert!(summary.contains("| `/imu/data` | sensor_msgs/Imu | 11865 | 11865 |"), "{summary}");
     assert!(summary.contains("| `/husky_velocity_controller/odom` | nav_msgs/Odometry | 3952 |"), "{summary}");
     let _ = std::fs::remove_dir_all(&out);
+}
+
+/// The Fast DDS peer (`tools/ros2/fastdds_peer.cpp`): `$SALON_FASTDDS_PEER`, else
+/// `target/fastdds_peer` (where CI builds it).
+fn fastdds_peer() -> Result<PathBuf, String> {
+    let peer = std::env::var_os("SALON_FASTDDS_PEER")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../target/fastdds_peer"));
+    match peer.exists() {
+        true => Ok(peer),
+        false => Err(format!(
+            "{} is missing: apt install libfastrtps-dev libfastcdr-dev, then g++ -O2 -std=c++17 \
+             tools/ros2/fastdds_peer.cpp -o target/fastdds_peer -lfastrtps -lfastcdr",
+            peer.display()
+        )),
+    }
+}
+
+/// A record of the peer's files: u16 + topic, u16 + type, i64 log time, u32 + payload (LE).
+fn write_record(out: &mut Vec<u8>, topic: &str, type_name: &str, log_time_ns: i64, cdr: &[u8]) {
+    for s in [topic, type_name] {
+        out.extend_from_slice(&(s.len() as u16).to_le_bytes());
+        out.extend_from_slice(s.as_bytes());
+    }
+    out.extend_from_slice(&log_time_ns.to_le_bytes());
+    out.extend_from_slice(&(cdr.len() as u32).to_le_bytes());
+    out.extend_from_slice(cdr);
+}
+
+/// The payloads of a file of records.
+fn read_payloads(mut rest: &[u8]) -> Vec<Vec<u8>> {
+    fn take<'a>(rest: &mut &'a [u8], n: usize) -> &'a [u8] {
+        let (head, tail) = rest.split_at(n);
+        *rest = tail;
+        head
+    }
+    let mut payloads = vec![];
+    while !rest.is_empty() {
+        for _ in 0..2 {
+            let n = u16::from_le_bytes(take(&mut rest, 2).try_into().unwrap()) as usize;
+            take(&mut rest, n);
+        }
+        take(&mut rest, 8);
+        let n = u32::from_le_bytes(take(&mut rest, 4).try_into().unwrap()) as usize;
+        payloads.push(take(&mut rest, n).to_vec());
+    }
+    payloads
+}
+
+/// eProsima Fast DDS, the default middleware of ROS 2 Humble and Jazzy, in both directions: it
+/// plays the whole recording (sensor_msgs/Imu, Image, PointCloud2 and the rest) to the node,
+/// which learns from it what `salon replay` learns from the file, and it receives the node's
+/// nav_msgs/OccupancyGrid and grid_map_msgs/GridMap as the node wrote them.
+#[test]
+fn fast_dds_plays_the_recording_to_the_node_and_receives_its_maps_intact() {
+    let _turn = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let peer = fastdds_peer();
+    if cannot_run(small_receive_buffers().or(peer.clone().err())) {
+        return;
+    }
+    let peer = peer.unwrap();
+    let dir = std::env::temp_dir().join(format!("salon-fastdds-{}", std::process::id()));
+    let Simulated { bag, profile_path, replayed, .. } = simulated(&dir);
+    // Every message of the recording, under its DDS names.
+    let mut samples = vec![];
+    for m in salon_io::Recording::open(&bag).unwrap() {
+        let m = m.unwrap();
+        let (topic, type_name) =
+            (salon_pipeline::ros2::dds_topic(&m.channel.topic), salon_pipeline::ros2::dds_type(&m.channel.type_name));
+        write_record(&mut samples, &topic, &type_name, m.log_time_ns, &m.data);
+    }
+    let samples_path = dir.join("samples.bin");
+    std::fs::write(&samples_path, samples).unwrap();
+
+    let domain = (50 + std::process::id() % 40).to_string(); // Fast DDS takes domains up to 232
+    let out = dir.join("node");
+    let node = Command::new(env!("CARGO_BIN_EXE_salon"))
+        .args(["node", "--profile", path(&profile_path), "--domain", &domain, "--until-idle", "4"])
+        .args(["--report-every", "0", "--out", path(&out)])
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let maps = [
+        ("rt/salon/costmap", "nav_msgs::msg::dds_::OccupancyGrid_", "/salon/costmap"),
+        ("rt/salon/maps", "grid_map_msgs::msg::dds_::GridMap_", "/salon/maps"),
+    ];
+    let subscribers: Vec<_> = maps
+        .iter()
+        .map(|(topic, type_name, _)| {
+            let file = dir.join(format!("{}.bin", topic.replace('/', "_")));
+            let child = Command::new(&peer)
+                .args(["subscribe", &domain, topic, type_name, path(&file), "30"])
+                .stdout(Stdio::piped())
+                .stderr(Stdio::piped())
+                .spawn()
+                .unwrap();
+            (child, file)
+        })
+        .collect();
+    let played = Command::new(&peer).args(["publish", &domain, path(&samples_path)]).output().unwrap();
+    let said = String::from_utf8_lossy(&played.stdout).to_string();
+    assert!(played.status.success(), "fastdds_peer publish: {}{said}", String::from_utf8_lossy(&played.stderr));
+    for line in ["rt/camera/image 100", "rt/lidar/points 100", "rt/imu/data 1000"] {
+        assert!(said.contains(line), "{line} not in: {said}");
+    }
+    let node = node.wait_with_output().unwrap();
+    assert!(node.status.success(), "salon node: {}", String::from_utf8_lossy(&node.stderr));
+    let summary = std::fs::read_to_string(out.join("summary.md")).unwrap();
+    for row in [
+        "| `/camera/image` | sensor_msgs/Image | 100 | 100 |",
+        "| `/lidar/points` | sensor_msgs/PointCloud2 | 100 | 100 |",
+        "| `/imu/data` | sensor_msgs/Imu | 1000 | 1000 |",
+    ] {
+        assert!(summary.contains(row), "{row} not in\n{summary}");
+    }
+    let live = std::fs::read(out.join("maps.mcap")).unwrap();
+    assert!(live == replayed, "the node's maps from Fast DDS differ from the replay's\n{summary}");
+
+    // What the node published, message by message, against what Fast DDS received.
+    let mut published: std::collections::BTreeMap<String, Vec<Vec<u8>>> = Default::default();
+    for m in salon_io::Recording::open(&out.join("maps.mcap")).unwrap() {
+        let m = m.unwrap();
+        published.entry(m.channel.topic.clone()).or_default().push(m.data);
+    }
+    for ((child, file), (topic, _, ros_topic)) in subscribers.into_iter().zip(maps) {
+        let done = child.wait_with_output().unwrap();
+        assert!(done.status.success(), "fastdds_peer subscribe {topic}: {}", String::from_utf8_lossy(&done.stderr));
+        let received = read_payloads(&std::fs::read(&file).unwrap());
+        let sent = &published[ros_topic];
+        assert!(sent.len() >= 8, "{ros_topic}: {} maps", sent.len());
+        assert!(
+            received.len() * 10 >= sent.len() * 9,
+            "{topic}: Fast DDS got {} of {} maps",
+            received.len(),
+            sent.len()
+        );
+        for (i, r) in received.iter().enumerate() {
+            assert!(sent.contains(r), "{topic}: Fast DDS's map {i} ({} bytes) is not one the node published", r.len());
+        }
+    }
+    let _ = std::fs::remove_dir_all(&dir);
 }

@@ -9,7 +9,7 @@
 //! A robot is one [`profile::Profile`] file: its topics, frames, calibration, shape,
 //! backbone and engine configuration.
 
-#![forbid(unsafe_code)]
+#![deny(unsafe_code)] // one exception: `ros2::udp_sockets_receive_buffers` borrows RustDDS's socket descriptors
 
 pub mod config_file;
 pub mod describe;

@@ -276,6 +276,51 @@ fn default_click_classes() -> Vec<String> {
     vec!["tree".into()]
 }
 
+/// The bounds on what `salon node` holds. A thread takes each sample off DDS as it comes into
+/// a queue per topic, where it waits for the pipeline; a queue over either bound loses its
+/// oldest message (counted in the summary, with a warning naming the topic). RustDDS itself
+/// keeps each topic's newest `dds_depth` samples (`dds_depth_large` for images and point
+/// clouds) after they are taken, until its next clean-up (every 4 s), so those depths and the
+/// topic's rate bound its memory.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct NodeLimits {
+    /// The most megabytes (MiB) of messages waiting per topic.
+    pub queue_mb: usize,
+    /// The most messages waiting per topic.
+    pub queue_messages: usize,
+    /// RustDDS's reader history per topic, in samples, for small messages.
+    pub dds_depth: i32,
+    /// The same for `sensor_msgs/Image`, `CompressedImage` and `PointCloud2`.
+    pub dds_depth_large: i32,
+    /// The receive buffer (MiB) the node asks the kernel for on each of its DDS sockets. A
+    /// 1280 × 720 frame is 2.8 MB; Linux grants at most `net.core.rmem_max` (the node warns,
+    /// naming it, when it gets less). 0: the kernel's default.
+    pub receive_buffer_mb: usize,
+    /// glibc only: allocations of at least this many KiB get their own pages, given back when
+    /// freed. glibc's default threshold climbs to 32 MiB as large blocks are freed, after which
+    /// every frame and cloud comes out of its heaps, which grow and do not shrink (measured:
+    /// 630 MB resident instead of about 300 at 1280 × 720). 0: glibc's default.
+    pub malloc_mmap_threshold_kb: usize,
+    /// glibc only: at most this many allocator arenas (it makes up to 8 per core, one per
+    /// thread that allocates, and each keeps its own free memory). 0: glibc's default.
+    pub malloc_arenas: usize,
+}
+
+impl Default for NodeLimits {
+    fn default() -> Self {
+        NodeLimits {
+            queue_mb: 64,
+            queue_messages: 2000,
+            dds_depth: 64,
+            dds_depth_large: 4,
+            receive_buffer_mb: 16,
+            malloc_mmap_threshold_kb: 128,
+            malloc_arenas: 2,
+        }
+    }
+}
+
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
 #[serde(deny_unknown_fields, default)]
 pub struct Profile {
@@ -286,6 +331,8 @@ pub struct Profile {
     pub robot: Shape,
     pub vision: VisionSettings,
     pub replay: ReplaySettings,
+    /// What `salon node` holds of each topic, and its sockets.
+    pub node: NodeLimits,
     pub salon: SalonConfig,
     /// The planner's motion model (MPPI in the closed loop); absent: the robot is not driven here.
     pub planner: Option<MotionModel>,
@@ -359,6 +406,19 @@ impl Profile {
         }
         if !(self.vision.ood_quantile > 0.0 && self.vision.ood_quantile <= 1.0) {
             return Err(invalid("vision.ood_quantile", "must lie in (0, 1]"));
+        }
+        let n = &self.node;
+        if n.queue_mb == 0 || n.queue_messages == 0 || n.dds_depth < 1 || n.dds_depth_large < 1 {
+            return Err(invalid("node", "queue_mb, queue_messages, dds_depth and dds_depth_large must be at least 1"));
+        }
+        if n.receive_buffer_mb > 1024 {
+            return Err(invalid("node.receive_buffer_mb", "at most 1024"));
+        }
+        if n.malloc_mmap_threshold_kb > 32 << 10 || n.malloc_arenas > 1024 {
+            return Err(invalid(
+                "node",
+                "malloc_mmap_threshold_kb is at most 32768 (glibc's limit), malloc_arenas 1024",
+            ));
         }
         let r = &self.replay;
         for (name, v) in [

@@ -204,6 +204,7 @@ pub fn sim_profile(name: &str) -> Result<Profile> {
             ..Default::default()
         },
         replay: Default::default(),
+        node: Default::default(),
         salon: sim_engine_config(&vehicle),
         planner: Some(sim_planner(&vehicle)),
         sim: Some(SimRobot { vehicle, sensors, click_classes: paper_clicks(name) }),

@@ -19,7 +19,7 @@
 //! `/tf_static` reliable and transient-local (a late node still gets the mounts). The maps are
 //! published reliable, keep-last 1, volatile (ROS's default, depth 1).
 
-use crate::profile::Profile;
+use crate::profile::{NodeLimits, Profile};
 use crate::replay::{MapPublisher, ReplayReport, MAP_TOPICS};
 use anyhow::{bail, Context, Result};
 use rustdds::no_key::{DataReader, DataWriter, Decode, DefaultDecoder, DeserializerAdapter, SerializerAdapter};
@@ -176,14 +176,96 @@ pub struct NodeSettings {
     pub types: BTreeMap<String, String>,
     /// Seconds between the lines that report rates and latency on stderr (0: none).
     pub report_every_s: f64,
-    /// Reader history depth per topic: samples held while the pipeline is busy.
-    pub reader_depth: i32,
     /// Read reliably (retransmissions asked for): nothing is lost, but only reliable publishers
     /// match (`salon replay --publish` is one; camera drivers are often best-effort).
     pub reliable: bool,
     /// How long to wait, before starting, for what the pipeline needs first: `topics.tf_static`
     /// (when the profile lacks a mount) and `topics.camera_info` (when it lacks the intrinsics).
     pub startup_wait_s: f64,
+}
+
+/// Asks the kernel for `mb` MiB of receive buffer on each of the node's DDS sockets, and warns,
+/// naming the sysctl, where it grants less: a frame larger than the buffer is lost whole.
+fn size_receive_buffers(mb: usize) {
+    if mb == 0 {
+        return;
+    }
+    let wanted = mb << 20;
+    match udp_sockets_receive_buffers(wanted) {
+        Ok(granted) if granted.is_empty() => tracing::warn!("salon node: no UDP socket found to size"),
+        Ok(granted) => {
+            let least = granted.iter().copied().min().unwrap_or(0);
+            if least < wanted {
+                tracing::warn!(
+                    "salon node: the kernel granted {:.1} MiB of the {mb} MiB receive buffer asked for \
+                     (node.receive_buffer_mb): frames and clouds larger than that will be lost. Raise its limit: \
+                     sudo sysctl -w net.core.rmem_max={wanted}",
+                    least as f64 / (1 << 20) as f64
+                );
+            } else {
+                tracing::info!("salon node: {} DDS sockets with {mb} MiB receive buffers", granted.len());
+            }
+        }
+        Err(e) => tracing::warn!(
+            "salon node: cannot size the DDS sockets' receive buffers ({e}); set \
+                                  net.core.rmem_default instead (docs/ros2.md)"
+        ),
+    }
+}
+
+/// Sets every UDP socket this process has open to receive into `bytes` (RustDDS 0.11 opens its
+/// sockets in `DomainParticipant::new` and offers no setting for their size); the size each got.
+#[cfg(target_os = "linux")]
+#[allow(unsafe_code)]
+fn udp_sockets_receive_buffers(bytes: usize) -> std::io::Result<Vec<usize>> {
+    use std::os::fd::BorrowedFd;
+    let mut granted = vec![];
+    for entry in std::fs::read_dir("/proc/self/fd")? {
+        let entry = entry?;
+        let is_socket = std::fs::read_link(entry.path()).is_ok_and(|t| t.to_string_lossy().starts_with("socket:"));
+        let Some(fd) = entry.file_name().to_str().and_then(|n| n.parse::<i32>().ok()) else { continue };
+        if !is_socket {
+            continue;
+        }
+        // SAFETY: the descriptor was open a moment ago and nothing in this process closes
+        // RustDDS's sockets while its participant lives; it is only borrowed for these calls.
+        let fd = unsafe { BorrowedFd::borrow_raw(fd) };
+        let socket = socket2::SockRef::from(&fd);
+        if socket.r#type().ok() != Some(socket2::Type::DGRAM) {
+            continue;
+        }
+        socket.set_recv_buffer_size(bytes)?;
+        // Linux reports twice what it grants (the other half is its bookkeeping).
+        granted.push(socket.recv_buffer_size()? / 2);
+    }
+    Ok(granted)
+}
+
+#[cfg(not(target_os = "linux"))]
+fn udp_sockets_receive_buffers(_: usize) -> std::io::Result<Vec<usize>> {
+    Err(std::io::Error::new(std::io::ErrorKind::Unsupported, "only on Linux"))
+}
+
+/// glibc's allocator as `node` says (see [`NodeLimits::malloc_mmap_threshold_kb`]).
+#[cfg(all(target_os = "linux", target_env = "gnu"))]
+#[allow(unsafe_code)]
+fn bound_allocator(node: &NodeLimits) {
+    // SAFETY: mallopt only changes the allocator's parameters; glibc takes its own lock.
+    let set = |parameter: i32, value: usize| unsafe { libc::mallopt(parameter, value as i32) } == 1;
+    if node.malloc_mmap_threshold_kb > 0 && !set(libc::M_MMAP_THRESHOLD, node.malloc_mmap_threshold_kb << 10) {
+        tracing::warn!("salon node: glibc refused node.malloc_mmap_threshold_kb = {}", node.malloc_mmap_threshold_kb);
+    }
+    if node.malloc_arenas > 0 && !set(libc::M_ARENA_MAX, node.malloc_arenas) {
+        tracing::warn!("salon node: glibc refused node.malloc_arenas = {}", node.malloc_arenas);
+    }
+}
+
+#[cfg(not(all(target_os = "linux", target_env = "gnu")))]
+fn bound_allocator(_: &NodeLimits) {}
+
+/// Whether a type's samples are large (frames, clouds): they get the shallower DDS history.
+fn is_large(ros_type: &str) -> bool {
+    ["sensor_msgs/msg/Image", "sensor_msgs/msg/CompressedImage", "sensor_msgs/msg/PointCloud2"].contains(&ros_type)
 }
 
 /// The type a profile topic carries unless told otherwise.
@@ -214,7 +296,6 @@ struct Reader {
     topic: String,
     channel: Arc<Channel>,
     reader: DataReader<Cdr, CdrAdapter>,
-    received: usize,
 }
 
 /// Per-topic counts and the node's latencies, for the rate report.
@@ -225,61 +306,242 @@ struct Rates {
     last: Option<Instant>,
     received: BTreeMap<String, usize>,
     maps: usize,
-    /// Wall seconds from the arrival of the newest message to its map's publication.
-    latencies_s: Vec<f64>,
+    /// Wall seconds from the arrival of the newest message to its map's publication (the
+    /// latest [`LATENCIES_KEPT`]: a day's maps do not grow it).
+    latencies_s: std::collections::VecDeque<f64>,
+    /// Maps published before the oldest latency kept.
+    latencies_dropped: usize,
 }
 
-/// The profile's topics as raw messages, in arrival order, until the node stops.
-struct LiveMessages {
-    /// Taken before the pipeline started (static transforms, the camera's intrinsics).
-    early: std::collections::VecDeque<RawMessage>,
-    readers: Vec<Reader>,
-    settings: NodeSettings,
-    started: Instant,
-    last_message: Option<Instant>,
+/// The map latencies kept for the rate lines: more than a report period's maps.
+const LATENCIES_KEPT: usize = 100_000;
+
+/// What happened on the graph, per topic, beside the messages: for the summary and warnings.
+#[derive(Default, Clone, Debug)]
+pub struct TopicEvents {
+    /// Messages lost from the node's queue because it was over a bound.
+    pub queue_full: usize,
+    /// Samples RustDDS could not hand over (an encoding other than CDR, a broken sample).
+    pub unreadable: usize,
+    /// Publishers matched, and publishers gone (unmatched).
+    pub publishers_matched: usize,
+    pub publishers_lost: usize,
+    /// Publishers seen whose QoS does not match the node's reader.
+    pub incompatible_qos: usize,
+}
+
+/// The messages taken off DDS and not yet handed to the pipeline, per topic.
+#[derive(Default)]
+struct Inbox {
+    queues: BTreeMap<String, TopicQueue>,
+    events: BTreeMap<String, TopicEvents>,
+    /// The most bytes waiting in all queues at once since the last rate line.
+    high_water_bytes: usize,
+    /// The taking thread ends when this is set.
+    stop: bool,
+}
+
+#[derive(Default)]
+struct TopicQueue {
+    /// Each message with when the node took it off DDS (its map's latency counts from there).
+    messages: std::collections::VecDeque<(RawMessage, Instant)>,
+    bytes: usize,
+}
+
+struct Shared {
+    inbox: std::sync::Mutex<Inbox>,
+    arrived: std::sync::Condvar,
+}
+
+impl Shared {
+    fn lock(&self) -> std::sync::MutexGuard<'_, Inbox> {
+        // A poisoned lock means the other thread panicked holding it; the queues themselves are
+        // whole (every change to them is a push or a pop), so go on with them.
+        self.inbox.lock().unwrap_or_else(|poisoned| poisoned.into_inner())
+    }
+}
+
+/// The taking thread: every sample off its reader as soon as it comes, into the topic's queue
+/// (bounded by `limits`); the readers' status events counted and warned about.
+fn take_from_dds(
+    mut readers: Vec<Reader>,
+    shared: Arc<Shared>,
+    limits: NodeLimits,
     rates: Arc<std::sync::Mutex<Rates>>,
-}
-
-impl LiveMessages {
-    /// Everything the readers hold now, merged in log-time order into `early`: after a busy
-    /// spell (a map update, the start) a backlog of 100 Hz IMU is not read behind 10 Hz frames
-    /// of later times.
-    fn drain(&mut self) -> salon_io::Result<()> {
-        let mut batch = vec![];
-        for r in &mut self.readers {
-            loop {
+) {
+    let mut warned: std::collections::BTreeSet<(String, &'static str)> = Default::default();
+    let mut warn_once = |topic: &str, what: &'static str, message: String| {
+        if warned.insert((topic.to_string(), what)) {
+            tracing::warn!("salon node: {message}");
+        }
+    };
+    loop {
+        let mut taken = vec![];
+        let mut events: Vec<(String, Event)> = vec![];
+        for r in &mut readers {
+            while let Some(status) = r.reader.try_recv_status() {
+                match status {
+                    rustdds::DataReaderStatus::SubscriptionMatched { current, .. } => {
+                        let kind = if current.count_change() > 0 { Event::Matched } else { Event::Lost };
+                        events.push((r.topic.clone(), kind(current.count())));
+                    }
+                    rustdds::DataReaderStatus::RequestedIncompatibleQos { last_policy_id, .. } => {
+                        events.push((r.topic.clone(), Event::IncompatibleQos(format!("{last_policy_id:?}"))));
+                    }
+                    _ => {}
+                }
+            }
+            // A few samples at a time per reader, so that one busy topic does not starve the rest.
+            for _ in 0..64 {
                 match r.reader.take_next_sample() {
                     Ok(Some(sample)) => {
                         let log_time_ns = sample
                             .sample_info()
                             .source_timestamp()
-                            .map(timestamp_to_nanos)
-                            .unwrap_or_else(|| timestamp_to_nanos(Timestamp::now()));
-                        r.received += 1;
-                        if let Ok(mut rates) = self.rates.lock() {
-                            rates.first.get_or_insert_with(Instant::now);
-                            rates.last = Some(Instant::now());
-                            *rates.received.entry(r.topic.clone()).or_default() += 1;
-                        }
+                            .map_or_else(|| timestamp_to_nanos(Timestamp::now()), timestamp_to_nanos);
                         let data = sample.into_value().0;
-                        batch.push(RawMessage { channel: Arc::clone(&r.channel), log_time_ns, data });
+                        let m = RawMessage { channel: Arc::clone(&r.channel), log_time_ns, data };
+                        taken.push((m, Instant::now()));
                     }
                     Ok(None) => break,
                     Err(e) => {
-                        return Err(salon_io::IoError::Decode {
-                            type_name: r.channel.type_name.clone(),
-                            reason: format!("DDS read on {}: {e}", r.topic),
-                        })
+                        events.push((r.topic.clone(), Event::Unreadable(e.to_string())));
+                        break;
                     }
                 }
+            }
+        }
+        if !taken.is_empty() {
+            if let Ok(mut rates) = rates.lock() {
+                let now = Instant::now();
+                rates.first.get_or_insert(now);
+                rates.last = Some(now);
+                for (m, _) in &taken {
+                    *rates.received.entry(m.channel.topic.clone()).or_default() += 1;
+                }
+            }
+        }
+        let nothing = taken.is_empty() && events.is_empty();
+        let mut full = vec![];
+        {
+            let mut inbox = shared.lock();
+            if inbox.stop {
+                return;
+            }
+            for (m, at) in taken {
+                let topic = m.channel.topic.clone();
+                let queue = inbox.queues.entry(topic.clone()).or_default();
+                queue.bytes += m.data.len();
+                queue.messages.push_back((m, at));
+                let mut lost = 0;
+                while queue.messages.len() > 1
+                    && (queue.bytes > limits.queue_mb << 20 || queue.messages.len() > limits.queue_messages)
+                {
+                    if let Some((old, _)) = queue.messages.pop_front() {
+                        queue.bytes -= old.data.len();
+                        lost += 1;
+                    }
+                }
+                if lost > 0 {
+                    inbox.events.entry(topic.clone()).or_default().queue_full += lost;
+                    full.push(topic);
+                }
+            }
+            let waiting: usize = inbox.queues.values().map(|q| q.bytes).sum();
+            inbox.high_water_bytes = inbox.high_water_bytes.max(waiting);
+            for (topic, event) in &events {
+                let counts = inbox.events.entry(topic.clone()).or_default();
+                match event {
+                    Event::Matched(_) => counts.publishers_matched += 1,
+                    Event::Lost(_) => counts.publishers_lost += 1,
+                    Event::IncompatibleQos(_) => counts.incompatible_qos += 1,
+                    Event::Unreadable(_) => counts.unreadable += 1,
+                }
+            }
+        }
+        shared.arrived.notify_all();
+        for topic in full {
+            warn_once(
+                &topic,
+                "full",
+                format!(
+                    "{topic}: the pipeline is behind and the queue is over its bound ({} MiB, {} messages: \
+                     the profile's node.queue_mb, node.queue_messages); its oldest messages are dropped",
+                    limits.queue_mb, limits.queue_messages
+                ),
+            );
+        }
+        for (topic, event) in events {
+            match event {
+                Event::Matched(n) => tracing::info!("salon node: {topic}: a publisher matched ({n} now)"),
+                Event::Lost(n) => tracing::warn!("salon node: {topic}: a publisher is gone ({n} left)"),
+                Event::IncompatibleQos(policy) => warn_once(
+                    &topic,
+                    "qos",
+                    format!(
+                        "{topic}: a publisher's QoS does not match the node's reader ({policy}); its messages are \
+                         not received{}",
+                        if policy.contains("Reliability") { " (the node reads reliably: drop --reliable)" } else { "" }
+                    ),
+                ),
+                Event::Unreadable(e) => {
+                    warn_once(&topic, "unreadable", format!("{topic}: a sample could not be read ({e}); skipped"))
+                }
+            }
+        }
+        if nothing {
+            std::thread::sleep(Duration::from_millis(1));
+        }
+    }
+}
+
+/// A reader's status event, as the taking thread reports it.
+enum Event {
+    /// A publisher matched; publishers now.
+    Matched(i32),
+    /// A publisher gone; publishers left.
+    Lost(i32),
+    IncompatibleQos(String),
+    Unreadable(String),
+}
+
+/// The profile's topics as raw messages, in arrival order, until the node stops.
+struct LiveMessages {
+    /// Taken out of the queues, in log-time order, with when each came off DDS.
+    early: std::collections::VecDeque<(RawMessage, Instant)>,
+    shared: Arc<Shared>,
+    settings: NodeSettings,
+    started: Instant,
+    last_message: Option<Instant>,
+    /// When the message handed to the pipeline last came off DDS: its map's latency counts from
+    /// there, the time it waited in a queue included.
+    newest_arrival: Arc<std::sync::Mutex<Option<Instant>>>,
+}
+
+impl LiveMessages {
+    /// Everything the queues hold now, merged in log-time order into `early`: after a busy
+    /// spell (a map update, the start) a backlog of 100 Hz IMU is not read behind 10 Hz frames
+    /// of later times. Waits a little for something when they are empty.
+    fn drain(&mut self) {
+        let mut batch = vec![];
+        {
+            let mut inbox = self.shared.lock();
+            if inbox.queues.values().all(|q| q.messages.is_empty()) {
+                inbox = match self.shared.arrived.wait_timeout(inbox, Duration::from_millis(5)) {
+                    Ok((guard, _)) => guard,
+                    Err(poisoned) => poisoned.into_inner().0,
+                };
+            }
+            for queue in inbox.queues.values_mut() {
+                batch.extend(queue.messages.drain(..));
+                queue.bytes = 0;
             }
         }
         if !batch.is_empty() {
             self.last_message = Some(Instant::now());
         }
-        batch.sort_by_key(|m| m.log_time_ns); // stable: one topic's samples keep their order
+        batch.sort_by_key(|(m, _)| m.log_time_ns); // stable: one topic's samples keep their order
         self.early.extend(batch);
-        Ok(())
     }
 }
 
@@ -287,12 +549,13 @@ impl Iterator for LiveMessages {
     type Item = salon_io::Result<RawMessage>;
     fn next(&mut self) -> Option<Self::Item> {
         loop {
-            if let Some(m) = self.early.pop_front() {
+            if let Some((m, arrived)) = self.early.pop_front() {
+                if let Ok(mut newest) = self.newest_arrival.lock() {
+                    *newest = Some(arrived);
+                }
                 return Some(Ok(m));
             }
-            if let Err(e) = self.drain() {
-                return Some(Err(e));
-            }
+            self.drain();
             if !self.early.is_empty() {
                 continue;
             }
@@ -305,8 +568,13 @@ impl Iterator for LiveMessages {
                     return None;
                 }
             }
-            std::thread::sleep(Duration::from_millis(1));
         }
+    }
+}
+
+impl Drop for LiveMessages {
+    fn drop(&mut self) {
+        self.shared.lock().stop = true;
     }
 }
 
@@ -327,7 +595,11 @@ impl MapPublisher for DdsPublisher {
             if let Ok(mut rates) = self.rates.lock() {
                 rates.maps += 1;
                 if let Some(at) = self.last_message.lock().ok().and_then(|l| *l) {
-                    rates.latencies_s.push(at.elapsed().as_secs_f64());
+                    rates.latencies_s.push_back(at.elapsed().as_secs_f64());
+                    if rates.latencies_s.len() > LATENCIES_KEPT {
+                        rates.latencies_s.pop_front();
+                        rates.latencies_dropped += 1;
+                    }
                 }
             }
         }
@@ -344,8 +616,10 @@ pub fn run_node(profile: &Profile, settings: &NodeSettings, out: &Path) -> Resul
         && !profile.topics.camera_info.is_empty();
     let participant = DomainParticipant::new(settings.domain_id)
         .map_err(|e| anyhow::anyhow!("cannot join DDS domain {}: {e:?}", settings.domain_id))?;
+    size_receive_buffers(profile.node.receive_buffer_mb);
+    bound_allocator(&profile.node);
     let subscriber = participant
-        .create_subscriber(&sensor_qos(settings.reader_depth, settings.reliable))
+        .create_subscriber(&sensor_qos(profile.node.dds_depth, settings.reliable))
         .map_err(|e| anyhow::anyhow!("DDS subscriber: {e:?}"))?;
     let publisher = participant.create_publisher(&maps_qos()).map_err(|e| anyhow::anyhow!("DDS publisher: {e:?}"))?;
     let t = &profile.topics;
@@ -367,15 +641,15 @@ pub fn run_node(profile: &Profile, settings: &NodeSettings, out: &Path) -> Resul
         let ros = salon_io::msgdef::normalise(&type_name);
         let schema = MessageType::new(&ros).with_context(|| format!("{topic}: {type_name}"))?.schema;
         let channel = Arc::new(Channel::new(topic, &ros, &schema, Ok(Wire::Cdr)));
-        let qos =
-            if *topic == t.tf_static { static_qos() } else { sensor_qos(settings.reader_depth, settings.reliable) };
+        let depth = if is_large(&ros) { profile.node.dds_depth_large } else { profile.node.dds_depth };
+        let qos = if *topic == t.tf_static { static_qos() } else { sensor_qos(depth, settings.reliable) };
         let dds = participant
             .create_topic(dds_topic(topic), dds_type(&ros), &qos, TopicKind::NoKey)
             .map_err(|e| anyhow::anyhow!("DDS topic {topic}: {e:?}"))?;
         let reader = subscriber
             .create_datareader_no_key::<Cdr, CdrAdapter>(&dds, Some(qos))
             .map_err(|e| anyhow::anyhow!("DDS reader {topic}: {e:?}"))?;
-        readers.push(Reader { topic: topic.clone(), channel, reader, received: 0 });
+        readers.push(Reader { topic: topic.clone(), channel, reader });
     }
     // The maps' writers before the wait below, so that subscribers find them early.
     let mut writers = BTreeMap::new();
@@ -388,6 +662,16 @@ pub fn run_node(profile: &Profile, settings: &NodeSettings, out: &Path) -> Resul
             .map_err(|e| anyhow::anyhow!("DDS writer {topic}: {e:?}"))?;
         writers.insert(topic.to_string(), writer);
     }
+    // From here on a thread takes every sample as it comes, into the bounded queues.
+    let shared = Arc::new(Shared { inbox: Default::default(), arrived: Default::default() });
+    let rates = Arc::new(std::sync::Mutex::new(Rates::default()));
+    let taking = {
+        let (shared, limits, rates) = (Arc::clone(&shared), profile.node.clone(), Arc::clone(&rates));
+        std::thread::Builder::new()
+            .name("salon-dds-take".into())
+            .spawn(move || take_from_dds(readers, shared, limits, rates))
+            .context("cannot start the thread that takes samples off DDS")?
+    };
     // Every reader is up and holds what comes. What the pipeline cannot start without comes
     // first: the static transforms (mounts the profile does not give), the intrinsics.
     let mut early = std::collections::VecDeque::new();
@@ -399,8 +683,8 @@ pub fn run_node(profile: &Profile, settings: &NodeSettings, out: &Path) -> Resul
         && !t.tf_static.is_empty()
         && (profile.calibration.camera_extrinsic.is_none() || profile.calibration.points_extrinsic.is_none());
     if needs_static {
-        match first_message(&mut readers, &t.tf_static, settings.startup_wait_s)? {
-            Some(m) => early.push_back(m),
+        match first_message(&shared, &t.tf_static, settings.startup_wait_s) {
+            Some(m) => early.push_back((m, Instant::now())),
             None => tracing::warn!(
                 "salon node: nothing on {} within {} s; going on, the mounts looked up in TF as it comes",
                 t.tf_static,
@@ -409,7 +693,7 @@ pub fn run_node(profile: &Profile, settings: &NodeSettings, out: &Path) -> Resul
         }
     }
     if needs_camera_info {
-        let m = first_message(&mut readers, &t.camera_info, settings.startup_wait_s)?.with_context(|| {
+        let m = first_message(&shared, &t.camera_info, settings.startup_wait_s).with_context(|| {
             format!(
                 "no sensor_msgs/CameraInfo on {} within {} s, and the profile has no calibration.camera: give one or \
                  the other",
@@ -420,20 +704,18 @@ pub fn run_node(profile: &Profile, settings: &NodeSettings, out: &Path) -> Resul
             salon_io::messages::camera_info(&m.channel.decode(&m.data)?).with_context(|| t.camera_info.clone())?;
         tracing::info!("salon node: the camera's intrinsics from {}: {intrinsics:?}", t.camera_info);
         profile.calibration.camera = Some(intrinsics);
-        early.push_back(m);
+        early.push_back((m, Instant::now()));
     }
     let profile = &profile;
-    let rates = Arc::new(std::sync::Mutex::new(Rates::default()));
     let last_message = Arc::new(std::sync::Mutex::new(None));
     let messages = LiveMessages {
         early,
-        readers,
+        shared: Arc::clone(&shared),
         settings: settings.clone(),
         started: Instant::now(),
         last_message: None,
-        rates: Arc::clone(&rates),
+        newest_arrival: Arc::clone(&last_message),
     };
-    let arrivals = Arrivals { inner: messages, last: Arc::clone(&last_message) };
     let sink = DdsPublisher { writers, rates: Arc::clone(&rates), last_message };
     let started = Instant::now();
     let mut next_report = settings.report_every_s;
@@ -442,59 +724,70 @@ pub fn run_node(profile: &Profile, settings: &NodeSettings, out: &Path) -> Resul
         let elapsed = started.elapsed().as_secs_f64();
         if settings.report_every_s > 0.0 && elapsed >= next_report {
             next_report += settings.report_every_s;
+            let queued_mb = std::mem::take(&mut shared.lock().high_water_bytes) as f64 / (1 << 20) as f64;
             if let Ok(r) = rates.lock() {
                 let since = mark.get_or_insert_with(|| Mark { at: started, ..Mark::of(&Rates::default()) });
-                tracing::info!("salon node: {}", window_line(&r, since));
+                tracing::info!("salon node: {}; at most {queued_mb:.1} MiB waiting", window_line(&r, since));
                 *since = Mark::of(&r);
             }
         }
     };
     let name = format!("DDS domain {}", settings.domain_id);
-    let mut report = crate::replay::live(&name, Box::new(arrivals), profile, out, Box::new(sink), &mut report_rates)?;
+    let result = crate::replay::live(&name, Box::new(messages), profile, out, Box::new(sink), &mut report_rates);
+    // The messages (and with them the stop signal) are gone with `live`: the thread ends.
+    shared.lock().stop = true;
+    if taking.join().is_err() {
+        tracing::warn!("salon node: the thread taking samples off DDS panicked");
+    }
+    let mut report = result?;
+    let events = shared.lock().events.clone();
     if let Ok(r) = rates.lock() {
         let line = rates_line(&r);
-        report.text.push_str(&format!("\n## Live\n\n{line}\n"));
+        report.text.push_str(&format!("\n## Live\n\n{line}\n\n{}", events_table(&r, &events)));
         salon_io::atomic::write(out.join("summary.md"), &report.text).context("cannot write summary.md")?;
     }
     Ok(report)
 }
 
-/// The first message on `topic` within `wait_s` (None if none came), taken from its reader.
-fn first_message(readers: &mut [Reader], topic: &str, wait_s: f64) -> Result<Option<RawMessage>> {
-    let reader = readers.iter_mut().find(|r| r.topic == topic).with_context(|| format!("no reader for {topic}"))?;
-    let started = Instant::now();
-    while started.elapsed().as_secs_f64() < wait_s {
-        match reader.reader.take_next_sample() {
-            Ok(Some(sample)) => {
-                let log_time_ns = sample
-                    .sample_info()
-                    .source_timestamp()
-                    .map_or_else(|| timestamp_to_nanos(Timestamp::now()), timestamp_to_nanos);
-                reader.received += 1;
-                let data = sample.into_value().0;
-                return Ok(Some(RawMessage { channel: Arc::clone(&reader.channel), log_time_ns, data }));
-            }
-            Ok(None) => std::thread::sleep(Duration::from_millis(10)),
-            Err(e) => bail!("DDS read on {topic}: {e}"),
-        }
+/// The summary's table of what each topic got and lost on the graph.
+fn events_table(r: &Rates, events: &BTreeMap<String, TopicEvents>) -> String {
+    let mut t = String::from(
+        "| topic | received | lost, queue full | unreadable | publishers matched | publishers gone | incompatible QoS |\n\
+         |---|---:|---:|---:|---:|---:|---:|\n",
+    );
+    let topics: std::collections::BTreeSet<&String> = r.received.keys().chain(events.keys()).collect();
+    for topic in topics {
+        let e = events.get(topic).cloned().unwrap_or_default();
+        t += &format!(
+            "| `{topic}` | {} | {} | {} | {} | {} | {} |\n",
+            r.received.get(topic).copied().unwrap_or(0),
+            e.queue_full,
+            e.unreadable,
+            e.publishers_matched,
+            e.publishers_lost,
+            e.incompatible_qos
+        );
     }
-    Ok(None)
+    t
 }
 
-/// Notes when each message arrives, for the latency to its map.
-struct Arrivals {
-    inner: LiveMessages,
-    last: Arc<std::sync::Mutex<Option<Instant>>>,
-}
-
-impl Iterator for Arrivals {
-    type Item = salon_io::Result<RawMessage>;
-    fn next(&mut self) -> Option<Self::Item> {
-        let item = self.inner.next();
-        if let Ok(mut last) = self.last.lock() {
-            *last = Some(Instant::now());
+/// The first message on `topic` within `wait_s` (None if none came), taken out of its queue;
+/// the other topics' messages wait in theirs.
+fn first_message(shared: &Shared, topic: &str, wait_s: f64) -> Option<RawMessage> {
+    let started = Instant::now();
+    let mut inbox = shared.lock();
+    loop {
+        if let Some(queue) = inbox.queues.get_mut(topic) {
+            if let Some((m, _)) = queue.messages.pop_front() {
+                queue.bytes -= m.data.len();
+                return Some(m);
+            }
         }
-        item
+        let left = Duration::from_secs_f64(wait_s).checked_sub(started.elapsed())?;
+        inbox = match shared.arrived.wait_timeout(inbox, left.min(Duration::from_millis(50))) {
+            Ok((guard, _)) => guard,
+            Err(poisoned) => poisoned.into_inner().0,
+        };
     }
 }
 
@@ -508,7 +801,12 @@ struct Mark {
 
 impl Mark {
     fn of(r: &Rates) -> Mark {
-        Mark { at: Instant::now(), received: r.received.clone(), maps: r.maps, latencies: r.latencies_s.len() }
+        Mark {
+            at: Instant::now(),
+            received: r.received.clone(),
+            maps: r.maps,
+            latencies: r.latencies_dropped + r.latencies_s.len(),
+        }
     }
 }
 
@@ -535,7 +833,8 @@ fn counts_line(r: &Rates, since: &Mark, elapsed_s: f64) -> String {
         .iter()
         .map(|(t, &n)| format!("{t} {:.1}/s", per_s(n - since.received.get(t).copied().unwrap_or(0))))
         .collect();
-    let mut sorted = r.latencies_s[since.latencies.min(r.latencies_s.len())..].to_vec();
+    let first = since.latencies.saturating_sub(r.latencies_dropped).min(r.latencies_s.len());
+    let mut sorted: Vec<f64> = r.latencies_s.iter().skip(first).copied().collect();
     sorted.sort_by(f64::total_cmp);
     let at = |q: f64| 1e3 * sorted[((sorted.len() as f64 - 1.0) * q).round() as usize];
     let latency = if sorted.is_empty() {

@@ -32,7 +32,15 @@ pub struct BuiltinConfig {
     pub gradients: bool,
     /// How the camera sees the ground, for `scales_m`.
     pub ground: GroundView,
+    /// Frames wider than this (pixels) are shrunk first by the smallest whole factor that
+    /// brings them within it (each output pixel the mean of a factor × factor block), so that
+    /// a 1280 × 720 camera costs what a 640 × 360 one does and the node keeps its frame rate;
+    /// the window radii are then in the shrunk image's pixels. 0: never shrink.
+    pub max_width_px: usize,
 }
+
+/// [`BuiltinConfig::max_width_px`]'s default.
+pub const DEFAULT_MAX_WIDTH_PX: usize = 640;
 
 impl Default for BuiltinConfig {
     fn default() -> Self {
@@ -42,6 +50,7 @@ impl Default for BuiltinConfig {
             scales_m: vec![],
             gradients: true,
             ground: GroundView::default(),
+            max_width_px: DEFAULT_MAX_WIDTH_PX,
         }
     }
 }
@@ -149,17 +158,25 @@ impl BuiltinBackbone {
     }
 }
 
-/// sRGB (0–255) to CIE Lab (D65), scaled so that each channel is roughly in [−1, 1].
-fn lab(p: [u8; 3]) -> [f32; 3] {
-    let lin = |c: u8| {
-        let c = c as f64 / 255.0;
-        if c <= 0.04045 {
-            c / 12.92
-        } else {
-            ((c + 0.055) / 1.055).powf(2.4)
-        }
-    };
-    let (r, g, b) = (lin(p[0]), lin(p[1]), lin(p[2]));
+/// The sRGB transfer function undone: an 8-bit value as linear light in [0, 1].
+fn srgb_to_linear(c: u8) -> f64 {
+    let c = c as f64 / 255.0;
+    if c <= 0.04045 {
+        c / 12.92
+    } else {
+        ((c + 0.055) / 1.055).powf(2.4)
+    }
+}
+
+/// [`srgb_to_linear`] of every 8-bit value, computed once: the same numbers, without a `powf`
+/// per channel per pixel (a 1280 × 720 frame has 2.8 million).
+fn linear_table() -> &'static [f64; 256] {
+    static TABLE: std::sync::OnceLock<[f64; 256]> = std::sync::OnceLock::new();
+    TABLE.get_or_init(|| std::array::from_fn(|c| srgb_to_linear(c as u8)))
+}
+
+/// Linear sRGB to CIE Lab (D65), scaled so that each channel is roughly in [−1, 1].
+fn lab_of_linear(r: f64, g: f64, b: f64) -> [f32; 3] {
     let x = (0.4124 * r + 0.3576 * g + 0.1805 * b) / 0.95047;
     let y = 0.2126 * r + 0.7152 * g + 0.0722 * b;
     let z = (0.0193 * r + 0.1192 * g + 0.9505 * b) / 1.08883;
@@ -171,11 +188,20 @@ fn lab(p: [u8; 3]) -> [f32; 3] {
 /// Summed-area table of a plane (one row and column of zeros in front).
 fn integral(plane: &[f32], w: usize, h: usize) -> Vec<f64> {
     let mut s = vec![0.0f64; (w + 1) * (h + 1)];
-    for y in 0..h {
-        let mut row = 0.0;
-        for x in 0..w {
-            row += plane[y * w + x] as f64;
-            s[(y + 1) * (w + 1) + x + 1] = s[y * (w + 1) + x + 1] + row;
+    // Each row's running sums (rows in parallel), then each row added to the one above: the
+    // same additions in the same order as one pass, so the same bits.
+    s[w + 1..].par_chunks_mut(w + 1).zip(plane.par_chunks(w)).for_each(|(out, row)| {
+        let mut sum = 0.0;
+        for (o, &v) in out[1..].iter_mut().zip(row) {
+            sum += v as f64;
+            *o = sum;
+        }
+    });
+    for y in 1..h {
+        let (above, rest) = s.split_at_mut((y + 1) * (w + 1));
+        let above = &above[y * (w + 1)..];
+        for (o, &a) in rest[..w + 1].iter_mut().zip(above) {
+            *o += a;
         }
     }
     s
@@ -189,18 +215,65 @@ fn box_mean(s: &[f64], w: usize, h: usize, x: usize, y: usize, r: usize) -> f64 
     sum / ((x1 - x0) * (y1 - y0)) as f64
 }
 
+/// `image` shrunk by a whole `factor`: each pixel the rounded mean of a `factor` × `factor`
+/// block (the blocks at the right and bottom edges cut short).
+fn shrink(image: &RgbImage, factor: usize) -> RgbImage {
+    let (w, h) = (image.width.div_ceil(factor), image.height.div_ceil(factor));
+    let mut rgb = vec![0u8; w * h * 3];
+    rgb.par_chunks_mut(w * 3).enumerate().for_each(|(y, row)| {
+        let rows = y * factor..((y + 1) * factor).min(image.height);
+        for (x, out) in row.chunks_mut(3).enumerate() {
+            let columns = x * factor..((x + 1) * factor).min(image.width);
+            let mut sum = [0u32; 3];
+            for sy in rows.clone() {
+                for sx in columns.clone() {
+                    let p = image.pixel(sx, sy);
+                    for c in 0..3 {
+                        sum[c] += p[c] as u32;
+                    }
+                }
+            }
+            let n = (rows.len() * columns.len()) as u32;
+            for c in 0..3 {
+                out[c] = ((sum[c] + n / 2) / n) as u8;
+            }
+        }
+    });
+    RgbImage { width: w, height: h, rgb }
+}
+
+/// Writes one feature pixel's channels in order into its slot of the output.
+struct ChannelWriter<'a> {
+    out: &'a mut [f32],
+    at: usize,
+}
+
+impl ChannelWriter<'_> {
+    fn push(&mut self, value: f32) {
+        self.out[self.at] = value;
+        self.at += 1;
+    }
+}
+
 impl Backbone for BuiltinBackbone {
     fn id(&self) -> String {
         let c = &self.config;
+        // The shrinking is named only where it is not the default, so that the codebooks fitted
+        // before it existed (on frames no wider than 640 pixels, which it leaves alone) still fit.
+        let shrink = if c.max_width_px == DEFAULT_MAX_WIDTH_PX {
+            String::new()
+        } else {
+            format!(" max_width_px={}", c.max_width_px)
+        };
         if c.scales_m.is_empty() && c.gradients {
-            return format!("builtin-v1 stride={} scales_px={:?}", c.stride, c.scales_px);
+            return format!("builtin-v1 stride={} scales_px={:?}{shrink}", c.stride, c.scales_px);
         }
         let scales = if c.scales_m.is_empty() {
             format!("scales_px={:?}", c.scales_px)
         } else {
             format!("scales_m={:?} ground={:?}", c.scales_m, c.ground)
         };
-        format!("builtin-v2 stride={} {scales} gradients={}", c.stride, c.gradients)
+        format!("builtin-v2 stride={} {scales} gradients={}{shrink}", c.stride, c.gradients)
     }
 
     fn channels(&self) -> usize {
@@ -213,47 +286,64 @@ impl Backbone for BuiltinBackbone {
         if w == 0 || h == 0 {
             return Err(invalid("image", "zero-size image"));
         }
+        let max_width = self.config.max_width_px;
+        if max_width > 0 && w > max_width {
+            let factor = w.div_ceil(max_width);
+            let mut f = self.features(&shrink(image, factor))?;
+            f.stride = [f.stride[0] * factor as f64, f.stride[1] * factor as f64];
+            return Ok(f);
+        }
         let stride = self.config.stride;
         let (fw, fh) = (w.div_ceil(stride), h.div_ceil(stride));
         // Planes: L, a, b, their squares, |∂L/∂x|, |∂L/∂y|.
         let n = w * h;
+        let linear = linear_table();
+        // Lab, one image row per task.
+        let mut lab_rows = vec![[0.0f32; 3]; n];
+        lab_rows.par_chunks_mut(w).enumerate().for_each(|(y, row)| {
+            for (x, out) in row.iter_mut().enumerate() {
+                let [r, g, b] = image.pixel(x, y);
+                *out = lab_of_linear(linear[r as usize], linear[g as usize], linear[b as usize]);
+            }
+        });
         let mut planes = vec![vec![0.0f32; n]; 8];
-        for y in 0..h {
-            for x in 0..w {
-                let c = lab(image.pixel(x, y));
-                let i = y * w + x;
-                for k in 0..3 {
-                    planes[k][i] = c[k];
-                    planes[3 + k][i] = c[k] * c[k];
-                }
+        for (k, plane) in planes.iter_mut().enumerate() {
+            let (channel, squared) = (k % 3, (3..6).contains(&k));
+            match k {
+                0..=5 => plane.par_iter_mut().zip(&lab_rows).for_each(|(p, c)| {
+                    *p = if squared { c[channel] * c[channel] } else { c[channel] };
+                }),
+                6 => plane.par_chunks_mut(w).zip(lab_rows.par_chunks(w)).for_each(|(p, row)| {
+                    for x in 0..w - 1 {
+                        p[x] = (row[x + 1][0] - row[x][0]).abs();
+                    }
+                }),
+                _ => plane.par_chunks_mut(w).enumerate().take(h - 1).for_each(|(y, p)| {
+                    for x in 0..w {
+                        p[x] = (lab_rows[(y + 1) * w + x][0] - lab_rows[y * w + x][0]).abs();
+                    }
+                }),
             }
         }
-        let l = planes[0].clone();
-        for y in 0..h {
-            for x in 0..w {
-                let i = y * w + x;
-                planes[6][i] = if x + 1 < w { (l[i + 1] - l[i]).abs() } else { 0.0 };
-                planes[7][i] = if y + 1 < h { (l[i + w] - l[i]).abs() } else { 0.0 };
-            }
-        }
+        drop(lab_rows);
         let tables: Vec<Vec<f64>> = planes.par_iter().map(|p| integral(p, w, h)).collect();
         let channels = self.channels();
         let radii_by_row = self.radii_by_row(w, h);
         let gradients = self.config.gradients;
         let mut data = vec![0.0f32; channels * fh * fw];
-        let per_pixel: Vec<Vec<f32>> = (0..fw * fh)
-            .into_par_iter()
-            .map(|i| {
-                let (fx, fy) = (i % fw, i / fw);
+        // One feature row per task; each pixel's channels pixel-major, transposed below.
+        let mut pixel_major = vec![0.0f32; channels * fh * fw];
+        pixel_major.par_chunks_mut(channels * fw).enumerate().for_each(|(fy, row)| {
+            for (fx, out) in row.chunks_mut(channels).enumerate() {
                 // The centre of the feature pixel's block of input pixels.
                 let (x, y) = ((fx * stride + stride / 2).min(w - 1), (fy * stride + stride / 2).min(h - 1));
-                let mut v = Vec::with_capacity(channels);
+                let mut v = ChannelWriter { out, at: 0 };
                 let own = box_mean(&tables[0], w, h, x, y, stride / 2);
                 v.push(own as f32);
                 v.push(box_mean(&tables[1], w, h, x, y, stride / 2) as f32);
                 v.push(box_mean(&tables[2], w, h, x, y, stride / 2) as f32);
                 for &r in &radii_by_row[y] {
-                    let means: Vec<f64> = (0..3).map(|k| box_mean(&tables[k], w, h, x, y, r)).collect();
+                    let means: [f64; 3] = std::array::from_fn(|k| box_mean(&tables[k], w, h, x, y, r));
                     for m in &means {
                         v.push(*m as f32);
                     }
@@ -266,10 +356,9 @@ impl Backbone for BuiltinBackbone {
                         v.push((8.0 * box_mean(&tables[7], w, h, x, y, r)) as f32);
                     }
                 }
-                v
-            })
-            .collect();
-        for (i, v) in per_pixel.iter().enumerate() {
+            }
+        });
+        for (i, v) in pixel_major.chunks(channels).enumerate() {
             for (c, &x) in v.iter().enumerate() {
                 data[c * fh * fw + i] = x;
             }
@@ -394,5 +483,68 @@ mod tests {
         assert!(bad(BuiltinConfig { ground: g, ..metric.clone() }).contains("backbone.ground.camera_height_m"));
         let g = GroundView { hfov_deg: 180.0, ..ground() };
         assert!(bad(BuiltinConfig { ground: g, ..metric }).contains("backbone.ground.hfov_deg"));
+    }
+
+    /// A frame with a value per pixel that no block mean repeats by chance.
+    fn noise_image(w: usize, h: usize) -> RgbImage {
+        let mut state = 12345u64;
+        let rgb = (0..w * h * 3)
+            .map(|_| {
+                state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+                (state >> 56) as u8
+            })
+            .collect();
+        RgbImage::new(w, h, rgb).unwrap()
+    }
+
+    #[test]
+    fn summed_area_tables_equal_direct_sums() {
+        let (w, h) = (13, 7);
+        let plane: Vec<f32> = (0..w * h).map(|i| ((i * 37) % 11) as f32 * 0.25 - 1.0).collect();
+        let s = integral(&plane, w, h);
+        for y in 0..=h {
+            for x in 0..=w {
+                let direct: f64 = (0..y)
+                    .flat_map(|yy| (0..x).map(move |xx| (yy, xx)))
+                    .map(|(yy, xx)| plane[yy * w + xx] as f64)
+                    .sum();
+                assert!((s[y * (w + 1) + x] - direct).abs() < 1e-9, "({x}, {y})");
+            }
+        }
+    }
+
+    #[test]
+    fn a_frame_wider_than_max_width_is_read_as_its_block_means() {
+        let wide = noise_image(1282, 721);
+        let shrinking = BuiltinBackbone::new(BuiltinConfig::default()).unwrap();
+        let full = BuiltinBackbone::new(BuiltinConfig { max_width_px: 0, ..Default::default() }).unwrap();
+        // By hand: 1282 > 640, so a factor of 3 (641 × 241, the last column and row of blocks
+        // cut short), each pixel the rounded mean of its block.
+        let (w, h) = (428, 241);
+        let mut rgb = vec![];
+        for y in 0..h {
+            for x in 0..w {
+                for c in 0..3 {
+                    let (mut sum, mut n) = (0u32, 0u32);
+                    for sy in 3 * y..(3 * y + 3).min(721) {
+                        for sx in 3 * x..(3 * x + 3).min(1282) {
+                            sum += wide.pixel(sx, sy)[c] as u32;
+                            n += 1;
+                        }
+                    }
+                    rgb.push(((sum as f64 / n as f64) + 0.5).floor() as u8);
+                }
+            }
+        }
+        let by_hand = RgbImage::new(w, h, rgb).unwrap();
+        let (a, b) = (shrinking.features(&wide).unwrap(), full.features(&by_hand).unwrap());
+        assert_eq!((a.width, a.height), (b.width, b.height));
+        assert_eq!(a.data, b.data);
+        assert_eq!(a.stride, [12.0, 12.0], "feature pixels in the frame's own pixels");
+        // A frame within the width is read as it is, and the default keeps the id.
+        let small = noise_image(320, 240);
+        assert_eq!(shrinking.features(&small).unwrap().data, full.features(&small).unwrap().data);
+        assert_eq!(shrinking.id(), "builtin-v1 stride=4 scales_px=[2, 4, 8]");
+        assert_eq!(full.id(), "builtin-v1 stride=4 scales_px=[2, 4, 8] max_width_px=0");
     }
 }

@@ -81,14 +81,19 @@ fn builtin_features_separate_the_freiburg_forest_classes() {
     let image = read_png(&img).unwrap();
     let labels = read_png(&pred).unwrap();
     let palette = [[170, 170, 170], [0, 255, 0], [102, 102, 51], [0, 120, 255]]; // trail, grass, vegetation, sky
-    let backbone = BuiltinBackbone::new(BuiltinConfig::default()).unwrap();
-    let f = backbone.features(&image).unwrap();
-    assert_eq!((f.width, f.height, f.channels), (192, 96, 27));
-    let s = f.stride[0] as usize;
-    let (accuracy, n) =
-        separability(&f, |x, y| palette.iter().position(|p| *p == labels.pixel(x * s + s / 2, y * s + s / 2)), 4);
-    eprintln!("Freiburg forest2: 5-NN accuracy {accuracy:.3} on {n} feature pixels");
-    assert!(accuracy > 0.85, "accuracy {accuracy}");
+                                                                                 // The 768 × 384 frame at full resolution, and as the default reads it: shrunk by 2 to fit
+                                                                                 // `max_width_px` (640), each feature pixel then 8 input pixels wide.
+    for (max_width_px, shape, stride) in [(0, (192, 96, 27), 4.0), (640, (96, 48, 27), 8.0)] {
+        let backbone = BuiltinBackbone::new(BuiltinConfig { max_width_px, ..BuiltinConfig::default() }).unwrap();
+        let f = backbone.features(&image).unwrap();
+        assert_eq!((f.width, f.height, f.channels), shape);
+        assert_eq!(f.stride, [stride; 2]);
+        let s = f.stride[0] as usize;
+        let (accuracy, n) =
+            separability(&f, |x, y| palette.iter().position(|p| *p == labels.pixel(x * s + s / 2, y * s + s / 2)), 4);
+        eprintln!("Freiburg forest2, max_width_px {max_width_px}: 5-NN accuracy {accuracy:.3} on {n} feature pixels");
+        assert!(accuracy > 0.85, "max_width_px {max_width_px}: accuracy {accuracy}");
+    }
 }
 
 #[test]
