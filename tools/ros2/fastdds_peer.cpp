@@ -3,10 +3,11 @@
 // (the 4-byte encapsulation header, then the payload), as a recording holds them, under the
 // DDS topic and type names ROS 2 uses (rt/imu/data, sensor_msgs::msg::dds_::Imu_).
 //
-//   fastdds_peer publish DOMAIN SAMPLES
+//   fastdds_peer publish DOMAIN SAMPLES [best-effort]
 //       Publishes every sample of the file SAMPLES at the pace of its log times, each with its
-//       log time as the source timestamp. Reliable writers; transient-local where the topic
-//       name ends in tf_static. Waits up to 10 s for each topic's reader first.
+//       log time as the source timestamp. Reliable writers (best-effort ones if asked);
+//       transient-local where the topic name ends in tf_static. Waits up to 10 s for each
+//       topic's reader first.
 //   fastdds_peer subscribe DOMAIN TOPIC TYPE OUT SECONDS
 //       Reads TOPIC (reliable) for SECONDS and writes what came to OUT, in the same format.
 //
@@ -159,7 +160,7 @@ Topic* topic_of(DomainParticipant* p, const std::string& topic, const std::strin
     return t;
 }
 
-int publish(int domain, const std::string& path) {
+int publish(int domain, const std::string& path, bool best_effort) {
     const auto records = read_records(path);
     if (records.empty()) throw std::runtime_error(path + " holds no sample");
     auto* participant = join(domain);
@@ -168,7 +169,7 @@ int publish(int domain, const std::string& path) {
     for (const auto& r : records) {
         if (writers.count(r.topic)) continue;
         DataWriterQos qos = DATAWRITER_QOS_DEFAULT;
-        qos.reliability().kind = RELIABLE_RELIABILITY_QOS;
+        qos.reliability().kind = best_effort ? BEST_EFFORT_RELIABILITY_QOS : RELIABLE_RELIABILITY_QOS;
         const bool is_static = r.topic.size() >= 9 && r.topic.compare(r.topic.size() - 9, 9, "tf_static") == 0;
         qos.durability().kind = is_static ? TRANSIENT_LOCAL_DURABILITY_QOS : VOLATILE_DURABILITY_QOS;
         qos.history().kind = KEEP_LAST_HISTORY_QOS;
@@ -245,10 +246,11 @@ int subscribe(int domain, const std::string& topic, const std::string& type, con
 int main(int argc, char** argv) {
     try {
         const std::string mode = argc > 1 ? argv[1] : "";
-        if (mode == "publish" && argc == 4) return publish(std::stoi(argv[2]), argv[3]);
+        if (mode == "publish" && (argc == 4 || (argc == 5 && std::string(argv[4]) == "best-effort")))
+            return publish(std::stoi(argv[2]), argv[3], argc == 5);
         if (mode == "subscribe" && argc == 7)
             return subscribe(std::stoi(argv[2]), argv[3], argv[4], argv[5], std::stod(argv[6]));
-        std::cerr << "usage: fastdds_peer publish DOMAIN SAMPLES\n"
+        std::cerr << "usage: fastdds_peer publish DOMAIN SAMPLES [best-effort]\n"
                      "       fastdds_peer subscribe DOMAIN TOPIC TYPE OUT SECONDS\n";
         return 2;
     } catch (const std::exception& e) {

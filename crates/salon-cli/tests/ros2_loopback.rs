@@ -312,3 +312,121 @@ fn fast_dds_plays_the_recording_to_the_node_and_receives_its_maps_intact() {
     }
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// The row of `topic` in the summary's "Live" table: received, lost (queue full), unreadable,
+/// publishers matched, publishers gone, incompatible QoS.
+fn live_row(summary: &str, topic: &str) -> Vec<usize> {
+    let live = summary.split("## Live").nth(1).unwrap_or_default();
+    let row =
+        live.lines().find(|l| l.starts_with(&format!("| `{topic}` |"))).unwrap_or_else(|| panic!("{topic}: {live}"));
+    row.split('|').skip(2).filter_map(|c| c.trim().parse().ok()).collect()
+}
+
+/// What a ROS 2 graph does to a node, in one run: a second node on the same topics, a
+/// publisher whose QoS one node's reader refuses, malformed samples, and a publisher that goes
+/// away and comes back. Both nodes keep running and map the whole recording as `salon replay`
+/// does; each case is counted in their summaries and warned about, naming the topic.
+#[test]
+fn the_node_keeps_running_through_what_a_graph_does_to_it() {
+    let _turn = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let peer = fastdds_peer();
+    if cannot_run(small_receive_buffers().or(peer.clone().err())) {
+        return;
+    }
+    let peer = peer.unwrap();
+    let dir = std::env::temp_dir().join(format!("salon-graph-{}", std::process::id()));
+    let Simulated { bag, profile_path, replayed, .. } = simulated(&dir);
+    let last_log = salon_io::Recording::open(&bag).unwrap().map(|m| m.unwrap().log_time_ns).max().unwrap();
+    // Malformed sensor_msgs/Imu: a CDR header, then 7 bytes where an Imu takes 320, sent by
+    // two publishers one after the other, after the recording's last message.
+    let malformed = |first_s: f64| {
+        let mut file = vec![];
+        for i in 0..5 {
+            let log_time_ns = last_log + ((first_s + 0.1 * i as f64) * 1e9) as i64;
+            let cdr = [0u8, 1, 0, 0, 7, 0, 0, 0, b'b', b'r', b'o'];
+            write_record(&mut file, "rt/imu/data", "sensor_msgs::msg::dds_::Imu_", log_time_ns, &cdr);
+        }
+        file
+    };
+    let (first, second) = (dir.join("malformed1.bin"), dir.join("malformed2.bin"));
+    std::fs::write(&first, malformed(0.2)).unwrap();
+    std::fs::write(&second, malformed(1.2)).unwrap();
+
+    let domain = (50 + (std::process::id() + 7) % 40).to_string();
+    let node = |name: &str, extra: &[&str]| {
+        Command::new(env!("CARGO_BIN_EXE_salon"))
+            .args(["node", "--profile", path(&profile_path), "--domain", &domain, "--until-idle", "10"])
+            .args(["--report-every", "0", "--out", path(&dir.join(name))])
+            .args(extra)
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap()
+    };
+    let (best_effort, reliable) = (node("best_effort", &[]), node("reliable", &["--reliable"]));
+    let played = salon(&["replay", "--publish", "--bag", path(&bag), "--domain", &domain, "--discovery-wait", "4"]);
+    assert!(String::from_utf8_lossy(&played.stdout).contains("/camera/image: 100"));
+    for file in [&first, &second] {
+        // A best-effort publisher: the reliable node's reader does not match it.
+        let sent = Command::new(&peer).args(["publish", &domain, path(file), "best-effort"]).output().unwrap();
+        assert!(sent.status.success(), "fastdds_peer: {}", String::from_utf8_lossy(&sent.stderr));
+    }
+    for (name, child) in [("best_effort", best_effort), ("reliable", reliable)] {
+        let done = child.wait_with_output().unwrap();
+        let stderr = String::from_utf8_lossy(&done.stderr).to_string();
+        assert!(done.status.success(), "{name}: {stderr}");
+        let out = dir.join(name);
+        let summary = std::fs::read_to_string(out.join("summary.md")).unwrap();
+        assert!(summary.contains("| `/camera/image` | sensor_msgs/Image | 100 | 100 |"), "{name}: {summary}");
+        let live = std::fs::read(out.join("maps.mcap")).unwrap();
+        assert!(live == replayed, "{name}: the maps differ from the replay's\n{summary}");
+        let imu = live_row(&summary, "/imu/data");
+        if name == "best_effort" {
+            // The player's publisher and the two malformed ones matched, and went.
+            assert_eq!(imu[0], 1010, "{summary}");
+            assert!(imu[3] >= 3 && imu[4] >= 2, "publishers matched and gone: {imu:?}\n{summary}");
+            let dropped: usize = summary
+                .lines()
+                .filter(|l| l.starts_with("| /imu/data: cannot decode"))
+                .filter_map(|l| l.rsplit('|').nth(1)?.trim().parse::<usize>().ok())
+                .sum();
+            assert_eq!(dropped, 10, "the malformed samples dropped and counted\n{summary}");
+            assert!(stderr.contains("dropped a message: /imu/data"), "{stderr}");
+            assert!(stderr.contains("/imu/data: a publisher is gone"), "{stderr}");
+        } else {
+            assert_eq!(imu[0], 1000, "{summary}");
+            assert!(imu[5] >= 1, "incompatible QoS counted: {imu:?}\n{summary}");
+            assert!(stderr.contains("/imu/data: a publisher's QoS does not match"), "{stderr}");
+        }
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// A receive buffer larger than the kernel allows: the node says so, naming the sysctl that
+/// would allow it, and goes on.
+#[test]
+fn a_receive_buffer_the_kernel_caps_is_warned_about_naming_the_sysctl() {
+    let max: usize = std::fs::read_to_string(RMEM).ok().and_then(|s| s.trim().parse().ok()).unwrap_or(0);
+    if cannot_run((max == 0).then(|| format!("{RMEM} cannot be read"))) {
+        return;
+    }
+    let wanted_mb = max / (1 << 20) + 1;
+    let dir = std::env::temp_dir().join(format!("salon-rmem-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let husky = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../profiles/husky.toml");
+    let mut profile: toml::Table = toml::from_str(&std::fs::read_to_string(husky).unwrap()).unwrap();
+    let mut node = toml::Table::new();
+    node.insert("receive_buffer_mb".into(), (wanted_mb as i64).into());
+    profile.insert("node".into(), node.into());
+    let profile_path = dir.join("husky.toml");
+    std::fs::write(&profile_path, toml::to_string(&profile).unwrap()).unwrap();
+    let run = Command::new(env!("CARGO_BIN_EXE_salon"))
+        .args(["node", "--profile", path(&profile_path), "--domain", "99", "--max-seconds", "1"])
+        .args(["--out", path(&dir.join("out"))])
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&run.stderr);
+    let advice = format!("sudo sysctl -w net.core.rmem_max={}", wanted_mb << 20);
+    assert!(stderr.contains(&advice), "no `{advice}` in: {stderr}");
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -424,6 +424,32 @@ pub fn live(
     Ok(run(Input::Live { name, messages }, profile, out, progress, None, Some(publisher), None)?.0)
 }
 
+/// A live stream warns, on stderr, the first time each reason to drop a message comes (the
+/// reasons name their topic); a replay only counts them, in its summary.
+#[derive(Default)]
+struct DropWarnings {
+    live: bool,
+    warned: std::collections::BTreeSet<String>,
+    reasons_seen: usize,
+}
+
+impl DropWarnings {
+    /// So many reasons warned about, then only counted: a reason may carry a changing detail.
+    const MAX: usize = 50;
+
+    fn note(&mut self, read: &BTreeMap<String, usize>, fed: &BTreeMap<String, usize>) {
+        if !self.live || read.len() + fed.len() == self.reasons_seen {
+            return;
+        }
+        self.reasons_seen = read.len() + fed.len();
+        for reason in read.keys().chain(fed.keys()) {
+            if self.warned.len() < Self::MAX && self.warned.insert(reason.clone()) {
+                tracing::warn!("salon node: dropped a message: {reason} (counted in summary.md)");
+            }
+        }
+    }
+}
+
 /// What the pipeline reads: a recording file, or a live stream.
 enum Input<'a> {
     Recording(&'a Path),
@@ -505,6 +531,7 @@ fn run(
         viewer,
         view_points: vec![],
     };
+    let live_input = matches!(input, Input::Live { .. });
     let (span, mut source) = match input {
         Input::Recording(bag) => (
             salon_io::recording::time_span(bag),
@@ -515,10 +542,12 @@ fn run(
         }
     };
     let mut readings = vec![];
+    let mut drops_warned = DropWarnings { live: live_input, ..Default::default() };
     while source.poll(&mut readings)? {
         if let Some((topic, outcome)) = source.last.take() {
             r.handle(&topic, outcome, &mut readings);
         }
+        drops_warned.note(&source.dropped, &r.report.dropped);
         r.maybe_update(&source)?;
         progress(source.newest_ns, span);
     }
