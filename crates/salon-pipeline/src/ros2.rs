@@ -23,7 +23,7 @@ use crate::profile::{NodeLimits, Profile};
 use crate::replay::{MapPublisher, ReplayReport, MAP_TOPICS};
 use anyhow::{bail, Context, Result};
 use rustdds::no_key::{DataReader, DataWriter, Decode, DefaultDecoder, DeserializerAdapter, SerializerAdapter};
-use rustdds::policy::{Durability, History, Reliability};
+use rustdds::policy::{Durability, History, Reliability, ResourceLimits};
 use rustdds::{
     DomainParticipant, QosPolicies, QosPolicyBuilder, RepresentationIdentifier, StatusEvented, Timestamp, TopicKind,
 };
@@ -123,6 +123,9 @@ fn sensor_qos(depth: i32, reliable: bool) -> QosPolicies {
         })
         .durability(Durability::Volatile)
         .history(History::KeepLast { depth })
+        // RustDDS trims a topic's cache to its resource limit (64 samples unless told), not to
+        // the history depth: the limit is what bounds what it keeps of a topic.
+        .resource_limits(ResourceLimits { max_samples: depth, max_instances: 1, max_samples_per_instance: depth })
         .build()
 }
 
@@ -265,7 +268,8 @@ fn bound_allocator(_: &NodeLimits) {}
 
 /// Whether a type's samples are large (frames, clouds): they get the shallower DDS history.
 fn is_large(ros_type: &str) -> bool {
-    ["sensor_msgs/msg/Image", "sensor_msgs/msg/CompressedImage", "sensor_msgs/msg/PointCloud2"].contains(&ros_type)
+    let name = ros_type.trim_start_matches("sensor_msgs/").trim_start_matches("msg/");
+    ros_type.starts_with("sensor_msgs/") && ["Image", "CompressedImage", "PointCloud2"].contains(&name)
 }
 
 /// The type a profile topic carries unless told otherwise.
@@ -1044,6 +1048,16 @@ mod tests {
             assert!(!source.contains(&format!(".{name}(")), "ros2.rs calls RustDDS's unimplemented `{name}`");
         }
         assert!(source.contains(".try_recv_status("), "the matched-status events come from try_recv_status");
+    }
+
+    #[test]
+    fn frames_and_clouds_get_the_shallow_history_whatever_the_spelling() {
+        for large in ["sensor_msgs/Image", "sensor_msgs/msg/CompressedImage", "sensor_msgs/msg/PointCloud2"] {
+            assert!(is_large(large), "{large}");
+        }
+        for small in ["sensor_msgs/Imu", "sensor_msgs/msg/CameraInfo", "my_msgs/msg/Image", "sensor_msgs/ImageX"] {
+            assert!(!is_large(small), "{small}");
+        }
     }
 
     #[test]
