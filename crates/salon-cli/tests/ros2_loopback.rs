@@ -187,6 +187,12 @@ fn fastdds_peer() -> Result<PathBuf, String> {
     }
 }
 
+/// The Fast DDS peer, where it and large receive buffers are there (else skipped, or failed in CI).
+fn fastdds_peer_and_buffers() -> Option<PathBuf> {
+    let peer = fastdds_peer();
+    (!cannot_run(small_receive_buffers().or(peer.clone().err()))).then(|| peer.unwrap())
+}
+
 /// A record of the peer's files: u16 + topic, u16 + type, i64 log time, u32 + payload (LE).
 fn write_record(out: &mut Vec<u8>, topic: &str, type_name: &str, log_time_ns: i64, cdr: &[u8]) {
     for s in [topic, type_name] {
@@ -225,11 +231,7 @@ fn read_payloads(mut rest: &[u8]) -> Vec<Vec<u8>> {
 #[test]
 fn fast_dds_plays_the_recording_to_the_node_and_receives_its_maps_intact() {
     let _turn = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
-    let peer = fastdds_peer();
-    if cannot_run(small_receive_buffers().or(peer.clone().err())) {
-        return;
-    }
-    let peer = peer.unwrap();
+    let Some(peer) = fastdds_peer_and_buffers() else { return };
     let dir = std::env::temp_dir().join(format!("salon-fastdds-{}", std::process::id()));
     let Simulated { bag, profile_path, replayed, .. } = simulated(&dir);
     // Every message of the recording, under its DDS names.
@@ -329,11 +331,7 @@ fn live_row(summary: &str, topic: &str) -> Vec<usize> {
 #[test]
 fn the_node_keeps_running_through_what_a_graph_does_to_it() {
     let _turn = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
-    let peer = fastdds_peer();
-    if cannot_run(small_receive_buffers().or(peer.clone().err())) {
-        return;
-    }
-    let peer = peer.unwrap();
+    let Some(peer) = fastdds_peer_and_buffers() else { return };
     let dir = std::env::temp_dir().join(format!("salon-graph-{}", std::process::id()));
     let Simulated { bag, profile_path, replayed, .. } = simulated(&dir);
     let last_log = salon_io::Recording::open(&bag).unwrap().map(|m| m.unwrap().log_time_ns).max().unwrap();
