@@ -210,8 +210,8 @@ fn size_receive_buffers(mb: usize) {
             }
         }
         Err(e) => tracing::warn!(
-            "salon node: cannot size the DDS sockets' receive buffers ({e}); set \
-                                  net.core.rmem_default instead (docs/ros2.md)"
+            "salon node: cannot size the DDS sockets' receive buffers ({e}); set net.core.rmem_default \
+             instead (docs/ros2.md)"
         ),
     }
 }
