@@ -123,6 +123,12 @@ impl TransformBuffer {
             edge.samples = vec![(t.stamp_ns, rigid)];
             return;
         }
+        // A stamp older than the edge's history (a clock reset, a recording played again from
+        // its start): the history starts again from it. Kept, the old stamps would outlive the
+        // window and each pass's samples would pile up beside the last's.
+        if edge.samples.last().is_some_and(|&(newest, _)| t.stamp_ns < newest - self.history_ns) {
+            edge.samples.clear();
+        }
         let at = edge.samples.partition_point(|(s, _)| *s <= t.stamp_ns);
         edge.samples.insert(at, (t.stamp_ns, rigid));
         let newest = edge.samples.last().map_or(t.stamp_ns, |s| s.0);
@@ -218,5 +224,30 @@ mod tests {
         assert!((back[0] - 1.0).abs() < 1e-12 && back[1].abs() < 1e-12 && back[2].abs() < 1e-12);
         assert!(matches!(buf.lookup("odom", "base", 3_000_000_000), Err(LookupError::OutOfRange { .. })));
         assert!(matches!(buf.lookup("odom", "lidar", 0), Err(LookupError::NotConnected { .. })));
+    }
+
+    #[test]
+    fn a_clock_reset_starts_the_history_again() {
+        let mut buf = TransformBuffer::new(10.0, 0.05);
+        let s = 1_000_000_000i64;
+        // A recording of 20 s at 1 Hz, played twice: its stamps start again from 0.
+        for _pass in 0..2 {
+            for i in 0..=20 {
+                buf.insert(&tf("odom", "base", i * s, [i as f64, 0.0, 0.0], 0.0), false);
+            }
+        }
+        // The second pass's history only: 10 s of it (plus the sample at its edge), not both passes'.
+        let kept = &buf.edges["base"].samples;
+        assert_eq!(kept.len(), 11, "{kept:?}");
+        assert!((buf.lookup("odom", "base", 15 * s).unwrap().apply([0.0; 3])[0] - 15.0).abs() < 1e-12);
+        // Early in the second pass, its own samples answer (the first pass's late ones are gone).
+        let mut buf = TransformBuffer::new(10.0, 0.05);
+        for i in 0..=20 {
+            buf.insert(&tf("odom", "base", i * s, [i as f64, 0.0, 0.0], 0.0), false);
+        }
+        for i in 0..=3 {
+            buf.insert(&tf("odom", "base", i * s, [100.0 + i as f64, 0.0, 0.0], 0.0), false);
+        }
+        assert!((buf.lookup("odom", "base", 2 * s).unwrap().apply([0.0; 3])[0] - 102.0).abs() < 1e-12);
     }
 }
