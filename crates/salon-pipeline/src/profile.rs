@@ -523,15 +523,19 @@ mod tests {
     #[test]
     fn the_node_section_is_read_and_checked() {
         let atv = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../../profiles/atv.toml")).unwrap();
-        let p = Profile::parse(&atv, "atv.toml").unwrap();
-        assert_eq!(p.node, NodeLimits::default(), "a profile without [node] takes the defaults");
-        let p = Profile::parse(&format!("{atv}\n[node]\nqueue_mb = 8\ndds_depth_large = 2\n"), "atv.toml").unwrap();
+        assert_eq!(Profile::parse(&atv, "atv.toml").unwrap().node, NodeLimits::default());
+        // A profile without [node] takes the defaults.
+        let (start, end) = (atv.find("[node]").unwrap(), atv.find("[salon]").unwrap());
+        let without = format!("{}{}", &atv[..start], &atv[end..]);
+        assert_eq!(Profile::parse(&without, "atv.toml").unwrap().node, NodeLimits::default());
+        let with = |keys: &str| Profile::parse(&format!("{without}\n[node]\n{keys}\n"), "atv.toml");
+        let p = with("queue_mb = 8\ndds_depth_large = 2").unwrap();
         assert_eq!((p.node.queue_mb, p.node.dds_depth_large, p.node.dds_depth), (8, 2, 64));
         for bad in ["queue_mb = 0", "dds_depth = 0", "receive_buffer_mb = 2048", "malloc_mmap_threshold_kb = 65536"] {
-            let err = Profile::parse(&format!("{atv}\n[node]\n{bad}\n"), "atv.toml").unwrap_err().to_string();
+            let err = with(bad).unwrap_err().to_string();
             assert!(err.contains("node"), "{bad}: {err}");
         }
-        let err = Profile::parse(&format!("{atv}\n[node]\nqueue_bytes = 1\n"), "atv.toml").unwrap_err().to_string();
+        let err = with("queue_bytes = 1").unwrap_err().to_string();
         assert!(err.contains("queue_bytes"), "an unknown key is named: {err}");
     }
 
