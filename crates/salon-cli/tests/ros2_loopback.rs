@@ -39,19 +39,27 @@ fn path(p: &Path) -> &str {
     p.to_str().unwrap()
 }
 
+/// `salon node` with `profile` on `domain` in its own process, until 4 s without a message
+/// (unless `extra` sets `--until-idle`), writing into `out`; its stderr kept for the test.
+fn spawn_node(profile: &Path, domain: &str, out: &Path, extra: &[&str]) -> std::process::Child {
+    Command::new(env!("CARGO_BIN_EXE_salon"))
+        .args(["node", "--profile", path(profile), "--domain", domain, "--report-every", "0"])
+        .args(["--out", path(out)])
+        .args(if extra.contains(&"--until-idle") { &[][..] } else { &["--until-idle", "4"][..] })
+        .args(extra)
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap()
+}
+
 /// `salon node` with `profile` in one process, `salon replay --publish` of `bag` in another, on
 /// a fresh DDS domain (tests running beside it do not hear each other); the node's summary.
 fn live_run(profile: &Path, bag: &Path, out: &Path) -> String {
     static RUNS: std::sync::atomic::AtomicU32 = std::sync::atomic::AtomicU32::new(0);
     let run = RUNS.fetch_add(1, std::sync::atomic::Ordering::SeqCst);
     let domain = (100 + (std::process::id() * 2 + run) % 100).to_string();
-    let node = Command::new(env!("CARGO_BIN_EXE_salon"))
-        .args(["node", "--profile", path(profile), "--domain", &domain, "--until-idle", "4"])
-        .args(["--report-every", "0", "--out", path(out)])
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
+    let node = spawn_node(profile, &domain, out, &[]);
     let played = salon(&["replay", "--publish", "--bag", path(bag), "--domain", &domain, "--discovery-wait", "4"]);
     let said = String::from_utf8_lossy(&played.stdout).to_string();
     assert!(said.contains("/camera/image: 100"), "{said}");
@@ -139,13 +147,7 @@ fn a_ros1_bag_is_played_as_ros2_and_the_node_takes_every_message() {
     let _ = std::fs::remove_dir_all(&out);
     let husky = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../profiles/husky.toml");
     let domain = (200 + std::process::id() % 30).to_string();
-    let node = Command::new(env!("CARGO_BIN_EXE_salon"))
-        .args(["node", "--profile", path(&husky), "--domain", &domain, "--until-idle", "4"])
-        .args(["--report-every", "0", "--out", path(&out)])
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
+    let node = spawn_node(&husky, &domain, &out, &[]);
     // 395 s of recording at 20 times its pace.
     let played = salon(&[
         "replay",
@@ -247,13 +249,7 @@ fn fast_dds_plays_the_recording_to_the_node_and_receives_its_maps_intact() {
 
     let domain = (50 + std::process::id() % 40).to_string(); // Fast DDS takes domains up to 232
     let out = dir.join("node");
-    let node = Command::new(env!("CARGO_BIN_EXE_salon"))
-        .args(["node", "--profile", path(&profile_path), "--domain", &domain, "--until-idle", "4"])
-        .args(["--report-every", "0", "--out", path(&out)])
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
+    let node = spawn_node(&profile_path, &domain, &out, &[]);
     let maps = [
         ("rt/salon/costmap", "nav_msgs::msg::dds_::OccupancyGrid_", "/salon/costmap"),
         ("rt/salon/maps", "grid_map_msgs::msg::dds_::GridMap_", "/salon/maps"),
@@ -351,17 +347,9 @@ fn the_node_keeps_running_through_what_a_graph_does_to_it() {
     std::fs::write(&second, malformed(1.2)).unwrap();
 
     let domain = (50 + (std::process::id() + 7) % 40).to_string();
-    let node = |name: &str, extra: &[&str]| {
-        Command::new(env!("CARGO_BIN_EXE_salon"))
-            .args(["node", "--profile", path(&profile_path), "--domain", &domain, "--until-idle", "10"])
-            .args(["--report-every", "0", "--out", path(&dir.join(name))])
-            .args(extra)
-            .stdout(Stdio::null())
-            .stderr(Stdio::piped())
-            .spawn()
-            .unwrap()
-    };
-    let (best_effort, reliable) = (node("best_effort", &[]), node("reliable", &["--reliable"]));
+    let node = |name: &str, extra: &[&str]| spawn_node(&profile_path, &domain, &dir.join(name), extra);
+    let best_effort = node("best_effort", &["--until-idle", "10"]);
+    let reliable = node("reliable", &["--until-idle", "10", "--reliable"]);
     let played = salon(&["replay", "--publish", "--bag", path(&bag), "--domain", &domain, "--discovery-wait", "4"]);
     assert!(String::from_utf8_lossy(&played.stdout).contains("/camera/image: 100"));
     for file in [&first, &second] {
