@@ -322,16 +322,16 @@ const LATENCIES_KEPT: usize = 100_000;
 
 /// What happened on the graph, per topic, beside the messages: for the summary and warnings.
 #[derive(Default, Clone, Debug)]
-pub struct TopicEvents {
+struct TopicEvents {
     /// Messages lost from the node's queue because it was over a bound.
-    pub queue_full: usize,
+    queue_full: usize,
     /// Samples RustDDS could not hand over (an encoding other than CDR, a broken sample).
-    pub unreadable: usize,
+    unreadable: usize,
     /// Publishers matched, and publishers gone (unmatched).
-    pub publishers_matched: usize,
-    pub publishers_lost: usize,
+    publishers_matched: usize,
+    publishers_lost: usize,
     /// Publishers seen whose QoS does not match the node's reader.
-    pub incompatible_qos: usize,
+    incompatible_qos: usize,
 }
 
 /// The messages taken off DDS and not yet handed to the pipeline, per topic.
@@ -738,8 +738,7 @@ pub fn run_node(profile: &Profile, settings: &NodeSettings, out: &Path) -> Resul
     };
     let name = format!("DDS domain {}", settings.domain_id);
     let result = crate::replay::live(&name, Box::new(messages), profile, out, Box::new(sink), &mut report_rates);
-    // The messages (and with them the stop signal) are gone with `live`: the thread ends.
-    shared.lock().stop = true;
+    // `live` has dropped the messages, whose `Drop` told the taking thread to stop.
     if taking.join().is_err() {
         tracing::warn!("salon node: the thread taking samples off DDS panicked");
     }
